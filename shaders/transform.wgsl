@@ -1,0 +1,81 @@
+// The pan/tilt transform: raw samples (d, α, β in the rig's units) to points in metres.
+// CPU twin: src/cpu/fast.rs (same function names, same order of operations).
+//
+// The driver's sin/cos are not used: WGSL promises them only to 2^-11 absolute error. Angles
+// are reduced by quarter turns (Cody–Waite, exact for quarter counts below 2^16) and evaluated
+// with the minimax polynomials of Cephes' sinf/cosf on [-π/4, π/4].
+
+// Keep in sync with `TransformParams` in src/types.rs (80 bytes).
+struct TransformParams {
+    pan_translation: vec4<f32>,
+    tilt_translation: vec4<f32>,
+    pan_scale: f32,
+    pan_offset: f32,
+    tilt_scale: f32,
+    tilt_offset: f32,
+    distance_scale: f32,
+    distance_offset: f32,
+    rad_per_unit: f32,
+    inv_quarter: f32,
+    quarter_hi: f32,
+    quarter_mid: f32,
+    quarter_lo: f32,
+    count: u32,
+}
+
+// A quarter count and the remainder, in the rig's angle unit.
+struct Reduced {
+    q: i32,
+    r: f32,
+}
+
+// sin and cos of one angle.
+struct SinCos {
+    s: f32,
+    c: f32,
+}
+
+fn reduce(a: f32, k: TransformParams) -> Reduced {
+    let q = round(a * k.inv_quarter);
+    let r = ((a - q * k.quarter_hi) - q * k.quarter_mid) - q * k.quarter_lo;
+    return Reduced(i32(q), r);
+}
+
+// sin and cos of x + q·π/2, for |x| ≤ π/4 (a little beyond is fine).
+fn sincos_quadrant(x: f32, q: i32) -> SinCos {
+    let z = x * x;
+    let s = x + x * z * (-1.6666654611e-1 + z * (8.3321608736e-3 + z * -1.9515295891e-4));
+    let c = 1.0 - 0.5 * z + z * z * (4.166664568298827e-2 + z * (-1.388731625493765e-3 + z * 2.443315711809948e-5));
+    let swap = (q & 1) != 0;
+    let s1 = select(s, c, swap);
+    let c1 = select(c, s, swap);
+    return SinCos(select(s1, -s1, (q & 2) != 0), select(c1, -c1, ((q + 1) & 2) != 0));
+}
+
+// sin and cos of scale·raw + offset (rig units), reduced twice so that neither a large raw
+// angle nor the offset loses precision.
+fn angle_sincos(raw: f32, scale: f32, offset: f32, k: TransformParams) -> SinCos {
+    let a = reduce(scale * raw, k);
+    let b = reduce(a.r + offset, k);
+    return sincos_quadrant(b.r * k.rad_per_unit, a.q + b.q);
+}
+
+// One sample to one point: the closed form of seed eq. 5 with all six translation terms.
+fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: TransformParams) -> vec3<f32> {
+    let d = d_raw * k.distance_scale + k.distance_offset;
+    let a = angle_sincos(pan, k.pan_scale, k.pan_offset, k);
+    let b = angle_sincos(tilt, k.tilt_scale, k.tilt_offset, k);
+    let p = k.pan_translation.xyz;
+    let t = k.tilt_translation.xyz;
+    let u = d * b.c + t.x;
+    return vec3<f32>(
+        a.c * u - a.s * t.y + p.x,
+        a.s * u + a.c * t.y + p.y,
+        d * b.s + t.z + p.z,
+    );
+}
+
+// The flat sample index of this invocation: dispatches are 2-D past 65535 workgroups.
+fn flat_index(wg: vec3<u32>, nwg: vec3<u32>, local: u32) -> u32 {
+    return (wg.y * nwg.x + wg.x) * 256u + local;
+}

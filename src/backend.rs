@@ -1,0 +1,99 @@
+//! Choosing where the transform runs: `auto`, `cpu` or `gpu`.
+
+use std::sync::Arc;
+
+use crate::cpu;
+use crate::error::Result;
+use crate::gpu::{Gpu, GpuTransform};
+use crate::rig::Rig;
+use crate::types::{Point, Sample, TransformParams};
+
+/// Which backend the user asked for.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendKind {
+    /// A hardware GPU when there is one, else the CPU fast path. lavapipe and other software
+    /// adapters are passed over: on the same cores the CPU path is faster.
+    #[default]
+    Auto,
+    /// The CPU fast path (f32, all cores).
+    Cpu,
+    /// The GPU (any adapter, lavapipe included); an error when there is none.
+    Gpu,
+}
+
+/// A ready transform backend.
+pub enum Backend {
+    Cpu,
+    Gpu(GpuTransform),
+}
+
+impl Backend {
+    /// Opens the backend `kind` asks for. For `auto`, `note` is told why the CPU was chosen
+    /// when a GPU was looked for and not used.
+    pub fn open(kind: BackendKind, note: &mut dyn FnMut(&str)) -> Result<Backend> {
+        match kind {
+            BackendKind::Cpu => Ok(Backend::Cpu),
+            BackendKind::Gpu => Ok(Backend::Gpu(GpuTransform::new(Arc::new(Gpu::new()?)))),
+            BackendKind::Auto => match Gpu::new() {
+                Ok(gpu) if gpu.is_hardware() => Ok(Backend::Gpu(GpuTransform::new(Arc::new(gpu)))),
+                Ok(gpu) => {
+                    note(&format!(
+                        "using the CPU: the only GPU adapter is {}, a software one",
+                        gpu.describe()
+                    ));
+                    Ok(Backend::Cpu)
+                }
+                Err(e) => {
+                    note(&format!("using the CPU: {e}"));
+                    Ok(Backend::Cpu)
+                }
+            },
+        }
+    }
+
+    /// Opens a backend without notes.
+    pub fn new(kind: BackendKind) -> Result<Backend> {
+        Backend::open(kind, &mut |_| {})
+    }
+
+    /// One line saying what runs the transform.
+    pub fn describe(&self) -> String {
+        match self {
+            Backend::Cpu => format!("cpu ({} threads)", rayon::current_num_threads()),
+            Backend::Gpu(g) => format!("gpu: {}", g.gpu().describe()),
+        }
+    }
+
+    /// The GPU context, when this backend has one.
+    pub fn gpu(&self) -> Option<&Arc<Gpu>> {
+        match self {
+            Backend::Cpu => None,
+            Backend::Gpu(g) => Some(g.gpu()),
+        }
+    }
+
+    /// Transforms raw samples into points with the kernel constants `k`
+    /// ([`Rig::kernel_params`]); `out` has one point per sample.
+    pub fn transform_into(
+        &mut self,
+        k: &TransformParams,
+        samples: &[Sample],
+        out: &mut [Point],
+    ) -> Result<()> {
+        match self {
+            Backend::Cpu => {
+                cpu::fast::transform(k, samples, out);
+                Ok(())
+            }
+            Backend::Gpu(g) => g.transform(k, samples, out),
+        }
+    }
+
+    /// Transforms raw samples into points, one per sample, in order. Invalid samples are not
+    /// filtered here: a NaN sample gives a NaN point (see [`Rig::classify`]).
+    pub fn transform(&mut self, rig: &Rig, samples: &[Sample]) -> Result<Vec<Point>> {
+        let mut out = vec![Point::default(); samples.len()];
+        self.transform_into(&rig.kernel_params(), samples, &mut out)?;
+        Ok(out)
+    }
+}

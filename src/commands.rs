@@ -1,0 +1,325 @@
+//! What each subcommand does: wiring the library to files and the terminal.
+
+use std::io::IsTerminal;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use pantilt::io::{self, Field, InputOptions, OutputFormat, OutputOptions};
+use pantilt::pipeline::{self, Counts, Options, Policy};
+use pantilt::{Backend, BackendKind, Rig};
+
+use crate::cli::{Cli, Command, Convert, Demo, Info, Input};
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Convert(c) => convert(c),
+        Command::Info(i) => info(i),
+        Command::Demo(d) => demo(d),
+        Command::Adapters => adapters(),
+    }
+}
+
+fn load_rig(path: Option<&Path>) -> Result<Rig> {
+    Ok(match path {
+        Some(p) => Rig::load(p)?,
+        None => Rig::default(),
+    })
+}
+
+fn input_options(i: &Input) -> InputOptions {
+    InputOptions {
+        format: i.format,
+        layout: i.layout.clone(),
+        columns: i.columns.clone(),
+    }
+}
+
+/// A progress bar on stderr when it is a terminal, else nothing.
+fn progress_bar(input: &Path, quiet: bool) -> Option<ProgressBar> {
+    if quiet || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = match io::input_size(input) {
+        Some(size) => ProgressBar::new(size).with_style(
+            ProgressStyle::with_template(
+                "{bar:40} {bytes}/{total_bytes} {msg} ({elapsed}, {eta} left)",
+            )
+            .unwrap(),
+        ),
+        None => ProgressBar::new_spinner().with_style(
+            ProgressStyle::with_template("{spinner} {bytes} read, {msg} ({elapsed})").unwrap(),
+        ),
+    };
+    Some(bar)
+}
+
+fn open_backend(kind: BackendKind, quiet: bool) -> Result<Backend> {
+    let backend = Backend::open(kind, &mut |note| {
+        if !quiet {
+            eprintln!("pantilt: {note}");
+        }
+    })
+    .with_context(|| format!("--backend {}", format!("{kind:?}").to_lowercase()))?;
+    Ok(backend)
+}
+
+/// One conversion, file to file: the pipeline with a progress bar.
+#[allow(clippy::too_many_arguments)]
+fn run_conversion(
+    input: &Path,
+    in_opts: &InputOptions,
+    rig: &Rig,
+    backend: &mut Backend,
+    output: &Path,
+    out_opts: OutputOptions,
+    opts: &Options,
+    quiet: bool,
+) -> Result<Counts> {
+    let source = io::open_source(input, in_opts)?;
+    let mut out_opts = out_opts;
+    let mut opts = opts.clone();
+    if !opts.fields.contains(&Field::Intensity)
+        && source.has_intensity()
+        && out_opts.fields.is_empty()
+    {
+        // Carried through when present, unless the user chose the fields.
+        opts.fields.push(Field::Intensity);
+    }
+    out_opts.fields = opts.fields.clone();
+    let format = OutputFormat::from_path(output)?;
+    if opts.policy == Policy::Keep && !format.holds_nan() {
+        anyhow::bail!(
+            "--keep-invalid: '{}' is LAS, which cannot hold NaN points; use .ply, .pcd or .xyz",
+            output.display()
+        );
+    }
+    let sink = io::open_sink(output, &out_opts)?;
+    let bar = progress_bar(input, quiet);
+    let counts = pipeline::convert(source, rig, backend, sink, &opts, &mut |n, bytes| {
+        if let Some(b) = &bar {
+            b.set_position(bytes);
+            b.set_message(format!("{n} samples"));
+        }
+    });
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    counts.with_context(|| format!("converting '{}' to '{}'", input.display(), output.display()))
+}
+
+fn convert(c: Convert) -> Result<()> {
+    let rig = load_rig(c.input.rig.as_deref())?;
+    let mut backend = open_backend(c.backend, c.quiet)?;
+    let policy = if c.strict {
+        Policy::Strict
+    } else if c.keep_invalid {
+        Policy::Keep
+    } else {
+        Policy::Drop
+    };
+    let fields = c.fields.clone().unwrap_or_default();
+    let opts = Options {
+        chunk: c.chunk,
+        policy,
+        frame: c.frame,
+        fields: fields.clone(),
+    };
+    let out_opts = OutputOptions {
+        fields,
+        ascii: c.ascii,
+        comment: frame_comment(c.frame),
+    };
+    let t = Instant::now();
+    let counts = run_conversion(
+        &c.input.input,
+        &input_options(&c.input),
+        &rig,
+        &mut backend,
+        &c.output,
+        out_opts,
+        &opts,
+        c.quiet,
+    )?;
+    if !c.quiet {
+        eprintln!(
+            "pantilt: wrote {} points to '{}' in {:.2} s on {}\npantilt: {counts}",
+            counts.written,
+            c.output.display(),
+            t.elapsed().as_secs_f64(),
+            backend.describe()
+        );
+    }
+    Ok(())
+}
+
+fn frame_comment(frame: pipeline::Frame) -> String {
+    match frame {
+        pipeline::Frame::Seed => "pantilt: frame seed (x forward, y right, z up), metres".into(),
+        pipeline::Frame::Flu => "pantilt: frame flu (x forward, y left, z up), metres".into(),
+    }
+}
+
+/// Running minimum and maximum.
+#[derive(Clone, Copy)]
+struct Span(f64, f64);
+
+impl Span {
+    const EMPTY: Span = Span(f64::INFINITY, f64::NEG_INFINITY);
+    fn add(&mut self, v: f64) {
+        self.0 = self.0.min(v);
+        self.1 = self.1.max(v);
+    }
+    fn show(&self, unit: &str) -> String {
+        if self.0 > self.1 {
+            "none".into()
+        } else {
+            format!("{:.4} .. {:.4} {unit}", self.0, self.1)
+        }
+    }
+}
+
+fn info(i: Info) -> Result<()> {
+    let rig = load_rig(i.input.rig.as_deref())?;
+    let mut source = io::open_source(&i.input.input, &input_options(&i.input))?;
+    let k = rig.kernel_params();
+    let mut counts = Counts::default();
+    let (mut d, mut a, mut b) = (Span::EMPTY, Span::EMPTY, Span::EMPTY);
+    let mut bbox = [Span::EMPTY; 3];
+    let mut chunk = io::Chunk::default();
+    let mut points = Vec::new();
+    while source.read_chunk(&mut chunk, pipeline::DEFAULT_CHUNK)? > 0 {
+        points.resize(chunk.samples.len(), pantilt::Point::default());
+        pantilt::cpu::fast::transform(&k, &chunk.samples, &mut points);
+        for (s, p) in chunk.samples.iter().zip(&points) {
+            counts.read += 1;
+            if let Some(why) = rig.classify(s) {
+                counts.add_dropped(why);
+                continue;
+            }
+            counts.written += 1;
+            let (dm, ar, br) = rig.physical(s);
+            d.add(dm);
+            a.add(ar.to_degrees());
+            b.add(br.to_degrees());
+            for (span, v) in bbox.iter_mut().zip([p.x, p.y, p.z]) {
+                span.add(v as f64);
+            }
+        }
+    }
+    println!("input:    {}", i.input.input.display());
+    println!(
+        "samples:  {} ({} valid, {} invalid)",
+        counts.read,
+        counts.written,
+        counts.dropped()
+    );
+    for (why, n) in counts.dropped_by_reason() {
+        println!("  {why}: {n}");
+    }
+    println!("distance: {}", d.show("m"));
+    println!("pan:      {}", a.show("deg"));
+    println!("tilt:     {}", b.show("deg"));
+    println!(
+        "bbox:     x {}\n          y {}\n          z {}",
+        bbox[0].show("m"),
+        bbox[1].show("m"),
+        bbox[2].show("m")
+    );
+    Ok(())
+}
+
+fn demo(d: Demo) -> Result<()> {
+    use pantilt::scene::{demo_rig, RasterScan, Scene};
+    std::fs::create_dir_all(&d.out_dir)
+        .with_context(|| format!("cannot make the folder '{}'", d.out_dir.display()))?;
+    let rig = demo_rig();
+    let scene = Scene::default();
+    let scan = RasterScan::default();
+    let samples = scan.scan(&rig, &scene);
+    let raw = d.out_dir.join("scan.bin");
+    let rig_file = d.out_dir.join("rig.toml");
+    write_file(&raw, bytemuck::cast_slice(&samples))?;
+    write_file(&rig_file, demo_rig_toml(&rig).as_bytes())?;
+    let mut backend = open_backend(d.backend, false)?;
+    let cloud = d.out_dir.join("scan.ply");
+    let t = Instant::now();
+    let counts = run_conversion(
+        &raw,
+        &InputOptions::default(),
+        &rig,
+        &mut backend,
+        &cloud,
+        OutputOptions {
+            comment: frame_comment(pipeline::Frame::Seed),
+            ..Default::default()
+        },
+        &Options::default(),
+        false,
+    )?;
+    println!(
+        "pantilt demo: scanned a {:.0} x {:.0} x {:.1} m room with a box in it: {} samples \
+         ({} pan x {} tilt steps of {} deg)",
+        scene.room.max.x - scene.room.min.x,
+        scene.room.max.y - scene.room.min.y,
+        scene.room.max.z - scene.room.min.z,
+        samples.len(),
+        ((scan.pan.1 - scan.pan.0) / scan.step).round() + 1.0,
+        ((scan.tilt.1 - scan.tilt.0) / scan.step).round() + 1.0,
+        scan.step
+    );
+    println!(
+        "  raw scan:    {}  (f32 distance, pan, tilt; metres, degrees)",
+        raw.display()
+    );
+    println!("  rig:         {}", rig_file.display());
+    println!(
+        "  point cloud: {}  ({} points, binary PLY, x forward / y right / z up; {:.2} s on {})",
+        cloud.display(),
+        counts.written,
+        t.elapsed().as_secs_f64(),
+        backend.describe()
+    );
+    println!(
+        "  again by hand: pantilt convert {} --rig {} -o scan.ply",
+        raw.display(),
+        rig_file.display()
+    );
+    Ok(())
+}
+
+fn demo_rig_toml(rig: &Rig) -> String {
+    format!(
+        "# The demo rig: bracket offsets of a few centimetres on both joints.\n\
+         pan_translation = {:?}\ntilt_translation = {:?}\nangle_unit = \"deg\"\ndistance_unit = \"m\"\n",
+        rig.pan_translation, rig.tilt_translation
+    )
+}
+
+/// Writes a whole small file atomically.
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let mut out = io::atomic::AtomicOutput::create(path)?;
+    out.file.write_all(bytes).map_err(|e| out.err(e))?;
+    out.commit()?;
+    Ok(())
+}
+
+fn adapters() -> Result<()> {
+    let list = pantilt::gpu::adapter_list();
+    if list.is_empty() {
+        println!("no GPU adapters found");
+    }
+    for a in &list {
+        println!("adapter: {a}");
+    }
+    match Backend::new(BackendKind::Gpu) {
+        Ok(b) => println!("--backend gpu uses: {}", b.describe()),
+        Err(e) => println!("--backend gpu: {e}"),
+    }
+    let auto = open_backend(BackendKind::Auto, false)?;
+    println!("--backend auto uses: {}", auto.describe());
+    Ok(())
+}

@@ -1,0 +1,5 @@
+//! The CPU paths: [`reference`], the literal f64 matrix product that every test trusts, and
+//! [`fast`], the f32 production path (the twin of `shaders/transform.wgsl`).
+
+pub mod fast;
+pub mod reference;

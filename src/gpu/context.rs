@@ -1,0 +1,186 @@
+//! The GPU context: the adapter is chosen from the environment (`WGPU_BACKEND`,
+//! `WGPU_ADAPTER_NAME`, `WGPU_POWER_PREF`), the device takes the adapter's full limits, and
+//! every pipeline is built here once.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use crate::error::{Error, Result};
+use crate::gpu::transform::TransformPipeline;
+
+/// How long one GPU wait may take before pantilt calls the device hung. A chunk takes well
+/// under a second even on lavapipe.
+const WAIT_LIMIT: Duration = Duration::from_secs(120);
+
+/// What to tell a user who has no adapter.
+const NO_ADAPTER_HINT: &str = "install a Vulkan driver (on Debian/Ubuntu, `apt-get install \
+    mesa-vulkan-drivers libvulkan1` gives the software one, lavapipe), or use --backend cpu";
+
+/// A device and queue with every pipeline pantilt uses.
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub(crate) transform: TransformPipeline,
+    /// The first uncaptured error or device loss, reported by [`Gpu::wait`].
+    fault: Arc<Mutex<Option<String>>>,
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Gpu({})", self.describe())
+    }
+}
+
+fn instance() -> wgpu::Instance {
+    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+}
+
+/// Every adapter wgpu can see under the current environment, described in one line each.
+pub fn adapter_list() -> Vec<String> {
+    let instance = instance();
+    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+        .iter()
+        .map(|a| describe_info(&a.get_info()))
+        .collect()
+}
+
+fn describe_info(info: &wgpu::AdapterInfo) -> String {
+    format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type)
+}
+
+impl Gpu {
+    /// Opens the adapter the environment asks for: the one whose name contains
+    /// `WGPU_ADAPTER_NAME` when that is set, else wgpu's high-performance choice among the
+    /// backends in `WGPU_BACKEND` (all by default).
+    pub fn new() -> Result<Gpu> {
+        let instance = instance();
+        let adapter = pollster::block_on(pick_adapter(&instance))?;
+        let info = adapter.get_info();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("pantilt"),
+            required_features: wgpu::Features::empty(),
+            // Take everything the adapter offers: the storage binding size sets the chunk size.
+            required_limits: adapter.limits(),
+            ..Default::default()
+        }))
+        .map_err(|e| Error::NoGpu(format!("{}: cannot open the device: {e}", info.name)))?;
+
+        let fault = Arc::new(Mutex::new(None::<String>));
+        let slot = fault.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            slot.lock().unwrap().get_or_insert_with(|| e.to_string());
+        }));
+        let slot = fault.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            slot.lock()
+                .unwrap()
+                .get_or_insert_with(|| format!("device lost ({reason:?}): {message}"));
+        });
+
+        let transform = TransformPipeline::new(&device);
+        Ok(Gpu {
+            device,
+            queue,
+            info,
+            transform,
+            fault,
+        })
+    }
+
+    /// One line naming the adapter: name, backend, device type.
+    pub fn describe(&self) -> String {
+        describe_info(&self.info)
+    }
+
+    /// Whether this is a hardware GPU (not lavapipe or another CPU implementation).
+    pub fn is_hardware(&self) -> bool {
+        !matches!(
+            self.info.device_type,
+            wgpu::DeviceType::Cpu | wgpu::DeviceType::Other
+        )
+    }
+
+    /// Waits for all submitted work; a device error, a lost device or a hang is an error.
+    pub fn wait(&self) -> Result<()> {
+        let res = self.device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: Some(WAIT_LIMIT),
+        });
+        self.check()?;
+        res.map(|_| ())
+            .map_err(|e| Error::Gpu(format!("{}: {e}", self.info.name)))
+    }
+
+    /// Reports the first device error seen so far, if any.
+    pub fn check(&self) -> Result<()> {
+        match self.fault.lock().unwrap().clone() {
+            Some(msg) => Err(Error::Gpu(msg)),
+            None => Ok(()),
+        }
+    }
+
+    /// Reads `len` bytes from the start of a `MAP_READ` buffer into `out`, after the
+    /// submissions that wrote it.
+    pub(crate) fn read_back(&self, buffer: &wgpu::Buffer, out: &mut [u8]) -> Result<()> {
+        let slice = buffer.slice(..out.len() as u64);
+        let status = Arc::new(Mutex::new(None));
+        let s = status.clone();
+        slice.map_async(wgpu::MapMode::Read, move |r| *s.lock().unwrap() = Some(r));
+        self.wait()?;
+        match status.lock().unwrap().take() {
+            Some(Ok(())) => {}
+            Some(Err(e)) => return Err(Error::Gpu(format!("map failed: {e}"))),
+            None => return Err(Error::Gpu("the readback never completed".into())),
+        }
+        {
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("map failed: {e}")))?;
+            out.copy_from_slice(&view);
+        }
+        buffer.unmap();
+        Ok(())
+    }
+}
+
+async fn pick_adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter> {
+    let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
+    let seen = || {
+        if adapters.is_empty() {
+            "none".to_owned()
+        } else {
+            adapters
+                .iter()
+                .map(|a| describe_info(&a.get_info()))
+                .collect::<Vec<_>>()
+                .join("; ")
+        }
+    };
+    if let Ok(want) = std::env::var("WGPU_ADAPTER_NAME") {
+        let lower = want.to_lowercase();
+        return adapters
+            .iter()
+            .find(|a| a.get_info().name.to_lowercase().contains(&lower))
+            .cloned()
+            .ok_or_else(|| {
+                Error::NoGpu(format!(
+                    "no GPU adapter's name contains WGPU_ADAPTER_NAME='{want}' (adapters: {})",
+                    seen()
+                ))
+            });
+    }
+    instance
+        .request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::from_env()
+                .unwrap_or(wgpu::PowerPreference::HighPerformance),
+            ..Default::default()
+        })
+        .await
+        .map_err(|e| {
+            let backends = std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "all".into());
+            Error::NoGpu(format!(
+                "no GPU adapter found (WGPU_BACKEND={backends}; {e}): {NO_ADAPTER_HINT}"
+            ))
+        })
+}

@@ -1,0 +1,15 @@
+//! The WGSL sources of every stage, composed from `shaders/*.wgsl`. WGSL has no `#include`, so a
+//! stage is its shared library file followed by its entry point file.
+
+const TRANSFORM: &str = include_str!("../../shaders/transform.wgsl");
+const TRANSFORM_MAIN: &str = include_str!("../../shaders/transform_main.wgsl");
+
+/// The transform stage: raw samples to points.
+pub fn transform() -> String {
+    format!("{TRANSFORM}\n{TRANSFORM_MAIN}")
+}
+
+/// Every shader module pantilt builds, by name, for validation.
+pub fn all() -> Vec<(&'static str, String)> {
+    vec![("transform", transform())]
+}

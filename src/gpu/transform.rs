@@ -1,0 +1,219 @@
+//! The transform stage on the GPU: `shaders/transform.wgsl`, CPU twin `cpu::fast::transform`.
+//! Samples go up in chunks that fit one storage binding; buffers are made once and reused.
+
+use std::sync::Arc;
+
+use crate::error::{Error, Result};
+use crate::gpu::{dispatch_grid, Gpu, WORKGROUP};
+use crate::types::{Point, Sample, TransformParams};
+
+/// The pipeline and its bind-group layout, built once per [`Gpu`].
+pub(crate) struct TransformPipeline {
+    pub layout: wgpu::BindGroupLayout,
+    pub pipeline: wgpu::ComputePipeline,
+}
+
+fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+impl TransformPipeline {
+    pub fn new(device: &wgpu::Device) -> Self {
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("transform"),
+            source: wgpu::ShaderSource::Wgsl(crate::gpu::shaders::transform().into()),
+        });
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("transform"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                storage(1, true),
+                storage(2, false),
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("transform"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("transform"),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        TransformPipeline { layout, pipeline }
+    }
+}
+
+/// Buffers for chunks of up to `capacity` samples.
+struct Buffers {
+    capacity: usize,
+    params: wgpu::Buffer,
+    samples: wgpu::Buffer,
+    points: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+}
+
+/// Transforms samples on a [`Gpu`]. Holds its buffers between calls.
+pub struct GpuTransform {
+    gpu: Arc<Gpu>,
+    buffers: Option<Buffers>,
+    max_chunk: usize,
+    max_groups_per_dim: u32,
+}
+
+impl GpuTransform {
+    pub fn new(gpu: Arc<Gpu>) -> Self {
+        let limits = gpu.device.limits();
+        let binding = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
+        // Whole workgroups of 12-byte records that fit one binding.
+        let max_chunk = (binding / 12) as usize / WORKGROUP as usize * WORKGROUP as usize;
+        GpuTransform {
+            max_groups_per_dim: limits.max_compute_workgroups_per_dimension,
+            gpu,
+            buffers: None,
+            max_chunk,
+        }
+    }
+
+    /// The context this stage runs on.
+    pub fn gpu(&self) -> &Arc<Gpu> {
+        &self.gpu
+    }
+
+    /// The most samples one dispatch takes (set by the storage binding limit).
+    pub fn max_chunk(&self) -> usize {
+        self.max_chunk
+    }
+
+    /// Lowers the chunk size and the workgroups per dimension, so that tests reach the
+    /// chunking and 2-D dispatch paths with small inputs. Values above the device's are ignored.
+    pub fn set_limits_for_test(&mut self, max_chunk: usize, max_groups_per_dim: u32) {
+        self.max_chunk = self.max_chunk.min(max_chunk.max(1));
+        self.max_groups_per_dim = self.max_groups_per_dim.min(max_groups_per_dim.max(1));
+        self.buffers = None;
+    }
+
+    fn buffers(&mut self, n: usize) -> &Buffers {
+        if self.buffers.as_ref().is_none_or(|b| b.capacity < n) {
+            let device = &self.gpu.device;
+            let bytes = (n.max(1) * 12) as u64;
+            let buffer = |label, size, usage| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(label),
+                    size,
+                    usage,
+                    mapped_at_creation: false,
+                })
+            };
+            use wgpu::BufferUsages as U;
+            let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
+            let samples = buffer("samples", bytes, U::STORAGE | U::COPY_DST);
+            let points = buffer("points", bytes, U::STORAGE | U::COPY_SRC);
+            let readback = buffer("readback", bytes, U::MAP_READ | U::COPY_DST);
+            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("transform"),
+                layout: &self.gpu.transform.layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: params.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: samples.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: points.as_entire_binding(),
+                    },
+                ],
+            });
+            self.buffers = Some(Buffers {
+                capacity: n.max(1),
+                params,
+                samples,
+                points,
+                readback,
+                bind_group,
+            });
+        }
+        self.buffers.as_ref().unwrap()
+    }
+
+    /// Transforms `samples` into `out` (same length), chunk by chunk.
+    pub fn transform(
+        &mut self,
+        k: &TransformParams,
+        samples: &[Sample],
+        out: &mut [Point],
+    ) -> Result<()> {
+        assert_eq!(samples.len(), out.len(), "one output point per sample");
+        let chunk = self.max_chunk.min(samples.len()).max(1);
+        for (s, o) in samples.chunks(chunk).zip(out.chunks_mut(chunk)) {
+            self.transform_chunk(k, s, o)?;
+        }
+        Ok(())
+    }
+
+    fn transform_chunk(
+        &mut self,
+        k: &TransformParams,
+        samples: &[Sample],
+        out: &mut [Point],
+    ) -> Result<()> {
+        let n = samples.len();
+        let groups = u32::try_from(n.div_ceil(WORKGROUP as usize))
+            .map_err(|_| Error::Gpu(format!("{n} samples in one chunk is too many")))?;
+        let (gx, gy) = dispatch_grid(groups, self.max_groups_per_dim);
+        let max_groups = self.max_groups_per_dim;
+        let gpu = self.gpu.clone();
+        let b = self.buffers(n);
+        if gx > max_groups || gy > max_groups {
+            return Err(Error::Gpu(format!("{n} samples need {gx}x{gy} workgroups")));
+        }
+        let params = TransformParams {
+            count: n as u32,
+            ..*k
+        };
+        gpu.queue
+            .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
+        gpu.queue
+            .write_buffer(&b.samples, 0, bytemuck::cast_slice(samples));
+        let mut encoder = gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&gpu.transform.pipeline);
+            pass.set_bind_group(0, &b.bind_group, &[]);
+            pass.dispatch_workgroups(gx, gy, 1);
+        }
+        let bytes = (n * 12) as u64;
+        encoder.copy_buffer_to_buffer(&b.points, 0, &b.readback, 0, bytes);
+        gpu.queue.submit([encoder.finish()]);
+        gpu.read_back(&b.readback, bytemuck::cast_slice_mut(out))
+    }
+}

@@ -1,0 +1,104 @@
+//! Atomic output: everything is written to a temporary file in the destination's folder and
+//! renamed over the destination only when complete. A failed or interrupted run leaves an
+//! existing output as it was and no partial file (the temporary is removed on drop).
+
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+
+use tempfile::TempPath;
+
+use crate::error::{Error, Result};
+
+/// A buffered temporary file that becomes `dest` on [`AtomicOutput::commit`].
+pub struct AtomicOutput {
+    pub file: BufWriter<File>,
+    temp: TempPath,
+    dest: PathBuf,
+}
+
+impl AtomicOutput {
+    /// Creates the temporary file beside `dest`. The folder must exist.
+    pub fn create(dest: &Path) -> Result<AtomicOutput> {
+        let dir = match dest.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
+            _ => PathBuf::from("."),
+        };
+        if !dir.is_dir() {
+            return Err(Error::io(
+                dest,
+                std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    format!("the output folder '{}' does not exist", dir.display()),
+                ),
+            ));
+        }
+        if dest.is_dir() {
+            return Err(Error::io(dest, std::io::Error::other("is a folder")));
+        }
+        let name = dest.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+        let (file, temp) = tempfile::Builder::new()
+            .prefix(&format!(".{name}."))
+            .suffix(".partial")
+            .tempfile_in(&dir)
+            .map_err(|e| Error::io(&dir, e))?
+            .into_parts();
+        Ok(AtomicOutput {
+            file: BufWriter::with_capacity(1 << 20, file),
+            temp,
+            dest: dest.to_owned(),
+        })
+    }
+
+    /// The destination path, for messages.
+    pub fn dest(&self) -> &Path {
+        &self.dest
+    }
+
+    /// Wraps an I/O error with the destination's name.
+    pub fn err(&self, e: std::io::Error) -> Error {
+        Error::io(&self.dest, e)
+    }
+
+    /// Writes at an absolute position (to patch a header), then returns to the end.
+    pub fn patch(&mut self, at: u64, bytes: &[u8]) -> Result<()> {
+        let d = self.dest.clone();
+        let io = |e| Error::io(&d, e);
+        let end = self.file.stream_position().map_err(io)?;
+        self.file.seek(std::io::SeekFrom::Start(at)).map_err(io)?;
+        self.file.write_all(bytes).map_err(io)?;
+        self.file.seek(std::io::SeekFrom::Start(end)).map_err(io)?;
+        Ok(())
+    }
+
+    /// Flushes, syncs and renames the file into place.
+    pub fn commit(self) -> Result<()> {
+        let file = self
+            .file
+            .into_inner()
+            .map_err(|e| Error::io(&self.dest, e.into_error()))?;
+        file.sync_all().map_err(|e| Error::io(&self.dest, e))?;
+        drop(file);
+        commit_parts(self.temp, &self.dest)
+    }
+
+    /// Splits into the writer and a guard that removes the temporary file unless committed
+    /// with [`commit_parts`] (for writers, like las's, that take ownership of the file).
+    pub fn into_parts(self) -> (BufWriter<File>, TempPath, PathBuf) {
+        (self.file, self.temp, self.dest)
+    }
+}
+
+/// Renames a temporary file, whose writer has been flushed and closed, into place.
+pub fn commit_parts(temp: TempPath, dest: &Path) -> Result<()> {
+    // Temporary files are made 0600; the output gets the old file's mode, or a plain 0644.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(dest).map_or(0o644, |m| m.permissions().mode());
+        std::fs::set_permissions(&temp, std::fs::Permissions::from_mode(mode))
+            .map_err(|e| Error::io(dest, e))?;
+    }
+    temp.persist(dest).map_err(|e| Error::io(dest, e.error))?;
+    Ok(())
+}

@@ -1,0 +1,166 @@
+//! LAS 1.4, point format 6, through the `las` crate. Coordinates are stored as integers at a
+//! 0.1 mm scale (±214 km around the origin). Intensity is clamped to LAS's u16; the sample
+//! index goes into GPS time. LAS has no place for NaN points, range, pan or tilt.
+
+use std::fs::File;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use tempfile::TempPath;
+
+use crate::error::{Error, Result};
+use crate::io::atomic::{commit_parts, AtomicOutput};
+use crate::io::{Batch, Field, OutputOptions, PointSink};
+
+/// The LAS coordinate scale, metres per integer step.
+pub const SCALE: f64 = 1.0e-4;
+
+/// A writer that goes quiet after the first failure or an abort. `las::Writer` closes itself
+/// on drop and panics if that fails; after an error we drop it, so its closing writes must
+/// succeed — into nothing, since the temporary file is removed anyway.
+struct Quiet {
+    inner: BufWriter<File>,
+    dead: Arc<AtomicBool>,
+}
+
+impl Write for Quiet {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.dead.load(Ordering::Relaxed) {
+            return Ok(buf.len());
+        }
+        self.inner
+            .write(buf)
+            .inspect_err(|_| self.dead.store(true, Ordering::Relaxed))
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        if self.dead.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        self.inner
+            .flush()
+            .inspect_err(|_| self.dead.store(true, Ordering::Relaxed))
+    }
+}
+
+impl Seek for Quiet {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        if self.dead.load(Ordering::Relaxed) {
+            return Ok(0);
+        }
+        self.inner
+            .seek(pos)
+            .inspect_err(|_| self.dead.store(true, Ordering::Relaxed))
+    }
+}
+
+pub struct LasSink {
+    writer: Option<las::Writer<Quiet>>,
+    dead: Arc<AtomicBool>,
+    temp: Option<TempPath>,
+    dest: PathBuf,
+    fields: Vec<Field>,
+}
+
+impl LasSink {
+    pub fn new(out: AtomicOutput, opts: &OutputOptions) -> Result<LasSink> {
+        for f in &opts.fields {
+            if !matches!(f, Field::Intensity | Field::Index) {
+                return Err(Error::Output(format!(
+                    "LAS has no place for the field '{}' (it holds intensity and index)",
+                    f.name()
+                )));
+            }
+        }
+        let (file, temp, dest) = out.into_parts();
+        let mut builder = las::Builder::from((1, 4));
+        builder.point_format = las::point::Format::new(6).expect("format 6 exists");
+        let t = las::Transform {
+            scale: SCALE,
+            offset: 0.0,
+        };
+        builder.transforms = las::Vector { x: t, y: t, z: t };
+        builder.generating_software = "pantilt".into();
+        let header = builder
+            .into_header()
+            .map_err(|e| Error::Output(format!("{}: {e}", dest.display())))?;
+        let dead = Arc::new(AtomicBool::new(false));
+        let quiet = Quiet {
+            inner: file,
+            dead: dead.clone(),
+        };
+        let writer = las::Writer::new(quiet, header).map_err(|e| las_err(&dest, e))?;
+        Ok(LasSink {
+            writer: Some(writer),
+            dead,
+            temp: Some(temp),
+            dest,
+            fields: opts.fields.clone(),
+        })
+    }
+}
+
+fn las_err(dest: &std::path::Path, e: las::Error) -> Error {
+    Error::Output(format!("{}: {e}", dest.display()))
+}
+
+impl PointSink for LasSink {
+    fn write(&mut self, batch: &Batch) -> Result<()> {
+        let w = self.writer.as_mut().expect("not finished");
+        let limit = i32::MAX as f64 * SCALE;
+        for (i, p) in batch.points.iter().enumerate() {
+            let (x, y, z) = (p.x as f64, p.y as f64, p.z as f64);
+            if !(x.abs() < limit && y.abs() < limit && z.abs() < limit) {
+                return Err(Error::Output(format!(
+                    "{}: the point ({x}, {y}, {z}) cannot be stored in LAS (NaN, or farther \
+                     than {limit:.0} m at a 0.1 mm scale)",
+                    self.dest.display()
+                )));
+            }
+            let mut pt = las::Point {
+                x,
+                y,
+                z,
+                gps_time: Some(0.0),
+                ..Default::default()
+            };
+            for f in &self.fields {
+                match f {
+                    Field::Intensity => {
+                        pt.intensity = batch.intensity[i].round().clamp(0.0, 65535.0) as u16
+                    }
+                    Field::Index => pt.gps_time = Some(batch.index[i] as f64),
+                    _ => unreachable!("checked in new"),
+                }
+            }
+            w.write_point(pt).map_err(|e| las_err(&self.dest, e))?;
+        }
+        Ok(())
+    }
+
+    fn finish(mut self: Box<Self>) -> Result<()> {
+        let w = self.writer.take().expect("not finished");
+        let quiet = w.into_inner().map_err(|e| las_err(&self.dest, e))?;
+        if self.dead.load(Ordering::Relaxed) {
+            return Err(Error::Output(format!(
+                "{}: a write failed",
+                self.dest.display()
+            )));
+        }
+        let file = quiet
+            .inner
+            .into_inner()
+            .map_err(|e| Error::io(&self.dest, e.into_error()))?;
+        file.sync_all().map_err(|e| Error::io(&self.dest, e))?;
+        commit_parts(self.temp.take().unwrap(), &self.dest)
+    }
+}
+
+impl Drop for LasSink {
+    fn drop(&mut self) {
+        // Not finished: silence the writer so its close on drop cannot fail; the temporary
+        // file goes with `temp`.
+        self.dead.store(true, Ordering::Relaxed);
+    }
+}

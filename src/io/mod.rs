@@ -1,0 +1,323 @@
+//! Reading samples and writing points. Sources yield raw samples chunk by chunk
+//! ([`SampleSource`]); sinks take points chunk by chunk ([`PointSink`]) and write their file
+//! atomically, so memory stays bounded whatever the file size and a failed run leaves no file.
+
+pub mod atomic;
+pub mod las;
+pub mod pcd;
+pub mod ply;
+pub mod raw;
+pub mod text;
+pub mod xyz;
+
+use std::fs::File;
+use std::io::{BufReader, Read};
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::types::{Point, Sample};
+
+pub use raw::Layout;
+pub use text::Columns;
+
+/// A chunk of samples as read, with the optional intensity column.
+#[derive(Default, Debug)]
+pub struct Chunk {
+    pub samples: Vec<Sample>,
+    /// One value per sample when the input has an intensity (or strength) field.
+    pub intensity: Option<Vec<f32>>,
+}
+
+impl Chunk {
+    pub fn clear(&mut self) {
+        self.samples.clear();
+        if let Some(i) = &mut self.intensity {
+            i.clear();
+        }
+    }
+}
+
+/// Where samples come from: a raw binary file or a text scan, file or standard input.
+pub trait SampleSource {
+    /// Replaces `chunk`'s contents with up to `max` samples; 0 means the input is done.
+    fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<usize>;
+    /// Whether chunks carry an intensity column.
+    fn has_intensity(&self) -> bool;
+    /// The input's name for messages (`-` for standard input).
+    fn path(&self) -> &Path;
+    /// Bytes consumed so far, for progress.
+    fn bytes_read(&self) -> u64;
+}
+
+/// What an input holds, when the extension does not say.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum InputFormat {
+    /// Raw binary records (see `--layout`).
+    Raw,
+    /// Text: CSV, tab or space separated, with or without a header.
+    Text,
+}
+
+impl InputFormat {
+    /// The format from a path's extension: `.bin`/`.raw`/`.dat` are raw, anything else text.
+    pub fn from_path(path: &Path) -> InputFormat {
+        match extension(path).as_deref() {
+            Some("bin" | "raw" | "dat") => InputFormat::Raw,
+            _ => InputFormat::Text,
+        }
+    }
+}
+
+/// How to read an input.
+#[derive(Clone, Debug, Default)]
+pub struct InputOptions {
+    /// Overrides the extension's choice.
+    pub format: Option<InputFormat>,
+    /// The raw record layout (raw inputs; default `distance:f32,pan:f32,tilt:f32`).
+    pub layout: Option<Layout>,
+    /// Column names for text without a header.
+    pub columns: Option<Columns>,
+}
+
+/// The lowercase extension of a path.
+pub fn extension(path: &Path) -> Option<String> {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+}
+
+/// A reader that counts the bytes it hands out.
+pub struct Counting<R> {
+    inner: R,
+    pub count: u64,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.count += n as u64;
+        Ok(n)
+    }
+}
+
+/// An open input: buffered, counting the bytes read.
+pub type Input = BufReader<Counting<Box<dyn Read + Send>>>;
+
+/// The bytes of a file, or standard input for `-`, buffered and counted.
+pub fn open_bytes(path: &Path) -> Result<Input> {
+    let inner: Box<dyn Read + Send> = if path == Path::new("-") {
+        Box::new(std::io::stdin())
+    } else {
+        let file = File::open(path).map_err(|e| Error::io(path, e))?;
+        if file.metadata().is_ok_and(|m| m.is_dir()) {
+            return Err(Error::io(
+                path,
+                std::io::Error::other("is a folder, not a scan file"),
+            ));
+        }
+        Box::new(file)
+    };
+    Ok(BufReader::with_capacity(
+        1 << 20,
+        Counting { inner, count: 0 },
+    ))
+}
+
+/// The size of an input file, when it has one (for progress).
+pub fn input_size(path: &Path) -> Option<u64> {
+    (path != Path::new("-"))
+        .then(|| std::fs::metadata(path).ok().map(|m| m.len()))
+        .flatten()
+}
+
+/// Opens a sample source for `path` (`-`: standard input, read as text unless a format or a
+/// layout is given).
+pub fn open_source(path: &Path, opts: &InputOptions) -> Result<Box<dyn SampleSource + Send>> {
+    let format = opts.format.unwrap_or(if path == Path::new("-") {
+        if opts.layout.is_some() {
+            InputFormat::Raw
+        } else {
+            InputFormat::Text
+        }
+    } else if opts.layout.is_some() {
+        InputFormat::Raw
+    } else {
+        InputFormat::from_path(path)
+    });
+    let bytes = open_bytes(path)?;
+    Ok(match format {
+        InputFormat::Raw => Box::new(raw::RawSource::new(
+            bytes,
+            path.to_owned(),
+            opts.layout.clone().unwrap_or_default(),
+        )),
+        InputFormat::Text => Box::new(text::TextSource::new(
+            bytes,
+            path.to_owned(),
+            opts.columns.clone(),
+        )?),
+    })
+}
+
+/// A per-point field beyond x, y, z.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum)]
+pub enum Field {
+    /// The input's intensity or strength value.
+    Intensity,
+    /// The measured distance, metres.
+    Range,
+    /// The pan angle α, radians.
+    Pan,
+    /// The tilt angle β, radians.
+    Tilt,
+    /// The sample's 0-based position in the input.
+    Index,
+}
+
+impl Field {
+    pub fn name(self) -> &'static str {
+        match self {
+            Field::Intensity => "intensity",
+            Field::Range => "range",
+            Field::Pan => "pan",
+            Field::Tilt => "tilt",
+            Field::Index => "index",
+        }
+    }
+}
+
+/// Points to write, with the fields the sink was opened with, all the same length.
+#[derive(Debug, Default)]
+pub struct Batch {
+    pub points: Vec<Point>,
+    pub intensity: Vec<f32>,
+    pub range: Vec<f32>,
+    pub pan: Vec<f32>,
+    pub tilt: Vec<f32>,
+    pub index: Vec<u64>,
+}
+
+impl Batch {
+    pub fn clear(&mut self) {
+        self.points.clear();
+        self.intensity.clear();
+        self.range.clear();
+        self.pan.clear();
+        self.tilt.clear();
+        self.index.clear();
+    }
+
+    /// The value of a scalar field at `i`, as f64.
+    pub fn value(&self, field: Field, i: usize) -> f64 {
+        match field {
+            Field::Intensity => self.intensity[i] as f64,
+            Field::Range => self.range[i] as f64,
+            Field::Pan => self.pan[i] as f64,
+            Field::Tilt => self.tilt[i] as f64,
+            Field::Index => self.index[i] as f64,
+        }
+    }
+}
+
+/// Where points go. `finish` makes the file appear; dropping a sink without `finish` removes
+/// everything it wrote.
+pub trait PointSink: Send {
+    fn write(&mut self, batch: &Batch) -> Result<()>;
+    /// Completes the file (headers, counts) and moves it into place.
+    fn finish(self: Box<Self>) -> Result<()>;
+}
+
+/// An output format, chosen by the extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputFormat {
+    Ply,
+    Pcd,
+    Las,
+    Xyz,
+}
+
+impl OutputFormat {
+    pub fn from_path(path: &Path) -> Result<OutputFormat> {
+        match extension(path).as_deref() {
+            Some("ply") => Ok(OutputFormat::Ply),
+            Some("pcd") => Ok(OutputFormat::Pcd),
+            Some("las") => Ok(OutputFormat::Las),
+            Some("xyz" | "txt") => Ok(OutputFormat::Xyz),
+            other => Err(Error::Output(format!(
+                "'{}': unknown output extension '{}': use .ply, .pcd, .las or .xyz",
+                path.display(),
+                other.unwrap_or("")
+            ))),
+        }
+    }
+
+    /// Whether NaN points (from `--keep-invalid`) can be stored.
+    pub fn holds_nan(self) -> bool {
+        !matches!(self, OutputFormat::Las)
+    }
+}
+
+/// How to write an output.
+#[derive(Clone, Debug, Default)]
+pub struct OutputOptions {
+    pub fields: Vec<Field>,
+    /// PLY only: ASCII instead of binary little-endian.
+    pub ascii: bool,
+    /// A comment for the header, where the format has one.
+    pub comment: String,
+}
+
+/// Opens the sink for `path`, by extension.
+pub fn open_sink(path: &Path, opts: &OutputOptions) -> Result<Box<dyn PointSink>> {
+    let out = atomic::AtomicOutput::create(path)?;
+    Ok(match OutputFormat::from_path(path)? {
+        OutputFormat::Ply => Box::new(ply::PlySink::new(out, opts)?),
+        OutputFormat::Pcd => Box::new(pcd::PcdSink::new(out, opts)?),
+        OutputFormat::Las => Box::new(las::LasSink::new(out, opts)?),
+        OutputFormat::Xyz => Box::new(xyz::XyzSink::new(out, opts)?),
+    })
+}
+
+/// Appends point `i` of `batch` as packed little-endian binary: x, y, z as f32, then each
+/// field (f32, or u32 for the index) — the record of both binary PLY and binary PCD.
+pub(crate) fn push_binary(
+    buf: &mut Vec<u8>,
+    batch: &Batch,
+    i: usize,
+    fields: &[Field],
+) -> Result<()> {
+    let p = batch.points[i];
+    for v in [p.x, p.y, p.z] {
+        buf.extend_from_slice(&v.to_le_bytes());
+    }
+    for &f in fields {
+        match f {
+            Field::Index => {
+                let idx = u32::try_from(batch.index[i]).map_err(|_| {
+                    Error::Output(format!(
+                        "sample index {} does not fit the 32-bit index field",
+                        batch.index[i]
+                    ))
+                })?;
+                buf.extend_from_slice(&idx.to_le_bytes());
+            }
+            _ => buf.extend_from_slice(&(batch.value(f, i) as f32).to_le_bytes()),
+        }
+    }
+    Ok(())
+}
+
+/// Appends point `i` of `batch` as a text line: `x y z [fields]`, each float in the shortest
+/// form that reads back to the same f32.
+pub(crate) fn push_text(buf: &mut Vec<u8>, batch: &Batch, i: usize, fields: &[Field]) {
+    use std::io::Write;
+    let p = batch.points[i];
+    let _ = write!(buf, "{} {} {}", p.x, p.y, p.z);
+    for &f in fields {
+        let _ = match f {
+            Field::Index => write!(buf, " {}", batch.index[i]),
+            _ => write!(buf, " {}", batch.value(f, i) as f32),
+        };
+    }
+    buf.push(b'\n');
+}

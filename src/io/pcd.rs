@@ -1,0 +1,79 @@
+//! PCD v0.7, binary: float32 `x y z` and optional fields, one row (`HEIGHT 1`). WIDTH and
+//! POINTS are patched in at the end, padded with spaces so the header keeps its length.
+
+use std::io::Write;
+
+use crate::error::Result;
+use crate::io::atomic::AtomicOutput;
+use crate::io::{push_binary, Batch, Field, OutputOptions, PointSink};
+
+const COUNT_WIDTH: usize = 20;
+
+pub struct PcdSink {
+    out: AtomicOutput,
+    opts: OutputOptions,
+    count: u64,
+    buf: Vec<u8>,
+}
+
+fn header(n: u64, opts: &OutputOptions) -> String {
+    let mut names = vec!["x", "y", "z"];
+    let mut types = vec!["F", "F", "F"];
+    for f in &opts.fields {
+        names.push(f.name());
+        types.push(if *f == Field::Index { "U" } else { "F" });
+    }
+    let k = names.len();
+    let pad = " ".repeat(COUNT_WIDTH - n.to_string().len());
+    let mut h = String::from("# .PCD v0.7 - Point Cloud Data file format\n");
+    if !opts.comment.is_empty() {
+        h += &format!("# {}\n", opts.comment.replace('\n', " "));
+    }
+    h += "VERSION 0.7\n";
+    h += &format!("FIELDS {}\n", names.join(" "));
+    h += &format!("SIZE {}\n", vec!["4"; k].join(" "));
+    h += &format!("TYPE {}\n", types.join(" "));
+    h += &format!("COUNT {}\n", vec!["1"; k].join(" "));
+    h += &format!("WIDTH {n}{pad}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n");
+    h += &format!("POINTS {n}{pad}\nDATA binary\n");
+    h
+}
+
+impl PcdSink {
+    pub fn new(mut out: AtomicOutput, opts: &OutputOptions) -> Result<PcdSink> {
+        let h = header(0, opts);
+        out.file.write_all(h.as_bytes()).map_err(|e| out.err(e))?;
+        Ok(PcdSink {
+            out,
+            opts: opts.clone(),
+            count: 0,
+            buf: Vec::new(),
+        })
+    }
+}
+
+impl PointSink for PcdSink {
+    fn write(&mut self, batch: &Batch) -> Result<()> {
+        self.buf.clear();
+        if self.opts.fields.is_empty() && cfg!(target_endian = "little") {
+            self.buf
+                .extend_from_slice(bytemuck::cast_slice(&batch.points));
+        } else {
+            for i in 0..batch.points.len() {
+                push_binary(&mut self.buf, batch, i, &self.opts.fields)?;
+            }
+        }
+        self.out
+            .file
+            .write_all(&self.buf)
+            .map_err(|e| self.out.err(e))?;
+        self.count += batch.points.len() as u64;
+        Ok(())
+    }
+
+    fn finish(mut self: Box<Self>) -> Result<()> {
+        let h = header(self.count, &self.opts);
+        self.out.patch(0, h.as_bytes())?;
+        self.out.commit()
+    }
+}

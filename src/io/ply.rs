@@ -1,0 +1,89 @@
+//! PLY: binary little-endian (default) or ASCII, float32 `x y z` and optional fields. The
+//! vertex count is patched in at the end, so the input can stream with its size unknown.
+
+use std::io::Write;
+
+use crate::error::Result;
+use crate::io::atomic::AtomicOutput;
+use crate::io::{push_binary, push_text, Batch, Field, OutputOptions, PointSink};
+
+/// Digits reserved for the vertex count (u64::MAX has 20).
+const COUNT_WIDTH: usize = 20;
+
+pub struct PlySink {
+    out: AtomicOutput,
+    opts: OutputOptions,
+    count: u64,
+    buf: Vec<u8>,
+}
+
+/// The header for `n` vertices. Its length does not depend on `n`: a comment line of spaces
+/// makes up for the digits, so the final header can overwrite the first in place.
+fn header(n: u64, opts: &OutputOptions) -> String {
+    let digits = n.to_string();
+    let mut h = String::from("ply\n");
+    h += if opts.ascii {
+        "format ascii 1.0\n"
+    } else {
+        "format binary_little_endian 1.0\n"
+    };
+    if !opts.comment.is_empty() {
+        h += &format!("comment {}\n", opts.comment.replace('\n', " "));
+    }
+    h += &format!(
+        "comment pantilt{}\n",
+        " ".repeat(COUNT_WIDTH - digits.len())
+    );
+    h += &format!("element vertex {digits}\n");
+    h += "property float x\nproperty float y\nproperty float z\n";
+    for f in &opts.fields {
+        let ty = if *f == Field::Index { "uint" } else { "float" };
+        h += &format!("property {ty} {}\n", f.name());
+    }
+    h += "end_header\n";
+    h
+}
+
+impl PlySink {
+    pub fn new(mut out: AtomicOutput, opts: &OutputOptions) -> Result<PlySink> {
+        let h = header(0, opts);
+        out.file.write_all(h.as_bytes()).map_err(|e| out.err(e))?;
+        Ok(PlySink {
+            out,
+            opts: opts.clone(),
+            count: 0,
+            buf: Vec::new(),
+        })
+    }
+}
+
+impl PointSink for PlySink {
+    fn write(&mut self, batch: &Batch) -> Result<()> {
+        self.buf.clear();
+        let fields = &self.opts.fields;
+        if self.opts.ascii {
+            for i in 0..batch.points.len() {
+                push_text(&mut self.buf, batch, i, fields);
+            }
+        } else if fields.is_empty() && cfg!(target_endian = "little") {
+            self.buf
+                .extend_from_slice(bytemuck::cast_slice(&batch.points));
+        } else {
+            for i in 0..batch.points.len() {
+                push_binary(&mut self.buf, batch, i, fields)?;
+            }
+        }
+        self.out
+            .file
+            .write_all(&self.buf)
+            .map_err(|e| self.out.err(e))?;
+        self.count += batch.points.len() as u64;
+        Ok(())
+    }
+
+    fn finish(mut self: Box<Self>) -> Result<()> {
+        let h = header(self.count, &self.opts);
+        self.out.patch(0, h.as_bytes())?;
+        self.out.commit()
+    }
+}

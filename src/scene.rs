@@ -1,0 +1,137 @@
+//! A synthetic scene with known geometry — a room with a box in it — and a scanner to scan
+//! it. The demo converts its scan, and the tests hold points and depth images to its exact
+//! geometry.
+
+use glam::DVec3;
+
+use crate::rig::Rig;
+use crate::types::Sample;
+
+/// An axis-aligned box, metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aabb {
+    pub min: DVec3,
+    pub max: DVec3,
+}
+
+impl Aabb {
+    /// The entry and exit distances of the ray `o + s·dir`, when it meets the box.
+    pub fn slab(&self, o: DVec3, dir: DVec3) -> Option<(f64, f64)> {
+        let inv = dir.recip();
+        let t0 = (self.min - o) * inv;
+        let t1 = (self.max - o) * inv;
+        let near = t0.min(t1).max_element();
+        let far = t0.max(t1).min_element();
+        (near <= far && far >= 0.0).then_some((near, far))
+    }
+
+    pub fn contains(&self, p: DVec3) -> bool {
+        p.cmpge(self.min).all() && p.cmple(self.max).all()
+    }
+}
+
+/// A room (seen from inside) and a solid box standing on its floor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scene {
+    pub room: Aabb,
+    pub obstacle: Aabb,
+}
+
+impl Default for Scene {
+    /// A 7 × 6 × 2.5 m room around the scanner, the floor 1 m below it, and a 0.6 × 0.8 ×
+    /// 1.2 m box 1.8 m in front of it.
+    fn default() -> Self {
+        Scene {
+            room: Aabb {
+                min: DVec3::new(-3.0, -3.0, -1.0),
+                max: DVec3::new(4.0, 3.0, 1.5),
+            },
+            obstacle: Aabb {
+                min: DVec3::new(1.8, -0.4, -1.0),
+                max: DVec3::new(2.4, 0.4, 0.2),
+            },
+        }
+    }
+}
+
+impl Scene {
+    /// Distance along the unit ray `o + s·dir` (from inside the room) to the first surface.
+    pub fn cast(&self, o: DVec3, dir: DVec3) -> f64 {
+        let wall = self.room.slab(o, dir).map_or(f64::INFINITY, |(_, far)| far);
+        match self.obstacle.slab(o, dir) {
+            Some((near, _)) if near >= 0.0 => near.min(wall),
+            _ => wall,
+        }
+    }
+
+    /// Which surface the ray meets first: true for the box.
+    pub fn hits_obstacle(&self, o: DVec3, dir: DVec3) -> bool {
+        let wall = self.room.slab(o, dir).map_or(f64::INFINITY, |(_, far)| far);
+        matches!(self.obstacle.slab(o, dir), Some((near, _)) if near >= 0.0 && near < wall)
+    }
+}
+
+/// A raster scan: pan from `pan.0` to `pan.1` and tilt from `tilt.0` to `tilt.1` (degrees,
+/// inclusive) in steps of `step` degrees, tilt varying fastest.
+#[derive(Clone, Copy, Debug)]
+pub struct RasterScan {
+    pub pan: (f64, f64),
+    pub tilt: (f64, f64),
+    pub step: f64,
+}
+
+impl Default for RasterScan {
+    /// The whole turn of pan, −50° to 70° of tilt, every half degree: 720 × 241 samples.
+    fn default() -> Self {
+        RasterScan {
+            pan: (-180.0, 179.5),
+            tilt: (-50.0, 70.0),
+            step: 0.5,
+        }
+    }
+}
+
+impl RasterScan {
+    /// The (pan, tilt) angles of the scan in degrees, in scan order.
+    pub fn angles(&self) -> Vec<(f64, f64)> {
+        let n = |(a, b): (f64, f64)| ((b - a) / self.step).round() as usize + 1;
+        let (np, nt) = (n(self.pan), n(self.tilt));
+        let mut out = Vec::with_capacity(np * nt);
+        for i in 0..np {
+            for j in 0..nt {
+                out.push((
+                    self.pan.0 + i as f64 * self.step,
+                    self.tilt.0 + j as f64 * self.step,
+                ));
+            }
+        }
+        out
+    }
+
+    /// The samples a perfect sensor on `rig` records scanning `scene`, in the rig's units
+    /// (angles are written in degrees or radians as the rig says).
+    pub fn scan(&self, rig: &Rig, scene: &Scene) -> Vec<Sample> {
+        let to_unit = 1.0 / rig.angle_unit.to_rad();
+        self.angles()
+            .into_iter()
+            .map(|(pd, td)| {
+                let (a, b) = (pd.to_radians(), td.to_radians());
+                let d = scene.cast(rig.pivot(a), Rig::beam_direction(a, b));
+                // Raw values invert the rig's calibration: raw = (angle − offset) / scale.
+                let raw_a = (a * to_unit - rig.pan_offset) / rig.pan_scale;
+                let raw_b = (b * to_unit - rig.tilt_offset) / rig.tilt_scale;
+                let raw_d = (d - rig.distance_offset) / rig.distance_unit.to_m();
+                Sample::new(raw_d as f32, raw_a as f32, raw_b as f32)
+            })
+            .collect()
+    }
+}
+
+/// The demo's rig: brackets of a few centimetres on both joints, as a hobby rig has.
+pub fn demo_rig() -> Rig {
+    Rig {
+        pan_translation: [0.0, 0.0, 0.08],
+        tilt_translation: [0.03, 0.01, 0.04],
+        ..Rig::default()
+    }
+}

@@ -1,0 +1,202 @@
+//! Helpers shared by the integration tests: seeded random inputs, the GPU (or a failure when
+//! CI requires one), and tolerances derived from f32 rounding.
+#![allow(dead_code)]
+
+use std::sync::{Arc, OnceLock};
+
+use pantilt::gpu::Gpu;
+use pantilt::{AngleUnit, DistanceUnit, Rig, Sample};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+/// f32's unit roundoff, 2^-24.
+pub const U: f64 = 1.0 / 16_777_216.0;
+
+/// A fresh seed per run (or `PANTILT_SEED`), printed so that a failure can be replayed.
+pub fn rng(test: &str) -> (StdRng, u64) {
+    let seed = std::env::var("PANTILT_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos() as u64
+        });
+    eprintln!("{test}: PANTILT_SEED={seed}");
+    (StdRng::seed_from_u64(seed), seed)
+}
+
+/// The GPU for tests. `None` (the test then checks nothing GPU-side) only when no adapter
+/// exists and `PANTILT_REQUIRE_GPU` is unset; with it set, a missing adapter fails the test.
+pub fn gpu() -> Option<Arc<Gpu>> {
+    static GPU: OnceLock<Result<Arc<Gpu>, String>> = OnceLock::new();
+    let required = std::env::var("PANTILT_REQUIRE_GPU").is_ok_and(|v| v == "1");
+    match GPU.get_or_init(|| Gpu::new().map(Arc::new).map_err(|e| e.to_string())) {
+        Ok(g) => Some(g.clone()),
+        Err(e) if required => panic!("PANTILT_REQUIRE_GPU=1 but no GPU: {e}"),
+        Err(e) => {
+            eprintln!("SKIPPING GPU checks (set PANTILT_REQUIRE_GPU=1 to fail instead): {e}");
+            None
+        }
+    }
+}
+
+/// A random rig with all six translation terms non-zero (up to 0.2 m), either angle unit and
+/// any distance unit; scales of ±1 and offsets when `calibrated`.
+pub fn random_rig(rng: &mut StdRng, calibrated: bool) -> Rig {
+    let mut t = || [0; 3].map(|_| rng.random_range(-0.2..0.2));
+    let (p, tt) = (t(), t());
+    let mut rig = Rig {
+        pan_translation: p,
+        tilt_translation: tt,
+        angle_unit: if rng.random_bool(0.5) {
+            AngleUnit::Deg
+        } else {
+            AngleUnit::Rad
+        },
+        distance_unit: [DistanceUnit::M, DistanceUnit::Cm, DistanceUnit::Mm]
+            [rng.random_range(0..3)],
+        ..Rig::default()
+    };
+    if calibrated {
+        let turn = 4.0 * rig.angle_unit.quarter_turn();
+        rig.pan_scale = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        rig.tilt_scale = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        rig.pan_offset = rng.random_range(-turn..turn);
+        rig.tilt_offset = rng.random_range(-turn / 4.0..turn / 4.0);
+        rig.distance_offset = rng.random_range(-0.05..0.05);
+    }
+    rig
+}
+
+/// Random raw samples for `rig`: distances from 1 cm to 100 m (in the rig's unit), angles
+/// mostly within a turn, a quarter of them far outside ±π (up to ±1e4 rad).
+pub fn random_samples(rng: &mut StdRng, rig: &Rig, n: usize) -> Vec<Sample> {
+    let unit = rig.angle_unit.to_rad();
+    let half_turn = std::f64::consts::PI / unit;
+    let far = 1.0e4 / unit;
+    (0..n)
+        .map(|_| {
+            let d_m: f64 = 10f64.powf(rng.random_range(-2.0..2.0));
+            let angle = |rng: &mut StdRng| {
+                if rng.random_bool(0.25) {
+                    rng.random_range(-far..far)
+                } else {
+                    rng.random_range(-half_turn..half_turn)
+                }
+            };
+            let (a, b) = (angle(rng), angle(rng));
+            Sample::new((d_m / rig.distance_unit.to_m()) as f32, a as f32, b as f32)
+        })
+        .collect()
+}
+
+/// The bound in metres on an f32 kernel's error for one sample, against the f64 reference.
+///
+/// Each coordinate is a short sum of terms no larger than `R = |d| + |t| + |p|`: the cos and
+/// sin from the polynomial are within 3 ulp (2^-24 relative units) of the truth, the distance
+/// conversion and the five products and sums each round once, and the f32 copies of `t`, `p`
+/// and the offsets round once — 16 u·R covers them with margin. A scaled angle (scale ≠ ±1)
+/// adds the rounding of `scale·raw`, u·|scale·raw| radians, times `d`.
+pub fn tolerance(rig: &Rig, s: &Sample) -> f64 {
+    let d = (s.distance as f64 * rig.distance_unit.to_m()).abs() + rig.distance_offset.abs();
+    let r = d
+        + glam::DVec3::from(rig.tilt_translation).length()
+        + glam::DVec3::from(rig.pan_translation).length();
+    let scaled = |scale: f64, raw: f32| {
+        if scale.abs() == 1.0 {
+            0.0
+        } else {
+            (scale * raw as f64).abs() * rig.angle_unit.to_rad()
+        }
+    };
+    16.0 * U * r + U * d * (scaled(rig.pan_scale, s.pan) + scaled(rig.tilt_scale, s.tilt))
+}
+
+/// An independent f64 implementation of seed eq. 5 — plain 4×4 arrays, nothing from pantilt:
+/// `M_pan(α) · M_tilt(β) · [d 0 0 1]ᵀ` with `p` and `t`, α and β in radians, d in metres.
+pub fn eq5(p: [f64; 3], t: [f64; 3], d: f64, alpha: f64, beta: f64) -> [f64; 3] {
+    let (sa, ca) = alpha.sin_cos();
+    let (sb, cb) = beta.sin_cos();
+    let pan = [
+        [ca, -sa, 0.0, p[0]],
+        [sa, ca, 0.0, p[1]],
+        [0.0, 0.0, 1.0, p[2]],
+        [0.0, 0.0, 0.0, 1.0],
+    ];
+    let tilt = [
+        [cb, 0.0, -sb, t[0]],
+        [0.0, 1.0, 0.0, t[1]],
+        [sb, 0.0, cb, t[2]],
+        [0.0, 0.0, 0.0, 1.0],
+    ];
+    let mut m = [[0.0; 4]; 4];
+    for r in 0..4 {
+        for c in 0..4 {
+            m[r][c] = (0..4).map(|k| pan[r][k] * tilt[k][c]).sum();
+        }
+    }
+    let x = [d, 0.0, 0.0, 1.0];
+    let row = |r: usize| (0..4).map(|k| m[r][k] * x[k]).sum::<f64>();
+    [row(0), row(1), row(2)]
+}
+
+/// The product's accuracy promise for a converted point: 2e-5 m + 5e-7 · d.
+pub fn promise(d: f64) -> f64 {
+    2e-5 + 5e-7 * d.abs()
+}
+
+/// Runs the `pantilt` binary; returns (success, stdout, stderr).
+pub fn pantilt(args: &[&str], dir: &std::path::Path) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_pantilt"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the pantilt binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The backends to run end-to-end tests on: the CPU, and the GPU when one exists (always
+/// under `PANTILT_REQUIRE_GPU=1`, where a missing adapter fails in [`gpu`]).
+pub fn backends() -> Vec<&'static str> {
+    let mut b = vec!["cpu"];
+    if gpu().is_some() {
+        b.push("gpu");
+    }
+    b
+}
+
+/// Reads a PLY's vertices with ply-rs-bw, an independent reader: x, y, z and every other
+/// scalar property by name.
+pub fn read_ply(path: &std::path::Path) -> Vec<std::collections::HashMap<String, f64>> {
+    use ply_rs_bw::ply::Property;
+    let mut f = std::fs::File::open(path).unwrap();
+    let parser = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new();
+    let ply = parser.read_ply(&mut f).expect("ply-rs-bw reads the file");
+    ply.payload
+        .get("vertex")
+        .map(|v| {
+            v.iter()
+                .map(|e| {
+                    e.iter()
+                        .map(|(k, p)| {
+                            let v = match p {
+                                Property::Float(x) => *x as f64,
+                                Property::Double(x) => *x,
+                                Property::UInt(x) => *x as f64,
+                                Property::Int(x) => *x as f64,
+                                other => panic!("unexpected property {other:?}"),
+                            };
+                            (k.clone(), v)
+                        })
+                        .collect()
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
