@@ -22,7 +22,11 @@ pub enum Command {
     Convert(Convert),
     /// Describe a scan: sample counts, invalid samples by reason, ranges, bounding box.
     Info(Info),
-    /// Scan a built-in room with a box in it, convert it, and write the cloud.
+    /// Render a depth image of a scan from any viewpoint (offscreen, GPU or CPU).
+    Render(Render),
+    /// Make the scan's own range image: one pixel per pan/tilt bin.
+    RangeImage(RangeImage),
+    /// Scan a built-in room with a box in it, convert it, and write the cloud and images.
     Demo(Demo),
     /// List the GPU adapters wgpu finds, and the one pantilt would use.
     Adapters,
@@ -116,4 +120,106 @@ pub struct Demo {
     /// Where the transform runs.
     #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
     pub backend: BackendKind,
+}
+
+/// Three comma-separated numbers.
+pub fn parse_vec3(s: &str) -> Result<glam::DVec3, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("'{s}' is not three numbers X,Y,Z"))?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok(glam::DVec3::new(x, y, z)),
+        _ => Err(format!("'{s}' is not three finite numbers X,Y,Z")),
+    }
+}
+
+/// `WIDTHxHEIGHT`.
+pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let err = || format!("'{s}' is not WIDTHxHEIGHT (e.g. 640x480)");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(err)?;
+    let (w, h) = (
+        w.trim().parse::<u32>().map_err(|_| err())?,
+        h.trim().parse::<u32>().map_err(|_| err())?,
+    );
+    if w == 0 || h == 0 {
+        return Err(format!("'{s}': width and height must be at least 1"));
+    }
+    Ok((w, h))
+}
+
+#[derive(Args, Debug)]
+pub struct Render {
+    #[command(flatten)]
+    pub input: Input,
+
+    /// The depth image: `.png` is 16-bit millimetres (0: no point), `.tif`/`.tiff` 32-bit
+    /// float metres.
+    #[arg(short, long, value_name = "DEPTH.png")]
+    pub output: PathBuf,
+
+    /// The camera position, metres, in the seed frame (x forward, y right, z up).
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub eye: glam::DVec3,
+
+    /// The point the camera looks at.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub look_at: glam::DVec3,
+
+    /// The camera's up direction.
+    #[arg(long, value_parser = parse_vec3, default_value = "0,0,1", allow_hyphen_values = true)]
+    pub up: glam::DVec3,
+
+    /// Horizontal field of view, degrees.
+    #[arg(long, default_value_t = 90.0)]
+    pub fov: f64,
+
+    /// Image size in pixels.
+    #[arg(long, value_parser = parse_size, default_value = "640x480")]
+    pub size: (u32, u32),
+
+    /// Each point covers a square of this many pixels a side, closing holes in sparse scans.
+    #[arg(long, default_value_t = 1)]
+    pub point_size: u32,
+
+    /// Points farther than this (metres along the view axis) are not drawn. 16-bit PNG holds
+    /// at most 65.535 m.
+    #[arg(long, default_value_t = 65.535)]
+    pub far: f64,
+
+    /// Also write an 8-bit colour picture of the depth (turbo, near blue to far red; black:
+    /// no point).
+    #[arg(long, value_name = "COLOR.png")]
+    pub preview: Option<PathBuf>,
+
+    /// Where the render runs.
+    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
+    pub backend: BackendKind,
+
+    /// No summary.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct RangeImage {
+    #[command(flatten)]
+    pub input: Input,
+
+    /// The range image: 16-bit PNG of millimetres (0: no sample).
+    #[arg(short, long, value_name = "RANGE.png")]
+    pub output: PathBuf,
+
+    /// Degrees per column (default: the step the scan's pan angles show).
+    #[arg(long)]
+    pub pan_step: Option<f64>,
+
+    /// Degrees per row (default: the step the scan's tilt angles show).
+    #[arg(long)]
+    pub tilt_step: Option<f64>,
+
+    /// Also write an 8-bit colour picture of it.
+    #[arg(long, value_name = "COLOR.png")]
+    pub preview: Option<PathBuf>,
 }

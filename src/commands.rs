@@ -7,16 +7,21 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use glam::DVec3;
+use pantilt::camera::Camera;
+use pantilt::depth::{DepthImage, Renderer};
 use pantilt::io::{self, Field, InputOptions, OutputFormat, OutputOptions};
 use pantilt::pipeline::{self, Counts, Options, Policy};
 use pantilt::{Backend, BackendKind, Rig};
 
-use crate::cli::{Cli, Command, Convert, Demo, Info, Input};
+use crate::cli::{Cli, Command, Convert, Demo, Info, Input, RangeImage, Render};
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Convert(c) => convert(c),
         Command::Info(i) => info(i),
+        Command::Render(r) => render(r),
+        Command::RangeImage(r) => range_image(r),
         Command::Demo(d) => demo(d),
         Command::Adapters => adapters(),
     }
@@ -282,12 +287,184 @@ fn demo(d: Demo) -> Result<()> {
         t.elapsed().as_secs_f64(),
         backend.describe()
     );
+    let camera = demo_camera();
+    let t = Instant::now();
+    let depth = render_scan(&raw, &InputOptions::default(), &rig, &backend, &camera)?;
+    let (depth_png, preview) = (
+        d.out_dir.join("depth.png"),
+        d.out_dir.join("depth-preview.png"),
+    );
+    depth.write_png_mm(&depth_png)?;
+    depth.write_preview(&preview)?;
+    println!(
+        "  depth image: {}  ({}x{}, 16-bit mm, from {:?} looking at {:?}; {:.2} s)",
+        depth_png.display(),
+        depth.width,
+        depth.height,
+        camera.eye.to_array(),
+        camera.look_at.to_array(),
+        t.elapsed().as_secs_f64()
+    );
+    println!("  preview:     {}  (near blue, far red)", preview.display());
+    let range_png = d.out_dir.join("range.png");
+    let open = || io::open_source(&raw, &InputOptions::default());
+    let (grid, pixels, _) = pantilt::range_image::range_image(&open, &rig, None, None)?;
+    let range = DepthImage {
+        width: grid.width,
+        height: grid.height,
+        metres: pixels.iter().map(|&mm| mm as f32 / 1000.0).collect(),
+    };
+    range.write_png_mm(&range_png)?;
+    range.write_preview(&d.out_dir.join("range-preview.png"))?;
+    println!(
+        "  range image: {}  ({}x{}, one pixel per pan/tilt step) and range-preview.png",
+        range_png.display(),
+        grid.width,
+        grid.height
+    );
     println!(
         "  again by hand: pantilt convert {} --rig {} -o scan.ply",
         raw.display(),
         rig_file.display()
     );
     Ok(())
+}
+
+/// Streams a scan through a renderer.
+fn render_scan(
+    input: &Path,
+    in_opts: &InputOptions,
+    rig: &Rig,
+    backend: &Backend,
+    camera: &Camera,
+) -> Result<DepthImage> {
+    let mut source = io::open_source(input, in_opts)?;
+    let mut renderer = Renderer::new(backend, camera, rig)?;
+    let mut chunk = io::Chunk::default();
+    while source.read_chunk(&mut chunk, pipeline::DEFAULT_CHUNK)? > 0 {
+        if pipeline::STOP.load(std::sync::atomic::Ordering::Relaxed) {
+            return Err(pantilt::Error::Interrupted.into());
+        }
+        renderer.draw(rig, &chunk.samples)?;
+    }
+    Ok(renderer.finish()?)
+}
+
+fn write_depth(image: &DepthImage, path: &Path) -> Result<()> {
+    match io::extension(path).as_deref() {
+        Some("png") => image.write_png_mm(path)?,
+        Some("tif" | "tiff") => image.write_tiff(path)?,
+        other => anyhow::bail!(
+            "'{}': unknown depth image extension '{}': use .png (16-bit mm) or .tif (float metres)",
+            path.display(),
+            other.unwrap_or("")
+        ),
+    }
+    Ok(())
+}
+
+fn render(r: Render) -> Result<()> {
+    let rig = load_rig(r.input.rig.as_deref())?;
+    let camera = Camera {
+        eye: r.eye,
+        look_at: r.look_at,
+        up: r.up,
+        fov_deg: r.fov,
+        width: r.size.0,
+        height: r.size.1,
+        near: 1e-3,
+        far: r.far,
+        point_size: r.point_size,
+    };
+    camera.basis()?;
+    // Check the extension before the work.
+    if !matches!(
+        io::extension(&r.output).as_deref(),
+        Some("png" | "tif" | "tiff")
+    ) {
+        write_depth(&DepthImage::from_bits(1, 1, &[0]), &r.output)?;
+    }
+    let backend = open_backend(r.backend, r.quiet)?;
+    let t = Instant::now();
+    let image = render_scan(
+        &r.input.input,
+        &input_options(&r.input),
+        &rig,
+        &backend,
+        &camera,
+    )
+    .with_context(|| format!("rendering '{}'", r.input.input.display()))?;
+    write_depth(&image, &r.output)?;
+    if let Some(p) = &r.preview {
+        image.write_preview(p)?;
+    }
+    if !r.quiet {
+        eprintln!(
+            "pantilt: wrote a {}x{} depth image to '{}' ({} pixels filled) in {:.2} s on {}",
+            image.width,
+            image.height,
+            r.output.display(),
+            image.filled(),
+            t.elapsed().as_secs_f64(),
+            backend.describe()
+        );
+    }
+    Ok(())
+}
+
+fn range_image(r: RangeImage) -> Result<()> {
+    if r.input.input == Path::new("-") {
+        anyhow::bail!(
+            "range-image reads its input twice (angles, then pixels): give a file, not '-'"
+        );
+    }
+    let rig = load_rig(r.input.rig.as_deref())?;
+    let opts = input_options(&r.input);
+    let open = || io::open_source(&r.input.input, &opts);
+    let (grid, pixels, stats) =
+        pantilt::range_image::range_image(&open, &rig, r.pan_step, r.tilt_step)?;
+    let image = DepthImage {
+        width: grid.width,
+        height: grid.height,
+        metres: pixels.iter().map(|&mm| mm as f32 / 1000.0).collect(),
+    };
+    image.write_png_mm(&r.output)?;
+    if let Some(p) = &r.preview {
+        image.write_preview(p)?;
+    }
+    eprintln!(
+        "pantilt: wrote a {}x{} range image to '{}' (pan {:.4}..{:.4} deg step {}, tilt {:.4}..{:.4} deg step {}): \
+         {} samples, {} pixels, {} shared a pixel, {} invalid, {} beyond 65.535 m",
+        grid.width,
+        grid.height,
+        r.output.display(),
+        grid.pan0,
+        grid.pan0 + (grid.width - 1) as f64 * grid.pan_step,
+        grid.pan_step,
+        grid.tilt_top - (grid.height - 1) as f64 * grid.tilt_step,
+        grid.tilt_top,
+        grid.tilt_step,
+        stats.samples,
+        stats.placed,
+        stats.shared,
+        stats.invalid,
+        stats.saturated
+    );
+    Ok(())
+}
+
+/// The demo's camera: from behind and above the scanner, looking at the box.
+pub fn demo_camera() -> Camera {
+    Camera {
+        fov_deg: 75.0,
+        point_size: 3,
+        ..Camera::looking(
+            DVec3::new(-1.5, -1.2, 0.9),
+            DVec3::new(2.1, 0.0, -0.4),
+            800,
+            600,
+        )
+    }
 }
 
 fn demo_rig_toml(rig: &Rig) -> String {

@@ -19,11 +19,14 @@
 //! ```
 
 pub mod backend;
+pub mod camera;
 pub mod cpu;
+pub mod depth;
 pub mod error;
 pub mod gpu;
 pub mod io;
 pub mod pipeline;
+pub mod range_image;
 pub mod rig;
 pub mod scene;
 pub mod types;

@@ -81,12 +81,12 @@ pub struct RasterScan {
 }
 
 impl Default for RasterScan {
-    /// The whole turn of pan, −50° to 70° of tilt, every half degree: 720 × 241 samples.
+    /// The whole turn of pan, −50° to 70° of tilt, every quarter degree: 1440 × 481 samples.
     fn default() -> Self {
         RasterScan {
-            pan: (-180.0, 179.5),
+            pan: (-180.0, 179.75),
             tilt: (-50.0, 70.0),
-            step: 0.5,
+            step: 0.25,
         }
     }
 }

@@ -132,7 +132,7 @@ fn demo_runs_and_says_what_it_wrote() {
     let cloud = dir.path().join("pantilt-demo/scan.ply");
     assert!(out.contains("pantilt-demo/scan.ply"), "{out}");
     let points = read_ply(&cloud);
-    assert_eq!(points.len(), 720 * 241);
+    assert_eq!(points.len(), 1440 * 481);
     // Every point lies on the room's walls or the box: within the room, to f32 rounding.
     for p in &points {
         assert!(p["x"] >= -3.0001 && p["x"] <= 4.0001 && p["z"] >= -1.0001 && p["z"] <= 1.5001);

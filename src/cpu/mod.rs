@@ -3,3 +3,4 @@
 
 pub mod fast;
 pub mod reference;
+pub mod render;

@@ -6,6 +6,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crate::error::{Error, Result};
+use crate::gpu::depth::DepthPipeline;
 use crate::gpu::transform::TransformPipeline;
 
 /// How long one GPU wait may take before pantilt calls the device hung. A chunk takes well
@@ -22,6 +23,7 @@ pub struct Gpu {
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
     pub(crate) transform: TransformPipeline,
+    pub(crate) depth: DepthPipeline,
     /// The first uncaptured error or device loss, reported by [`Gpu::wait`].
     fault: Arc<Mutex<Option<String>>>,
 }
@@ -79,11 +81,13 @@ impl Gpu {
         });
 
         let transform = TransformPipeline::new(&device);
+        let depth = DepthPipeline::new(&device);
         Ok(Gpu {
             device,
             queue,
             info,
             transform,
+            depth,
             fault,
         })
     }

@@ -2,10 +2,12 @@
 //! and one module per shader stage. Each stage has a CPU twin of the same name in [`crate::cpu`].
 
 mod context;
+pub mod depth;
 pub mod shaders;
 pub mod transform;
 
 pub use context::{adapter_list, Gpu};
+pub use depth::GpuDepth;
 pub use transform::GpuTransform;
 
 /// Workgroup size of every compute stage (`@workgroup_size(256)` in the shaders).

@@ -1,0 +1,92 @@
+// The depth render, a compute-shader rasterizer: each invocation transforms one raw sample
+// (transform.wgsl, prepended), projects it through a pinhole camera and keeps the nearest
+// depth per pixel with atomicMin on the f32 bits (positive floats order as their bits).
+// Points never leave the device. CPU twin: src/cpu/render.rs.
+
+// Keep in sync with `CameraParams` in src/camera.rs (112 bytes).
+struct Camera {
+    eye: vec4<f32>,
+    right: vec4<f32>,
+    down: vec4<f32>,
+    forward: vec4<f32>,
+    focal: f32,
+    cx: f32,
+    cy: f32,
+    near: f32,
+    far: f32,
+    min_range: f32,
+    max_range: f32,
+    max_angle: f32,
+    width: u32,
+    height: u32,
+    point_size: u32,
+    pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: TransformParams;
+@group(0) @binding(1) var<storage, read> samples: array<f32>;
+@group(0) @binding(2) var<storage, read_write> depth: array<atomic<u32>>;
+@group(0) @binding(3) var<uniform> camera: Camera;
+
+fn is_finite(x: f32) -> bool {
+    return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
+}
+
+// The f32 twin of Rig::classify: finite, a return, angles and distance within limits.
+fn valid_sample(d_raw: f32, pan: f32, tilt: f32, k: TransformParams, cam: Camera) -> bool {
+    if !(is_finite(d_raw) && is_finite(pan) && is_finite(tilt)) || d_raw <= 0.0 {
+        return false;
+    }
+    let d = d_raw * k.distance_scale + k.distance_offset;
+    let a = abs(k.pan_scale * pan + k.pan_offset) * k.rad_per_unit;
+    let b = abs(k.tilt_scale * tilt + k.tilt_offset) * k.rad_per_unit;
+    return a <= cam.max_angle && b <= cam.max_angle && d >= cam.min_range && d <= cam.max_range;
+}
+
+@compute @workgroup_size(256)
+fn main(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) local: u32,
+) {
+    let i = flat_index(wg, nwg, local);
+    if i >= params.count {
+        return;
+    }
+    let d_raw = samples[3u * i];
+    let pan = samples[3u * i + 1u];
+    let tilt = samples[3u * i + 2u];
+    if !valid_sample(d_raw, pan, tilt, params, camera) {
+        return;
+    }
+    let p = transform_sample(d_raw, pan, tilt, params);
+    let v = p - camera.eye.xyz;
+    let z = dot(v, camera.forward.xyz);
+    if !(z > camera.near && z <= camera.far) {
+        return;
+    }
+    let u = camera.cx + camera.focal * (dot(v, camera.right.xyz) / z);
+    let w = camera.cy + camera.focal * (dot(v, camera.down.xyz) / z);
+    // Far off-screen points: skip before converting to integers.
+    let reach = f32(camera.width + camera.height + camera.point_size);
+    if abs(u) > reach || abs(w) > reach {
+        return;
+    }
+    let half = i32(camera.point_size / 2u);
+    let col0 = i32(floor(u)) - half;
+    let row0 = i32(floor(w)) - half;
+    let bits = bitcast<u32>(z);
+    for (var dy = 0; dy < i32(camera.point_size); dy++) {
+        let row = row0 + dy;
+        if row < 0 || row >= i32(camera.height) {
+            continue;
+        }
+        for (var dx = 0; dx < i32(camera.point_size); dx++) {
+            let col = col0 + dx;
+            if col < 0 || col >= i32(camera.width) {
+                continue;
+            }
+            atomicMin(&depth[u32(row) * camera.width + u32(col)], bits);
+        }
+    }
+}

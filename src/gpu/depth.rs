@@ -1,0 +1,204 @@
+//! The depth render on the GPU: `shaders/render_main.wgsl`, CPU twin `cpu::render`. Raw
+//! samples go up chunk by chunk; transform, projection and the nearest-depth test all run in
+//! one dispatch, and only the finished depth buffer comes back.
+
+use std::sync::Arc;
+
+use crate::camera::CameraParams;
+use crate::cpu::render::EMPTY;
+use crate::error::{Error, Result};
+use crate::gpu::{dispatch_grid, Gpu, WORKGROUP};
+use crate::types::{Sample, TransformParams};
+
+/// The depth pipeline and its layout, built once per [`Gpu`].
+pub(crate) struct DepthPipeline {
+    pub layout: wgpu::BindGroupLayout,
+    pub pipeline: wgpu::ComputePipeline,
+}
+
+fn entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+impl DepthPipeline {
+    pub fn new(device: &wgpu::Device) -> Self {
+        use wgpu::BufferBindingType as B;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("depth"),
+            source: wgpu::ShaderSource::Wgsl(crate::gpu::shaders::depth().into()),
+        });
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("depth"),
+            entries: &[
+                entry(0, B::Uniform),
+                entry(1, B::Storage { read_only: true }),
+                entry(2, B::Storage { read_only: false }),
+                entry(3, B::Uniform),
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("depth"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("depth"),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        DepthPipeline { layout, pipeline }
+    }
+}
+
+/// One depth image being drawn on the GPU.
+pub struct GpuDepth {
+    gpu: Arc<Gpu>,
+    pixels: usize,
+    params: wgpu::Buffer,
+    camera: wgpu::Buffer,
+    depth: wgpu::Buffer,
+    samples: Option<(usize, wgpu::Buffer, wgpu::BindGroup)>,
+    max_chunk: usize,
+    max_groups_per_dim: u32,
+}
+
+impl GpuDepth {
+    /// An empty depth image for `cam`.
+    pub fn new(gpu: Arc<Gpu>, cam: &CameraParams) -> Result<GpuDepth> {
+        let device = &gpu.device;
+        let limits = device.limits();
+        let pixels = cam.width as usize * cam.height as usize;
+        let depth_bytes = (pixels * 4) as u64;
+        if depth_bytes > limits.max_storage_buffer_binding_size {
+            return Err(Error::Camera(format!(
+                "{}x{} pixels do not fit this GPU's largest storage binding ({} bytes)",
+                cam.width, cam.height, limits.max_storage_buffer_binding_size
+            )));
+        }
+        let buffer = |label, size, usage| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        use wgpu::BufferUsages as U;
+        let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
+        let camera = buffer("camera", 112, U::UNIFORM | U::COPY_DST);
+        let depth = buffer("depth", depth_bytes, U::STORAGE | U::COPY_SRC | U::COPY_DST);
+        gpu.queue.write_buffer(&camera, 0, bytemuck::bytes_of(cam));
+        gpu.queue
+            .write_buffer(&depth, 0, bytemuck::cast_slice(&vec![EMPTY; pixels]));
+        let binding = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
+        Ok(GpuDepth {
+            max_chunk: ((binding / 12) as usize).min(1 << 22) / WORKGROUP as usize
+                * WORKGROUP as usize,
+            max_groups_per_dim: limits.max_compute_workgroups_per_dimension,
+            gpu,
+            pixels,
+            params,
+            camera,
+            depth,
+            samples: None,
+        })
+    }
+
+    fn bind(&mut self, n: usize) -> &(usize, wgpu::Buffer, wgpu::BindGroup) {
+        if self.samples.as_ref().is_none_or(|s| s.0 < n) {
+            let device = &self.gpu.device;
+            let buf = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("samples"),
+                size: (n.max(1) * 12) as u64,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("depth"),
+                layout: &self.gpu.depth.layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: self.params.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: self.depth.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: self.camera.as_entire_binding(),
+                    },
+                ],
+            });
+            self.samples = Some((n.max(1), buf, bg));
+        }
+        self.samples.as_ref().unwrap()
+    }
+
+    /// Draws raw samples into the image.
+    pub fn draw(&mut self, k: &TransformParams, samples: &[Sample]) -> Result<()> {
+        let chunk = self.max_chunk.min(samples.len()).max(1);
+        for s in samples.chunks(chunk) {
+            let n = s.len();
+            let groups = n.div_ceil(WORKGROUP as usize) as u32;
+            let (gx, gy) = dispatch_grid(groups, self.max_groups_per_dim);
+            let gpu = self.gpu.clone();
+            let params = TransformParams {
+                count: n as u32,
+                ..*k
+            };
+            gpu.queue
+                .write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+            let (_, buf, bg) = self.bind(n);
+            gpu.queue.write_buffer(buf, 0, bytemuck::cast_slice(s));
+            let mut encoder = gpu.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = encoder.begin_compute_pass(&Default::default());
+                pass.set_pipeline(&gpu.depth.pipeline);
+                pass.set_bind_group(0, bg, &[]);
+                pass.dispatch_workgroups(gx, gy, 1);
+            }
+            gpu.queue.submit([encoder.finish()]);
+            // Waiting here bounds the staging memory of queued uploads to one chunk.
+            gpu.wait()?;
+        }
+        Ok(())
+    }
+
+    /// The depth buffer as f32 bits per pixel ([`EMPTY`] where nothing was drawn).
+    pub fn finish(self) -> Result<Vec<u32>> {
+        let gpu = &self.gpu;
+        let bytes = (self.pixels * 4) as u64;
+        let readback = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("depth readback"),
+            size: bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = gpu.device.create_command_encoder(&Default::default());
+        encoder.copy_buffer_to_buffer(&self.depth, 0, &readback, 0, bytes);
+        gpu.queue.submit([encoder.finish()]);
+        let mut out = vec![0u32; self.pixels];
+        gpu.read_back(&readback, bytemuck::cast_slice_mut(&mut out))?;
+        Ok(out)
+    }
+}

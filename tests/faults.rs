@@ -1,0 +1,195 @@
+//! Bad input gives a clear error naming the file, line or byte and the value; a failed run
+//! leaves no output (and an existing one as it was); invalid samples are counted by reason.
+
+mod common;
+
+use common::{pantilt, read_ply};
+
+fn dir_with(files: &[(&str, &[u8])]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, bytes) in files {
+        std::fs::write(dir.path().join(name), bytes).unwrap();
+    }
+    dir
+}
+
+/// Runs a conversion that must fail; returns its stderr. The existing output stays as it was.
+fn fails(dir: &std::path::Path, args: &[&str]) -> String {
+    std::fs::write(dir.join("old.ply"), b"previous output").unwrap();
+    let mut all = vec!["convert", "-o", "old.ply"];
+    all.extend_from_slice(args);
+    let (ok, _, err) = pantilt(&all, dir);
+    assert!(!ok, "{args:?} should fail");
+    assert_eq!(
+        std::fs::read(dir.join("old.ply")).unwrap(),
+        b"previous output"
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+#[test]
+fn csv_errors_name_line_field_and_value() {
+    let csv = b"pan,tilt,distance\n1,2,3\n\n# note\n4,x5,6\n";
+    let dir = dir_with(&[("s.csv", csv)]);
+    let err = fails(dir.path(), &["s.csv"]);
+    assert!(
+        err.contains("s.csv:5: field 2 ('tilt') is 'x5', not a number"),
+        "{err}"
+    );
+
+    std::fs::write(dir.path().join("short.csv"), b"pan,tilt,distance\n1,2\n").unwrap();
+    let err = fails(dir.path(), &["short.csv"]);
+    assert!(
+        err.contains("short.csv:2: 2 field(s), but column 'distance' is field 3"),
+        "{err}"
+    );
+
+    std::fs::write(dir.path().join("nohead.csv"), b"pan,tilt,range_mm\n").unwrap();
+    let err = fails(dir.path(), &["nohead.csv"]);
+    assert!(
+        err.contains("nohead.csv:1") && err.contains("no 'distance' column"),
+        "{err}"
+    );
+
+    std::fs::write(
+        dir.path().join("bin.csv"),
+        b"pan,tilt,distance\n1,2,\xff3\n",
+    )
+    .unwrap();
+    let err = fails(dir.path(), &["bin.csv"]);
+    assert!(err.contains("bin.csv:2: byte 0xff at column 5"), "{err}");
+}
+
+#[test]
+fn raw_file_with_stray_bytes_names_them() {
+    let dir = dir_with(&[("s.bin", &[0u8; 12 * 10 + 5])]);
+    let err = fails(dir.path(), &["s.bin"]);
+    assert!(
+        err.contains("s.bin: 5 stray byte(s) at byte 120") && err.contains("12-byte records"),
+        "{err}"
+    );
+}
+
+#[test]
+fn missing_paths_are_named() {
+    let dir = dir_with(&[("s.bin", &[0u8; 12])]);
+    let err = fails(dir.path(), &["nope.bin"]);
+    assert!(err.contains("nope.bin"), "{err}");
+    let (ok, _, err) = pantilt(&["convert", "s.bin", "-o", "no/such/dir/x.ply"], dir.path());
+    assert!(!ok && err.contains("no/such/dir"), "{err}");
+    let err = fails(dir.path(), &["s.bin", "--rig", "missing.toml"]);
+    assert!(err.contains("missing.toml"), "{err}");
+}
+
+#[test]
+fn rig_file_errors_name_the_key_and_value() {
+    let dir = dir_with(&[
+        ("s.bin", &[0u8; 12]),
+        ("typo.toml", b"pan_transltion = [0, 0, 0.1]\n"),
+        ("unit.toml", b"angle_unit = \"grad\"\n"),
+        ("range.toml", b"min_range = 2.0\nmax_range = 1.0\n"),
+    ]);
+    let err = fails(dir.path(), &["s.bin", "--rig", "typo.toml"]);
+    assert!(
+        err.contains("typo.toml") && err.contains("pan_transltion"),
+        "{err}"
+    );
+    let err = fails(dir.path(), &["s.bin", "--rig", "unit.toml"]);
+    assert!(err.contains("unit.toml") && err.contains("grad"), "{err}");
+    let err = fails(dir.path(), &["s.bin", "--rig", "range.toml"]);
+    assert!(
+        err.contains("max_range = 1 is below min_range = 2"),
+        "{err}"
+    );
+}
+
+fn raw(samples: &[[f32; 3]]) -> Vec<u8> {
+    samples
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect()
+}
+
+const MIXED: [[f32; 3]; 7] = [
+    [1.0, 0.0, 0.0],
+    [0.0, 10.0, 0.0],          // no return
+    [f32::NAN, 0.0, 0.0],      // non-finite
+    [2.0, f32::INFINITY, 0.0], // non-finite
+    [0.05, 0.0, 0.0],          // below min_range
+    [50.0, 0.0, 0.0],          // above max_range
+    [3.0, 90.0, 0.0],
+];
+
+#[test]
+fn invalid_samples_are_dropped_and_counted_by_reason() {
+    let dir = dir_with(&[
+        ("s.bin", &raw(&MIXED)),
+        ("rig.toml", b"min_range = 0.1\nmax_range = 40.0\n"),
+    ]);
+    let (ok, _, err) = pantilt(
+        &["convert", "s.bin", "--rig", "rig.toml", "-o", "s.ply"],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("read 7, written 2, dropped 5 (non-finite 2, no return 1, below min_range 1, above max_range 1)"),
+        "{err}"
+    );
+    assert_eq!(read_ply(&dir.path().join("s.ply")).len(), 2);
+
+    let (ok, out, _) = pantilt(&["info", "s.bin", "--rig", "rig.toml"], dir.path());
+    assert!(
+        ok && out.contains("7 (2 valid, 5 invalid)") && out.contains("no return: 1"),
+        "{out}"
+    );
+}
+
+#[test]
+fn strict_fails_on_the_first_invalid_sample() {
+    let dir = dir_with(&[("s.bin", &raw(&MIXED))]);
+    let err = fails(dir.path(), &["s.bin", "--strict"]);
+    assert!(err.contains("sample 1 is invalid (no return)"), "{err}");
+}
+
+#[test]
+fn keep_invalid_keeps_the_grid_with_nan_points() {
+    let dir = dir_with(&[("s.bin", &raw(&MIXED))]);
+    let (ok, _, err) = pantilt(
+        &["convert", "s.bin", "--keep-invalid", "-o", "s.ply"],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("written 7, dropped 0; 3 invalid kept as NaN points"),
+        "{err}"
+    );
+    let v = read_ply(&dir.path().join("s.ply"));
+    assert_eq!(v.len(), 7);
+    assert!(v[1]["x"].is_nan() && v[2]["x"].is_nan() && v[3]["x"].is_nan());
+    assert!((v[6]["y"] - 3.0).abs() < 1e-6);
+    // LAS cannot hold NaN: an error that says so, and no file.
+    let (ok, _, err) = pantilt(
+        &["convert", "s.bin", "--keep-invalid", "-o", "s.las"],
+        dir.path(),
+    );
+    assert!(!ok && err.contains("NaN"), "{err}");
+    assert!(!dir.path().join("s.las").exists());
+}
+
+#[test]
+fn unknown_output_extension_is_an_error() {
+    let dir = dir_with(&[("s.bin", &[0u8; 12])]);
+    let (ok, _, err) = pantilt(&["convert", "s.bin", "-o", "s.obj"], dir.path());
+    assert!(
+        !ok && err.contains("unknown output extension 'obj'"),
+        "{err}"
+    );
+}

@@ -1,0 +1,212 @@
+//! Every output format, written from the same random scan, read back by an independent
+//! reader (ply-rs-bw, pcd-rs, las, plain text parsing) to the same points and fields.
+
+mod common;
+
+use common::{eq5, pantilt, read_ply, rng};
+use rand::Rng;
+
+const P: [f64; 3] = [0.01, 0.02, 0.05];
+const T: [f64; 3] = [0.03, -0.01, 0.04];
+
+struct Truth {
+    xyz: [f64; 3],
+    d: f64,
+    pan: f64,
+    tilt: f64,
+    intensity: f64,
+}
+
+/// A random CSV scan in degrees and metres with a strength column, and the truth per sample.
+fn scan(rng: &mut rand::rngs::StdRng, dir: &std::path::Path, n: usize) -> Vec<Truth> {
+    let rig = format!("pan_translation = {P:?}\ntilt_translation = {T:?}\n");
+    std::fs::write(dir.join("rig.toml"), rig).unwrap();
+    let mut csv = String::from("# a scan with a strength column\npan,tilt,distance,strength\n");
+    let mut truth = Vec::new();
+    for _ in 0..n {
+        let pan = (rng.random_range(-180.0f64..180.0) * 100.0).round() / 100.0;
+        let tilt = (rng.random_range(-80.0f64..80.0) * 100.0).round() / 100.0;
+        let d = (rng.random_range(0.1f64..40.0) * 1000.0).round() / 1000.0;
+        let s = rng.random_range(0..4000) as f64;
+        csv += &format!("{pan},{tilt},{d},{s}\n");
+        let (a, b) = (pan.to_radians(), tilt.to_radians());
+        truth.push(Truth {
+            xyz: eq5(P, T, d, a, b),
+            d,
+            pan: a,
+            tilt: b,
+            intensity: s,
+        });
+    }
+    std::fs::write(dir.join("scan.csv"), csv).unwrap();
+    truth
+}
+
+fn close(what: &str, i: usize, got: f64, want: f64, tol: f64) {
+    assert!(
+        (got - want).abs() <= tol,
+        "{what} of point {i}: got {got}, want {want} (±{tol:e})"
+    );
+}
+
+fn check_xyz(what: &str, i: usize, got: [f64; 3], t: &Truth, tol: f64) {
+    for (k, (g, w)) in got.iter().zip(t.xyz).enumerate() {
+        close(&format!("{what} coordinate {k}"), i, *g, w, tol);
+    }
+}
+
+const FIELDS: &str = "intensity,range,pan,tilt,index";
+
+fn convert(dir: &std::path::Path, out: &str, extra: &[&str]) {
+    let mut args = vec![
+        "convert",
+        "scan.csv",
+        "--rig",
+        "rig.toml",
+        "--backend",
+        "cpu",
+        "-o",
+        out,
+    ];
+    args.extend_from_slice(extra);
+    let (ok, _, err) = pantilt(&args, dir);
+    assert!(ok, "{out}: {err}");
+}
+
+#[test]
+fn ply_binary_and_ascii_read_back_with_every_field() {
+    let (mut rng, _) = rng("ply_read_back");
+    let dir = tempfile::tempdir().unwrap();
+    let truth = scan(&mut rng, dir.path(), 2000);
+    for (name, extra) in [("b.ply", vec![]), ("a.ply", vec!["--ascii"])] {
+        let mut args = vec!["--fields", FIELDS];
+        args.extend(extra);
+        convert(dir.path(), name, &args);
+        let got = read_ply(&dir.path().join(name));
+        assert_eq!(got.len(), truth.len());
+        for (i, (g, t)) in got.iter().zip(&truth).enumerate() {
+            check_xyz(name, i, [g["x"], g["y"], g["z"]], t, 2e-5);
+            close("range", i, g["range"], t.d, 1e-5 * t.d);
+            close("pan", i, g["pan"], t.pan, 1e-6);
+            close("tilt", i, g["tilt"], t.tilt, 1e-6);
+            close("intensity", i, g["intensity"], t.intensity, 0.0);
+            close("index", i, g["index"], i as f64, 0.0);
+        }
+    }
+}
+
+#[test]
+fn intensity_is_carried_through_by_default() {
+    let (mut rng, _) = rng("intensity_default");
+    let dir = tempfile::tempdir().unwrap();
+    let truth = scan(&mut rng, dir.path(), 100);
+    convert(dir.path(), "s.ply", &[]);
+    let got = read_ply(&dir.path().join("s.ply"));
+    for (i, (g, t)) in got.iter().zip(&truth).enumerate() {
+        close("intensity", i, g["intensity"], t.intensity, 0.0);
+    }
+}
+
+#[test]
+fn pcd_reads_back_with_pcd_rs() {
+    let (mut rng, _) = rng("pcd_read_back");
+    let dir = tempfile::tempdir().unwrap();
+    let truth = scan(&mut rng, dir.path(), 2000);
+    convert(dir.path(), "s.pcd", &["--fields", FIELDS]);
+    let reader = pcd_rs::DynReader::open(dir.path().join("s.pcd")).expect("pcd-rs opens it");
+    let names: Vec<String> = reader
+        .meta()
+        .field_defs
+        .iter()
+        .map(|f| f.name.clone())
+        .collect();
+    assert_eq!(
+        names,
+        ["x", "y", "z", "intensity", "range", "pan", "tilt", "index"]
+    );
+    let records: Vec<_> = reader
+        .collect::<Result<_, _>>()
+        .expect("pcd-rs reads every record");
+    assert_eq!(records.len(), truth.len());
+    for (i, (r, t)) in records.iter().zip(&truth).enumerate() {
+        let f = |k: usize| -> f64 {
+            match &r.0[k] {
+                pcd_rs::Field::F32(v) => v[0] as f64,
+                pcd_rs::Field::U32(v) => v[0] as f64,
+                other => panic!("unexpected field {other:?}"),
+            }
+        };
+        check_xyz("pcd", i, [f(0), f(1), f(2)], t, 2e-5);
+        close("intensity", i, f(3), t.intensity, 0.0);
+        close("range", i, f(4), t.d, 1e-5 * t.d);
+        close("index", i, f(7), i as f64, 0.0);
+    }
+}
+
+#[test]
+fn las_reads_back_with_the_las_crate() {
+    let (mut rng, _) = rng("las_read_back");
+    let dir = tempfile::tempdir().unwrap();
+    let truth = scan(&mut rng, dir.path(), 2000);
+    convert(dir.path(), "s.las", &["--fields", "intensity,index"]);
+    let mut reader = las::Reader::from_path(dir.path().join("s.las")).expect("las opens it");
+    let header = reader.header().clone();
+    assert_eq!(header.version(), las::Version::new(1, 4));
+    assert_eq!(header.number_of_points(), truth.len() as u64);
+    assert!(
+        header.transforms().x.scale <= 1e-4,
+        "a scale fine enough for 0.1 mm"
+    );
+    for (i, (p, t)) in reader.points().zip(&truth).enumerate() {
+        let p = p.unwrap();
+        // Within the f32 bound plus half the 0.1 mm quantum.
+        check_xyz("las", i, [p.x, p.y, p.z], t, 2e-5 + 0.5e-4);
+        close("intensity", i, p.intensity as f64, t.intensity, 0.0);
+        close("gps_time (index)", i, p.gps_time.unwrap(), i as f64, 0.0);
+    }
+}
+
+#[test]
+fn las_refuses_fields_it_cannot_hold() {
+    let (mut rng, _) = rng("las_fields");
+    let dir = tempfile::tempdir().unwrap();
+    scan(&mut rng, dir.path(), 10);
+    let (ok, _, err) = pantilt(
+        &[
+            "convert", "scan.csv", "--rig", "rig.toml", "-o", "s.las", "--fields", "range",
+        ],
+        dir.path(),
+    );
+    assert!(!ok && err.contains("range"), "{err}");
+    assert!(!dir.path().join("s.las").exists());
+}
+
+#[test]
+fn xyz_text_reads_back_and_flu_negates_y() {
+    let (mut rng, _) = rng("xyz_read_back");
+    let dir = tempfile::tempdir().unwrap();
+    let truth = scan(&mut rng, dir.path(), 1000);
+    convert(dir.path(), "seed.xyz", &["--fields", "index"]);
+    convert(
+        dir.path(),
+        "flu.xyz",
+        &["--frame", "flu", "--fields", "index"],
+    );
+    let read = |name: &str| -> Vec<Vec<f64>> {
+        std::fs::read_to_string(dir.path().join(name))
+            .unwrap()
+            .lines()
+            .map(|l| l.split(' ').map(|v| v.parse().unwrap()).collect())
+            .collect()
+    };
+    let (seed, flu) = (read("seed.xyz"), read("flu.xyz"));
+    assert_eq!(seed.len(), truth.len());
+    for (i, ((s, f), t)) in seed.iter().zip(&flu).zip(&truth).enumerate() {
+        check_xyz("xyz", i, [s[0], s[1], s[2]], t, 2e-5);
+        assert_eq!(
+            (f[0], f[1], f[2], f[3]),
+            (s[0], -s[1], s[2], s[3]),
+            "flu is seed with y negated"
+        );
+    }
+}
