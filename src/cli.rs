@@ -122,33 +122,6 @@ pub struct Demo {
     pub backend: BackendKind,
 }
 
-/// Three comma-separated numbers.
-pub fn parse_vec3(s: &str) -> Result<glam::DVec3, String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("'{s}' is not three numbers X,Y,Z"))?;
-    match v[..] {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok(glam::DVec3::new(x, y, z)),
-        _ => Err(format!("'{s}' is not three finite numbers X,Y,Z")),
-    }
-}
-
-/// `WIDTHxHEIGHT`.
-pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let err = || format!("'{s}' is not WIDTHxHEIGHT (e.g. 640x480)");
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(err)?;
-    let (w, h) = (
-        w.trim().parse::<u32>().map_err(|_| err())?,
-        h.trim().parse::<u32>().map_err(|_| err())?,
-    );
-    if w == 0 || h == 0 {
-        return Err(format!("'{s}': width and height must be at least 1"));
-    }
-    Ok((w, h))
-}
-
 #[derive(Args, Debug)]
 pub struct Render {
     #[command(flatten)]
@@ -160,15 +133,15 @@ pub struct Render {
     pub output: PathBuf,
 
     /// The camera position, metres, in the seed frame (x forward, y right, z up).
-    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    #[arg(long, value_parser = pantilt::camera::parse_vec3, allow_hyphen_values = true)]
     pub eye: glam::DVec3,
 
     /// The point the camera looks at.
-    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    #[arg(long, value_parser = pantilt::camera::parse_vec3, allow_hyphen_values = true)]
     pub look_at: glam::DVec3,
 
     /// The camera's up direction.
-    #[arg(long, value_parser = parse_vec3, default_value = "0,0,1", allow_hyphen_values = true)]
+    #[arg(long, value_parser = pantilt::camera::parse_vec3, default_value = "0,0,1", allow_hyphen_values = true)]
     pub up: glam::DVec3,
 
     /// Horizontal field of view, degrees.
@@ -176,7 +149,7 @@ pub struct Render {
     pub fov: f64,
 
     /// Image size in pixels.
-    #[arg(long, value_parser = parse_size, default_value = "640x480")]
+    #[arg(long, value_parser = pantilt::camera::parse_size, default_value = "640x480")]
     pub size: (u32, u32),
 
     /// Each point covers a square of this many pixels a side, closing holes in sparse scans.

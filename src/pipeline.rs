@@ -4,8 +4,9 @@
 //! written or counted as dropped, by reason.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{channel, sync_channel, Receiver, Sender};
+use std::sync::mpsc::{channel, sync_channel, Receiver, RecvTimeoutError, Sender};
 use std::thread;
+use std::time::Duration;
 
 use crate::backend::Backend;
 use crate::error::{Error, Result};
@@ -16,8 +17,9 @@ use crate::types::{Point, Sample};
 /// Set by a signal handler to stop a conversion at the next chunk; the output is not written.
 pub static STOP: AtomicBool = AtomicBool::new(false);
 
-/// Samples per chunk by default: 1 Mi samples is 12 MiB in and 12 MiB out.
-pub const DEFAULT_CHUNK: usize = 1 << 20;
+/// Samples per chunk by default: 256 Ki samples is 3 MiB in and 3 MiB out, and a run holds
+/// about eight chunks in flight.
+pub const DEFAULT_CHUNK: usize = 1 << 18;
 
 /// What happens to invalid samples (non-finite, no return, out of range).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -149,7 +151,18 @@ pub fn convert(
     let mut points: Vec<Point> = Vec::new();
     let mut why: Vec<Option<Invalid>> = Vec::new();
     let result = (|| -> Result<()> {
-        for msg in chunks.iter() {
+        loop {
+            // Wake every 50 ms to honour a signal even while the reader waits on a pipe.
+            let msg = match chunks.recv_timeout(Duration::from_millis(50)) {
+                Ok(m) => m,
+                Err(RecvTimeoutError::Timeout) => {
+                    if STOP.load(Ordering::Relaxed) {
+                        return Err(Error::Interrupted);
+                    }
+                    continue;
+                }
+                Err(RecvTimeoutError::Disconnected) => break,
+            };
             if STOP.load(Ordering::Relaxed) {
                 return Err(Error::Interrupted);
             }

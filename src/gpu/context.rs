@@ -169,7 +169,8 @@ async fn pick_adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter> {
             .cloned()
             .ok_or_else(|| {
                 Error::NoGpu(format!(
-                    "no GPU adapter's name contains WGPU_ADAPTER_NAME='{want}' (adapters: {})",
+                    "no GPU adapter's name contains WGPU_ADAPTER_NAME='{want}' (adapters: {}): \
+                     unset it, or {NO_ADAPTER_HINT}",
                     seen()
                 ))
             });

@@ -10,9 +10,56 @@ use tempfile::TempPath;
 
 use crate::error::{Error, Result};
 
+/// The file an output writes: a real one, or one that fails on purpose (tests).
+pub trait OutputFile: Write + Seek + Send + Sync {
+    /// Makes the bytes durable.
+    fn sync(&mut self) -> std::io::Result<()>;
+}
+
+impl OutputFile for File {
+    fn sync(&mut self) -> std::io::Result<()> {
+        self.sync_all()
+    }
+}
+
+/// A file that fails with "no space left" once `left` bytes are written: a full disk.
+pub struct FailAfter {
+    pub file: File,
+    pub left: u64,
+}
+
+impl Write for FailAfter {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if buf.len() as u64 > self.left {
+            return Err(std::io::Error::from_raw_os_error(28)); // ENOSPC
+        }
+        let n = self.file.write(buf)?;
+        self.left -= n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
+}
+
+impl Seek for FailAfter {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.file.seek(pos)
+    }
+}
+
+impl OutputFile for FailAfter {
+    fn sync(&mut self) -> std::io::Result<()> {
+        self.file.sync_all()
+    }
+}
+
+/// The buffered output file.
+pub type OutputWriter = BufWriter<Box<dyn OutputFile>>;
+
 /// A buffered temporary file that becomes `dest` on [`AtomicOutput::commit`].
 pub struct AtomicOutput {
-    pub file: BufWriter<File>,
+    pub file: OutputWriter,
     temp: TempPath,
     dest: PathBuf,
 }
@@ -20,6 +67,14 @@ pub struct AtomicOutput {
 impl AtomicOutput {
     /// Creates the temporary file beside `dest`. The folder must exist.
     pub fn create(dest: &Path) -> Result<AtomicOutput> {
+        Self::create_with(dest, |f| Box::new(f))
+    }
+
+    /// Like [`create`](Self::create), with the file wrapped by `wrap` (to inject faults).
+    pub fn create_with(
+        dest: &Path,
+        wrap: impl FnOnce(File) -> Box<dyn OutputFile>,
+    ) -> Result<AtomicOutput> {
         let dir = match dest.parent() {
             Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
             _ => PathBuf::from("."),
@@ -44,7 +99,7 @@ impl AtomicOutput {
             .map_err(|e| Error::io(&dir, e))?
             .into_parts();
         Ok(AtomicOutput {
-            file: BufWriter::with_capacity(1 << 20, file),
+            file: BufWriter::with_capacity(1 << 20, wrap(file)),
             temp,
             dest: dest.to_owned(),
         })
@@ -73,18 +128,18 @@ impl AtomicOutput {
 
     /// Flushes, syncs and renames the file into place.
     pub fn commit(self) -> Result<()> {
-        let file = self
+        let mut file = self
             .file
             .into_inner()
             .map_err(|e| Error::io(&self.dest, e.into_error()))?;
-        file.sync_all().map_err(|e| Error::io(&self.dest, e))?;
+        file.sync().map_err(|e| Error::io(&self.dest, e))?;
         drop(file);
         commit_parts(self.temp, &self.dest)
     }
 
     /// Splits into the writer and a guard that removes the temporary file unless committed
     /// with [`commit_parts`] (for writers, like las's, that take ownership of the file).
-    pub fn into_parts(self) -> (BufWriter<File>, TempPath, PathBuf) {
+    pub fn into_parts(self) -> (OutputWriter, TempPath, PathBuf) {
         (self.file, self.temp, self.dest)
     }
 }

@@ -2,8 +2,7 @@
 //! 0.1 mm scale (±214 km around the origin). Intensity is clamped to LAS's u16; the sample
 //! index goes into GPS time. LAS has no place for NaN points, range, pan or tilt.
 
-use std::fs::File;
-use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::io::{Seek, SeekFrom, Write};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -11,7 +10,7 @@ use std::sync::Arc;
 use tempfile::TempPath;
 
 use crate::error::{Error, Result};
-use crate::io::atomic::{commit_parts, AtomicOutput};
+use crate::io::atomic::{commit_parts, AtomicOutput, OutputWriter};
 use crate::io::{Batch, Field, OutputOptions, PointSink};
 
 /// The LAS coordinate scale, metres per integer step.
@@ -21,7 +20,7 @@ pub const SCALE: f64 = 1.0e-4;
 /// on drop and panics if that fails; after an error we drop it, so its closing writes must
 /// succeed — into nothing, since the temporary file is removed anyway.
 struct Quiet {
-    inner: BufWriter<File>,
+    inner: OutputWriter,
     dead: Arc<AtomicBool>,
 }
 
@@ -148,11 +147,11 @@ impl PointSink for LasSink {
                 self.dest.display()
             )));
         }
-        let file = quiet
+        let mut file = quiet
             .inner
             .into_inner()
             .map_err(|e| Error::io(&self.dest, e.into_error()))?;
-        file.sync_all().map_err(|e| Error::io(&self.dest, e))?;
+        file.sync().map_err(|e| Error::io(&self.dest, e))?;
         commit_parts(self.temp.take().unwrap(), &self.dest)
     }
 }

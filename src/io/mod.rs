@@ -103,6 +103,11 @@ impl<R: Read> Read for Counting<R> {
 /// An open input: buffered, counting the bytes read.
 pub type Input = BufReader<Counting<Box<dyn Read + Send>>>;
 
+/// Buffers and counts any reader.
+pub fn input(inner: Box<dyn Read + Send>) -> Input {
+    BufReader::with_capacity(1 << 20, Counting { inner, count: 0 })
+}
+
 /// The bytes of a file, or standard input for `-`, buffered and counted.
 pub fn open_bytes(path: &Path) -> Result<Input> {
     let inner: Box<dyn Read + Send> = if path == Path::new("-") {
@@ -117,10 +122,7 @@ pub fn open_bytes(path: &Path) -> Result<Input> {
         }
         Box::new(file)
     };
-    Ok(BufReader::with_capacity(
-        1 << 20,
-        Counting { inner, count: 0 },
-    ))
+    Ok(input(inner))
 }
 
 /// The size of an input file, when it has one (for progress).
@@ -133,6 +135,16 @@ pub fn input_size(path: &Path) -> Option<u64> {
 /// Opens a sample source for `path` (`-`: standard input, read as text unless a format or a
 /// layout is given).
 pub fn open_source(path: &Path, opts: &InputOptions) -> Result<Box<dyn SampleSource + Send>> {
+    source_from(open_bytes(path)?, path, opts)
+}
+
+/// A sample source over already open bytes; `path` names it in messages and picks the format
+/// by extension as [`open_source`] does.
+pub fn source_from(
+    bytes: Input,
+    path: &Path,
+    opts: &InputOptions,
+) -> Result<Box<dyn SampleSource + Send>> {
     let format = opts.format.unwrap_or(if path == Path::new("-") {
         if opts.layout.is_some() {
             InputFormat::Raw
@@ -144,7 +156,6 @@ pub fn open_source(path: &Path, opts: &InputOptions) -> Result<Box<dyn SampleSou
     } else {
         InputFormat::from_path(path)
     });
-    let bytes = open_bytes(path)?;
     Ok(match format {
         InputFormat::Raw => Box::new(raw::RawSource::new(
             bytes,
@@ -269,7 +280,13 @@ pub struct OutputOptions {
 
 /// Opens the sink for `path`, by extension.
 pub fn open_sink(path: &Path, opts: &OutputOptions) -> Result<Box<dyn PointSink>> {
-    let out = atomic::AtomicOutput::create(path)?;
+    sink_into(atomic::AtomicOutput::create(path)?, opts)
+}
+
+/// The sink for an atomic output already made, by its destination's extension.
+pub fn sink_into(out: atomic::AtomicOutput, opts: &OutputOptions) -> Result<Box<dyn PointSink>> {
+    let path = out.dest().to_owned();
+    let path = path.as_path();
     Ok(match OutputFormat::from_path(path)? {
         OutputFormat::Ply => Box::new(ply::PlySink::new(out, opts)?),
         OutputFormat::Pcd => Box::new(pcd::PcdSink::new(out, opts)?),
