@@ -35,9 +35,14 @@ struct SinCos {
     c: f32,
 }
 
+// The Cody–Waite tail is skipped where the quarter turn is exact (90 degrees): a uniform
+// branch, and subtracting zero would change nothing.
 fn reduce(a: f32, k: TransformParams) -> Reduced {
     let q = round(a * k.inv_quarter);
-    let r = ((a - q * k.quarter_hi) - q * k.quarter_mid) - q * k.quarter_lo;
+    var r = a - q * k.quarter_hi;
+    if k.quarter_mid != 0.0 || k.quarter_lo != 0.0 {
+        r = (r - q * k.quarter_mid) - q * k.quarter_lo;
+    }
     return Reduced(i32(q), r);
 }
 
@@ -53,9 +58,13 @@ fn sincos_quadrant(x: f32, q: i32) -> SinCos {
 }
 
 // sin and cos of scale·raw + offset (rig units), reduced twice so that neither a large raw
-// angle nor the offset loses precision.
-fn angle_sincos(raw: f32, scale: f32, offset: f32, k: TransformParams) -> SinCos {
+// angle nor the offset loses precision. Without offsets (`offsets` false, a uniform branch
+// as on the CPU) the second reduction is skipped.
+fn angle_sincos(raw: f32, scale: f32, offset: f32, offsets: bool, k: TransformParams) -> SinCos {
     let a = reduce(scale * raw, k);
+    if !offsets {
+        return sincos_quadrant(a.r * k.rad_per_unit, a.q);
+    }
     let b = reduce(a.r + offset, k);
     return sincos_quadrant(b.r * k.rad_per_unit, a.q + b.q);
 }
@@ -63,8 +72,9 @@ fn angle_sincos(raw: f32, scale: f32, offset: f32, k: TransformParams) -> SinCos
 // One sample to one point: the closed form of seed eq. 5 with all six translation terms.
 fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: TransformParams) -> vec3<f32> {
     let d = d_raw * k.distance_scale + k.distance_offset;
-    let a = angle_sincos(pan, k.pan_scale, k.pan_offset, k);
-    let b = angle_sincos(tilt, k.tilt_scale, k.tilt_offset, k);
+    let offsets = k.pan_offset != 0.0 || k.tilt_offset != 0.0;
+    let a = angle_sincos(pan, k.pan_scale, k.pan_offset, offsets, k);
+    let b = angle_sincos(tilt, k.tilt_scale, k.tilt_offset, offsets, k);
     let p = k.pan_translation.xyz;
     let t = k.tilt_translation.xyz;
     let u = d * b.c + t.x;

@@ -30,6 +30,8 @@ pub enum Command {
     Demo(Demo),
     /// List the GPU adapters wgpu finds, and the one pantilt would use.
     Adapters,
+    /// Measure every stage on this machine beside its memory-copy ceiling.
+    Bench(Bench),
 }
 
 /// Where samples come from and how to read them.
@@ -195,4 +197,19 @@ pub struct RangeImage {
     /// Also write an 8-bit colour picture of it.
     #[arg(long, value_name = "COLOR.png")]
     pub preview: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct Bench {
+    /// Samples per stage.
+    #[arg(long, default_value_t = 16 << 20)]
+    pub samples: usize,
+
+    /// Timed runs per stage (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+
+    /// Skip the GPU stages.
+    #[arg(long)]
+    pub no_gpu: bool,
 }

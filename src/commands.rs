@@ -14,7 +14,7 @@ use pantilt::io::{self, Field, InputOptions, OutputFormat, OutputOptions};
 use pantilt::pipeline::{self, Counts, Options, Policy};
 use pantilt::{Backend, BackendKind, Rig};
 
-use crate::cli::{Cli, Command, Convert, Demo, Info, Input, RangeImage, Render};
+use crate::cli::{Bench, Cli, Command, Convert, Demo, Info, Input, RangeImage, Render};
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
@@ -24,6 +24,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::RangeImage(r) => range_image(r),
         Command::Demo(d) => demo(d),
         Command::Adapters => adapters(),
+        Command::Bench(b) => bench(b),
     }
 }
 
@@ -498,5 +499,28 @@ fn adapters() -> Result<()> {
     }
     let auto = open_backend(BackendKind::Auto, false)?;
     println!("--backend auto uses: {}", auto.describe());
+    Ok(())
+}
+
+fn bench(b: Bench) -> Result<()> {
+    let gpu = if b.no_gpu {
+        None
+    } else {
+        match pantilt::gpu::Gpu::new() {
+            Ok(g) => Some(std::sync::Arc::new(g)),
+            Err(e) => {
+                eprintln!("pantilt bench: no GPU stages: {e}");
+                None
+            }
+        }
+    };
+    eprintln!(
+        "pantilt bench: {} samples, median of {} runs, {} threads",
+        b.samples,
+        b.runs,
+        rayon::current_num_threads()
+    );
+    let rows = pantilt::bench::run(b.samples, b.runs, gpu, &mut |line| eprintln!("  {line}"))?;
+    println!("{}", pantilt::bench::table(&rows));
     Ok(())
 }

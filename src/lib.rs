@@ -19,6 +19,7 @@
 //! ```
 
 pub mod backend;
+pub mod bench;
 pub mod camera;
 pub mod cpu;
 pub mod depth;

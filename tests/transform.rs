@@ -123,3 +123,26 @@ fn nan_samples_give_nan_points_and_do_not_disturb_neighbours() {
     assert!(out[1].x.is_nan() && out[2].x.is_nan());
     assert!((out[0].x - 1.0).abs() < 1e-6 && (out[3].y - 1.0).abs() < 1e-6);
 }
+
+#[test]
+fn the_vector_path_is_bit_identical_to_one_sample_at_a_time() {
+    // The AVX2 build (chosen at run time) and the baseline compute the same operations, so a
+    // scan converts to the same bytes on every x86-64 machine.
+    let (mut rng, seed) = rng("vector_vs_scalar");
+    for round in 0..4 {
+        let rig = random_rig(&mut rng, round % 2 == 1);
+        let samples = random_samples(&mut rng, &rig, 10_007);
+        let k = rig.kernel_params();
+        let (mut a, mut b) = (
+            vec![Point::default(); samples.len()],
+            vec![Point::default(); samples.len()],
+        );
+        fast::transform(&k, &samples, &mut a);
+        fast::transform_scalar(&k, &samples, &mut b);
+        let same = a
+            .iter()
+            .zip(&b)
+            .all(|(p, q)| [p.x, p.y, p.z].map(f32::to_bits) == [q.x, q.y, q.z].map(f32::to_bits));
+        assert!(same, "PANTILT_SEED={seed}: round {round} differs");
+    }
+}

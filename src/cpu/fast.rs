@@ -9,20 +9,33 @@ use crate::types::{Point, Sample, TransformParams};
 /// Samples per rayon task: big enough to amortize scheduling, small enough to balance.
 const TASK: usize = 16 * 1024;
 
-/// Rounds to the nearest integer, ties to even, for |x| < 2^22 — what WGSL's `round` does.
-/// The add-and-subtract form vectorizes where `f32::round` (a libm call without SSE4.1) does not.
+/// 1.5 · 2^23: adding it rounds an f32 below 2^22 to an integer, ties to even.
+const MAGIC: f32 = 12_582_912.0;
+
+/// `x` rounded to the nearest integer, ties to even — what WGSL's `round` does — as a float
+/// and as an integer, for |x| < 2^22. The integer is read from the bits of `x + MAGIC`, so
+/// neither `f32::round` (a libm call without SSE4.1) nor a saturating cast stops the loop from
+/// vectorizing. NaN gives NaN and some integer; its point is NaN either way.
 #[inline(always)]
-fn round(x: f32) -> f32 {
-    const MAGIC: f32 = 12_582_912.0; // 1.5 · 2^23
-    (x + MAGIC) - MAGIC
+fn round(x: f32) -> (f32, i32) {
+    let t = x + MAGIC;
+    (
+        t - MAGIC,
+        (t.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32),
+    )
 }
 
-/// A quarter count and the remainder, in the rig's angle unit.
+/// A quarter count and the remainder, in the rig's angle unit. `SPLIT` is false where the
+/// quarter turn is exact in f32 (90 degrees: `quarter_mid = quarter_lo = 0`), and the two
+/// terms that would subtract zero are skipped.
 #[inline(always)]
-fn reduce(a: f32, k: &TransformParams) -> (i32, f32) {
-    let q = round(a * k.inv_quarter);
-    let r = ((a - q * k.quarter_hi) - q * k.quarter_mid) - q * k.quarter_lo;
-    (q as i32, r)
+fn reduce<const SPLIT: bool>(a: f32, k: &TransformParams) -> (i32, f32) {
+    let (q, qi) = round(a * k.inv_quarter);
+    let r = a - q * k.quarter_hi;
+    if !SPLIT {
+        return (qi, r);
+    }
+    (qi, (r - q * k.quarter_mid) - q * k.quarter_lo)
 }
 
 /// `(sin, cos)` of `x + q·π/2`, for |x| ≤ π/4 (a little beyond is fine).
@@ -44,11 +57,20 @@ pub fn sincos_quadrant(x: f32, q: i32) -> (f32, f32) {
 }
 
 /// `(sin, cos)` of `scale·raw + offset` (rig units), reduced twice so that neither a large raw
-/// angle nor the offset loses precision.
+/// angle nor the offset loses precision. Without an offset (`OFFSET` false, chosen once per
+/// call from the rig, as the shader's uniform branch does) the second reduction is skipped.
 #[inline(always)]
-fn angle_sincos(raw: f32, scale: f32, offset: f32, k: &TransformParams) -> (f32, f32) {
-    let (qa, ra) = reduce(scale * raw, k);
-    let (qb, rb) = reduce(ra + offset, k);
+fn angle_sincos<const OFFSET: bool, const SPLIT: bool>(
+    raw: f32,
+    scale: f32,
+    offset: f32,
+    k: &TransformParams,
+) -> (f32, f32) {
+    let (qa, ra) = reduce::<SPLIT>(scale * raw, k);
+    if !OFFSET {
+        return sincos_quadrant(ra * k.rad_per_unit, qa);
+    }
+    let (qb, rb) = reduce::<SPLIT>(ra + offset, k);
     // Wrapping, as WGSL's i32 does: a non-finite angle saturates q and must not panic.
     sincos_quadrant(rb * k.rad_per_unit, qa.wrapping_add(qb))
 }
@@ -56,9 +78,36 @@ fn angle_sincos(raw: f32, scale: f32, offset: f32, k: &TransformParams) -> (f32,
 /// One sample to one point: the closed form of seed eq. 5 with all six translation terms.
 #[inline(always)]
 pub fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: &TransformParams) -> Point {
+    match (has_offsets(k), has_split(k)) {
+        (false, false) => transform_sample_with::<false, false>(d_raw, pan, tilt, k),
+        (false, true) => transform_sample_with::<false, true>(d_raw, pan, tilt, k),
+        (true, false) => transform_sample_with::<true, false>(d_raw, pan, tilt, k),
+        (true, true) => transform_sample_with::<true, true>(d_raw, pan, tilt, k),
+    }
+}
+
+/// Whether the rig has angle offsets (and so needs the second reduction).
+#[inline(always)]
+fn has_offsets(k: &TransformParams) -> bool {
+    k.pan_offset != 0.0 || k.tilt_offset != 0.0
+}
+
+/// Whether the quarter turn needs its Cody–Waite tail (radians; not degrees).
+#[inline(always)]
+fn has_split(k: &TransformParams) -> bool {
+    k.quarter_mid != 0.0 || k.quarter_lo != 0.0
+}
+
+#[inline(always)]
+fn transform_sample_with<const OFFSET: bool, const SPLIT: bool>(
+    d_raw: f32,
+    pan: f32,
+    tilt: f32,
+    k: &TransformParams,
+) -> Point {
     let d = d_raw * k.distance_scale + k.distance_offset;
-    let (sa, ca) = angle_sincos(pan, k.pan_scale, k.pan_offset, k);
-    let (sb, cb) = angle_sincos(tilt, k.tilt_scale, k.tilt_offset, k);
+    let (sa, ca) = angle_sincos::<OFFSET, SPLIT>(pan, k.pan_scale, k.pan_offset, k);
+    let (sb, cb) = angle_sincos::<OFFSET, SPLIT>(tilt, k.tilt_scale, k.tilt_offset, k);
     let [px, py, pz, _] = k.pan_translation;
     let [tx, ty, tz, _] = k.tilt_translation;
     let u = d * cb + tx;
@@ -77,8 +126,49 @@ pub fn transform(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
         .for_each(|(out, samples)| transform_serial(k, samples, out));
 }
 
+/// The same code compiled for AVX2, chosen at run time where the processor has it. The
+/// arithmetic is the same (no FMA contraction), so results are bit-identical.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn transform_avx2(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
+    transform_loop(k, samples, out)
+}
+
+/// The hot loop, with the offset branch taken once outside it.
+#[inline(always)]
+fn transform_loop(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
+    #[inline(always)]
+    fn run<const OFFSET: bool, const SPLIT: bool>(
+        k: &TransformParams,
+        samples: &[Sample],
+        out: &mut [Point],
+    ) {
+        for (o, s) in out.iter_mut().zip(samples) {
+            *o = transform_sample_with::<OFFSET, SPLIT>(s.distance, s.pan, s.tilt, k);
+        }
+    }
+    match (has_offsets(k), has_split(k)) {
+        (false, false) => run::<false, false>(k, samples, out),
+        (false, true) => run::<false, true>(k, samples, out),
+        (true, false) => run::<true, false>(k, samples, out),
+        (true, true) => run::<true, true>(k, samples, out),
+    }
+}
+
 /// Transforms on the calling thread alone.
 pub fn transform_serial(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
+    assert_eq!(samples.len(), out.len(), "one output point per sample");
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor supports AVX2, checked just above.
+        unsafe { transform_avx2(k, samples, out) };
+        return;
+    }
+    transform_loop(k, samples, out)
+}
+
+/// Transforms one sample at a time, for tests that hold the block path to it.
+pub fn transform_scalar(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
     for (o, s) in out.iter_mut().zip(samples) {
         *o = transform_sample(s.distance, s.pan, s.tilt, k);
     }

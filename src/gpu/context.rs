@@ -24,6 +24,8 @@ pub struct Gpu {
     pub info: wgpu::AdapterInfo,
     pub(crate) transform: TransformPipeline,
     pub(crate) depth: DepthPipeline,
+    /// Storage buffers can be mapped (`MAPPABLE_PRIMARY_BUFFERS` on unified memory).
+    pub mapped: bool,
     /// The first uncaptured error or device loss, reported by [`Gpu::wait`].
     fault: Arc<Mutex<Option<String>>>,
 }
@@ -59,9 +61,25 @@ impl Gpu {
         let instance = instance();
         let adapter = pollster::block_on(pick_adapter(&instance))?;
         let info = adapter.get_info();
+        // On unified memory (CPU adapters, integrated GPUs) storage buffers can be mapped
+        // directly, which saves a staging copy each way.
+        let unified = matches!(
+            info.device_type,
+            wgpu::DeviceType::Cpu | wgpu::DeviceType::IntegratedGpu
+        );
+        let mapped = unified
+            && adapter
+                .features()
+                .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS)
+            && std::env::var_os("PANTILT_NO_MAPPED_BUFFERS").is_none();
+        let features = if mapped {
+            wgpu::Features::MAPPABLE_PRIMARY_BUFFERS
+        } else {
+            wgpu::Features::empty()
+        };
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("pantilt"),
-            required_features: wgpu::Features::empty(),
+            required_features: features,
             // Take everything the adapter offers: the storage binding size sets the chunk size.
             required_limits: adapter.limits(),
             ..Default::default()
@@ -88,6 +106,7 @@ impl Gpu {
             info,
             transform,
             depth,
+            mapped,
             fault,
         })
     }
@@ -122,6 +141,26 @@ impl Gpu {
             Some(msg) => Err(Error::Gpu(msg)),
             None => Ok(()),
         }
+    }
+
+    /// Copies `bytes` to the start of a `MAP_WRITE` buffer that no submission is using.
+    pub(crate) fn write_mapped(&self, buffer: &wgpu::Buffer, bytes: &[u8]) -> Result<()> {
+        let slice = buffer.slice(..bytes.len() as u64);
+        let status = Arc::new(Mutex::new(None));
+        let s = status.clone();
+        slice.map_async(wgpu::MapMode::Write, move |r| *s.lock().unwrap() = Some(r));
+        self.wait()?;
+        match status.lock().unwrap().take() {
+            Some(Ok(())) => {}
+            Some(Err(e)) => return Err(Error::Gpu(format!("map failed: {e}"))),
+            None => return Err(Error::Gpu("the upload mapping never completed".into())),
+        }
+        slice
+            .get_mapped_range_mut()
+            .map_err(|e| Error::Gpu(format!("map failed: {e}")))?
+            .copy_from_slice(bytes);
+        buffer.unmap();
+        Ok(())
     }
 
     /// Reads `len` bytes from the start of a `MAP_READ` buffer into `out`, after the

@@ -66,13 +66,16 @@ impl TransformPipeline {
     }
 }
 
-/// Buffers for chunks of up to `capacity` samples.
+/// Buffers for chunks of up to `capacity` samples. With mapped storage buffers the samples
+/// are written and the points read in place; otherwise through a staging upload and a
+/// readback copy.
 struct Buffers {
     capacity: usize,
     params: wgpu::Buffer,
     samples: wgpu::Buffer,
     points: wgpu::Buffer,
-    readback: wgpu::Buffer,
+    /// `None` when `points` itself is mapped.
+    readback: Option<wgpu::Buffer>,
     bind_group: wgpu::BindGroup,
 }
 
@@ -90,8 +93,10 @@ impl GpuTransform {
         let binding = limits
             .max_storage_buffer_binding_size
             .min(limits.max_buffer_size);
-        // Whole workgroups of 12-byte records that fit one binding.
-        let max_chunk = (binding / 12) as usize / WORKGROUP as usize * WORKGROUP as usize;
+        // Whole workgroups of 12-byte records that fit one binding, at most 4 Mi samples
+        // (48 MiB a buffer) to keep memory bounded.
+        let max_chunk =
+            ((binding / 12) as usize).min(1 << 22) / WORKGROUP as usize * WORKGROUP as usize;
         GpuTransform {
             max_groups_per_dim: limits.max_compute_workgroups_per_dimension,
             gpu,
@@ -131,10 +136,21 @@ impl GpuTransform {
                 })
             };
             use wgpu::BufferUsages as U;
+            let mapped = self.gpu.mapped;
             let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
-            let samples = buffer("samples", bytes, U::STORAGE | U::COPY_DST);
-            let points = buffer("points", bytes, U::STORAGE | U::COPY_SRC);
-            let readback = buffer("readback", bytes, U::MAP_READ | U::COPY_DST);
+            let (samples, points, readback) = if mapped {
+                (
+                    buffer("samples", bytes, U::STORAGE | U::MAP_WRITE),
+                    buffer("points", bytes, U::STORAGE | U::MAP_READ),
+                    None,
+                )
+            } else {
+                (
+                    buffer("samples", bytes, U::STORAGE | U::COPY_DST),
+                    buffer("points", bytes, U::STORAGE | U::COPY_SRC),
+                    Some(buffer("readback", bytes, U::MAP_READ | U::COPY_DST)),
+                )
+            };
             let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("transform"),
                 layout: &self.gpu.transform.layout,
@@ -202,8 +218,12 @@ impl GpuTransform {
         };
         gpu.queue
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
-        gpu.queue
-            .write_buffer(&b.samples, 0, bytemuck::cast_slice(samples));
+        match &b.readback {
+            None => gpu.write_mapped(&b.samples, bytemuck::cast_slice(samples))?,
+            Some(_) => gpu
+                .queue
+                .write_buffer(&b.samples, 0, bytemuck::cast_slice(samples)),
+        }
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         {
             let mut pass = encoder.begin_compute_pass(&Default::default());
@@ -212,8 +232,39 @@ impl GpuTransform {
             pass.dispatch_workgroups(gx, gy, 1);
         }
         let bytes = (n * 12) as u64;
-        encoder.copy_buffer_to_buffer(&b.points, 0, &b.readback, 0, bytes);
+        let from = match &b.readback {
+            Some(readback) => {
+                encoder.copy_buffer_to_buffer(&b.points, 0, readback, 0, bytes);
+                readback
+            }
+            None => &b.points,
+        };
         gpu.queue.submit([encoder.finish()]);
-        gpu.read_back(&b.readback, bytemuck::cast_slice_mut(out))
+        gpu.read_back(from, bytemuck::cast_slice_mut(out))
+    }
+
+    /// Dispatches the shader over the first `n` samples already on the device and waits:
+    /// the compute-alone rate, for benchmarks.
+    pub fn compute_only(&mut self, k: &TransformParams, n: usize) -> Result<()> {
+        let n = n.min(self.max_chunk);
+        let groups = n.div_ceil(WORKGROUP as usize) as u32;
+        let (gx, gy) = dispatch_grid(groups, self.max_groups_per_dim);
+        let gpu = self.gpu.clone();
+        let b = self.buffers(n);
+        let params = TransformParams {
+            count: n as u32,
+            ..*k
+        };
+        gpu.queue
+            .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
+        let mut encoder = gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&gpu.transform.pipeline);
+            pass.set_bind_group(0, &b.bind_group, &[]);
+            pass.dispatch_workgroups(gx, gy, 1);
+        }
+        gpu.queue.submit([encoder.finish()]);
+        gpu.wait()
     }
 }

@@ -1,0 +1,172 @@
+//! `pantilt bench`: the speed of every stage on this machine, in M samples/s, beside the
+//! ceiling measured in the same run — a multi-threaded memory copy of the same bytes (12 in,
+//! 12 out per sample) — so the figures mean something on any machine.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+
+use crate::camera::Camera;
+use crate::cpu::{fast, reference};
+use crate::depth::Renderer;
+use crate::error::Result;
+use crate::gpu::{Gpu, GpuTransform};
+use crate::rig::Rig;
+use crate::types::{Point, Sample};
+use crate::Backend;
+
+/// One measured stage.
+#[derive(Clone, Debug)]
+pub struct Row {
+    pub stage: String,
+    pub samples: usize,
+    pub median: Duration,
+}
+
+impl Row {
+    pub fn rate(&self) -> f64 {
+        self.samples as f64 / self.median.as_secs_f64() / 1e6
+    }
+}
+
+/// The median wall time of `runs` calls, after one warm-up call.
+pub fn median(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<Duration> {
+    f()?;
+    let mut t: Vec<Duration> = (0..runs.max(1))
+        .map(|_| {
+            let s = Instant::now();
+            f().map(|_| s.elapsed())
+        })
+        .collect::<Result<_>>()?;
+    t.sort();
+    Ok(t[t.len() / 2])
+}
+
+/// Deterministic samples that look like a scan: 1–31 m, a full turn of pan, ±60° of tilt.
+pub fn synthetic(n: usize) -> Vec<Sample> {
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let f = i as f32;
+            Sample::new(
+                1.0 + (f * 0.37) % 30.0,
+                (f * 0.13) % 360.0 - 180.0,
+                (f * 0.071) % 120.0 - 60.0,
+            )
+        })
+        .collect()
+}
+
+/// Copies `src` into `dst` on all cores: the memory ceiling of a stage that reads and writes
+/// the same bytes.
+pub fn parallel_copy(src: &[Sample], dst: &mut [Point]) {
+    let dst: &mut [Sample] = bytemuck::cast_slice_mut(dst);
+    dst.par_chunks_mut(1 << 16)
+        .zip(src.par_chunks(1 << 16))
+        .for_each(|(d, s)| d.copy_from_slice(s));
+}
+
+/// Runs every stage on `n` samples, `runs` times each, and returns the rows: the ceiling
+/// first.
+pub fn run(
+    n: usize,
+    runs: usize,
+    gpu: Option<Arc<Gpu>>,
+    note: &mut dyn FnMut(&str),
+) -> Result<Vec<Row>> {
+    let rig = Rig {
+        pan_translation: [0.0, 0.0, 0.08],
+        tilt_translation: [0.03, 0.01, 0.04],
+        ..Rig::default()
+    };
+    let k = rig.kernel_params();
+    let samples = synthetic(n);
+    let mut out = vec![Point::default(); n];
+    let mut rows = Vec::new();
+    let mut row = |stage: &str, samples: usize, median: Duration, note: &mut dyn FnMut(&str)| {
+        let r = Row {
+            stage: stage.into(),
+            samples,
+            median,
+        };
+        note(&format!("{:<40} {:>9.1} M samples/s", r.stage, r.rate()));
+        rows.push(r);
+    };
+    let t = median(runs, || {
+        parallel_copy(&samples, &mut out);
+        Ok(())
+    })?;
+    row("memory copy of the same bytes (ceiling)", n, t, note);
+    let small = n.min(1 << 20);
+    let t = median(runs, || {
+        reference::transform(&rig, &samples[..small], &mut out[..small]);
+        Ok(())
+    })?;
+    row("cpu reference (f64, 1 thread)", small, t, note);
+    let t = median(runs, || {
+        fast::transform_serial(&k, &samples, &mut out);
+        Ok(())
+    })?;
+    row("cpu fast, 1 thread", n, t, note);
+    let t = median(runs, || {
+        fast::transform(&k, &samples, &mut out);
+        Ok(())
+    })?;
+    row(
+        &format!("cpu fast, {} threads", rayon::current_num_threads()),
+        n,
+        t,
+        note,
+    );
+    let cam = Camera {
+        fov_deg: 90.0,
+        ..Camera::looking(glam::DVec3::ZERO, glam::DVec3::X, 1920, 1080)
+    };
+    let t = median(runs, || {
+        let mut r = Renderer::new(&Backend::Cpu, &cam, &rig)?;
+        r.draw(&rig, &samples)?;
+        r.finish().map(|_| ())
+    })?;
+    row("depth render 1920x1080, cpu", n, t, note);
+    if let Some(gpu) = gpu {
+        let name = gpu.info.name.clone();
+        let mut stage = GpuTransform::new(gpu.clone());
+        let t = median(runs, || stage.transform(&k, &samples, &mut out))?;
+        row(&format!("gpu transform end to end ({name})"), n, t, note);
+        let chunk = n.min(stage.max_chunk());
+        let t = median(runs, || stage.compute_only(&k, chunk))?;
+        row(
+            &format!("gpu transform compute alone ({name})"),
+            chunk,
+            t,
+            note,
+        );
+        let backend = Backend::Gpu(GpuTransform::new(gpu));
+        let t = median(runs, || {
+            let mut r = Renderer::new(&backend, &cam, &rig)?;
+            r.draw(&rig, &samples)?;
+            r.finish().map(|_| ())
+        })?;
+        row(&format!("depth render 1920x1080, gpu ({name})"), n, t, note);
+    }
+    Ok(rows)
+}
+
+/// The rows as a Markdown table with each rate's share of the ceiling.
+pub fn table(rows: &[Row]) -> String {
+    let ceiling = rows.first().map_or(1.0, Row::rate);
+    let mut s = String::from(
+        "| stage | samples | M samples/s | of the ceiling |\n| --- | ---: | ---: | ---: |\n",
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {} | {:.1} | {:.0}% |\n",
+            r.stage,
+            r.samples,
+            r.rate(),
+            100.0 * r.rate() / ceiling
+        );
+    }
+    s
+}
