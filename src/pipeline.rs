@@ -12,6 +12,8 @@ use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::io::{Batch, Chunk, Field, PointSink, SampleSource};
 use crate::rig::{Invalid, Rig};
+use rayon::prelude::*;
+
 use crate::types::{Point, Sample};
 
 /// Set by a signal handler to stop a conversion at the next chunk; the output is not written.
@@ -148,7 +150,6 @@ pub fn convert(
 
     let k = rig.kernel_params();
     let mut counts = Counts::default();
-    let mut points: Vec<Point> = Vec::new();
     let mut why: Vec<Option<Invalid>> = Vec::new();
     let result = (|| -> Result<()> {
         loop {
@@ -170,7 +171,7 @@ pub fn convert(
             let first = counts.read;
             let n = chunk.samples.len();
             why.clear();
-            why.extend(chunk.samples.iter().map(|s| rig.classify(s)));
+            why.par_extend(chunk.samples.par_iter().map(|s| rig.classify(s)));
             if opts.policy == Policy::Strict {
                 if let Some(i) = why.iter().position(Option::is_some) {
                     return Err(invalid_error(
@@ -181,20 +182,12 @@ pub fn convert(
                     ));
                 }
             }
-            points.resize(n, Point::default());
-            backend.transform_into(&k, &chunk.samples, &mut points)?;
             let mut batch = free.try_recv().unwrap_or_default();
             batch.clear();
-            fill_batch(
-                &mut batch,
-                &mut counts,
-                rig,
-                opts,
-                &chunk,
-                &points,
-                &why,
-                first,
-            );
+            // The transform writes straight into the batch, which is then compacted in place.
+            batch.points.resize(n, Point::default());
+            backend.transform_into(&k, &chunk.samples, &mut batch.points)?;
+            fill_batch(&mut batch, &mut counts, rig, opts, &chunk, &why, first);
             counts.read += n as u64;
             if to_writer.send(ToWriter::Batch(batch)).is_err() {
                 break; // the writer failed; its error is reported below
@@ -230,23 +223,28 @@ fn invalid_error(path: &std::path::Path, index: u64, why: Invalid, s: &Sample) -
     }
 }
 
-/// Appends the chunk's points that are kept (all of them under [`Policy::Keep`], the invalid
-/// ones as NaN), with their fields, and counts what is dropped.
-#[allow(clippy::too_many_arguments)]
+/// Keeps the chunk's points that are kept (all of them under [`Policy::Keep`], the invalid
+/// ones as NaN) in `batch.points`, which holds one point per sample on entry, adds their
+/// fields, and counts what is dropped.
 fn fill_batch(
     batch: &mut Batch,
     counts: &mut Counts,
     rig: &Rig,
     opts: &Options,
     chunk: &Chunk,
-    points: &[Point],
     why: &[Option<Invalid>],
     first: u64,
 ) {
     let flip = opts.frame == Frame::Flu;
-    for (i, (&p, w)) in points.iter().zip(why).enumerate() {
+    if !flip && opts.fields.is_empty() && why.iter().all(Option::is_none) {
+        // The common case: every sample valid, points as computed.
+        counts.written += batch.points.len() as u64;
+        return;
+    }
+    let mut kept = 0;
+    for (i, w) in why.iter().enumerate() {
         let p = match (w, opts.policy) {
-            (None, _) => p,
+            (None, _) => batch.points[i],
             (Some(_), Policy::Keep) => {
                 counts.kept_nan += 1;
                 Point::NAN
@@ -256,9 +254,8 @@ fn fill_batch(
                 continue;
             }
         };
-        batch
-            .points
-            .push(if flip { Point::new(p.x, -p.y, p.z) } else { p });
+        batch.points[kept] = if flip { Point::new(p.x, -p.y, p.z) } else { p };
+        kept += 1;
         let s = &chunk.samples[i];
         for f in &opts.fields {
             match f {
@@ -272,7 +269,8 @@ fn fill_batch(
             }
         }
     }
-    counts.written += batch.points.len() as u64;
+    batch.points.truncate(kept);
+    counts.written += kept as u64;
 }
 
 type ChunkMsg = Result<(Chunk, u64)>;

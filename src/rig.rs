@@ -313,25 +313,29 @@ impl Rig {
         )
     }
 
-    /// Whether a raw sample becomes a point, and if not, why.
+    /// Whether a raw sample becomes a point, and if not, why (the first reason of
+    /// [`Invalid::ALL`] that applies).
+    #[inline]
     pub fn classify(&self, s: &Sample) -> Option<Invalid> {
-        if !(s.distance.is_finite() && s.pan.is_finite() && s.tilt.is_finite()) {
-            return Some(Invalid::NonFinite);
-        }
-        if s.distance <= 0.0 {
-            return Some(Invalid::NoReturn);
-        }
+        // Every test is computed, then the first that fails is picked: no early branches,
+        // which keeps this cheap on the hot path of every conversion.
+        let finite = s.distance.is_finite() & s.pan.is_finite() & s.tilt.is_finite();
         let (d, a, b) = self.physical(s);
-        if a.abs() > MAX_ANGLE_RAD || b.abs() > MAX_ANGLE_RAD {
-            return Some(Invalid::AngleOutOfRange);
+        let angles = (a.abs() <= MAX_ANGLE_RAD) & (b.abs() <= MAX_ANGLE_RAD);
+        if finite & (s.distance > 0.0) & angles & (d >= self.min_range) & (d <= self.max_range) {
+            return None;
         }
-        if d < self.min_range {
-            return Some(Invalid::BelowMinRange);
-        }
-        if d > self.max_range {
-            return Some(Invalid::AboveMaxRange);
-        }
-        None
+        Some(if !finite {
+            Invalid::NonFinite
+        } else if s.distance <= 0.0 {
+            Invalid::NoReturn
+        } else if !angles {
+            Invalid::AngleOutOfRange
+        } else if d < self.min_range {
+            Invalid::BelowMinRange
+        } else {
+            Invalid::AboveMaxRange
+        })
     }
 
     /// The constants of the f32 kernels (CPU fast path and GPU shader).

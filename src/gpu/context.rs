@@ -58,8 +58,25 @@ impl Gpu {
     /// `WGPU_ADAPTER_NAME` when that is set, else wgpu's high-performance choice among the
     /// backends in `WGPU_BACKEND` (all by default).
     pub fn new() -> Result<Gpu> {
-        let instance = instance();
-        let adapter = pollster::block_on(pick_adapter(&instance))?;
+        Gpu::open(&Gpu::adapter()?)
+    }
+
+    /// The adapter [`Gpu::new`] would open, without opening it (cheap: no device, no
+    /// pipelines), so a caller can look at it first.
+    pub fn adapter() -> Result<wgpu::Adapter> {
+        pollster::block_on(pick_adapter(&instance()))
+    }
+
+    /// Whether an adapter is a hardware GPU (not lavapipe or another CPU implementation).
+    pub fn is_hardware_adapter(info: &wgpu::AdapterInfo) -> bool {
+        !matches!(
+            info.device_type,
+            wgpu::DeviceType::Cpu | wgpu::DeviceType::Other
+        )
+    }
+
+    /// Opens a device on `adapter` and builds every pipeline.
+    pub fn open(adapter: &wgpu::Adapter) -> Result<Gpu> {
         let info = adapter.get_info();
         // On unified memory (CPU adapters, integrated GPUs) storage buffers can be mapped
         // directly, which saves a staging copy each way.
@@ -118,10 +135,7 @@ impl Gpu {
 
     /// Whether this is a hardware GPU (not lavapipe or another CPU implementation).
     pub fn is_hardware(&self) -> bool {
-        !matches!(
-            self.info.device_type,
-            wgpu::DeviceType::Cpu | wgpu::DeviceType::Other
-        )
+        Gpu::is_hardware_adapter(&self.info)
     }
 
     /// Waits for all submitted work; a device error, a lost device or a hang is an error.

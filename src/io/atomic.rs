@@ -11,16 +11,9 @@ use tempfile::TempPath;
 use crate::error::{Error, Result};
 
 /// The file an output writes: a real one, or one that fails on purpose (tests).
-pub trait OutputFile: Write + Seek + Send + Sync {
-    /// Makes the bytes durable.
-    fn sync(&mut self) -> std::io::Result<()>;
-}
+pub trait OutputFile: Write + Seek + Send + Sync {}
 
-impl OutputFile for File {
-    fn sync(&mut self) -> std::io::Result<()> {
-        self.sync_all()
-    }
-}
+impl OutputFile for File {}
 
 /// A file that fails with "no space left" once `left` bytes are written: a full disk.
 pub struct FailAfter {
@@ -48,11 +41,7 @@ impl Seek for FailAfter {
     }
 }
 
-impl OutputFile for FailAfter {
-    fn sync(&mut self) -> std::io::Result<()> {
-        self.file.sync_all()
-    }
-}
+impl OutputFile for FailAfter {}
 
 /// The buffered output file.
 pub type OutputWriter = BufWriter<Box<dyn OutputFile>>;
@@ -126,13 +115,16 @@ impl AtomicOutput {
         Ok(())
     }
 
-    /// Flushes, syncs and renames the file into place.
+    /// Flushes and renames the file into place. There is no fsync: the rename makes the
+    /// output appear whole or not at all to every reader, which is the promise; durability
+    /// across a power cut is left to the filesystem, as `cp` leaves it (an fsync of a large
+    /// cloud costs more than the whole conversion).
     pub fn commit(self) -> Result<()> {
         let mut file = self
             .file
             .into_inner()
             .map_err(|e| Error::io(&self.dest, e.into_error()))?;
-        file.sync().map_err(|e| Error::io(&self.dest, e))?;
+        file.flush().map_err(|e| Error::io(&self.dest, e))?;
         drop(file);
         commit_parts(self.temp, &self.dest)
     }

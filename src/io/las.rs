@@ -151,7 +151,7 @@ impl PointSink for LasSink {
             .inner
             .into_inner()
             .map_err(|e| Error::io(&self.dest, e.into_error()))?;
-        file.sync().map_err(|e| Error::io(&self.dest, e))?;
+        file.flush().map_err(|e| Error::io(&self.dest, e))?;
         commit_parts(self.temp.take().unwrap(), &self.dest)
     }
 }

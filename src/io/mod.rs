@@ -209,8 +209,9 @@ pub struct Batch {
 }
 
 impl Batch {
+    /// Empties the fields. `points` keeps its length: the next chunk overwrites it (resizing
+    /// only when the chunk size changes), which saves zeroing it each time.
     pub fn clear(&mut self) {
-        self.points.clear();
         self.intensity.clear();
         self.range.clear();
         self.pan.clear();

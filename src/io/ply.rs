@@ -60,14 +60,20 @@ impl PlySink {
 impl PointSink for PlySink {
     fn write(&mut self, batch: &Batch) -> Result<()> {
         self.buf.clear();
+        if self.opts.fields.is_empty() && !self.opts.ascii && cfg!(target_endian = "little") {
+            // x, y, z as f32 is exactly the points' memory: write it with no copy.
+            self.out
+                .file
+                .write_all(bytemuck::cast_slice(&batch.points))
+                .map_err(|e| self.out.err(e))?;
+            self.count += batch.points.len() as u64;
+            return Ok(());
+        }
         let fields = &self.opts.fields;
         if self.opts.ascii {
             for i in 0..batch.points.len() {
                 push_text(&mut self.buf, batch, i, fields);
             }
-        } else if fields.is_empty() && cfg!(target_endian = "little") {
-            self.buf
-                .extend_from_slice(bytemuck::cast_slice(&batch.points));
         } else {
             for i in 0..batch.points.len() {
                 push_binary(&mut self.buf, batch, i, fields)?;

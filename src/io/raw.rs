@@ -210,9 +210,10 @@ impl RawSource {
 impl SampleSource for RawSource {
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<usize> {
         let len = self.layout.record_len();
-        chunk.clear();
         if self.layout.is_native() {
-            // The bytes of the file are the samples: read straight into them.
+            // The bytes of the file are the samples: read straight into them (a recycled
+            // chunk already has the length, so nothing is zeroed).
+            chunk.intensity = None;
             chunk.samples.resize(max, Sample::default());
             let got = self.fill(bytemuck::cast_slice_mut(&mut chunk.samples[..]))?;
             let whole = got / len;
@@ -223,6 +224,7 @@ impl SampleSource for RawSource {
             self.records += whole as u64;
             return Ok(whole);
         }
+        chunk.clear();
         let mut bytes = std::mem::take(&mut self.bytes);
         bytes.resize(max * len, 0);
         let got = self.fill(&mut bytes)?;
