@@ -6,8 +6,8 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use rayon::prelude::*;
 
 use crate::camera::CameraParams;
-use crate::cpu::fast::transform_sample;
-use crate::types::{Sample, TransformParams};
+use crate::cpu::fast::{self, transform_sample};
+use crate::types::{Point, Sample, TransformParams};
 
 /// A depth buffer's "nothing here": above the bits of every finite positive f32.
 pub const EMPTY: u32 = u32::MAX;
@@ -41,10 +41,15 @@ fn dot(a: [f32; 3], b: &[f32; 4]) -> f32 {
 /// Draws one raw sample into `depth` (`width × height` pixels, row 0 at the top).
 #[inline]
 pub fn render_sample(s: &Sample, k: &TransformParams, cam: &CameraParams, depth: &[AtomicU32]) {
+    render_point(s, &transform_sample(s.distance, s.pan, s.tilt, k), k, cam, depth)
+}
+
+/// Draws the sample `s` whose point `p` is already computed (by the same transform).
+#[inline]
+fn render_point(s: &Sample, p: &Point, k: &TransformParams, cam: &CameraParams, depth: &[AtomicU32]) {
     if !valid_sample(s.distance, s.pan, s.tilt, k, cam) {
         return;
     }
-    let p = transform_sample(s.distance, s.pan, s.tilt, k);
     let v = [p.x - cam.eye[0], p.y - cam.eye[1], p.z - cam.eye[2]];
     let z = dot(v, &cam.forward);
     if !(z > cam.near && z <= cam.far) {
@@ -76,9 +81,17 @@ pub fn render_sample(s: &Sample, k: &TransformParams, cam: &CameraParams, depth:
     }
 }
 
-/// Draws raw samples into `depth` on all cores.
+/// Draws raw samples into `depth` on all cores. Each task transforms its samples with the
+/// vectorized fast path first, then projects them one by one.
 pub fn render(k: &TransformParams, cam: &CameraParams, samples: &[Sample], depth: &[AtomicU32]) {
-    samples
-        .par_chunks(16 * 1024)
-        .for_each(|chunk| chunk.iter().for_each(|s| render_sample(s, k, cam, depth)));
+    samples.par_chunks(16 * 1024).for_each_init(
+        || vec![Point::default(); 16 * 1024],
+        |points, chunk| {
+            let points = &mut points[..chunk.len()];
+            fast::transform_serial(k, chunk, points);
+            for (s, p) in chunk.iter().zip(points.iter()) {
+                render_point(s, p, k, cam, depth);
+            }
+        },
+    );
 }
