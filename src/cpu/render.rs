@@ -41,12 +41,24 @@ fn dot(a: [f32; 3], b: &[f32; 4]) -> f32 {
 /// Draws one raw sample into `depth` (`width × height` pixels, row 0 at the top).
 #[inline]
 pub fn render_sample(s: &Sample, k: &TransformParams, cam: &CameraParams, depth: &[AtomicU32]) {
-    render_point(s, &transform_sample(s.distance, s.pan, s.tilt, k), k, cam, depth)
+    render_point(
+        s,
+        &transform_sample(s.distance, s.pan, s.tilt, k),
+        k,
+        cam,
+        depth,
+    )
 }
 
 /// Draws the sample `s` whose point `p` is already computed (by the same transform).
 #[inline]
-fn render_point(s: &Sample, p: &Point, k: &TransformParams, cam: &CameraParams, depth: &[AtomicU32]) {
+fn render_point(
+    s: &Sample,
+    p: &Point,
+    k: &TransformParams,
+    cam: &CameraParams,
+    depth: &[AtomicU32],
+) {
     if !valid_sample(s.distance, s.pan, s.tilt, k, cam) {
         return;
     }
