@@ -351,15 +351,25 @@ fn render_scan(
     Ok(renderer.finish()?)
 }
 
-fn write_depth(image: &DepthImage, path: &Path) -> Result<()> {
+/// Whether a depth image goes to TIFF (float metres) rather than PNG (16-bit mm), by the
+/// extension; any other extension is an error.
+fn depth_is_tiff(path: &Path) -> Result<bool> {
     match io::extension(path).as_deref() {
-        Some("png") => image.write_png_mm(path)?,
-        Some("tif" | "tiff") => image.write_tiff(path)?,
+        Some("png") => Ok(false),
+        Some("tif" | "tiff") => Ok(true),
         other => anyhow::bail!(
             "'{}': unknown depth image extension '{}': use .png (16-bit mm) or .tif (float metres)",
             path.display(),
             other.unwrap_or("")
         ),
+    }
+}
+
+fn write_depth(image: &DepthImage, path: &Path) -> Result<()> {
+    if depth_is_tiff(path)? {
+        image.write_tiff(path)?;
+    } else {
+        image.write_png_mm(path)?;
     }
     Ok(())
 }

@@ -45,28 +45,30 @@ fn backend_image(kind: BackendKind, rig: &Rig, cam: &Camera, samples: &[Sample])
     r.finish().unwrap()
 }
 
-/// The analytic depth (along the view axis) at image position (u, v), 0 when the ray
-/// leaves the room.
-fn analytic(scene: &Scene, cam: &Camera, u: f64, v: f64) -> (f64, bool) {
+/// The unit ray from the eye through image position (u, v) (pixel units, (0, 0) the top
+/// left corner).
+fn pixel_ray(cam: &Camera, u: f64, v: f64) -> DVec3 {
     let b = cam.basis().unwrap();
     let f = cam.focal();
-    let dir = (b.forward
+    (b.forward
         + b.right * ((u - cam.width as f64 / 2.0) / f)
         + b.down * ((v - cam.height as f64 / 2.0) / f))
-        .normalize();
+        .normalize()
+}
+
+/// The analytic depth (along the view axis) at image position (u, v), and whether the box
+/// is what the ray meets.
+fn analytic(scene: &Scene, cam: &Camera, u: f64, v: f64) -> (f64, bool) {
+    let dir = pixel_ray(cam, u, v);
     let s = scene.cast(cam.eye, dir);
+    let b = cam.basis().unwrap();
     (s * dir.dot(b.forward), scene.hits_obstacle(cam.eye, dir))
 }
 
 /// Whether the scanner, whose tilt pivot is a few centimetres from the camera, sees the
 /// surface point behind pixel position (u, v): its beam toward the point meets nothing first.
 fn scanner_sees(rig: &Rig, scene: &Scene, cam: &Camera, u: f64, v: f64) -> bool {
-    let b = cam.basis().unwrap();
-    let f = cam.focal();
-    let dir = (b.forward
-        + b.right * ((u - cam.width as f64 / 2.0) / f)
-        + b.down * ((v - cam.height as f64 / 2.0) / f))
-        .normalize();
+    let dir = pixel_ray(cam, u, v);
     let point = cam.eye + dir * scene.cast(cam.eye, dir);
     // The pan angle whose pivot lines up with the point (two fixed-point steps suffice for
     // centimetre brackets at metre ranges).
@@ -304,4 +306,124 @@ fn range_image_of_a_raster_scan_has_one_pixel_per_sample() {
         .position(|s| s.pan == -40.0 && s.tilt == 30.0)
         .unwrap();
     assert_eq!(pixels[0], (samples[first].distance * 1000.0).round() as u16);
+}
+
+#[test]
+fn render_and_range_image_from_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    // A wall 3 m ahead, scanned straight on: depth along the axis is 3000 mm everywhere.
+    let scan = RasterScan {
+        pan: (-20.0, 20.0),
+        tilt: (-15.0, 15.0),
+        step: 0.2,
+    };
+    let samples: Vec<Sample> = scan
+        .angles()
+        .into_iter()
+        .map(|(p, t)| {
+            let dir = Rig::beam_direction(p.to_radians(), t.to_radians());
+            Sample::new((3.0 / dir.x) as f32, p as f32, t as f32)
+        })
+        .collect();
+    std::fs::write(dir.path().join("wall.bin"), bytemuck::cast_slice(&samples)).unwrap();
+    let run = |args: &[&str]| common::pantilt(args, dir.path());
+    let (ok, _, err) = run(&[
+        "render",
+        "wall.bin",
+        "-o",
+        "d.png",
+        "--eye",
+        "0,0,0",
+        "--look-at",
+        "1,0,0",
+        "--fov",
+        "30",
+        "--size",
+        "64x48",
+        "--preview",
+        "p.png",
+        "--backend",
+        "cpu",
+    ]);
+    assert!(ok, "{err}");
+    let png = image::open(dir.path().join("d.png")).unwrap();
+    let img = png.as_luma16().expect("16-bit grayscale");
+    assert_eq!(img.dimensions(), (64, 48));
+    let filled: Vec<u16> = img.pixels().map(|p| p.0[0]).filter(|&v| v > 0).collect();
+    assert!(
+        filled.len() > 64 * 48 * 9 / 10,
+        "{} pixels filled",
+        filled.len()
+    );
+    assert!(filled.iter().all(|&mm| mm == 3000), "3000 mm everywhere");
+    assert!(image::open(dir.path().join("p.png"))
+        .unwrap()
+        .as_rgb8()
+        .is_some());
+
+    let (ok, _, err) = run(&[
+        "render",
+        "wall.bin",
+        "-o",
+        "d.tif",
+        "--eye",
+        "0,0,0",
+        "--look-at",
+        "1,0,0",
+        "--size",
+        "8x8",
+    ]);
+    assert!(ok, "{err}");
+    let mut tif =
+        tiff::decoder::Decoder::new(std::fs::File::open(dir.path().join("d.tif")).unwrap())
+            .unwrap();
+    assert_eq!(tif.dimensions().unwrap(), (8, 8));
+    let tiff::decoder::DecodingResult::F32(metres) = tif.read_image().unwrap() else {
+        panic!("a float TIFF")
+    };
+    assert!((metres[4 * 8 + 4] - 3.0).abs() < 1e-5, "{}", metres[36]);
+
+    let (ok, _, err) = run(&[
+        "render",
+        "wall.bin",
+        "-o",
+        "d.png",
+        "--eye",
+        "1,1,1",
+        "--look-at",
+        "1,1,1",
+    ]);
+    assert!(!ok && err.contains("equals --look-at"), "{err}");
+    let (ok, _, err) = run(&[
+        "render",
+        "wall.bin",
+        "-o",
+        "d.jpg",
+        "--eye",
+        "0,0,0",
+        "--look-at",
+        "1,0,0",
+    ]);
+    assert!(
+        !ok && err.contains("unknown depth image extension 'jpg'"),
+        "{err}"
+    );
+    let (ok, _, err) = run(&[
+        "render",
+        "wall.bin",
+        "-o",
+        "d.png",
+        "--eye",
+        "0,0",
+        "--look-at",
+        "1,0,0",
+    ]);
+    assert!(!ok && err.contains("three"), "{err}");
+
+    let (ok, _, err) = run(&["range-image", "wall.bin", "-o", "r.png"]);
+    assert!(ok, "{err}");
+    let r = image::open(dir.path().join("r.png")).unwrap();
+    let r = r.as_luma16().unwrap();
+    assert_eq!(r.dimensions(), (201, 151), "one pixel per 0.2° step");
+    assert!(r.pixels().all(|p| p.0[0] >= 3000));
 }

@@ -157,19 +157,27 @@ impl Gpu {
         }
     }
 
-    /// Copies `bytes` to the start of a `MAP_WRITE` buffer that no submission is using.
-    pub(crate) fn write_mapped(&self, buffer: &wgpu::Buffer, bytes: &[u8]) -> Result<()> {
-        let slice = buffer.slice(..bytes.len() as u64);
+    /// Maps the first `len` bytes of `buffer` after the work submitted so far.
+    fn map(&self, buffer: &wgpu::Buffer, len: usize, mode: wgpu::MapMode) -> Result<()> {
         let status = Arc::new(Mutex::new(None));
         let s = status.clone();
-        slice.map_async(wgpu::MapMode::Write, move |r| *s.lock().unwrap() = Some(r));
+        buffer
+            .slice(..len as u64)
+            .map_async(mode, move |r| *s.lock().unwrap() = Some(r));
         self.wait()?;
-        match status.lock().unwrap().take() {
-            Some(Ok(())) => {}
-            Some(Err(e)) => return Err(Error::Gpu(format!("map failed: {e}"))),
-            None => return Err(Error::Gpu("the upload mapping never completed".into())),
+        let result = status.lock().unwrap().take();
+        match result {
+            Some(Ok(())) => Ok(()),
+            Some(Err(e)) => Err(Error::Gpu(format!("map failed: {e}"))),
+            None => Err(Error::Gpu("a buffer mapping never completed".into())),
         }
-        slice
+    }
+
+    /// Copies `bytes` to the start of a `MAP_WRITE` buffer that no submission is using.
+    pub(crate) fn write_mapped(&self, buffer: &wgpu::Buffer, bytes: &[u8]) -> Result<()> {
+        self.map(buffer, bytes.len(), wgpu::MapMode::Write)?;
+        buffer
+            .slice(..bytes.len() as u64)
             .get_mapped_range_mut()
             .map_err(|e| Error::Gpu(format!("map failed: {e}")))?
             .copy_from_slice(bytes);
@@ -177,25 +185,16 @@ impl Gpu {
         Ok(())
     }
 
-    /// Reads `len` bytes from the start of a `MAP_READ` buffer into `out`, after the
+    /// Reads `out.len()` bytes from the start of a `MAP_READ` buffer into `out`, after the
     /// submissions that wrote it.
     pub(crate) fn read_back(&self, buffer: &wgpu::Buffer, out: &mut [u8]) -> Result<()> {
-        let slice = buffer.slice(..out.len() as u64);
-        let status = Arc::new(Mutex::new(None));
-        let s = status.clone();
-        slice.map_async(wgpu::MapMode::Read, move |r| *s.lock().unwrap() = Some(r));
-        self.wait()?;
-        match status.lock().unwrap().take() {
-            Some(Ok(())) => {}
-            Some(Err(e)) => return Err(Error::Gpu(format!("map failed: {e}"))),
-            None => return Err(Error::Gpu("the readback never completed".into())),
-        }
-        {
-            let view = slice
+        self.map(buffer, out.len(), wgpu::MapMode::Read)?;
+        out.copy_from_slice(
+            &buffer
+                .slice(..out.len() as u64)
                 .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("map failed: {e}")))?;
-            out.copy_from_slice(&view);
-        }
+                .map_err(|e| Error::Gpu(format!("map failed: {e}")))?,
+        );
         buffer.unmap();
         Ok(())
     }

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use crate::camera::CameraParams;
 use crate::cpu::render::EMPTY;
 use crate::error::{Error, Result};
-use crate::gpu::{dispatch_grid, Gpu, WORKGROUP};
+use crate::gpu::{buffer_entry, compute_pipeline, dispatch_grid, Gpu, WORKGROUP};
 use crate::types::{Sample, TransformParams};
 
 /// The depth pipeline and its layout, built once per [`Gpu`].
@@ -16,48 +16,20 @@ pub(crate) struct DepthPipeline {
     pub pipeline: wgpu::ComputePipeline,
 }
 
-fn entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
 impl DepthPipeline {
     pub fn new(device: &wgpu::Device) -> Self {
         use wgpu::BufferBindingType as B;
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("depth"),
-            source: wgpu::ShaderSource::Wgsl(crate::gpu::shaders::depth().into()),
-        });
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("depth"),
-            entries: &[
-                entry(0, B::Uniform),
-                entry(1, B::Storage { read_only: true }),
-                entry(2, B::Storage { read_only: false }),
-                entry(3, B::Uniform),
+        let (layout, pipeline) = compute_pipeline(
+            device,
+            "depth",
+            crate::gpu::shaders::depth(),
+            &[
+                buffer_entry(0, B::Uniform),
+                buffer_entry(1, B::Storage { read_only: true }),
+                buffer_entry(2, B::Storage { read_only: false }),
+                buffer_entry(3, B::Uniform),
             ],
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("depth"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("depth"),
-            layout: Some(&pipeline_layout),
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        );
         DepthPipeline { layout, pipeline }
     }
 }

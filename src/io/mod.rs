@@ -325,6 +325,42 @@ pub(crate) fn push_binary(
     Ok(())
 }
 
+/// Writes `batch` as packed binary records ([`push_binary`]) to `out`, through `buf`. With no
+/// fields, x, y, z as f32 is exactly the points' memory, written with no copy.
+pub(crate) fn write_binary(
+    out: &mut atomic::AtomicOutput,
+    buf: &mut Vec<u8>,
+    batch: &Batch,
+    fields: &[Field],
+) -> Result<()> {
+    use std::io::Write;
+    let bytes: &[u8] = if fields.is_empty() && cfg!(target_endian = "little") {
+        bytemuck::cast_slice(&batch.points)
+    } else {
+        buf.clear();
+        for i in 0..batch.points.len() {
+            push_binary(buf, batch, i, fields)?;
+        }
+        buf
+    };
+    out.file.write_all(bytes).map_err(|e| out.err(e))
+}
+
+/// Writes `batch` as text lines ([`push_text`]) to `out`, through `buf`.
+pub(crate) fn write_text(
+    out: &mut atomic::AtomicOutput,
+    buf: &mut Vec<u8>,
+    batch: &Batch,
+    fields: &[Field],
+) -> Result<()> {
+    use std::io::Write;
+    buf.clear();
+    for i in 0..batch.points.len() {
+        push_text(buf, batch, i, fields);
+    }
+    out.file.write_all(buf).map_err(|e| out.err(e))
+}
+
 /// Appends point `i` of `batch` as a text line: `x y z [fields]`, each float in the shortest
 /// form that reads back to the same f32.
 pub(crate) fn push_text(buf: &mut Vec<u8>, batch: &Batch, i: usize, fields: &[Field]) {

@@ -5,7 +5,7 @@ use std::io::Write;
 
 use crate::error::Result;
 use crate::io::atomic::AtomicOutput;
-use crate::io::{push_binary, Batch, Field, OutputOptions, PointSink};
+use crate::io::{write_binary, Batch, Field, OutputOptions, PointSink};
 
 const COUNT_WIDTH: usize = 20;
 
@@ -54,23 +54,7 @@ impl PcdSink {
 
 impl PointSink for PcdSink {
     fn write(&mut self, batch: &Batch) -> Result<()> {
-        self.buf.clear();
-        if self.opts.fields.is_empty() && cfg!(target_endian = "little") {
-            // x, y, z as f32 is exactly the points' memory: write it with no copy.
-            self.out
-                .file
-                .write_all(bytemuck::cast_slice(&batch.points))
-                .map_err(|e| self.out.err(e))?;
-            self.count += batch.points.len() as u64;
-            return Ok(());
-        }
-        for i in 0..batch.points.len() {
-            push_binary(&mut self.buf, batch, i, &self.opts.fields)?;
-        }
-        self.out
-            .file
-            .write_all(&self.buf)
-            .map_err(|e| self.out.err(e))?;
+        write_binary(&mut self.out, &mut self.buf, batch, &self.opts.fields)?;
         self.count += batch.points.len() as u64;
         Ok(())
     }

@@ -5,7 +5,7 @@ use std::io::Write;
 
 use crate::error::Result;
 use crate::io::atomic::AtomicOutput;
-use crate::io::{push_binary, push_text, Batch, Field, OutputOptions, PointSink};
+use crate::io::{write_binary, write_text, Batch, Field, OutputOptions, PointSink};
 
 /// Digits reserved for the vertex count (u64::MAX has 20).
 const COUNT_WIDTH: usize = 20;
@@ -59,30 +59,12 @@ impl PlySink {
 
 impl PointSink for PlySink {
     fn write(&mut self, batch: &Batch) -> Result<()> {
-        self.buf.clear();
-        if self.opts.fields.is_empty() && !self.opts.ascii && cfg!(target_endian = "little") {
-            // x, y, z as f32 is exactly the points' memory: write it with no copy.
-            self.out
-                .file
-                .write_all(bytemuck::cast_slice(&batch.points))
-                .map_err(|e| self.out.err(e))?;
-            self.count += batch.points.len() as u64;
-            return Ok(());
-        }
         let fields = &self.opts.fields;
         if self.opts.ascii {
-            for i in 0..batch.points.len() {
-                push_text(&mut self.buf, batch, i, fields);
-            }
+            write_text(&mut self.out, &mut self.buf, batch, fields)?;
         } else {
-            for i in 0..batch.points.len() {
-                push_binary(&mut self.buf, batch, i, fields)?;
-            }
+            write_binary(&mut self.out, &mut self.buf, batch, fields)?;
         }
-        self.out
-            .file
-            .write_all(&self.buf)
-            .map_err(|e| self.out.err(e))?;
         self.count += batch.points.len() as u64;
         Ok(())
     }

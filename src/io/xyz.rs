@@ -1,10 +1,8 @@
 //! Plain text, one point a line: `x y z` and any fields, space separated.
 
-use std::io::Write;
-
 use crate::error::Result;
 use crate::io::atomic::AtomicOutput;
-use crate::io::{push_text, Batch, OutputOptions, PointSink};
+use crate::io::{write_text, Batch, OutputOptions, PointSink};
 
 pub struct XyzSink {
     out: AtomicOutput,
@@ -24,14 +22,7 @@ impl XyzSink {
 
 impl PointSink for XyzSink {
     fn write(&mut self, batch: &Batch) -> Result<()> {
-        self.buf.clear();
-        for i in 0..batch.points.len() {
-            push_text(&mut self.buf, batch, i, &self.opts.fields);
-        }
-        self.out
-            .file
-            .write_all(&self.buf)
-            .map_err(|e| self.out.err(e))
+        write_text(&mut self.out, &mut self.buf, batch, &self.opts.fields)
     }
 
     fn finish(self: Box<Self>) -> Result<()> {
