@@ -5,6 +5,12 @@ const TRANSFORM: &str = include_str!("../../shaders/transform.wgsl");
 const TRANSFORM_MAIN: &str = include_str!("../../shaders/transform_main.wgsl");
 const RENDER_MAIN: &str = include_str!("../../shaders/render_main.wgsl");
 
+/// The shared functions of every stage (the transform of one sample, the dispatch index),
+/// for a module that brings its own entry point.
+pub fn library() -> &'static str {
+    TRANSFORM
+}
+
 /// The transform stage: raw samples to points.
 pub fn transform() -> String {
     format!("{TRANSFORM}\n{TRANSFORM_MAIN}")
