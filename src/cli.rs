@@ -37,7 +37,7 @@ pub enum Command {
 /// Where samples come from and how to read them.
 #[derive(Args, Debug, Clone)]
 pub struct Input {
-    /// The scan: `.bin` (raw records, see --layout), `.csv`/`.txt` (text), or `-` for
+    /// The scan: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
     /// standard input (text unless --layout or --format raw is given).
     pub input: PathBuf,
 

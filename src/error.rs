@@ -7,12 +7,12 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
-    /// An I/O error on a named file (or `-` for standard input/output).
-    #[error("{path}: {source}")]
+    /// An I/O error on a named file (or `-` for standard input/output). The cause is part
+    /// of the message, not a separate source, so that `{:#}` does not print it twice.
+    #[error("{path}: {cause}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 
     /// The rig file is not valid TOML or has a bad key or value.
@@ -86,7 +86,7 @@ impl Error {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {
             path: path.into(),
-            source,
+            cause: source,
         }
     }
 }

@@ -59,10 +59,10 @@ pub enum InputFormat {
 }
 
 impl InputFormat {
-    /// The format from a path's extension: `.bin`/`.raw`/`.dat` are raw, anything else text.
+    /// The format from a path's extension: `.bin` and `.raw` are raw, anything else text.
     pub fn from_path(path: &Path) -> InputFormat {
         match extension(path).as_deref() {
-            Some("bin" | "raw" | "dat") => InputFormat::Raw,
+            Some("bin" | "raw") => InputFormat::Raw,
             _ => InputFormat::Text,
         }
     }
