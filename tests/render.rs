@@ -201,6 +201,10 @@ fn gpu_matches_cpu_on_random_clouds_and_cameras() {
             })
             .count();
         let share = differ as f64 / cpu.metres.len() as f64;
+        eprintln!(
+            "round {round}: {differ} of {} pixels differ beyond f32 rounding",
+            cpu.metres.len()
+        );
         assert!(
             share <= 0.005,
             "PANTILT_SEED={seed} round {round}: {differ} of {} pixels differ: {}",
