@@ -72,7 +72,8 @@ fn open_backend(kind: BackendKind, quiet: bool) -> Result<Backend> {
     Ok(backend)
 }
 
-/// One conversion, file to file: the pipeline with a progress bar.
+/// One conversion, file to file: the pipeline with a progress bar. The fields written are
+/// `opts.fields`, plus intensity when the input has it and no fields were chosen.
 #[allow(clippy::too_many_arguments)]
 fn run_conversion(
     input: &Path,
@@ -87,11 +88,7 @@ fn run_conversion(
     let source = io::open_source(input, in_opts)?;
     let mut out_opts = out_opts;
     let mut opts = opts.clone();
-    if !opts.fields.contains(&Field::Intensity)
-        && source.has_intensity()
-        && out_opts.fields.is_empty()
-    {
-        // Carried through when present, unless the user chose the fields.
+    if source.has_intensity() && opts.fields.is_empty() {
         opts.fields.push(Field::Intensity);
     }
     out_opts.fields = opts.fields.clone();
@@ -126,17 +123,16 @@ fn convert(c: Convert) -> Result<()> {
     } else {
         Policy::Drop
     };
-    let fields = c.fields.clone().unwrap_or_default();
     let opts = Options {
         chunk: c.chunk,
         policy,
         frame: c.frame,
-        fields: fields.clone(),
+        fields: c.fields.clone().unwrap_or_default(),
     };
     let out_opts = OutputOptions {
-        fields,
         ascii: c.ascii,
         comment: frame_comment(c.frame),
+        ..Default::default()
     };
     let t = Instant::now();
     let counts = run_conversion(
