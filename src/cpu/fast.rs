@@ -1,4 +1,4 @@
-//! The production CPU path: f32, branch-free, split over threads with rayon. CPU twin of
+//! The production CPU path: f32, branch-free, vectorized, split over threads with rayon. CPU twin of
 //! `shaders/transform.wgsl`: the functions below have the shader's names and do its operations
 //! in its order, so the two can be read side by side.
 
@@ -134,7 +134,7 @@ fn transform_avx2(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
     transform_loop(k, samples, out)
 }
 
-/// The hot loop, with the offset branch taken once outside it.
+/// The hot loop, with the offset and Cody–Waite-tail branches taken once outside it.
 #[inline(always)]
 fn transform_loop(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
     #[inline(always)]
@@ -167,7 +167,8 @@ pub fn transform_serial(k: &TransformParams, samples: &[Sample], out: &mut [Poin
     transform_loop(k, samples, out)
 }
 
-/// Transforms one sample at a time, for tests that hold the block path to it.
+/// The same transform built for the baseline processor, choosing its specialization sample
+/// by sample: what the tests hold [`transform`] to, bit for bit.
 pub fn transform_scalar(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
     for (o, s) in out.iter_mut().zip(samples) {
         *o = transform_sample(s.distance, s.pan, s.tilt, k);
