@@ -1,5 +1,6 @@
-//! The CPU paths: [`reference`](mod@reference), the literal f64 matrix product that every test trusts, and
-//! [`fast`], the f32 production path (the twin of `shaders/transform.wgsl`).
+//! The CPU paths: [`reference`](mod@reference), the literal f64 matrix product that every
+//! test trusts; [`fast`], the f32 production path (the twin of `shaders/transform.wgsl`); and
+//! [`render`], the depth render (the twin of `shaders/render_main.wgsl`).
 
 pub mod fast;
 pub mod reference;
