@@ -33,7 +33,7 @@ impl Hardware {
         let device = &gpu.device;
         let source = format!(
             "{}\n{}",
-            pantilt::gpu::shaders::library(),
+            pantilt::gpu::shaders::render_library(),
             include_str!("raster_hw.wgsl")
         );
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {

@@ -1,27 +1,8 @@
 // The hardware-pipeline alternative to shaders/render_main.wgsl, for the raster_choice bench
 // only: a vertex shader pulls each raw sample from a storage buffer, transforms and projects
 // it (the same functions), and the depth attachment keeps the nearest; the fragment shader
-// writes the depth in metres to an R32Float target. Prepended with shaders/transform.wgsl.
-
-// Keep in sync with `CameraParams` in src/camera.rs and `Camera` in render_main.wgsl.
-struct Camera {
-    eye: vec4<f32>,
-    right: vec4<f32>,
-    down: vec4<f32>,
-    forward: vec4<f32>,
-    focal: f32,
-    cx: f32,
-    cy: f32,
-    near: f32,
-    far: f32,
-    min_range: f32,
-    max_range: f32,
-    max_angle: f32,
-    width: u32,
-    height: u32,
-    point_size: u32,
-    pad: u32,
-}
+// writes the depth in metres to an R32Float target. Prepended with shaders/transform.wgsl and
+// shaders/camera.wgsl.
 
 @group(0) @binding(0) var<uniform> params: TransformParams;
 @group(0) @binding(1) var<storage, read> samples: array<f32>;

@@ -1,27 +1,7 @@
 // The depth render, a compute-shader rasterizer: each invocation transforms one raw sample
-// (transform.wgsl, prepended), projects it through a pinhole camera and keeps the nearest
+// (transform.wgsl and camera.wgsl, prepended), projects it through a pinhole camera and keeps the nearest
 // depth per pixel with atomicMin on the f32 bits (positive floats order as their bits).
 // Points never leave the device. CPU twin: src/cpu/render.rs.
-
-// Keep in sync with `CameraParams` in src/camera.rs (112 bytes).
-struct Camera {
-    eye: vec4<f32>,
-    right: vec4<f32>,
-    down: vec4<f32>,
-    forward: vec4<f32>,
-    focal: f32,
-    cx: f32,
-    cy: f32,
-    near: f32,
-    far: f32,
-    min_range: f32,
-    max_range: f32,
-    max_angle: f32,
-    width: u32,
-    height: u32,
-    point_size: u32,
-    pad: u32,
-}
 
 @group(0) @binding(0) var<uniform> params: TransformParams;
 @group(0) @binding(1) var<storage, read> samples: array<f32>;

@@ -168,7 +168,7 @@ fn fmt(v: DVec3) -> String {
 
 /// The camera and the sample filter as the render kernels see them.
 ///
-/// Keep in sync with `Camera` in `shaders/render_main.wgsl` (112 bytes, uniform layout).
+/// Keep in sync with `Camera` in `shaders/camera.wgsl` (112 bytes, uniform layout).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct CameraParams {

@@ -4,8 +4,17 @@
 #[test]
 fn every_shader_parses_and_validates() {
     let mut failures = Vec::new();
-    let modules = pantilt::gpu::shaders::all();
+    let mut modules = pantilt::gpu::shaders::all();
     assert!(!modules.is_empty());
+    // The hardware-pipeline rasterizer of the raster_choice bench, which CI only builds.
+    modules.push((
+        "raster_hw (bench)",
+        format!(
+            "{}\n{}",
+            pantilt::gpu::shaders::render_library(),
+            include_str!("../benches/raster_hw.wgsl")
+        ),
+    ));
     for (name, source) in modules {
         let module = match naga::front::wgsl::parse_str(&source) {
             Ok(m) => m,

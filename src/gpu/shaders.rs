@@ -3,12 +3,13 @@
 
 const TRANSFORM: &str = include_str!("../../shaders/transform.wgsl");
 const TRANSFORM_MAIN: &str = include_str!("../../shaders/transform_main.wgsl");
+const CAMERA: &str = include_str!("../../shaders/camera.wgsl");
 const RENDER_MAIN: &str = include_str!("../../shaders/render_main.wgsl");
 
-/// The shared functions of every stage (the transform of one sample, the dispatch index),
-/// for a module that brings its own entry point.
-pub fn library() -> &'static str {
-    TRANSFORM
+/// The shared code of the depth renders — the transform of one sample, the dispatch index,
+/// the camera — for a module that brings its own entry point.
+pub fn render_library() -> String {
+    format!("{TRANSFORM}\n{CAMERA}")
 }
 
 /// The transform stage: raw samples to points.
@@ -18,7 +19,7 @@ pub fn transform() -> String {
 
 /// The depth render: raw samples to the nearest depth per pixel.
 pub fn depth() -> String {
-    format!("{TRANSFORM}\n{RENDER_MAIN}")
+    format!("{}\n{RENDER_MAIN}", render_library())
 }
 
 /// Every shader module pantilt builds, by name, for validation.
