@@ -7,7 +7,9 @@ use std::sync::Arc;
 use crate::camera::CameraParams;
 use crate::cpu::render::EMPTY;
 use crate::error::{Error, Result};
-use crate::gpu::{buffer_entry, compute_pipeline, dispatch_grid, Gpu, WORKGROUP};
+use crate::gpu::{
+    bind_buffers, buffer, buffer_entry, compute_pipeline, encode_dispatch, max_chunk, Gpu,
+};
 use crate::types::{Sample, TransformParams};
 
 /// The depth pipeline and its layout, built once per [`Gpu`].
@@ -59,14 +61,7 @@ impl GpuDepth {
                 cam.width, cam.height, limits.max_storage_buffer_binding_size
             )));
         }
-        let buffer = |label, size, usage| {
-            device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size,
-                usage,
-                mapped_at_creation: false,
-            })
-        };
+        let buffer = |label, size, usage| buffer(device, label, size, usage);
         use wgpu::BufferUsages as U;
         let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
         let camera = buffer("camera", 112, U::UNIFORM | U::COPY_DST);
@@ -74,12 +69,8 @@ impl GpuDepth {
         gpu.queue.write_buffer(&camera, 0, bytemuck::bytes_of(cam));
         gpu.queue
             .write_buffer(&depth, 0, bytemuck::cast_slice(&vec![EMPTY; pixels]));
-        let binding = limits
-            .max_storage_buffer_binding_size
-            .min(limits.max_buffer_size);
         Ok(GpuDepth {
-            max_chunk: ((binding / 12) as usize).min(1 << 22) / WORKGROUP as usize
-                * WORKGROUP as usize,
+            max_chunk: max_chunk(&limits),
             max_groups_per_dim: limits.max_compute_workgroups_per_dimension,
             gpu,
             pixels,
@@ -93,34 +84,18 @@ impl GpuDepth {
     fn bind(&mut self, n: usize) -> &(usize, wgpu::Buffer, wgpu::BindGroup) {
         if self.samples.as_ref().is_none_or(|s| s.0 < n) {
             let device = &self.gpu.device;
-            let buf = device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("samples"),
-                size: (n.max(1) * 12) as u64,
-                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("depth"),
-                layout: &self.gpu.depth.layout,
-                entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: self.params.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: buf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 2,
-                        resource: self.depth.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 3,
-                        resource: self.camera.as_entire_binding(),
-                    },
-                ],
-            });
+            let buf = buffer(
+                device,
+                "samples",
+                (n.max(1) * 12) as u64,
+                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            );
+            let bg = bind_buffers(
+                device,
+                "depth",
+                &self.gpu.depth.layout,
+                &[&self.params, &buf, &self.depth, &self.camera],
+            );
             self.samples = Some((n.max(1), buf, bg));
         }
         self.samples.as_ref().unwrap()
@@ -131,8 +106,7 @@ impl GpuDepth {
         let chunk = self.max_chunk.min(samples.len()).max(1);
         for s in samples.chunks(chunk) {
             let n = s.len();
-            let groups = n.div_ceil(WORKGROUP as usize) as u32;
-            let (gx, gy) = dispatch_grid(groups, self.max_groups_per_dim);
+            let max_groups = self.max_groups_per_dim;
             let gpu = self.gpu.clone();
             let params = TransformParams {
                 count: n as u32,
@@ -143,12 +117,7 @@ impl GpuDepth {
             let (_, buf, bg) = self.bind(n);
             gpu.queue.write_buffer(buf, 0, bytemuck::cast_slice(s));
             let mut encoder = gpu.device.create_command_encoder(&Default::default());
-            {
-                let mut pass = encoder.begin_compute_pass(&Default::default());
-                pass.set_pipeline(&gpu.depth.pipeline);
-                pass.set_bind_group(0, bg, &[]);
-                pass.dispatch_workgroups(gx, gy, 1);
-            }
+            encode_dispatch(&mut encoder, &gpu.depth.pipeline, bg, n, max_groups)?;
             gpu.queue.submit([encoder.finish()]);
             // Waiting here bounds the staging memory of queued uploads to one chunk.
             gpu.wait()?;
@@ -160,12 +129,12 @@ impl GpuDepth {
     pub fn finish(self) -> Result<Vec<u32>> {
         let gpu = &self.gpu;
         let bytes = (self.pixels * 4) as u64;
-        let readback = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("depth readback"),
-            size: bytes,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let readback = buffer(
+            &gpu.device,
+            "depth readback",
+            bytes,
+            wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        );
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encoder.copy_buffer_to_buffer(&self.depth, 0, &readback, 0, bytes);
         gpu.queue.submit([encoder.finish()]);

@@ -61,6 +61,74 @@ pub(crate) fn compute_pipeline(
     (layout, pipeline)
 }
 
+/// The most samples one dispatch takes: whole workgroups of 12-byte records that fit one
+/// storage binding, at most 4 Mi samples (48 MiB a buffer) to keep memory bounded.
+pub(crate) fn max_chunk(limits: &wgpu::Limits) -> usize {
+    let binding = limits
+        .max_storage_buffer_binding_size
+        .min(limits.max_buffer_size);
+    ((binding / 12) as usize).min(1 << 22) / WORKGROUP as usize * WORKGROUP as usize
+}
+
+/// A buffer, not mapped at creation.
+pub(crate) fn buffer(
+    device: &wgpu::Device,
+    label: &str,
+    size: u64,
+    usage: wgpu::BufferUsages,
+) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size,
+        usage,
+        mapped_at_creation: false,
+    })
+}
+
+/// A bind group with each buffer of `buffers`, whole, at the binding of its position.
+pub(crate) fn bind_buffers(
+    device: &wgpu::Device,
+    label: &str,
+    layout: &wgpu::BindGroupLayout,
+    buffers: &[&wgpu::Buffer],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry> = buffers
+        .iter()
+        .enumerate()
+        .map(|(i, b)| wgpu::BindGroupEntry {
+            binding: i as u32,
+            resource: b.as_entire_binding(),
+        })
+        .collect();
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(label),
+        layout,
+        entries: &entries,
+    })
+}
+
+/// Records a compute pass that runs `pipeline` over `n` samples, one invocation each, in a
+/// 2-D grid of at most `max_per_dim` workgroups a side.
+pub(crate) fn encode_dispatch(
+    encoder: &mut wgpu::CommandEncoder,
+    pipeline: &wgpu::ComputePipeline,
+    bind_group: &wgpu::BindGroup,
+    n: usize,
+    max_per_dim: u32,
+) -> crate::Result<()> {
+    let too_many = || crate::Error::Gpu(format!("{n} samples are too many for one dispatch"));
+    let groups = u32::try_from(n.div_ceil(WORKGROUP as usize)).map_err(|_| too_many())?;
+    let (gx, gy) = dispatch_grid(groups, max_per_dim);
+    if gx > max_per_dim || gy > max_per_dim {
+        return Err(too_many());
+    }
+    let mut pass = encoder.begin_compute_pass(&Default::default());
+    pass.set_pipeline(pipeline);
+    pass.set_bind_group(0, bind_group, &[]);
+    pass.dispatch_workgroups(gx, gy, 1);
+    Ok(())
+}
+
 /// Splits `groups` workgroups into a 2-D grid with at most `max_per_dim` in each dimension:
 /// `gy = ceil(groups / max)` first, then `gx = ceil(groups / gy)`, so `gx · gy` overshoots
 /// by less than one row. The shader skips the invocations past the end.

@@ -3,8 +3,10 @@
 
 use std::sync::Arc;
 
-use crate::error::{Error, Result};
-use crate::gpu::{buffer_entry, compute_pipeline, dispatch_grid, Gpu, WORKGROUP};
+use crate::error::Result;
+use crate::gpu::{
+    bind_buffers, buffer, buffer_entry, compute_pipeline, encode_dispatch, max_chunk, Gpu,
+};
 use crate::types::{Point, Sample, TransformParams};
 
 /// The pipeline and its bind-group layout, built once per [`Gpu`].
@@ -54,18 +56,11 @@ pub struct GpuTransform {
 impl GpuTransform {
     pub fn new(gpu: Arc<Gpu>) -> Self {
         let limits = gpu.device.limits();
-        let binding = limits
-            .max_storage_buffer_binding_size
-            .min(limits.max_buffer_size);
-        // Whole workgroups of 12-byte records that fit one binding, at most 4 Mi samples
-        // (48 MiB a buffer) to keep memory bounded.
-        let max_chunk =
-            ((binding / 12) as usize).min(1 << 22) / WORKGROUP as usize * WORKGROUP as usize;
         GpuTransform {
             max_groups_per_dim: limits.max_compute_workgroups_per_dimension,
             gpu,
             buffers: None,
-            max_chunk,
+            max_chunk: max_chunk(&limits),
         }
     }
 
@@ -91,14 +86,7 @@ impl GpuTransform {
         if self.buffers.as_ref().is_none_or(|b| b.capacity < n) {
             let device = &self.gpu.device;
             let bytes = (n.max(1) * 12) as u64;
-            let buffer = |label, size, usage| {
-                device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(label),
-                    size,
-                    usage,
-                    mapped_at_creation: false,
-                })
-            };
+            let buffer = |label, size, usage| buffer(device, label, size, usage);
             use wgpu::BufferUsages as U;
             let mapped = self.gpu.mapped;
             let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
@@ -115,24 +103,12 @@ impl GpuTransform {
                     Some(buffer("readback", bytes, U::MAP_READ | U::COPY_DST)),
                 )
             };
-            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("transform"),
-                layout: &self.gpu.transform.layout,
-                entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: params.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: samples.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 2,
-                        resource: points.as_entire_binding(),
-                    },
-                ],
-            });
+            let bind_group = bind_buffers(
+                device,
+                "transform",
+                &self.gpu.transform.layout,
+                &[&params, &samples, &points],
+            );
             self.buffers = Some(Buffers {
                 capacity: n.max(1),
                 params,
@@ -167,15 +143,9 @@ impl GpuTransform {
         out: &mut [Point],
     ) -> Result<()> {
         let n = samples.len();
-        let groups = u32::try_from(n.div_ceil(WORKGROUP as usize))
-            .map_err(|_| Error::Gpu(format!("{n} samples in one chunk is too many")))?;
-        let (gx, gy) = dispatch_grid(groups, self.max_groups_per_dim);
         let max_groups = self.max_groups_per_dim;
         let gpu = self.gpu.clone();
         let b = self.buffers(n);
-        if gx > max_groups || gy > max_groups {
-            return Err(Error::Gpu(format!("{n} samples need {gx}x{gy} workgroups")));
-        }
         let params = TransformParams {
             count: n as u32,
             ..*k
@@ -189,12 +159,13 @@ impl GpuTransform {
                 .write_buffer(&b.samples, 0, bytemuck::cast_slice(samples)),
         }
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&gpu.transform.pipeline);
-            pass.set_bind_group(0, &b.bind_group, &[]);
-            pass.dispatch_workgroups(gx, gy, 1);
-        }
+        encode_dispatch(
+            &mut encoder,
+            &gpu.transform.pipeline,
+            &b.bind_group,
+            n,
+            max_groups,
+        )?;
         let bytes = (n * 12) as u64;
         let from = match &b.readback {
             Some(readback) => {
@@ -211,8 +182,7 @@ impl GpuTransform {
     /// the compute-alone rate, for benchmarks.
     pub fn compute_only(&mut self, k: &TransformParams, n: usize) -> Result<()> {
         let n = n.min(self.max_chunk);
-        let groups = n.div_ceil(WORKGROUP as usize) as u32;
-        let (gx, gy) = dispatch_grid(groups, self.max_groups_per_dim);
+        let max_groups = self.max_groups_per_dim;
         let gpu = self.gpu.clone();
         let b = self.buffers(n);
         let params = TransformParams {
@@ -222,12 +192,13 @@ impl GpuTransform {
         gpu.queue
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&gpu.transform.pipeline);
-            pass.set_bind_group(0, &b.bind_group, &[]);
-            pass.dispatch_workgroups(gx, gy, 1);
-        }
+        encode_dispatch(
+            &mut encoder,
+            &gpu.transform.pipeline,
+            &b.bind_group,
+            n,
+            max_groups,
+        )?;
         gpu.queue.submit([encoder.finish()]);
         gpu.wait()
     }
