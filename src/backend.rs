@@ -5,7 +5,7 @@ use std::sync::Arc;
 use crate::cpu;
 use crate::error::Result;
 use crate::gpu::{Gpu, GpuTransform};
-use crate::rig::Rig;
+use crate::rig::{RawLimits, Rig};
 use crate::types::{Point, Sample, TransformParams};
 
 /// Which backend the user asked for.
@@ -34,20 +34,34 @@ impl Backend {
         match kind {
             BackendKind::Cpu => Ok(Backend::Cpu),
             BackendKind::Gpu => Ok(Backend::Gpu(GpuTransform::new(Arc::new(Gpu::new()?)))),
-            BackendKind::Auto => match Gpu::new() {
-                Ok(gpu) if gpu.is_hardware() => Ok(Backend::Gpu(GpuTransform::new(Arc::new(gpu)))),
-                Ok(gpu) => {
-                    note(&format!(
-                        "using the CPU: the only GPU adapter is {}, a software one",
-                        gpu.describe()
-                    ));
-                    Ok(Backend::Cpu)
+            BackendKind::Auto => {
+                if let Some(why) = Gpu::surely_absent() {
+                    note(&format!("using the CPU: {why}"));
+                    return Ok(Backend::Cpu);
                 }
-                Err(e) => {
-                    note(&format!("using the CPU: {e}"));
-                    Ok(Backend::Cpu)
+                // Look at the adapter before opening a device: opening lavapipe only to pass
+                // it over would cost more than the adapter query.
+                let gpu = Gpu::adapter().and_then(|adapter| {
+                    let info = adapter.get_info();
+                    if Gpu::is_hardware_adapter(&info) {
+                        Gpu::open(&adapter).map(Some)
+                    } else {
+                        note(&format!(
+                            "using the CPU: the only GPU adapter is {} ({:?}), a software one",
+                            info.name, info.device_type
+                        ));
+                        Ok(None)
+                    }
+                });
+                match gpu {
+                    Ok(Some(gpu)) => Ok(Backend::Gpu(GpuTransform::new(Arc::new(gpu)))),
+                    Ok(None) => Ok(Backend::Cpu),
+                    Err(e) => {
+                        note(&format!("using the CPU: {e}"));
+                        Ok(Backend::Cpu)
+                    }
                 }
-            },
+            }
         }
     }
 
@@ -86,6 +100,27 @@ impl Backend {
                 Ok(())
             }
             Backend::Gpu(g) => g.transform(k, samples, out),
+        }
+    }
+
+    /// [`Backend::transform_into`], and the reason code of every sample into `codes`
+    /// ([`RawLimits::code`]); whether any sample is invalid.
+    pub fn transform_classify(
+        &mut self,
+        k: &TransformParams,
+        limits: &RawLimits,
+        samples: &[Sample],
+        out: &mut [Point],
+        codes: &mut [u8],
+    ) -> Result<bool> {
+        match self {
+            Backend::Cpu => Ok(cpu::fast::transform_classify(
+                k, limits, samples, out, codes,
+            )),
+            Backend::Gpu(g) => {
+                g.transform(k, samples, out)?;
+                Ok(cpu::fast::classify(limits, samples, codes))
+            }
         }
     }
 

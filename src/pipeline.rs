@@ -12,7 +12,6 @@ use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::io::{Batch, Chunk, Field, PointSink, SampleSource};
 use crate::rig::{Invalid, Rig};
-use rayon::prelude::*;
 
 use crate::types::{Point, Sample};
 
@@ -72,7 +71,7 @@ pub struct Counts {
     pub written: u64,
     /// Of `written`, the invalid samples kept as NaN points (`--keep-invalid`).
     pub kept_nan: u64,
-    /// Dropped samples, by reason, in the order of [`Invalid::ALL`].
+    /// Dropped samples, by reason, in the order of [`Invalid::ALL`] (index: reason code − 1).
     pub dropped: [u64; 5],
 }
 
@@ -149,8 +148,10 @@ pub fn convert(
     let (to_writer, free, writer) = spawn_writer(sink);
 
     let k = rig.kernel_params();
+    let limits = rig.raw_limits();
     let mut counts = Counts::default();
-    let mut why: Vec<Option<Invalid>> = Vec::new();
+    // Reason codes ([`Rig::reason_code`]), one per sample of the chunk.
+    let mut why: Vec<u8> = Vec::new();
     let result = (|| -> Result<()> {
         loop {
             // Wake every 50 ms to honour a signal even while the reader waits on a pipe.
@@ -170,24 +171,30 @@ pub fn convert(
             let (chunk, bytes) = msg?;
             let first = counts.read;
             let n = chunk.samples.len();
-            why.clear();
-            why.par_extend(chunk.samples.par_iter().map(|s| rig.classify(s)));
-            if opts.policy == Policy::Strict {
-                if let Some(i) = why.iter().position(Option::is_some) {
-                    return Err(invalid_error(
-                        &path,
-                        first + i as u64,
-                        why[i].unwrap(),
-                        &chunk.samples[i],
-                    ));
-                }
-            }
+            why.resize(n, 0);
             let mut batch = free.try_recv().unwrap_or_default();
             batch.clear();
             // The transform writes straight into the batch, which is then compacted in place.
             batch.points.resize(n, Point::default());
-            backend.transform_into(&k, &chunk.samples, &mut batch.points)?;
-            fill_batch(&mut batch, &mut counts, rig, opts, &chunk, &why, first);
+            let any_invalid = backend.transform_classify(
+                &k,
+                &limits,
+                &chunk.samples,
+                &mut batch.points,
+                &mut why,
+            )?;
+            if any_invalid && opts.policy == Policy::Strict {
+                let i = why.iter().position(|&c| c != 0).unwrap();
+                let reason = Invalid::from_code(why[i]).unwrap();
+                return Err(invalid_error(
+                    &path,
+                    first + i as u64,
+                    reason,
+                    &chunk.samples[i],
+                ));
+            }
+            let why = any_invalid.then_some(&why[..]);
+            fill_batch(&mut batch, &mut counts, rig, opts, &chunk, why, first);
             counts.read += n as u64;
             if to_writer.send(ToWriter::Batch(batch)).is_err() {
                 break; // the writer failed; its error is reported below
@@ -225,32 +232,34 @@ fn invalid_error(path: &std::path::Path, index: u64, why: Invalid, s: &Sample) -
 
 /// Keeps the chunk's points that are kept (all of them under [`Policy::Keep`], the invalid
 /// ones as NaN) in `batch.points`, which holds one point per sample on entry, adds their
-/// fields, and counts what is dropped.
+/// fields, and counts what is dropped. `why` holds the samples' reason codes, or is `None`
+/// when every sample is valid.
 fn fill_batch(
     batch: &mut Batch,
     counts: &mut Counts,
     rig: &Rig,
     opts: &Options,
     chunk: &Chunk,
-    why: &[Option<Invalid>],
+    why: Option<&[u8]>,
     first: u64,
 ) {
     let flip = opts.frame == Frame::Flu;
-    if !flip && opts.fields.is_empty() && why.iter().all(Option::is_none) {
+    if !flip && opts.fields.is_empty() && why.is_none() {
         // The common case: every sample valid, points as computed.
         counts.written += batch.points.len() as u64;
         return;
     }
     let mut kept = 0;
-    for (i, w) in why.iter().enumerate() {
-        let p = match (w, opts.policy) {
-            (None, _) => batch.points[i],
-            (Some(_), Policy::Keep) => {
+    for i in 0..chunk.samples.len() {
+        let code = why.map_or(0, |w| w[i]);
+        let p = match (code, opts.policy) {
+            (0, _) => batch.points[i],
+            (_, Policy::Keep) => {
                 counts.kept_nan += 1;
                 Point::NAN
             }
-            (Some(w), _) => {
-                counts.add_dropped(*w);
+            (code, _) => {
+                counts.dropped[code as usize - 1] += 1;
                 continue;
             }
         };

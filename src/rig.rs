@@ -137,6 +137,11 @@ impl Invalid {
         Invalid::BelowMinRange,
         Invalid::AboveMaxRange,
     ];
+    /// The reason for a code of [`Rig::reason_code`] (0: none).
+    pub fn from_code(code: u8) -> Option<Invalid> {
+        code.checked_sub(1).map(|i| Invalid::ALL[i as usize])
+    }
+
     /// A short name for reports.
     pub fn name(self) -> &'static str {
         match self {
@@ -317,25 +322,54 @@ impl Rig {
     /// [`Invalid::ALL`] that applies).
     #[inline]
     pub fn classify(&self, s: &Sample) -> Option<Invalid> {
-        // Every test is computed, then the first that fails is picked: no early branches,
-        // which keeps this cheap on the hot path of every conversion.
+        Invalid::from_code(self.reason_code(s))
+    }
+
+    /// [`Rig::classify`] as a number: 0 for a point, else one more than the reason's place in
+    /// [`Invalid::ALL`]. This is the definition, in f64; [`RawLimits`] is its fast form.
+    pub fn reason_code(&self, s: &Sample) -> u8 {
         let finite = s.distance.is_finite() & s.pan.is_finite() & s.tilt.is_finite();
         let (d, a, b) = self.physical(s);
         let angles = (a.abs() <= MAX_ANGLE_RAD) & (b.abs() <= MAX_ANGLE_RAD);
-        if finite & (s.distance > 0.0) & angles & (d >= self.min_range) & (d <= self.max_range) {
-            return None;
-        }
-        Some(if !finite {
-            Invalid::NonFinite
+        if !finite {
+            1
         } else if s.distance <= 0.0 {
-            Invalid::NoReturn
+            2
         } else if !angles {
-            Invalid::AngleOutOfRange
+            3
         } else if d < self.min_range {
-            Invalid::BelowMinRange
+            4
+        } else if d > self.max_range {
+            5
         } else {
-            Invalid::AboveMaxRange
-        })
+            0
+        }
+    }
+
+    /// The validity tests of [`Rig::reason_code`] as intervals of raw f32 values.
+    pub fn raw_limits(&self) -> RawLimits {
+        // Each physical value is a monotone function of its raw value (f64 rounding keeps
+        // order), so each test holds on an interval of raw values, found once by bisection
+        // on the f64 formula itself: the fast test then gives the same answer for every f32.
+        let angle = |scale: f64, to_rad: &dyn Fn(f32) -> f64| {
+            let low = |x: f32| to_rad(x) >= -MAX_ANGLE_RAD;
+            let high = |x: f32| to_rad(x) <= MAX_ANGLE_RAD;
+            if scale > 0.0 {
+                (first_true(&low), last_true(&high))
+            } else {
+                (first_true(&high), last_true(&low))
+            }
+        };
+        let (pan_lo, pan_hi) = angle(self.pan_scale, &|x| self.pan_rad(x as f64));
+        let (tilt_lo, tilt_hi) = angle(self.tilt_scale, &|x| self.tilt_rad(x as f64));
+        RawLimits {
+            distance_lo: first_true(&|x| self.distance_m(x as f64) >= self.min_range),
+            distance_hi: last_true(&|x| self.distance_m(x as f64) <= self.max_range),
+            pan_lo,
+            pan_hi,
+            tilt_lo,
+            tilt_hi,
+        }
     }
 
     /// The constants of the f32 kernels (CPU fast path and GPU shader).
@@ -369,6 +403,123 @@ impl Rig {
             count: 0,
         }
     }
+}
+
+/// [`Rig::reason_code`] with every test on raw f32 values: a raw sample is valid when each of
+/// its values lies in its interval (ends included). Infinite ends stand for "no limit" or,
+/// reversed, "nothing passes".
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RawLimits {
+    pub distance_lo: f32,
+    pub distance_hi: f32,
+    pub pan_lo: f32,
+    pub pan_hi: f32,
+    pub tilt_lo: f32,
+    pub tilt_hi: f32,
+}
+
+impl RawLimits {
+    /// The code [`Rig::reason_code`] gives `s`. Every test is computed and the first failing
+    /// one is picked with selects, not branches, so a loop over samples vectorizes: this runs
+    /// on every sample of every conversion.
+    #[inline(always)]
+    pub fn code(&self, s: &Sample) -> u8 {
+        let finite = s.distance.is_finite() & s.pan.is_finite() & s.tilt.is_finite();
+        let angles = (s.pan >= self.pan_lo)
+            & (s.pan <= self.pan_hi)
+            & (s.tilt >= self.tilt_lo)
+            & (s.tilt <= self.tilt_hi);
+        // From the last reason to the first, so that the first that applies is kept.
+        let mut code = 0;
+        code = if s.distance <= self.distance_hi {
+            code
+        } else {
+            5
+        };
+        code = if s.distance >= self.distance_lo {
+            code
+        } else {
+            4
+        };
+        code = if angles { code } else { 3 };
+        code = if s.distance > 0.0 { code } else { 2 };
+        if finite {
+            code
+        } else {
+            1
+        }
+    }
+
+    /// The code of every sample, into `codes` (same length); whether any sample is invalid.
+    pub fn codes(&self, samples: &[Sample], codes: &mut [u8]) -> bool {
+        assert_eq!(samples.len(), codes.len(), "one code per sample");
+        #[inline(always)]
+        fn run(limits: &RawLimits, samples: &[Sample], codes: &mut [u8]) -> bool {
+            let mut any = 0;
+            for (c, s) in codes.iter_mut().zip(samples) {
+                *c = limits.code(s);
+                any |= *c;
+            }
+            any != 0
+        }
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn run_avx2(limits: &RawLimits, samples: &[Sample], codes: &mut [u8]) -> bool {
+            run(limits, samples, codes)
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor supports AVX2, checked just above.
+            return unsafe { run_avx2(self, samples, codes) };
+        }
+        run(self, samples, codes)
+    }
+}
+
+/// A key that orders f32 values (NaN aside) as integers, and back.
+fn order_key(x: f32) -> u32 {
+    let b = x.to_bits();
+    if b & 0x8000_0000 != 0 {
+        !b
+    } else {
+        b | 0x8000_0000
+    }
+}
+
+fn from_order_key(k: u32) -> f32 {
+    f32::from_bits(if k & 0x8000_0000 != 0 {
+        k & 0x7fff_ffff
+    } else {
+        !k
+    })
+}
+
+/// The least finite f32 for which `p`, false then true along the line, holds: −∞ when it
+/// holds for all, +∞ when for none.
+fn first_true(p: &dyn Fn(f32) -> bool) -> f32 {
+    if p(-f32::MAX) {
+        return f32::NEG_INFINITY;
+    }
+    if !p(f32::MAX) {
+        return f32::INFINITY;
+    }
+    // p(lo) is false and p(hi) true throughout.
+    let (mut lo, mut hi) = (order_key(-f32::MAX), order_key(f32::MAX));
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if p(from_order_key(mid)) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    from_order_key(hi)
+}
+
+/// The greatest finite f32 for which `p`, true then false along the line, holds: +∞ when it
+/// holds for all, −∞ when for none.
+fn last_true(p: &dyn Fn(f32) -> bool) -> f32 {
+    -first_true(&|x| p(-x))
 }
 
 /// `x` rounded to `bits` significant bits.

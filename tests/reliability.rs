@@ -430,3 +430,72 @@ fn auto_without_an_adapter_gives_the_cpu_result() {
     );
     assert!(!ok && err.contains("mesa-vulkan-drivers"), "{err}");
 }
+
+/// The conversion's validity test runs on raw f32 values against limits derived once from the
+/// rig (`Rig::raw_limits`); it must give the f64 definition's answer (`Rig::reason_code`) for
+/// every sample, above all for those on and beside each limit.
+#[test]
+fn raw_limits_classify_exactly_as_the_f64_definition() {
+    let (mut rng, seed) = rng("raw-limits");
+    for round in 0..200 {
+        let mut rig = common::random_rig(&mut rng, round % 2 == 0);
+        if round % 4 < 2 {
+            // Encoder counts: scales far from ±1.
+            rig.pan_scale *= rng.random_range(1e-3..1e2);
+            rig.tilt_scale *= rng.random_range(1e-3..1e2);
+        }
+        rig.min_range = if rng.random_bool(0.7) {
+            rng.random_range(0.0..2.0)
+        } else {
+            0.0
+        };
+        rig.max_range = if rng.random_bool(0.7) {
+            rig.min_range + rng.random_range(0.0..50.0)
+        } else {
+            f64::INFINITY
+        };
+        let limits = rig.raw_limits();
+        let ends = [
+            limits.distance_lo,
+            limits.distance_hi,
+            limits.pan_lo,
+            limits.pan_hi,
+            limits.tilt_lo,
+            limits.tilt_hi,
+        ];
+        // Each end, its neighbours, and values no rig should mind or every rig should.
+        let mut values = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            f32::MIN_POSITIVE / 4.0,
+            f32::MAX,
+            -f32::MAX,
+        ];
+        values.extend([f32::INFINITY, f32::NEG_INFINITY, f32::NAN]);
+        for e in ends.into_iter().filter(|e| e.is_finite()) {
+            values.extend([e, e.next_up(), e.next_down(), -e]);
+        }
+        let mut samples = random_samples(&mut rng, &rig, 500);
+        for _ in 0..2000 {
+            let mut pick = || values[rng.random_range(0..values.len())];
+            samples.push(Sample::new(pick(), pick(), pick()));
+        }
+        for &v in &values {
+            samples.push(Sample::new(v, 0.0, 0.0));
+            samples.push(Sample::new(1.0, v, 0.0));
+            samples.push(Sample::new(1.0, 0.0, v));
+        }
+        let mut codes = vec![0; samples.len()];
+        let any = limits.codes(&samples, &mut codes);
+        for (s, &c) in samples.iter().zip(&codes) {
+            assert_eq!(
+                c,
+                rig.reason_code(s),
+                "PANTILT_SEED={seed} rig {rig:?} limits {limits:?} sample {s:?}"
+            );
+        }
+        assert_eq!(any, codes.iter().any(|&c| c != 0));
+    }
+}

@@ -4,6 +4,7 @@
 
 use rayon::prelude::*;
 
+use crate::rig::RawLimits;
 use crate::types::{Point, Sample, TransformParams};
 
 /// Samples per rayon task: big enough to amortize scheduling, small enough to balance.
@@ -124,6 +125,35 @@ pub fn transform(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
     out.par_chunks_mut(TASK)
         .zip(samples.par_chunks(TASK))
         .for_each(|(out, samples)| transform_serial(k, samples, out));
+}
+
+/// [`transform`], and the reason code of every sample into `codes` ([`RawLimits::code`]) in
+/// the same task, while its samples are in cache; whether any sample is invalid.
+pub fn transform_classify(
+    k: &TransformParams,
+    limits: &RawLimits,
+    samples: &[Sample],
+    out: &mut [Point],
+    codes: &mut [u8],
+) -> bool {
+    assert_eq!(samples.len(), out.len(), "one output point per sample");
+    out.par_chunks_mut(TASK)
+        .zip(codes.par_chunks_mut(TASK))
+        .zip(samples.par_chunks(TASK))
+        .map(|((out, codes), samples)| {
+            transform_serial(k, samples, out);
+            limits.codes(samples, codes)
+        })
+        .reduce(|| false, |a, b| a | b)
+}
+
+/// [`RawLimits::code`] of every sample into `codes`, on all cores; whether any is invalid.
+pub fn classify(limits: &RawLimits, samples: &[Sample], codes: &mut [u8]) -> bool {
+    codes
+        .par_chunks_mut(TASK)
+        .zip(samples.par_chunks(TASK))
+        .map(|(codes, samples)| limits.codes(samples, codes))
+        .reduce(|| false, |a, b| a | b)
 }
 
 /// The same code compiled for AVX2, chosen at run time where the processor has it. The

@@ -67,6 +67,34 @@ impl Gpu {
         pollster::block_on(pick_adapter(&instance()))
     }
 
+    /// Why no hardware GPU can be here, when that is known without asking the graphics
+    /// stack: on Linux, every hardware Vulkan driver works through a device node (`/dev/dri/
+    /// renderD*` for Mesa's AMD and Intel drivers, `/dev/nvidia*` for NVIDIA's, `/dev/dxg` under
+    /// WSL). With none, only software adapters can exist, and the check saves creating a
+    /// Vulkan instance, which loads every installed driver (about 0.1 s and 60 MB). `None`
+    /// when a GPU may be there, or when `WGPU_BACKEND` or `WGPU_ADAPTER_NAME` asks for one.
+    pub fn surely_absent() -> Option<String> {
+        if std::env::var_os("WGPU_BACKEND").is_some()
+            || std::env::var_os("WGPU_ADAPTER_NAME").is_some()
+        {
+            return None;
+        }
+        if !cfg!(target_os = "linux") {
+            return None;
+        }
+        let render_node = std::fs::read_dir("/dev/dri").is_ok_and(|dir| {
+            dir.flatten()
+                .any(|e| e.file_name().to_string_lossy().starts_with("renderD"))
+        });
+        let other = ["/dev/nvidiactl", "/dev/nvidia0", "/dev/dxg"];
+        if render_node || other.iter().any(|p| std::path::Path::new(p).exists()) {
+            return None;
+        }
+        Some(
+            "no GPU device node on this machine (/dev/dri/renderD*, /dev/nvidia*, /dev/dxg)".into(),
+        )
+    }
+
     /// Whether an adapter is a hardware GPU (not lavapipe or another CPU implementation).
     pub fn is_hardware_adapter(info: &wgpu::AdapterInfo) -> bool {
         !matches!(
