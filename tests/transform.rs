@@ -126,8 +126,9 @@ fn nan_samples_give_nan_points_and_do_not_disturb_neighbours() {
 
 #[test]
 fn the_vector_path_is_bit_identical_to_one_sample_at_a_time() {
-    // The AVX2 build (chosen at run time) and the baseline compute the same operations, so a
-    // scan converts to the same bytes on every x86-64 machine.
+    // The AVX2 builds (chosen at run time) compute the same operations as one sample at a
+    // time in the baseline build: unfused, the same bytes on every x86-64 machine; fused
+    // (AVX2 and FMA), the same bytes as exact `mul_add`s.
     let (mut rng, seed) = rng("vector_vs_scalar");
     for round in 0..4 {
         let rig = random_rig(&mut rng, round % 2 == 1);
@@ -138,7 +139,7 @@ fn the_vector_path_is_bit_identical_to_one_sample_at_a_time() {
             vec![Point::default(); samples.len()],
         );
         fast::transform(&k, &samples, &mut a);
-        fast::transform_scalar(&k, &samples, &mut b);
+        fast::transform_scalar(&k, &samples, &mut b, fast::fuses());
         let same = a
             .iter()
             .zip(&b)
