@@ -118,8 +118,12 @@ impl Backend {
                 k, limits, samples, out, codes,
             )),
             Backend::Gpu(g) => {
-                g.transform(k, samples, out)?;
-                Ok(cpu::fast::classify(limits, samples, codes))
+                // The CPU classifies while the GPU transforms.
+                let (done, any) = rayon::join(
+                    || g.transform(k, samples, out),
+                    || cpu::fast::classify(limits, samples, codes),
+                );
+                done.map(|()| any)
             }
         }
     }

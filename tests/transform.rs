@@ -62,19 +62,25 @@ fn gpu_matches_reference_on_random_rigs_and_samples() {
 #[test]
 fn gpu_chunks_and_2d_dispatch_cover_every_sample() {
     let Some(gpu) = gpu() else { return };
+    let staging = common::gpu_staging().unwrap();
+    assert!(!staging.maps_buffers());
     let (mut rng, seed) = rng("gpu_chunks_and_2d_dispatch");
-    let mut stage = GpuTransform::new(gpu);
-    // Chunks of 1000 samples (4 workgroups, the last partial), at most 3 workgroups per
-    // dimension: every chunk dispatches a 2-D grid and the input spans several chunks.
-    stage.set_limits_for_test(1000, 3);
-    for n in [1, 999, 1000, 1001, 3500] {
-        let rig = random_rig(&mut rng, true);
-        let samples = random_samples(&mut rng, &rig, n);
-        let mut out = vec![Point::new(-7.0, -7.0, -7.0); n];
-        stage
-            .transform(&rig.kernel_params(), &samples, &mut out)
-            .unwrap();
-        check("gpu chunked", seed, &rig, &samples, &out);
+    for gpu in [gpu, staging] {
+        let what = format!("gpu chunked, mapped buffers: {}", gpu.maps_buffers());
+        let mut stage = GpuTransform::new(gpu);
+        // Chunks of 1000 samples (4 workgroups, the last partial), at most 3 workgroups per
+        // dimension: every chunk dispatches a 2-D grid, and the input spans several chunks,
+        // which take the two buffer sets in turn with two chunks in flight.
+        stage.set_limits_for_test(1000, 3);
+        for n in [1, 999, 1000, 1001, 3500, 9999] {
+            let rig = random_rig(&mut rng, true);
+            let samples = random_samples(&mut rng, &rig, n);
+            let mut out = vec![Point::new(-7.0, -7.0, -7.0); n];
+            stage
+                .transform(&rig.kernel_params(), &samples, &mut out)
+                .unwrap();
+            check(&what, seed, &rig, &samples, &out);
+        }
     }
 }
 

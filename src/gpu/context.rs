@@ -105,6 +105,15 @@ impl Gpu {
 
     /// Opens a device on `adapter` and builds every pipeline.
     pub fn open(adapter: &wgpu::Adapter) -> Result<Gpu> {
+        Gpu::open_with(
+            adapter,
+            std::env::var_os("PANTILT_NO_MAPPED_BUFFERS").is_none(),
+        )
+    }
+
+    /// [`Gpu::open`], using mapped storage buffers only if `mapped_buffers` allows it (tests
+    /// reach the staging path that discrete GPUs take this way).
+    pub fn open_with(adapter: &wgpu::Adapter, mapped_buffers: bool) -> Result<Gpu> {
         let info = adapter.get_info();
         // On unified memory (CPU adapters, integrated GPUs) storage buffers can be mapped
         // directly, which saves a staging copy each way.
@@ -116,7 +125,7 @@ impl Gpu {
             && adapter
                 .features()
                 .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS)
-            && std::env::var_os("PANTILT_NO_MAPPED_BUFFERS").is_none();
+            && mapped_buffers;
         let features = if mapped {
             wgpu::Features::MAPPABLE_PRIMARY_BUFFERS
         } else {
@@ -156,6 +165,11 @@ impl Gpu {
         })
     }
 
+    /// Whether storage buffers are mapped directly (no staging copies).
+    pub fn maps_buffers(&self) -> bool {
+        self.mapped
+    }
+
     /// One line naming the adapter: name, backend, device type.
     pub fn describe(&self) -> String {
         describe_info(&self.info)
@@ -168,8 +182,13 @@ impl Gpu {
 
     /// Waits for all submitted work; a device error, a lost device or a hang is an error.
     pub fn wait(&self) -> Result<()> {
+        self.wait_for(None)
+    }
+
+    /// Waits for the submission `index` and those before it (all work when `None`).
+    pub(crate) fn wait_for(&self, index: Option<wgpu::SubmissionIndex>) -> Result<()> {
         let res = self.device.poll(wgpu::PollType::Wait {
-            submission_index: None,
+            submission_index: index,
             timeout: Some(WAIT_LIMIT),
         });
         self.check()?;
@@ -185,14 +204,22 @@ impl Gpu {
         }
     }
 
-    /// Maps the first `len` bytes of `buffer` after the work submitted so far.
-    fn map(&self, buffer: &wgpu::Buffer, len: usize, mode: wgpu::MapMode) -> Result<()> {
+    /// Maps the first `len` bytes of `buffer` once the submission `after` is done (`None`:
+    /// all submitted work): the last submission that used the buffer, so that work submitted
+    /// since keeps running.
+    fn map(
+        &self,
+        buffer: &wgpu::Buffer,
+        len: usize,
+        mode: wgpu::MapMode,
+        after: Option<wgpu::SubmissionIndex>,
+    ) -> Result<()> {
         let status = Arc::new(Mutex::new(None));
         let s = status.clone();
         buffer
             .slice(..len as u64)
             .map_async(mode, move |r| *s.lock().unwrap() = Some(r));
-        self.wait()?;
+        self.wait_for(after)?;
         let result = status.lock().unwrap().take();
         match result {
             Some(Ok(())) => Ok(()),
@@ -201,9 +228,15 @@ impl Gpu {
         }
     }
 
-    /// Copies `bytes` to the start of a `MAP_WRITE` buffer that no submission is using.
-    pub(crate) fn write_mapped(&self, buffer: &wgpu::Buffer, bytes: &[u8]) -> Result<()> {
-        self.map(buffer, bytes.len(), wgpu::MapMode::Write)?;
+    /// Copies `bytes` to the start of a `MAP_WRITE` buffer, once the submission `after`
+    /// that last used it is done (`None`: all submitted work).
+    pub(crate) fn write_mapped(
+        &self,
+        buffer: &wgpu::Buffer,
+        bytes: &[u8],
+        after: Option<wgpu::SubmissionIndex>,
+    ) -> Result<()> {
+        self.map(buffer, bytes.len(), wgpu::MapMode::Write, after)?;
         buffer
             .slice(..bytes.len() as u64)
             .get_mapped_range_mut()
@@ -213,10 +246,15 @@ impl Gpu {
         Ok(())
     }
 
-    /// Reads `out.len()` bytes from the start of a `MAP_READ` buffer into `out`, after the
-    /// submissions that wrote it.
-    pub(crate) fn read_back(&self, buffer: &wgpu::Buffer, out: &mut [u8]) -> Result<()> {
-        self.map(buffer, out.len(), wgpu::MapMode::Read)?;
+    /// Reads `out.len()` bytes from the start of a `MAP_READ` buffer into `out`, once the
+    /// submission `after` that wrote it is done (`None`: all submitted work).
+    pub(crate) fn read_back(
+        &self,
+        buffer: &wgpu::Buffer,
+        out: &mut [u8],
+        after: Option<wgpu::SubmissionIndex>,
+    ) -> Result<()> {
+        self.map(buffer, out.len(), wgpu::MapMode::Read, after)?;
         out.copy_from_slice(
             &buffer
                 .slice(..out.len() as u64)

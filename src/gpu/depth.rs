@@ -139,7 +139,7 @@ impl GpuDepth {
         encoder.copy_buffer_to_buffer(&self.depth, 0, &readback, 0, bytes);
         gpu.queue.submit([encoder.finish()]);
         let mut out = vec![0u32; self.pixels];
-        gpu.read_back(&readback, bytemuck::cast_slice_mut(&mut out))?;
+        gpu.read_back(&readback, bytemuck::cast_slice_mut(&mut out), None)?;
         Ok(out)
     }
 }

@@ -32,7 +32,7 @@ impl TransformPipeline {
     }
 }
 
-/// Buffers for chunks of up to `capacity` samples. With mapped storage buffers the samples
+/// Buffers for pieces of up to `capacity` samples. With mapped storage buffers the samples
 /// are written and the points read in place; otherwise through a staging upload and a
 /// readback copy.
 struct Buffers {
@@ -45,10 +45,21 @@ struct Buffers {
     bind_group: wgpu::BindGroup,
 }
 
+/// Sets of buffers used in turn: while one piece computes, the previous piece's points are
+/// read back and the next piece's samples written.
+const SLOTS: usize = 2;
+
+/// A call is cut into at least this many pieces when that leaves each at least
+/// [`MIN_PIECE`] samples, so that the pieces' transfers and compute overlap.
+const PIECES: usize = 4;
+
+/// The smallest piece worth its own submission.
+const MIN_PIECE: usize = 1 << 16;
+
 /// Transforms samples on a [`Gpu`]. Holds its buffers between calls.
 pub struct GpuTransform {
     gpu: Arc<Gpu>,
-    buffers: Option<Buffers>,
+    slots: Vec<Buffers>,
     max_chunk: usize,
     max_groups_per_dim: u32,
 }
@@ -59,7 +70,7 @@ impl GpuTransform {
         GpuTransform {
             max_groups_per_dim: limits.max_compute_workgroups_per_dimension,
             gpu,
-            buffers: None,
+            slots: Vec::new(),
             max_chunk: max_chunk(&limits),
         }
     }
@@ -79,49 +90,64 @@ impl GpuTransform {
     pub fn set_limits_for_test(&mut self, max_chunk: usize, max_groups_per_dim: u32) {
         self.max_chunk = self.max_chunk.min(max_chunk.max(1));
         self.max_groups_per_dim = self.max_groups_per_dim.min(max_groups_per_dim.max(1));
-        self.buffers = None;
+        self.slots.clear();
     }
 
-    fn buffers(&mut self, n: usize) -> &Buffers {
-        if self.buffers.as_ref().is_none_or(|b| b.capacity < n) {
-            let device = &self.gpu.device;
-            let bytes = (n.max(1) * 12) as u64;
-            let buffer = |label, size, usage| buffer(device, label, size, usage);
-            use wgpu::BufferUsages as U;
-            let mapped = self.gpu.mapped;
-            let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
-            let (samples, points, readback) = if mapped {
-                (
-                    buffer("samples", bytes, U::STORAGE | U::MAP_WRITE),
-                    buffer("points", bytes, U::STORAGE | U::MAP_READ),
-                    None,
-                )
-            } else {
-                (
-                    buffer("samples", bytes, U::STORAGE | U::COPY_DST),
-                    buffer("points", bytes, U::STORAGE | U::COPY_SRC),
-                    Some(buffer("readback", bytes, U::MAP_READ | U::COPY_DST)),
-                )
-            };
-            let bind_group = bind_buffers(
-                device,
-                "transform",
-                &self.gpu.transform.layout,
-                &[&params, &samples, &points],
-            );
-            self.buffers = Some(Buffers {
-                capacity: n.max(1),
-                params,
-                samples,
-                points,
-                readback,
-                bind_group,
-            });
+    /// The samples per piece for a call of `n` samples.
+    fn piece_len(&self, n: usize) -> usize {
+        n.div_ceil(PIECES)
+            .max(MIN_PIECE)
+            .min(n)
+            .min(self.max_chunk)
+            .max(1)
+    }
+
+    /// Makes sure every slot holds at least `n` samples.
+    fn ensure_slots(&mut self, n: usize) {
+        if self.slots.first().is_some_and(|b| b.capacity >= n) {
+            return;
         }
-        self.buffers.as_ref().unwrap()
+        let device = &self.gpu.device;
+        let bytes = (n.max(1) * 12) as u64;
+        let buffer = |label, size, usage| buffer(device, label, size, usage);
+        use wgpu::BufferUsages as U;
+        let mapped = self.gpu.mapped;
+        self.slots = (0..SLOTS)
+            .map(|_| {
+                let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
+                let (samples, points, readback) = if mapped {
+                    (
+                        buffer("samples", bytes, U::STORAGE | U::MAP_WRITE),
+                        buffer("points", bytes, U::STORAGE | U::MAP_READ),
+                        None,
+                    )
+                } else {
+                    (
+                        buffer("samples", bytes, U::STORAGE | U::COPY_DST),
+                        buffer("points", bytes, U::STORAGE | U::COPY_SRC),
+                        Some(buffer("readback", bytes, U::MAP_READ | U::COPY_DST)),
+                    )
+                };
+                let bind_group = bind_buffers(
+                    device,
+                    "transform",
+                    &self.gpu.transform.layout,
+                    &[&params, &samples, &points],
+                );
+                Buffers {
+                    capacity: n.max(1),
+                    params,
+                    samples,
+                    points,
+                    readback,
+                    bind_group,
+                }
+            })
+            .collect();
     }
 
-    /// Transforms `samples` into `out` (same length), chunk by chunk.
+    /// Transforms `samples` into `out` (same length), piece by piece, two pieces in flight:
+    /// piece i+1 is uploaded and submitted before piece i is read back.
     pub fn transform(
         &mut self,
         k: &TransformParams,
@@ -129,23 +155,42 @@ impl GpuTransform {
         out: &mut [Point],
     ) -> Result<()> {
         assert_eq!(samples.len(), out.len(), "one output point per sample");
-        let chunk = self.max_chunk.min(samples.len()).max(1);
-        for (s, o) in samples.chunks(chunk).zip(out.chunks_mut(chunk)) {
-            self.transform_chunk(k, s, o)?;
+        if samples.is_empty() {
+            return Ok(());
+        }
+        let piece = self.piece_len(samples.len());
+        self.ensure_slots(piece);
+        // The piece submitted and not yet read back: its slot, its points, its submission.
+        let mut in_flight: Option<(usize, &mut [Point], wgpu::SubmissionIndex)> = None;
+        // The submission that last used each slot.
+        let mut last_use: [Option<wgpu::SubmissionIndex>; SLOTS] = Default::default();
+        for (i, (s, o)) in samples.chunks(piece).zip(out.chunks_mut(piece)).enumerate() {
+            let slot = i % SLOTS;
+            // The slot's last piece was read back already, so this does not wait.
+            let index = self.submit(slot, k, s, last_use[slot].take())?;
+            if let Some((slot, points, index)) = in_flight.take() {
+                self.read(slot, points, index)?;
+            }
+            last_use[slot] = Some(index.clone());
+            in_flight = Some((slot, o, index));
+        }
+        if let Some((slot, points, index)) = in_flight {
+            self.read(slot, points, index)?;
         }
         Ok(())
     }
 
-    fn transform_chunk(
-        &mut self,
+    /// Uploads `samples` into `slot` and submits their transform (and, without mapped
+    /// buffers, the copy of the points to the readback buffer).
+    fn submit(
+        &self,
+        slot: usize,
         k: &TransformParams,
         samples: &[Sample],
-        out: &mut [Point],
-    ) -> Result<()> {
+        last_use: Option<wgpu::SubmissionIndex>,
+    ) -> Result<wgpu::SubmissionIndex> {
+        let (gpu, b) = (&self.gpu, &self.slots[slot]);
         let n = samples.len();
-        let max_groups = self.max_groups_per_dim;
-        let gpu = self.gpu.clone();
-        let b = self.buffers(n);
         let params = TransformParams {
             count: n as u32,
             ..*k
@@ -153,7 +198,7 @@ impl GpuTransform {
         gpu.queue
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
         match &b.readback {
-            None => gpu.write_mapped(&b.samples, bytemuck::cast_slice(samples))?,
+            None => gpu.write_mapped(&b.samples, bytemuck::cast_slice(samples), last_use)?,
             Some(_) => gpu
                 .queue
                 .write_buffer(&b.samples, 0, bytemuck::cast_slice(samples)),
@@ -164,27 +209,28 @@ impl GpuTransform {
             &gpu.transform.pipeline,
             &b.bind_group,
             n,
-            max_groups,
+            self.max_groups_per_dim,
         )?;
-        let bytes = (n * 12) as u64;
-        let from = match &b.readback {
-            Some(readback) => {
-                encoder.copy_buffer_to_buffer(&b.points, 0, readback, 0, bytes);
-                readback
-            }
-            None => &b.points,
-        };
-        gpu.queue.submit([encoder.finish()]);
-        gpu.read_back(from, bytemuck::cast_slice_mut(out))
+        if let Some(readback) = &b.readback {
+            encoder.copy_buffer_to_buffer(&b.points, 0, readback, 0, (n * 12) as u64);
+        }
+        Ok(gpu.queue.submit([encoder.finish()]))
+    }
+
+    /// Reads the points of the piece submitted as `index` from `slot` into `out`.
+    fn read(&self, slot: usize, out: &mut [Point], index: wgpu::SubmissionIndex) -> Result<()> {
+        let b = &self.slots[slot];
+        let from = b.readback.as_ref().unwrap_or(&b.points);
+        self.gpu
+            .read_back(from, bytemuck::cast_slice_mut(out), Some(index))
     }
 
     /// Dispatches the shader over the first `n` samples already on the device and waits:
     /// the compute-alone rate, for benchmarks.
     pub fn compute_only(&mut self, k: &TransformParams, n: usize) -> Result<()> {
         let n = n.min(self.max_chunk);
-        let max_groups = self.max_groups_per_dim;
-        let gpu = self.gpu.clone();
-        let b = self.buffers(n);
+        self.ensure_slots(n);
+        let (gpu, b) = (&self.gpu, &self.slots[0]);
         let params = TransformParams {
             count: n as u32,
             ..*k
@@ -197,7 +243,7 @@ impl GpuTransform {
             &gpu.transform.pipeline,
             &b.bind_group,
             n,
-            max_groups,
+            self.max_groups_per_dim,
         )?;
         gpu.queue.submit([encoder.finish()]);
         gpu.wait()

@@ -42,6 +42,17 @@ pub fn gpu() -> Option<Arc<Gpu>> {
     }
 }
 
+/// The test GPU opened a second time without mapped storage buffers, so that transfers go
+/// through staging copies as on a discrete GPU.
+pub fn gpu_staging() -> Option<Arc<Gpu>> {
+    gpu()?;
+    static GPU: OnceLock<Arc<Gpu>> = OnceLock::new();
+    Some(
+        GPU.get_or_init(|| Arc::new(Gpu::open_with(&Gpu::adapter().unwrap(), false).unwrap()))
+            .clone(),
+    )
+}
+
 /// A random rig with all six translation terms non-zero (up to 0.2 m), either angle unit and
 /// any distance unit; scales of ±1 and offsets when `calibrated`.
 pub fn random_rig(rng: &mut StdRng, calibrated: bool) -> Rig {
