@@ -5,6 +5,7 @@ use std::sync::Arc;
 use crate::cpu;
 use crate::error::Result;
 use crate::gpu::{Gpu, GpuTransform};
+use crate::io::Chunk;
 use crate::rig::{RawLimits, Rig};
 use crate::types::{Point, Sample, TransformParams};
 
@@ -103,24 +104,34 @@ impl Backend {
         }
     }
 
-    /// [`Backend::transform_into`], and the reason code of every sample into `codes`
-    /// ([`RawLimits::code`]); whether any sample is invalid.
+    /// [`Backend::transform_into`] of a chunk, and the reason code of every sample into
+    /// `codes` ([`RawLimits::code`]); whether any sample is invalid. On the GPU the CPU
+    /// classifies meanwhile, and a GPU whose transfers are copies (a discrete GPU: no mapped
+    /// buffers) decodes packed records itself, so it is sent the records' bytes, not 12 a
+    /// sample. Where buffers are mapped (lavapipe, integrated GPUs) nothing crosses a bus
+    /// and the shader's decoding would only add work (lavapipe: 20.4 against 29.1 M samples/s
+    /// with 6-byte records), so the samples the reader decoded are sent.
     pub fn transform_classify(
         &mut self,
         k: &TransformParams,
         limits: &RawLimits,
-        samples: &[Sample],
+        chunk: &Chunk,
         out: &mut [Point],
         codes: &mut [u8],
     ) -> Result<bool> {
+        let samples = &chunk.samples;
         match self {
             Backend::Cpu => Ok(cpu::fast::transform_classify(
                 k, limits, samples, out, codes,
             )),
             Backend::Gpu(g) => {
-                // The CPU classifies while the GPU transforms.
                 let (done, any) = rayon::join(
-                    || g.transform(k, samples, out),
+                    || match &chunk.packed {
+                        Some(packed) if !g.gpu().maps_buffers() => {
+                            g.transform_packed(k, packed, out)
+                        }
+                        _ => g.transform(k, samples, out),
+                    },
                     || cpu::fast::classify(limits, samples, codes),
                 );
                 done.map(|()| any)

@@ -12,6 +12,7 @@ use crate::cpu::{fast, reference};
 use crate::depth::Renderer;
 use crate::error::Result;
 use crate::gpu::{Gpu, GpuTransform};
+use crate::io::{Layout, Packed};
 use crate::rig::Rig;
 use crate::types::{Point, Sample};
 use crate::Backend;
@@ -53,6 +54,42 @@ pub fn synthetic(n: usize) -> Vec<Sample> {
                 1.0 + (f * 0.37) % 30.0,
                 (f * 0.13) % 360.0 - 180.0,
                 (f * 0.071) % 120.0 - 60.0,
+            )
+        })
+        .collect()
+}
+
+/// `samples` as a hobby rig's packed records — u16 millimetres, i16 hundredths of a degree
+/// for pan and tilt, 6 bytes — and the rig that reads them.
+pub fn packed(samples: &[Sample]) -> (Rig, Packed) {
+    let layout: Layout = "distance:u16,pan:i16,tilt:i16".parse().unwrap();
+    let rig = Rig {
+        distance_unit: crate::DistanceUnit::Mm,
+        pan_scale: 0.01,
+        tilt_scale: 0.01,
+        ..Rig::default()
+    };
+    let mut bytes = Vec::with_capacity(samples.len() * 6);
+    for s in samples {
+        bytes.extend(((s.distance * 1000.0) as u16).to_le_bytes());
+        bytes.extend(((s.pan * 100.0) as i16).to_le_bytes());
+        bytes.extend(((s.tilt * 100.0) as i16).to_le_bytes());
+    }
+    let layout = layout.record_layout().unwrap();
+    (rig, Packed { layout, bytes })
+}
+
+/// The samples of [`packed`]'s records, as the raw reader decodes them.
+fn decode(packed: &Packed) -> Vec<Sample> {
+    packed
+        .bytes
+        .chunks_exact(6)
+        .map(|r| {
+            let v = |i: usize| [r[i], r[i + 1]];
+            Sample::new(
+                u16::from_le_bytes(v(0)) as f32,
+                i16::from_le_bytes(v(2)) as f32,
+                i16::from_le_bytes(v(4)) as f32,
             )
         })
         .collect()
@@ -139,6 +176,25 @@ pub fn run(
         row(
             &format!("gpu transform compute alone ({name})"),
             chunk,
+            t,
+            note,
+        );
+        // Packed records: decoded on the GPU (6 bytes uploaded a sample), and the same
+        // records decoded on the CPU beforehand (12 bytes uploaded; the decoding not timed).
+        let (packed_rig, packed) = packed(&samples);
+        let pk = packed_rig.kernel_params();
+        let t = median(runs, || stage.transform_packed(&pk, &packed, &mut out))?;
+        row(
+            &format!("gpu transform end to end, 6-byte records decoded on the gpu ({name})"),
+            n,
+            t,
+            note,
+        );
+        let decoded = decode(&packed);
+        let t = median(runs, || stage.transform(&pk, &decoded, &mut out))?;
+        row(
+            &format!("gpu transform end to end, the same records decoded first ({name})"),
+            n,
             t,
             note,
         );

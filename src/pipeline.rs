@@ -176,13 +176,8 @@ pub fn convert(
             batch.clear();
             // The transform writes straight into the batch, which is then compacted in place.
             batch.points.resize(n, Point::default());
-            let any_invalid = backend.transform_classify(
-                &k,
-                &limits,
-                &chunk.samples,
-                &mut batch.points,
-                &mut why,
-            )?;
+            let any_invalid =
+                backend.transform_classify(&k, &limits, &chunk, &mut batch.points, &mut why)?;
             if any_invalid && opts.policy == Policy::Strict {
                 let i = why.iter().position(|&c| c != 0).unwrap();
                 let reason = Invalid::from_code(why[i]).unwrap();

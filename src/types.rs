@@ -74,6 +74,25 @@ pub struct TransformParams {
     pub count: u32,
 }
 
+/// Where the distance, pan and tilt lie in a packed raw record, for the GPU to decode records
+/// itself (made by `io::raw::Layout::record_layout`). Each field is a byte offset and a kind:
+/// 0 u8, 1 i8, 2 u16, 3 i16, 4 u32, 5 i32, 6 f32, all little-endian.
+///
+/// Keep in sync with `RecordLayout` in `shaders/transform_packed_main.wgsl` (32 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct RecordLayout {
+    pub record_len: u32,
+    pub distance_at: u32,
+    pub distance_kind: u32,
+    pub pan_at: u32,
+    pub pan_kind: u32,
+    pub tilt_at: u32,
+    pub tilt_kind: u32,
+    pub _pad: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<RecordLayout>() == 32);
 const _: () = assert!(std::mem::size_of::<Sample>() == 12);
 const _: () = assert!(std::mem::size_of::<Point>() == 12);
 const _: () = assert!(std::mem::size_of::<TransformParams>() == 80);

@@ -10,9 +10,20 @@ use common::{eq5, pantilt, read_ply};
 
 /// Converts `input` (a file in `dir`) with `args` and returns the PLY's points.
 fn points(dir: &std::path::Path, input: &str, args: &[&str]) -> Vec<[f64; 3]> {
-    let mut all = vec!["convert", input, "-o", "out.ply", "--backend", "cpu"];
+    points_on("cpu", &[], dir, input, args)
+}
+
+/// [`points`] on the backend `backend`, with the environment `env`.
+fn points_on(
+    backend: &str,
+    env: &[(&str, &str)],
+    dir: &std::path::Path,
+    input: &str,
+    args: &[&str],
+) -> Vec<[f64; 3]> {
+    let mut all = vec!["convert", input, "-o", "out.ply", "--backend", backend];
     all.extend_from_slice(args);
-    let (ok, _, err) = pantilt(&all, dir);
+    let (ok, _, err) = common::pantilt_env(&all, dir, env);
     assert!(ok, "{input} {args:?}: {err}");
     read_ply(&dir.join("out.ply"))
         .iter()
@@ -117,17 +128,28 @@ fn raw_layouts_decode_with_the_rig_scales() {
         bytes.push(1);
     }
     std::fs::write(dir.path().join("servo.bin"), &bytes).unwrap();
-    let got = points(
-        dir.path(),
-        "servo.bin",
-        &[
-            "--rig",
-            "rig.toml",
-            "--layout",
-            "distance:u16,pan:i16,tilt:i16,skip:u8",
-        ],
-    );
-    near(&got, &want());
+    // On a GPU without mapped buffers (as a discrete one) the shader decodes these 7-byte
+    // records itself; with them, the reader's samples are uploaded.
+    let mut runs = vec![("cpu", vec![])];
+    if common::backends().contains(&"gpu") {
+        runs.push(("gpu", vec![]));
+        runs.push(("gpu", vec![("PANTILT_NO_MAPPED_BUFFERS", "1")]));
+    }
+    for (backend, env) in runs {
+        let got = points_on(
+            backend,
+            &env,
+            dir.path(),
+            "servo.bin",
+            &[
+                "--rig",
+                "rig.toml",
+                "--layout",
+                "distance:u16,pan:i16,tilt:i16,skip:u8",
+            ],
+        );
+        near(&got, &want());
+    }
 
     // f64 records with an intensity field.
     let mut bytes = Vec::new();

@@ -153,3 +153,94 @@ fn the_vector_path_is_bit_identical_to_one_sample_at_a_time() {
         assert!(same, "PANTILT_SEED={seed}: round {round} differs");
     }
 }
+
+/// Packed records decoded by the shader give the points of the samples the CPU's decoder makes
+/// of the same records, bit for bit: every field type, fields in any order and at any byte
+/// offset, records whose total length is not a whole number of words, several pieces in
+/// flight, mapped and staging buffers.
+#[test]
+fn gpu_decodes_packed_records_as_the_cpu_does() {
+    use pantilt::io::{self, Chunk, InputOptions, Layout};
+    use rand::seq::SliceRandom;
+    use rand::Rng;
+    let Some(gpu) = gpu() else { return };
+    let staging = common::gpu_staging().unwrap();
+    let (mut rng, seed) = rng("gpu_packed");
+    let types = ["u8", "i8", "u16", "i16", "u32", "i32", "f32"];
+    // One stage per context, reused: records of every length go through the same buffers.
+    let mut stages = [gpu, staging].map(|g| {
+        let mut stage = GpuTransform::new(g);
+        stage.set_limits_for_test(1000, 65535);
+        stage
+    });
+    // Few rounds: lavapipe recompiles the shader for each new rig (it inlines uniform values).
+    for round in 0..12 {
+        let stage = &mut stages[round % 2];
+        let mut fields: Vec<String> = ["distance", "pan", "tilt"]
+            .iter()
+            .map(|name| format!("{name}:{}", types[rng.random_range(0..types.len())]))
+            .collect();
+        for _ in 0..rng.random_range(0..3) {
+            let extra = ["skip:u8", "skip:u16", "skip:f64"];
+            fields.push(extra[rng.random_range(0..extra.len())].to_owned());
+        }
+        if round % 3 == 0 {
+            fields.push("intensity:u16".to_owned());
+        }
+        fields.shuffle(&mut rng);
+        let spec = fields.join(",");
+        let layout: Layout = spec.parse().unwrap();
+        let n = [1, 3, 255, 1001, 4099][round % 5];
+        // Random bytes, but 32-bit integers kept within ±2^24, where every driver converts
+        // them to f32 exactly, and f32 fields kept finite and moderate.
+        let mut bytes = Vec::new();
+        for _ in 0..n {
+            for (role, ty) in &layout.fields {
+                let _ = role;
+                match ty.size() {
+                    4 if format!("{ty:?}") == "F32" => {
+                        bytes.extend(rng.random_range(-1e4f32..1e4).to_le_bytes())
+                    }
+                    4 => bytes.extend(rng.random_range(0..1u32 << 24).to_le_bytes()),
+                    size => bytes.extend((0..size).map(|_| rng.random::<u8>())),
+                }
+            }
+        }
+        let opts = InputOptions {
+            layout: Some(layout.clone()),
+            ..InputOptions::default()
+        };
+        let input = io::input(Box::new(std::io::Cursor::new(bytes)));
+        let mut source = io::source_from(input, "t.bin".as_ref(), &opts).unwrap();
+        let mut chunk = Chunk::default();
+        assert_eq!(source.read_chunk(&mut chunk, n).unwrap(), n);
+        let what = format!(
+            "PANTILT_SEED={seed} layout {spec}, {n} records, mapped buffers {}",
+            stage.gpu().maps_buffers()
+        );
+        let Some(packed) = &chunk.packed else {
+            assert!(
+                spec.contains("distance:f64") || spec.contains("pan:f64"),
+                "{what}"
+            );
+            continue;
+        };
+        let rig = random_rig(&mut rng, true);
+        let k = rig.kernel_params();
+        let (mut decoded, mut from_samples) =
+            (vec![Point::default(); n], vec![Point::default(); n]);
+        stage.transform_packed(&k, packed, &mut decoded).unwrap();
+        stage
+            .transform(&k, &chunk.samples, &mut from_samples)
+            .unwrap();
+        for (i, (a, b)) in decoded.iter().zip(&from_samples).enumerate() {
+            let bits = |p: &Point| [p.x, p.y, p.z].map(f32::to_bits);
+            assert_eq!(
+                bits(a),
+                bits(b),
+                "{what}: record {i}: {:?}",
+                chunk.samples[i]
+            );
+        }
+    }
+}

@@ -23,6 +23,7 @@ pub struct Gpu {
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
     pub(crate) transform: TransformPipeline,
+    pub(crate) transform_packed: TransformPipeline,
     pub(crate) depth: DepthPipeline,
     /// Storage buffers can be mapped (`MAPPABLE_PRIMARY_BUFFERS` on unified memory).
     pub mapped: bool,
@@ -152,13 +153,15 @@ impl Gpu {
                 .get_or_insert_with(|| format!("device lost ({reason:?}): {message}"));
         });
 
-        let transform = TransformPipeline::new(&device);
+        let transform = TransformPipeline::new(&device, false);
+        let transform_packed = TransformPipeline::new(&device, true);
         let depth = DepthPipeline::new(&device);
         Ok(Gpu {
             device,
             queue,
             info,
             transform,
+            transform_packed,
             depth,
             mapped,
             fault,
@@ -204,9 +207,9 @@ impl Gpu {
         }
     }
 
-    /// Maps the first `len` bytes of `buffer` once the submission `after` is done (`None`:
-    /// all submitted work): the last submission that used the buffer, so that work submitted
-    /// since keeps running.
+    /// Maps the first `len` bytes of `buffer` once the submission `after`, the last that
+    /// used it, is done (`None`: unknown; it is mapped as soon as no submitted work uses it), so that work
+    /// submitted since keeps running.
     fn map(
         &self,
         buffer: &wgpu::Buffer,
@@ -219,7 +222,17 @@ impl Gpu {
         buffer
             .slice(..len as u64)
             .map_async(mode, move |r| *s.lock().unwrap() = Some(r));
-        self.wait_for(after)?;
+        match after {
+            Some(index) => self.wait_for(Some(index))?,
+            None => {
+                // A buffer no submission uses maps at the next poll: waiting for all work
+                // would stall behind whatever else is in flight.
+                let _ = self.device.poll(wgpu::PollType::Poll);
+                if status.lock().unwrap().is_none() {
+                    self.wait()?;
+                }
+            }
+        }
         let result = status.lock().unwrap().take();
         match result {
             Some(Ok(())) => Ok(()),
@@ -228,26 +241,43 @@ impl Gpu {
         }
     }
 
-    /// Copies `bytes` to the start of a `MAP_WRITE` buffer, once the submission `after`
-    /// that last used it is done (`None`: all submitted work).
-    pub(crate) fn write_mapped(
+    /// Copies `bytes` to the start of a storage buffer made for this context's transfers
+    /// (`MAP_WRITE` when it maps buffers, else `COPY_DST`), padded with zeros to whole words;
+    /// `last_use` is the submission that last read the buffer.
+    pub(crate) fn upload(
         &self,
         buffer: &wgpu::Buffer,
         bytes: &[u8],
-        after: Option<wgpu::SubmissionIndex>,
+        last_use: Option<wgpu::SubmissionIndex>,
     ) -> Result<()> {
-        self.map(buffer, bytes.len(), wgpu::MapMode::Write, after)?;
-        buffer
-            .slice(..bytes.len() as u64)
-            .get_mapped_range_mut()
-            .map_err(|e| Error::Gpu(format!("map failed: {e}")))?
-            .copy_from_slice(bytes);
-        buffer.unmap();
+        let whole = bytes.len() / 4 * 4;
+        let mut tail = [0u8; 4];
+        tail[..bytes.len() - whole].copy_from_slice(&bytes[whole..]);
+        let padded = bytes.len().next_multiple_of(4);
+        if self.mapped {
+            self.map(buffer, padded, wgpu::MapMode::Write, last_use)?;
+            {
+                let mut view = buffer
+                    .slice(..padded as u64)
+                    .get_mapped_range_mut()
+                    .map_err(|e| Error::Gpu(format!("map failed: {e}")))?;
+                view.slice(..whole).copy_from_slice(&bytes[..whole]);
+                view.slice(whole..).copy_from_slice(&tail[..padded - whole]);
+            }
+            buffer.unmap();
+        } else {
+            if whole > 0 {
+                self.queue.write_buffer(buffer, 0, &bytes[..whole]);
+            }
+            if padded > whole {
+                self.queue.write_buffer(buffer, whole as u64, &tail);
+            }
+        }
         Ok(())
     }
 
     /// Reads `out.len()` bytes from the start of a `MAP_READ` buffer into `out`, once the
-    /// submission `after` that wrote it is done (`None`: all submitted work).
+    /// submission `after` that wrote it is done (`None`: once no submitted work uses it).
     pub(crate) fn read_back(
         &self,
         buffer: &wgpu::Buffer,

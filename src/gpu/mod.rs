@@ -64,10 +64,16 @@ pub(crate) fn compute_pipeline(
 /// The most samples one dispatch takes: whole workgroups of 12-byte records that fit one
 /// storage binding, at most 4 Mi samples (48 MiB a buffer) to keep memory bounded.
 pub(crate) fn max_chunk(limits: &wgpu::Limits) -> usize {
+    max_chunk_of(limits, 12)
+}
+
+/// [`max_chunk`] for records of `record_len` bytes (at least 12: the points are 12).
+pub(crate) fn max_chunk_of(limits: &wgpu::Limits, record_len: usize) -> usize {
     let binding = limits
         .max_storage_buffer_binding_size
         .min(limits.max_buffer_size);
-    ((binding / 12) as usize).min(1 << 22) / WORKGROUP as usize * WORKGROUP as usize
+    ((binding / record_len.max(12) as u64) as usize).min(1 << 22) / WORKGROUP as usize
+        * WORKGROUP as usize
 }
 
 /// A buffer, not mapped at creation.

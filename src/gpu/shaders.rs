@@ -3,6 +3,7 @@
 
 const TRANSFORM: &str = include_str!("../../shaders/transform.wgsl");
 const TRANSFORM_MAIN: &str = include_str!("../../shaders/transform_main.wgsl");
+const TRANSFORM_PACKED_MAIN: &str = include_str!("../../shaders/transform_packed_main.wgsl");
 const CAMERA: &str = include_str!("../../shaders/camera.wgsl");
 const RENDER_MAIN: &str = include_str!("../../shaders/render_main.wgsl");
 
@@ -17,6 +18,11 @@ pub fn transform() -> String {
     format!("{TRANSFORM}\n{TRANSFORM_MAIN}")
 }
 
+/// The transform stage for packed raw records, decoded on the GPU.
+pub fn transform_packed() -> String {
+    format!("{TRANSFORM}\n{TRANSFORM_PACKED_MAIN}")
+}
+
 /// The depth render: raw samples to the nearest depth per pixel.
 pub fn depth() -> String {
     format!("{}\n{RENDER_MAIN}", render_library())
@@ -24,5 +30,9 @@ pub fn depth() -> String {
 
 /// Every shader module pantilt builds, by name, for validation.
 pub fn all() -> Vec<(&'static str, String)> {
-    vec![("transform", transform()), ("depth", depth())]
+    vec![
+        ("transform", transform()),
+        ("transform_packed", transform_packed()),
+        ("depth", depth()),
+    ]
 }

@@ -5,9 +5,11 @@ use std::sync::Arc;
 
 use crate::error::Result;
 use crate::gpu::{
-    bind_buffers, buffer, buffer_entry, compute_pipeline, encode_dispatch, max_chunk, Gpu,
+    bind_buffers, buffer, buffer_entry, compute_pipeline, encode_dispatch, max_chunk, max_chunk_of,
+    Gpu,
 };
-use crate::types::{Point, Sample, TransformParams};
+use crate::io::Packed;
+use crate::types::{Point, RecordLayout, Sample, TransformParams};
 
 /// The pipeline and its bind-group layout, built once per [`Gpu`].
 pub(crate) struct TransformPipeline {
@@ -16,19 +18,52 @@ pub(crate) struct TransformPipeline {
 }
 
 impl TransformPipeline {
-    pub fn new(device: &wgpu::Device) -> Self {
+    /// The stage on decoded samples (`packed` false) or on packed records.
+    pub fn new(device: &wgpu::Device, packed: bool) -> Self {
         use wgpu::BufferBindingType as B;
-        let (layout, pipeline) = compute_pipeline(
-            device,
-            "transform",
-            crate::gpu::shaders::transform(),
-            &[
-                buffer_entry(0, B::Uniform),
-                buffer_entry(1, B::Storage { read_only: true }),
-                buffer_entry(2, B::Storage { read_only: false }),
-            ],
-        );
+        let mut entries = vec![
+            buffer_entry(0, B::Uniform),
+            buffer_entry(1, B::Storage { read_only: true }),
+            buffer_entry(2, B::Storage { read_only: false }),
+        ];
+        let (label, source) = if packed {
+            entries.push(buffer_entry(3, B::Uniform));
+            ("transform_packed", crate::gpu::shaders::transform_packed())
+        } else {
+            ("transform", crate::gpu::shaders::transform())
+        };
+        let (layout, pipeline) = compute_pipeline(device, label, source, &entries);
         TransformPipeline { layout, pipeline }
+    }
+}
+
+/// What a call uploads: decoded samples, or packed records for the shader to decode.
+#[derive(Clone, Copy)]
+enum Input<'a> {
+    Samples(&'a [Sample]),
+    Packed {
+        layout: &'a RecordLayout,
+        bytes: &'a [u8],
+    },
+}
+
+impl<'a> Input<'a> {
+    /// Bytes per sample uploaded.
+    fn record_len(&self) -> usize {
+        match self {
+            Input::Samples(_) => 12,
+            Input::Packed { layout, .. } => layout.record_len as usize,
+        }
+    }
+
+    /// The bytes of samples `from..from + n`.
+    fn bytes(&self, from: usize, n: usize) -> &'a [u8] {
+        let len = self.record_len();
+        let all: &'a [u8] = match *self {
+            Input::Samples(s) => bytemuck::cast_slice(s),
+            Input::Packed { bytes, .. } => bytes,
+        };
+        &all[from * len..(from + n) * len]
     }
 }
 
@@ -36,13 +71,19 @@ impl TransformPipeline {
 /// are written and the points read in place; otherwise through a staging upload and a
 /// readback copy.
 struct Buffers {
+    /// Samples, and bytes of input, that the buffers hold.
     capacity: usize,
+    capacity_bytes: usize,
     params: wgpu::Buffer,
+    /// The samples, or the packed records.
     samples: wgpu::Buffer,
     points: wgpu::Buffer,
     /// `None` when `points` itself is mapped.
     readback: Option<wgpu::Buffer>,
+    /// The packed records' [`RecordLayout`].
+    record_layout: wgpu::Buffer,
     bind_group: wgpu::BindGroup,
+    packed_bind_group: wgpu::BindGroup,
 }
 
 /// Sets of buffers used in turn: while one piece computes, the previous piece's points are
@@ -93,37 +134,49 @@ impl GpuTransform {
         self.slots.clear();
     }
 
-    /// The samples per piece for a call of `n` samples.
-    fn piece_len(&self, n: usize) -> usize {
+    /// The samples per piece for a call of `n` samples of `record_len` bytes each.
+    fn piece_len(&self, n: usize, record_len: usize) -> usize {
+        let fit = max_chunk_of(&self.gpu.device.limits(), record_len);
         n.div_ceil(PIECES)
             .max(MIN_PIECE)
             .min(n)
             .min(self.max_chunk)
+            .min(fit)
             .max(1)
     }
 
-    /// Makes sure every slot holds at least `n` samples.
-    fn ensure_slots(&mut self, n: usize) {
-        if self.slots.first().is_some_and(|b| b.capacity >= n) {
+    /// Makes sure every slot holds at least `n` samples of `record_len` bytes each.
+    fn ensure_slots(&mut self, n: usize, record_len: usize) {
+        let n = n.max(1);
+        // Whole words: the records are read as u32s and uploaded in multiples of 4 bytes, and
+        // the packed shader reads one word past a field's first (see `bits_at`).
+        let need = (n * record_len.max(12)).next_multiple_of(4) + 4;
+        if self
+            .slots
+            .first()
+            .is_some_and(|b| b.capacity >= n && b.capacity_bytes >= need)
+        {
             return;
         }
         let device = &self.gpu.device;
-        let bytes = (n.max(1) * 12) as u64;
+        let bytes = (n * 12) as u64;
         let buffer = |label, size, usage| buffer(device, label, size, usage);
         use wgpu::BufferUsages as U;
         let mapped = self.gpu.mapped;
         self.slots = (0..SLOTS)
             .map(|_| {
                 let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
+                let record_layout = buffer("record layout", 32, U::UNIFORM | U::COPY_DST);
+                let input = need as u64;
                 let (samples, points, readback) = if mapped {
                     (
-                        buffer("samples", bytes, U::STORAGE | U::MAP_WRITE),
+                        buffer("samples", input, U::STORAGE | U::MAP_WRITE),
                         buffer("points", bytes, U::STORAGE | U::MAP_READ),
                         None,
                     )
                 } else {
                     (
-                        buffer("samples", bytes, U::STORAGE | U::COPY_DST),
+                        buffer("samples", input, U::STORAGE | U::COPY_DST),
                         buffer("points", bytes, U::STORAGE | U::COPY_SRC),
                         Some(buffer("readback", bytes, U::MAP_READ | U::COPY_DST)),
                     )
@@ -134,13 +187,22 @@ impl GpuTransform {
                     &self.gpu.transform.layout,
                     &[&params, &samples, &points],
                 );
+                let packed_bind_group = bind_buffers(
+                    device,
+                    "transform_packed",
+                    &self.gpu.transform_packed.layout,
+                    &[&params, &samples, &points, &record_layout],
+                );
                 Buffers {
-                    capacity: n.max(1),
+                    capacity: n,
+                    capacity_bytes: need,
                     params,
                     samples,
                     points,
                     readback,
+                    record_layout,
                     bind_group,
+                    packed_bind_group,
                 }
             })
             .collect();
@@ -155,19 +217,44 @@ impl GpuTransform {
         out: &mut [Point],
     ) -> Result<()> {
         assert_eq!(samples.len(), out.len(), "one output point per sample");
-        if samples.is_empty() {
+        self.run(k, Input::Samples(samples), out)
+    }
+
+    /// [`GpuTransform::transform`] of the first `out.len()` records of `packed`, decoded by
+    /// the shader: the upload is the records' bytes, not 12 bytes a sample. The points are
+    /// those of the samples the CPU's decoder makes of the same records.
+    pub fn transform_packed(
+        &mut self,
+        k: &TransformParams,
+        packed: &Packed,
+        out: &mut [Point],
+    ) -> Result<()> {
+        let len = packed.layout.record_len as usize;
+        assert!(
+            packed.bytes.len() >= out.len() * len,
+            "one record per output point"
+        );
+        let input = Input::Packed {
+            layout: &packed.layout,
+            bytes: &packed.bytes[..out.len() * len],
+        };
+        self.run(k, input, out)
+    }
+
+    fn run(&mut self, k: &TransformParams, input: Input, out: &mut [Point]) -> Result<()> {
+        if out.is_empty() {
             return Ok(());
         }
-        let piece = self.piece_len(samples.len());
-        self.ensure_slots(piece);
+        let piece = self.piece_len(out.len(), input.record_len());
+        self.ensure_slots(piece, input.record_len());
         // The piece submitted and not yet read back: its slot, its points, its submission.
         let mut in_flight: Option<(usize, &mut [Point], wgpu::SubmissionIndex)> = None;
         // The submission that last used each slot.
         let mut last_use: [Option<wgpu::SubmissionIndex>; SLOTS] = Default::default();
-        for (i, (s, o)) in samples.chunks(piece).zip(out.chunks_mut(piece)).enumerate() {
+        for (i, o) in out.chunks_mut(piece).enumerate() {
             let slot = i % SLOTS;
             // The slot's last piece was read back already, so this does not wait.
-            let index = self.submit(slot, k, s, last_use[slot].take())?;
+            let index = self.submit(slot, k, input, i * piece, o.len(), last_use[slot].take())?;
             if let Some((slot, points, index)) = in_flight.take() {
                 self.read(slot, points, index)?;
             }
@@ -180,34 +267,38 @@ impl GpuTransform {
         Ok(())
     }
 
-    /// Uploads `samples` into `slot` and submits their transform (and, without mapped
-    /// buffers, the copy of the points to the readback buffer).
+    /// Uploads samples `from..from + n` of `input` into `slot` and submits their transform
+    /// (and, without mapped buffers, the copy of the points to the readback buffer).
     fn submit(
         &self,
         slot: usize,
         k: &TransformParams,
-        samples: &[Sample],
+        input: Input,
+        from: usize,
+        n: usize,
         last_use: Option<wgpu::SubmissionIndex>,
     ) -> Result<wgpu::SubmissionIndex> {
         let (gpu, b) = (&self.gpu, &self.slots[slot]);
-        let n = samples.len();
         let params = TransformParams {
             count: n as u32,
             ..*k
         };
         gpu.queue
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
-        match &b.readback {
-            None => gpu.write_mapped(&b.samples, bytemuck::cast_slice(samples), last_use)?,
-            Some(_) => gpu
-                .queue
-                .write_buffer(&b.samples, 0, bytemuck::cast_slice(samples)),
-        }
+        let (pipeline, bind_group) = match input {
+            Input::Samples(_) => (&gpu.transform.pipeline, &b.bind_group),
+            Input::Packed { layout, .. } => {
+                gpu.queue
+                    .write_buffer(&b.record_layout, 0, bytemuck::bytes_of(layout));
+                (&gpu.transform_packed.pipeline, &b.packed_bind_group)
+            }
+        };
+        gpu.upload(&b.samples, input.bytes(from, n), last_use)?;
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encode_dispatch(
             &mut encoder,
-            &gpu.transform.pipeline,
-            &b.bind_group,
+            pipeline,
+            bind_group,
             n,
             self.max_groups_per_dim,
         )?;
@@ -229,7 +320,7 @@ impl GpuTransform {
     /// the compute-alone rate, for benchmarks.
     pub fn compute_only(&mut self, k: &TransformParams, n: usize) -> Result<()> {
         let n = n.min(self.max_chunk);
-        self.ensure_slots(n);
+        self.ensure_slots(n, 12);
         let (gpu, b) = (&self.gpu, &self.slots[0]);
         let params = TransformParams {
             count: n as u32,

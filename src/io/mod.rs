@@ -15,7 +15,7 @@ use std::io::{BufReader, Read};
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::types::{Point, Sample};
+use crate::types::{Point, RecordLayout, Sample};
 
 pub use raw::Layout;
 pub use text::Columns;
@@ -26,6 +26,17 @@ pub struct Chunk {
     pub samples: Vec<Sample>,
     /// One value per sample when the input has an intensity (or strength) field.
     pub intensity: Option<Vec<f32>>,
+    /// The records as read, when they are packed raw records the GPU can decode itself:
+    /// uploading them costs the record's size per sample instead of 12 bytes.
+    pub packed: Option<Packed>,
+}
+
+/// Raw records as read, and where their fields lie: the first `record_len` bytes are the
+/// chunk's first sample, and so on (`bytes` may run on past the last; it is reused).
+#[derive(Debug, Default)]
+pub struct Packed {
+    pub layout: RecordLayout,
+    pub bytes: Vec<u8>,
 }
 
 impl Chunk {

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use crate::error::{Error, Result};
-use crate::io::{Chunk, Input, SampleSource};
-use crate::types::Sample;
+use crate::io::{Chunk, Input, Packed, SampleSource};
+use crate::types::{RecordLayout, Sample};
 
 /// What a field of a record is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -93,6 +93,46 @@ impl Layout {
 
     fn has_intensity(&self) -> bool {
         self.fields.iter().any(|(r, _)| *r == Role::Intensity)
+    }
+
+    /// Where the distance, pan and tilt lie, for the GPU to decode the records itself; `None`
+    /// for the native f32 layout (its records are the samples already) and where one of the
+    /// three is f64 (WGSL has no f64).
+    pub fn record_layout(&self) -> Option<RecordLayout> {
+        if self.is_native() {
+            return None;
+        }
+        let mut l = RecordLayout {
+            record_len: self.record_len() as u32,
+            ..RecordLayout::default()
+        };
+        let mut at = 0;
+        for &(role, ty) in &self.fields {
+            let kind = match ty {
+                Scalar::U8 => 0,
+                Scalar::I8 => 1,
+                Scalar::U16 => 2,
+                Scalar::I16 => 3,
+                Scalar::U32 => 4,
+                Scalar::I32 => 5,
+                Scalar::F32 => 6,
+                Scalar::F64 => u32::MAX,
+            };
+            let slot = match role {
+                Role::Distance => Some((&mut l.distance_at, &mut l.distance_kind)),
+                Role::Pan => Some((&mut l.pan_at, &mut l.pan_kind)),
+                Role::Tilt => Some((&mut l.tilt_at, &mut l.tilt_kind)),
+                Role::Intensity | Role::Skip => None,
+            };
+            if let Some((field_at, field_kind)) = slot {
+                if kind == u32::MAX {
+                    return None;
+                }
+                (*field_at, *field_kind) = (at as u32, kind);
+            }
+            at += ty.size();
+        }
+        Some(l)
     }
 }
 
@@ -225,7 +265,13 @@ impl SampleSource for RawSource {
             return Ok(whole);
         }
         chunk.clear();
-        let mut bytes = std::mem::take(&mut self.bytes);
+        // The records stay with the chunk when the GPU can decode them (it then uploads them
+        // instead of the samples); the buffer comes back with the recycled chunk.
+        let gpu_layout = self.layout.record_layout();
+        let mut bytes = match chunk.packed.take() {
+            Some(p) => p.bytes,
+            None => std::mem::take(&mut self.bytes),
+        };
         bytes.resize(max * len, 0);
         let got = self.fill(&mut bytes)?;
         let whole = got / len;
@@ -251,7 +297,10 @@ impl SampleSource for RawSource {
             chunk.samples.push(s);
         }
         chunk.intensity = intensity;
-        self.bytes = bytes;
+        match gpu_layout {
+            Some(layout) => chunk.packed = Some(Packed { layout, bytes }),
+            None => self.bytes = bytes,
+        }
         self.records += whole as u64;
         Ok(whole)
     }

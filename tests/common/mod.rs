@@ -160,8 +160,18 @@ pub fn promise(d: f64) -> f64 {
 
 /// Runs the `pantilt` binary; returns (success, stdout, stderr).
 pub fn pantilt(args: &[&str], dir: &std::path::Path) -> (bool, String, String) {
+    pantilt_env(args, dir, &[])
+}
+
+/// [`pantilt`] with environment variables set.
+pub fn pantilt_env(
+    args: &[&str],
+    dir: &std::path::Path,
+    env: &[(&str, &str)],
+) -> (bool, String, String) {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_pantilt"))
         .args(args)
+        .envs(env.iter().copied())
         .current_dir(dir)
         .output()
         .expect("the pantilt binary runs");
