@@ -5,7 +5,7 @@ mod common;
 use common::{gpu, random_rig, random_samples, rng, tolerance};
 use pantilt::cpu::{fast, reference};
 use pantilt::gpu::GpuTransform;
-use pantilt::{Point, Rig, Sample};
+use pantilt::{AngleUnit, Point, Rig, Sample};
 
 /// Checks `got` against the f64 reference point by point; returns the worst error/tolerance.
 fn check(what: &str, seed: u64, rig: &Rig, samples: &[Sample], got: &[Point]) -> f64 {
@@ -136,8 +136,10 @@ fn the_vector_path_is_bit_identical_to_one_sample_at_a_time() {
     // time in the baseline build: unfused, the same bytes on every x86-64 machine; fused
     // (AVX2 and FMA), the same bytes as exact `mul_add`s.
     let (mut rng, seed) = rng("vector_vs_scalar");
-    for round in 0..4 {
-        let rig = random_rig(&mut rng, round % 2 == 1);
+    // Every specialization: with and without angle offsets, degrees and radians.
+    for round in 0..8 {
+        let mut rig = random_rig(&mut rng, round % 2 == 1);
+        rig.angle_unit = [AngleUnit::Deg, AngleUnit::Rad][(round / 2) % 2];
         let samples = random_samples(&mut rng, &rig, 10_007);
         let k = rig.kernel_params();
         let (mut a, mut b) = (

@@ -4,6 +4,9 @@
 
 use rayon::prelude::*;
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
 use crate::rig::RawLimits;
 use crate::types::{Point, Sample, TransformParams};
 
@@ -222,14 +225,17 @@ pub fn classify(limits: &RawLimits, samples: &[Sample], codes: &mut [u8]) -> boo
         .reduce(|| false, |a, b| a | b)
 }
 
-/// The same code compiled for AVX2 and FMA, chosen at run time where the processor has
-/// both: every `a·b + c` is fused, one rounding instead of two, which is 1.2× faster here and
-/// no less accurate, but differs in the last bits from machines without FMA (and from the
-/// shader, whose `*` and `+` the driver may or may not fuse).
+/// The transform for processors with AVX2 and FMA, chosen at run time: every `a·b + c` is
+/// fused, one rounding instead of two, which is no less accurate but differs in the last bits
+/// from machines without FMA (and from the shader, whose `*` and `+` the driver may or may
+/// not fuse). Whole steps of 16 samples run in the hand-written [`avx2`] kernel, the rest in
+/// the compiled loop; both give [`transform_sample_fused`]'s bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn transform_avx2_fma(k: &TransformParams, samples: &[Sample], out: &mut [Point]) {
-    transform_loop::<true>(k, samples, out)
+    // SAFETY: this function only runs where AVX2 and FMA are (its target features).
+    let done = unsafe { avx2::transform(k, samples, out) };
+    transform_loop::<true>(k, &samples[done..], &mut out[done..])
 }
 
 /// The unfused code compiled for AVX2 (for processors with AVX2 and no FMA): the same

@@ -1,0 +1,222 @@
+//! The fused (AVX2 + FMA) transform written with `std::arch` intrinsics: the same operations
+//! in the same order as `transform_sample_with::<_, _, true>`, so its results are bit for bit
+//! those of [`super::transform_sample_fused`] (tested). It exists for speed: the compiler's
+//! vectorization of the loop runs one group of 8 samples at a time, and one sample's chain of
+//! dependent operations is long enough that the processor then waits on it; here each
+//! iteration carries two independent groups, and the records are (de)interleaved with a few
+//! in-lane shuffles instead of the compiler's permutes. 1.4× the compiler's version here
+//! (`pantilt bench`: 274 against 198 M samples/s on one core).
+
+use std::arch::x86_64::*;
+
+use crate::types::{Point, Sample, TransformParams};
+
+/// Samples per iteration: two groups of eight.
+pub const STEP: usize = 16;
+
+/// The kernel constants, broadcast once per call.
+struct Consts {
+    dscale: __m256,
+    doff: __m256,
+    pan_scale: __m256,
+    pan_offset: __m256,
+    tilt_scale: __m256,
+    tilt_offset: __m256,
+    inv_quarter: __m256,
+    hi: __m256,
+    mid: __m256,
+    lo: __m256,
+    rad: __m256,
+    p: [__m256; 3],
+    t: [__m256; 3],
+}
+
+#[inline(always)]
+fn splat(x: f32) -> __m256 {
+    // SAFETY: AVX is enabled wherever this is inlined (AVX2 functions only).
+    unsafe { _mm256_set1_ps(x) }
+}
+
+/// Eight samples (96 bytes at `p`) as three vectors: distances, pans, tilts.
+#[inline(always)]
+unsafe fn load(p: *const f32) -> (__m256, __m256, __m256) {
+    let m03 = _mm256_insertf128_ps(
+        _mm256_castps128_ps256(_mm_loadu_ps(p)),
+        _mm_loadu_ps(p.add(12)),
+        1,
+    );
+    let m14 = _mm256_insertf128_ps(
+        _mm256_castps128_ps256(_mm_loadu_ps(p.add(4))),
+        _mm_loadu_ps(p.add(16)),
+        1,
+    );
+    let m25 = _mm256_insertf128_ps(
+        _mm256_castps128_ps256(_mm_loadu_ps(p.add(8))),
+        _mm_loadu_ps(p.add(20)),
+        1,
+    );
+    let xy = _mm256_shuffle_ps::<0b10_01_11_10>(m14, m25);
+    let yz = _mm256_shuffle_ps::<0b01_00_10_01>(m03, m14);
+    let x = _mm256_shuffle_ps::<0b10_00_11_00>(m03, xy);
+    let y = _mm256_shuffle_ps::<0b11_01_10_00>(yz, xy);
+    let z = _mm256_shuffle_ps::<0b11_00_11_01>(yz, m25);
+    (x, y, z)
+}
+
+/// Three vectors of x, y, z as eight points (96 bytes at `p`).
+#[inline(always)]
+unsafe fn store(p: *mut f32, x: __m256, y: __m256, z: __m256) {
+    let rxy = _mm256_shuffle_ps::<0b10_00_10_00>(x, y);
+    let ryz = _mm256_shuffle_ps::<0b11_01_11_01>(y, z);
+    let rzx = _mm256_shuffle_ps::<0b11_01_10_00>(z, x);
+    let r03 = _mm256_shuffle_ps::<0b10_00_10_00>(rxy, rzx);
+    let r14 = _mm256_shuffle_ps::<0b11_01_10_00>(ryz, rxy);
+    let r25 = _mm256_shuffle_ps::<0b11_01_11_01>(rzx, ryz);
+    _mm_storeu_ps(p, _mm256_castps256_ps128(r03));
+    _mm_storeu_ps(p.add(4), _mm256_castps256_ps128(r14));
+    _mm_storeu_ps(p.add(8), _mm256_castps256_ps128(r25));
+    _mm_storeu_ps(p.add(12), _mm256_extractf128_ps::<1>(r03));
+    _mm_storeu_ps(p.add(16), _mm256_extractf128_ps::<1>(r14));
+    _mm_storeu_ps(p.add(20), _mm256_extractf128_ps::<1>(r25));
+}
+
+/// `reduce::<SPLIT, true>`: the quarter count and the remainder.
+#[inline(always)]
+unsafe fn reduce<const SPLIT: bool>(a: __m256, c: &Consts) -> (__m256i, __m256) {
+    let magic = splat(super::MAGIC);
+    let t = _mm256_add_ps(_mm256_mul_ps(a, c.inv_quarter), magic);
+    let q = _mm256_sub_ps(t, magic);
+    let qi = _mm256_sub_epi32(
+        _mm256_castps_si256(t),
+        _mm256_set1_epi32(super::MAGIC.to_bits() as i32),
+    );
+    let r = _mm256_fnmadd_ps(q, c.hi, a);
+    if !SPLIT {
+        return (qi, r);
+    }
+    (qi, _mm256_fnmadd_ps(q, c.lo, _mm256_fnmadd_ps(q, c.mid, r)))
+}
+
+/// `angle_reduce::<OFFSET, SPLIT, true>`: radians within about ±π/4 and a quarter count.
+#[inline(always)]
+unsafe fn angle<const OFFSET: bool, const SPLIT: bool>(
+    raw: __m256,
+    scale: __m256,
+    offset: __m256,
+    c: &Consts,
+) -> (__m256, __m256i) {
+    let (qa, ra) = reduce::<SPLIT>(_mm256_mul_ps(scale, raw), c);
+    if !OFFSET {
+        return (_mm256_mul_ps(ra, c.rad), qa);
+    }
+    let (qb, rb) = reduce::<SPLIT>(_mm256_add_ps(ra, offset), c);
+    (_mm256_mul_ps(rb, c.rad), _mm256_add_epi32(qa, qb))
+}
+
+/// `sincos_quadrant_with::<true>`.
+#[inline(always)]
+unsafe fn sincos(x: __m256, q: __m256i) -> (__m256, __m256) {
+    let z = _mm256_mul_ps(x, x);
+    let ps = _mm256_fmadd_ps(
+        z,
+        _mm256_fmadd_ps(z, splat(-1.951_529_6e-4), splat(8.332_161e-3)),
+        splat(-1.666_665_5e-1),
+    );
+    let s = _mm256_fmadd_ps(_mm256_mul_ps(x, z), ps, x);
+    let pc = _mm256_fmadd_ps(
+        z,
+        _mm256_fmadd_ps(z, splat(2.443_315_7e-5), splat(-1.388_731_6e-3)),
+        splat(4.166_664_6e-2),
+    );
+    let c = _mm256_fmadd_ps(
+        _mm256_mul_ps(z, z),
+        pc,
+        _mm256_fmadd_ps(splat(-0.5), z, splat(1.0)),
+    );
+    let one = _mm256_set1_epi32(1);
+    let two = _mm256_set1_epi32(2);
+    let swap = _mm256_castsi256_ps(_mm256_cmpeq_epi32(_mm256_and_si256(q, one), one));
+    let s1 = _mm256_blendv_ps(s, c, swap);
+    let c1 = _mm256_blendv_ps(c, s, swap);
+    // Bit 1 of q (of q + 1 for the cosine) moved to the sign bit: negation, exactly.
+    let sign_s = _mm256_slli_epi32::<30>(_mm256_and_si256(q, two));
+    let sign_c = _mm256_slli_epi32::<30>(_mm256_and_si256(_mm256_add_epi32(q, one), two));
+    (
+        _mm256_xor_ps(s1, _mm256_castsi256_ps(sign_s)),
+        _mm256_xor_ps(c1, _mm256_castsi256_ps(sign_c)),
+    )
+}
+
+/// `transform_sample_with::<OFFSET, SPLIT, true>` on eight samples.
+#[inline(always)]
+unsafe fn group<const OFFSET: bool, const SPLIT: bool>(
+    c: &Consts,
+    (d_raw, pan, tilt): (__m256, __m256, __m256),
+) -> (__m256, __m256, __m256) {
+    let d = _mm256_fmadd_ps(d_raw, c.dscale, c.doff);
+    let (xa, qa) = angle::<OFFSET, SPLIT>(pan, c.pan_scale, c.pan_offset, c);
+    let (xb, qb) = angle::<OFFSET, SPLIT>(tilt, c.tilt_scale, c.tilt_offset, c);
+    let (sa, ca) = sincos(xa, qa);
+    let (sb, cb) = sincos(xb, qb);
+    let u = _mm256_fmadd_ps(d, cb, c.t[0]);
+    (
+        _mm256_add_ps(_mm256_fmsub_ps(ca, u, _mm256_mul_ps(sa, c.t[1])), c.p[0]),
+        _mm256_add_ps(_mm256_fmadd_ps(sa, u, _mm256_mul_ps(ca, c.t[1])), c.p[1]),
+        _mm256_add_ps(_mm256_fmadd_ps(d, sb, c.t[2]), c.p[2]),
+    )
+}
+
+/// Transforms the first `samples.len() / STEP * STEP` samples; returns how many.
+///
+/// # Safety
+/// The processor must support AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn transform(k: &TransformParams, samples: &[Sample], out: &mut [Point]) -> usize {
+    let [px, py, pz, _] = k.pan_translation;
+    let [tx, ty, tz, _] = k.tilt_translation;
+    let c = Consts {
+        dscale: splat(k.distance_scale),
+        doff: splat(k.distance_offset),
+        pan_scale: splat(k.pan_scale),
+        pan_offset: splat(k.pan_offset),
+        tilt_scale: splat(k.tilt_scale),
+        tilt_offset: splat(k.tilt_offset),
+        inv_quarter: splat(k.inv_quarter),
+        hi: splat(k.quarter_hi),
+        mid: splat(k.quarter_mid),
+        lo: splat(k.quarter_lo),
+        rad: splat(k.rad_per_unit),
+        p: [splat(px), splat(py), splat(pz)],
+        t: [splat(tx), splat(ty), splat(tz)],
+    };
+    match (super::has_offsets(k), super::has_split(k)) {
+        (false, false) => run::<false, false>(&c, samples, out),
+        (false, true) => run::<false, true>(&c, samples, out),
+        (true, false) => run::<true, false>(&c, samples, out),
+        (true, true) => run::<true, true>(&c, samples, out),
+    }
+}
+
+#[inline(always)]
+unsafe fn run<const OFFSET: bool, const SPLIT: bool>(
+    c: &Consts,
+    samples: &[Sample],
+    out: &mut [Point],
+) -> usize {
+    let n = samples.len().min(out.len()) / STEP * STEP;
+    let src = samples.as_ptr() as *const f32;
+    let dst = out.as_mut_ptr() as *mut f32;
+    let mut i = 0;
+    while i < n {
+        // Both groups' loads first, then both computations, so that their independent
+        // chains overlap.
+        let a = load(src.add(3 * i));
+        let b = load(src.add(3 * i + 24));
+        let (ax, ay, az) = group::<OFFSET, SPLIT>(c, a);
+        let (bx, by, bz) = group::<OFFSET, SPLIT>(c, b);
+        store(dst.add(3 * i), ax, ay, az);
+        store(dst.add(3 * i + 24), bx, by, bz);
+        i += STEP;
+    }
+    n
+}
