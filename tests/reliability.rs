@@ -497,5 +497,30 @@ fn raw_limits_classify_exactly_as_the_f64_definition() {
             );
         }
         assert_eq!(any, codes.iter().any(|&c| c != 0));
+        // The conversion's CPU path classifies inside the transform (its AVX2 kernel from the
+        // values it loaded): the same codes, and the same points as the transform alone.
+        let k = rig.kernel_params();
+        let (mut fused_codes, mut points, mut alone) = (
+            vec![9; samples.len()],
+            vec![Point::default(); samples.len()],
+            vec![Point::default(); samples.len()],
+        );
+        let fused_any =
+            fast::transform_classify(&k, &limits, &samples, &mut points, &mut fused_codes);
+        fast::transform(&k, &samples, &mut alone);
+        assert_eq!(fused_codes, codes, "PANTILT_SEED={seed} rig {rig:?}");
+        assert_eq!(fused_any, any);
+        // Bit for bit, except that a NaN is any NaN: which operand's NaN an FMA passes on
+        // depends on the instruction form the compiler picked (invalid samples are written as
+        // the one `Point::NAN` anyway).
+        let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+        for (i, (a, b)) in points.iter().zip(&alone).enumerate() {
+            let ok = same(a.x, b.x) && same(a.y, b.y) && same(a.z, b.z);
+            assert!(
+                ok,
+                "PANTILT_SEED={seed} sample {i} {:?}: {a:?} {b:?}",
+                samples[i]
+            );
+        }
     }
 }

@@ -210,6 +210,14 @@ pub fn transform_classify(
         .zip(codes.par_chunks_mut(TASK))
         .zip(samples.par_chunks(TASK))
         .map(|((out, codes), samples)| {
+            #[cfg(target_arch = "x86_64")]
+            if fuses() {
+                // SAFETY: the processor supports AVX2 and FMA, checked by `fuses`.
+                let (done, any) =
+                    unsafe { avx2::transform_classify(k, limits, samples, out, codes) };
+                transform_serial(k, &samples[done..], &mut out[done..]);
+                return limits.codes(&samples[done..], &mut codes[done..]) | any;
+            }
             transform_serial(k, samples, out);
             limits.codes(samples, codes)
         })

@@ -9,6 +9,7 @@
 
 use std::arch::x86_64::*;
 
+use crate::rig::RawLimits;
 use crate::types::{Point, Sample, TransformParams};
 
 /// Samples per iteration: two groups of eight.
@@ -166,12 +167,99 @@ unsafe fn group<const OFFSET: bool, const SPLIT: bool>(
     )
 }
 
+/// The reason codes of eight samples ([`RawLimits::code`], the same tests and the same order
+/// of precedence), as 32-bit lanes.
+#[inline(always)]
+unsafe fn reason_codes(l: &RawLimits, (d, pan, tilt): (__m256, __m256, __m256)) -> __m256i {
+    let finite = |x: __m256| {
+        let abs = _mm256_and_si256(_mm256_castps_si256(x), _mm256_set1_epi32(0x7fff_ffff));
+        _mm256_cmpgt_epi32(_mm256_set1_epi32(0x7f80_0000), abs)
+    };
+    let all_finite = _mm256_and_si256(_mm256_and_si256(finite(d), finite(pan)), finite(tilt));
+    let within = |x: __m256, lo: f32, hi: f32| {
+        _mm256_and_ps(
+            _mm256_cmp_ps::<_CMP_GE_OQ>(x, splat(lo)),
+            _mm256_cmp_ps::<_CMP_LE_OQ>(x, splat(hi)),
+        )
+    };
+    let angles = _mm256_and_ps(
+        within(pan, l.pan_lo, l.pan_hi),
+        within(tilt, l.tilt_lo, l.tilt_hi),
+    );
+    // From the last reason to the first, as `RawLimits::code`: keep `code` where the test
+    // passes, else take the reason's number.
+    let keep = |code: __m256i, pass: __m256, reason: i32| {
+        _mm256_blendv_epi8(_mm256_set1_epi32(reason), code, _mm256_castps_si256(pass))
+    };
+    let mut code = _mm256_setzero_si256();
+    code = keep(
+        code,
+        _mm256_cmp_ps::<_CMP_LE_OQ>(d, splat(l.distance_hi)),
+        5,
+    );
+    code = keep(
+        code,
+        _mm256_cmp_ps::<_CMP_GE_OQ>(d, splat(l.distance_lo)),
+        4,
+    );
+    code = keep(code, angles, 3);
+    code = keep(code, _mm256_cmp_ps::<_CMP_GT_OQ>(d, splat(0.0)), 2);
+    keep(code, _mm256_castsi256_ps(all_finite), 1)
+}
+
+/// Eight 32-bit codes as eight bytes at `p`.
+#[inline(always)]
+unsafe fn store_codes(p: *mut u8, code: __m256i) {
+    let words = _mm_packs_epi32(
+        _mm256_castsi256_si128(code),
+        _mm256_extracti128_si256::<1>(code),
+    );
+    _mm_storel_epi64(p as *mut __m128i, _mm_packus_epi16(words, words));
+}
+
 /// Transforms the first `samples.len() / STEP * STEP` samples; returns how many.
 ///
 /// # Safety
 /// The processor must support AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
 pub unsafe fn transform(k: &TransformParams, samples: &[Sample], out: &mut [Point]) -> usize {
+    // No limits are read without `CLASSIFY`.
+    let none = RawLimits {
+        distance_lo: 0.0,
+        distance_hi: 0.0,
+        pan_lo: 0.0,
+        pan_hi: 0.0,
+        tilt_lo: 0.0,
+        tilt_hi: 0.0,
+    };
+    dispatch::<false>(k, &none, samples, out, &mut []).0
+}
+
+/// [`transform`], and the reason codes of the same samples into `codes` from the values
+/// already loaded; also whether any of them is invalid.
+///
+/// # Safety
+/// The processor must support AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn transform_classify(
+    k: &TransformParams,
+    limits: &RawLimits,
+    samples: &[Sample],
+    out: &mut [Point],
+    codes: &mut [u8],
+) -> (usize, bool) {
+    assert_eq!(samples.len(), codes.len(), "one code per sample");
+    dispatch::<true>(k, limits, samples, out, codes)
+}
+
+#[inline(always)]
+unsafe fn dispatch<const CLASSIFY: bool>(
+    k: &TransformParams,
+    limits: &RawLimits,
+    samples: &[Sample],
+    out: &mut [Point],
+    codes: &mut [u8],
+) -> (usize, bool) {
     let [px, py, pz, _] = k.pan_translation;
     let [tx, ty, tz, _] = k.tilt_translation;
     let c = Consts {
@@ -189,34 +277,41 @@ pub unsafe fn transform(k: &TransformParams, samples: &[Sample], out: &mut [Poin
         p: [splat(px), splat(py), splat(pz)],
         t: [splat(tx), splat(ty), splat(tz)],
     };
+    let args = (&c, limits, samples, out, codes);
     match (super::has_offsets(k), super::has_split(k)) {
-        (false, false) => run::<false, false>(&c, samples, out),
-        (false, true) => run::<false, true>(&c, samples, out),
-        (true, false) => run::<true, false>(&c, samples, out),
-        (true, true) => run::<true, true>(&c, samples, out),
+        (false, false) => run::<false, false, CLASSIFY>(args),
+        (false, true) => run::<false, true, CLASSIFY>(args),
+        (true, false) => run::<true, false, CLASSIFY>(args),
+        (true, true) => run::<true, true, CLASSIFY>(args),
     }
 }
 
 #[inline(always)]
-unsafe fn run<const OFFSET: bool, const SPLIT: bool>(
-    c: &Consts,
-    samples: &[Sample],
-    out: &mut [Point],
-) -> usize {
-    let n = samples.len().min(out.len()) / STEP * STEP;
+unsafe fn run<const OFFSET: bool, const SPLIT: bool, const CLASSIFY: bool>(
+    (c, limits, samples, out, codes): (&Consts, &RawLimits, &[Sample], &mut [Point], &mut [u8]),
+) -> (usize, bool) {
+    assert_eq!(samples.len(), out.len(), "one output point per sample");
+    let n = samples.len() / STEP * STEP;
     let src = samples.as_ptr() as *const f32;
     let dst = out.as_mut_ptr() as *mut f32;
+    let mut any = _mm256_setzero_si256();
     let mut i = 0;
     while i < n {
         // Both groups' loads first, then both computations, so that their independent
         // chains overlap.
         let a = load(src.add(3 * i));
         let b = load(src.add(3 * i + 24));
+        if CLASSIFY {
+            let (ca, cb) = (reason_codes(limits, a), reason_codes(limits, b));
+            any = _mm256_or_si256(any, _mm256_or_si256(ca, cb));
+            store_codes(codes.as_mut_ptr().add(i), ca);
+            store_codes(codes.as_mut_ptr().add(i + 8), cb);
+        }
         let (ax, ay, az) = group::<OFFSET, SPLIT>(c, a);
         let (bx, by, bz) = group::<OFFSET, SPLIT>(c, b);
         store(dst.add(3 * i), ax, ay, az);
         store(dst.add(3 * i + 24), bx, by, bz);
         i += STEP;
     }
-    n
+    (n, _mm256_testz_si256(any, any) == 0)
 }
