@@ -124,22 +124,28 @@ fn angle_reduce<const OFFSET: bool, const SPLIT: bool, const FMA: bool>(
 /// One sample to one point: the closed form of seed eq. 5 with all six translation terms.
 #[inline(always)]
 pub fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: &TransformParams) -> Point {
-    match (has_offsets(k), has_split(k)) {
-        (false, false) => transform_sample_with::<false, false, false>(d_raw, pan, tilt, k),
-        (false, true) => transform_sample_with::<false, true, false>(d_raw, pan, tilt, k),
-        (true, false) => transform_sample_with::<true, false, false>(d_raw, pan, tilt, k),
-        (true, true) => transform_sample_with::<true, true, false>(d_raw, pan, tilt, k),
-    }
+    transform_sample_as::<false>(d_raw, pan, tilt, k)
 }
 
 /// [`transform_sample`] with fused multiply-adds (see [`transform`]), computed exactly on
 /// any processor (`f32::mul_add`): the one-at-a-time twin of the FMA build.
 pub fn transform_sample_fused(d_raw: f32, pan: f32, tilt: f32, k: &TransformParams) -> Point {
+    transform_sample_as::<true>(d_raw, pan, tilt, k)
+}
+
+/// One sample, the specialization chosen for it alone.
+#[inline(always)]
+fn transform_sample_as<const FMA: bool>(
+    d_raw: f32,
+    pan: f32,
+    tilt: f32,
+    k: &TransformParams,
+) -> Point {
     match (has_offsets(k), has_split(k)) {
-        (false, false) => transform_sample_with::<false, false, true>(d_raw, pan, tilt, k),
-        (false, true) => transform_sample_with::<false, true, true>(d_raw, pan, tilt, k),
-        (true, false) => transform_sample_with::<true, false, true>(d_raw, pan, tilt, k),
-        (true, true) => transform_sample_with::<true, true, true>(d_raw, pan, tilt, k),
+        (false, false) => transform_sample_with::<false, false, FMA>(d_raw, pan, tilt, k),
+        (false, true) => transform_sample_with::<false, true, FMA>(d_raw, pan, tilt, k),
+        (true, false) => transform_sample_with::<true, false, FMA>(d_raw, pan, tilt, k),
+        (true, true) => transform_sample_with::<true, true, FMA>(d_raw, pan, tilt, k),
     }
 }
 
