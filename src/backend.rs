@@ -109,7 +109,7 @@ impl Backend {
     /// classifies meanwhile, and a GPU whose transfers are copies (a discrete GPU: no mapped
     /// buffers) decodes packed records itself, so it is sent the records' bytes, not 12 a
     /// sample. Where buffers are mapped (lavapipe, integrated GPUs) nothing crosses a bus
-    /// and the shader's decoding would only add work (lavapipe: 20.4 against 29.1 M samples/s
+    /// and the shader's decoding would only add work (lavapipe: 21.1 against 32.7 M samples/s
     /// with 6-byte records), so the samples the reader decoded are sent.
     pub fn transform_classify(
         &mut self,

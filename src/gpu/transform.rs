@@ -92,7 +92,7 @@ const SLOTS: usize = 2;
 
 /// A call is cut into at least this many pieces when that leaves each at least
 /// [`MIN_PIECE`] samples, so that the pieces' transfers and compute overlap.
-const PIECES: usize = 4;
+const PIECES: usize = 16;
 
 /// The smallest piece worth its own submission.
 const MIN_PIECE: usize = 1 << 16;
