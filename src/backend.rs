@@ -127,9 +127,7 @@ impl Backend {
             Backend::Gpu(g) => {
                 let (done, any) = rayon::join(
                     || match &chunk.packed {
-                        Some(packed) if !g.gpu().maps_buffers() => {
-                            g.transform_packed(k, packed, out)
-                        }
+                        Some(packed) if !g.gpu().mapped => g.transform_packed(k, packed, out),
                         _ => g.transform(k, samples, out),
                     },
                     || cpu::fast::classify(limits, samples, codes),

@@ -63,10 +63,10 @@ fn gpu_matches_reference_on_random_rigs_and_samples() {
 fn gpu_chunks_and_2d_dispatch_cover_every_sample() {
     let Some(gpu) = gpu() else { return };
     let staging = common::gpu_staging().unwrap();
-    assert!(!staging.maps_buffers());
+    assert!(!staging.mapped);
     let (mut rng, seed) = rng("gpu_chunks_and_2d_dispatch");
     for gpu in [gpu, staging] {
-        let what = format!("gpu chunked, mapped buffers: {}", gpu.maps_buffers());
+        let what = format!("gpu chunked, mapped buffers: {}", gpu.mapped);
         let mut stage = GpuTransform::new(gpu);
         // Chunks of 1000 samples (4 workgroups, the last partial), at most 3 workgroups per
         // dimension: every chunk dispatches a 2-D grid, and the input spans several chunks,
@@ -218,7 +218,7 @@ fn gpu_decodes_packed_records_as_the_cpu_does() {
         assert_eq!(source.read_chunk(&mut chunk, n).unwrap(), n);
         let what = format!(
             "PANTILT_SEED={seed} layout {spec}, {n} records, mapped buffers {}",
-            stage.gpu().maps_buffers()
+            stage.gpu().mapped
         );
         let Some(packed) = &chunk.packed else {
             assert!(

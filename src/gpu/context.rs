@@ -168,11 +168,6 @@ impl Gpu {
         })
     }
 
-    /// Whether storage buffers are mapped directly (no staging copies).
-    pub fn maps_buffers(&self) -> bool {
-        self.mapped
-    }
-
     /// One line naming the adapter: name, backend, device type.
     pub fn describe(&self) -> String {
         describe_info(&self.info)
@@ -208,8 +203,8 @@ impl Gpu {
     }
 
     /// Maps the first `len` bytes of `buffer` once the submission `after`, the last that
-    /// used it, is done (`None`: unknown; it is mapped as soon as no submitted work uses it), so that work
-    /// submitted since keeps running.
+    /// used it, is done, so that work submitted since keeps running (`None`: unknown; it is
+    /// mapped as soon as no submitted work uses it).
     fn map(
         &self,
         buffer: &wgpu::Buffer,
