@@ -12,7 +12,7 @@ use crate::cpu::{fast, reference};
 use crate::depth::Renderer;
 use crate::error::Result;
 use crate::gpu::{Gpu, GpuTransform};
-use crate::io::{Layout, Packed};
+use crate::io::{self, Chunk, InputOptions};
 use crate::rig::Rig;
 use crate::types::{Point, Sample};
 use crate::Backend;
@@ -60,9 +60,9 @@ pub fn synthetic(n: usize) -> Vec<Sample> {
 }
 
 /// `samples` as a hobby rig's packed records — u16 millimetres, i16 hundredths of a degree
-/// for pan and tilt, 6 bytes — and the rig that reads them.
-pub fn packed(samples: &[Sample]) -> (Rig, Packed) {
-    let layout: Layout = "distance:u16,pan:i16,tilt:i16".parse().unwrap();
+/// for pan and tilt, 6 bytes — read back by the raw reader, and the rig that reads them: the
+/// chunk holds both the records (for the GPU to decode) and the reader's samples.
+pub fn packed(samples: &[Sample]) -> Result<(Rig, Chunk)> {
     let rig = Rig {
         distance_unit: crate::DistanceUnit::Mm,
         pan_scale: 0.01,
@@ -75,24 +75,15 @@ pub fn packed(samples: &[Sample]) -> (Rig, Packed) {
         bytes.extend(((s.pan * 100.0) as i16).to_le_bytes());
         bytes.extend(((s.tilt * 100.0) as i16).to_le_bytes());
     }
-    let layout = layout.record_layout().unwrap();
-    (rig, Packed { layout, bytes })
-}
-
-/// The samples of [`packed`]'s records, as the raw reader decodes them.
-fn decode(packed: &Packed) -> Vec<Sample> {
-    packed
-        .bytes
-        .chunks_exact(6)
-        .map(|r| {
-            let v = |i: usize| [r[i], r[i + 1]];
-            Sample::new(
-                u16::from_le_bytes(v(0)) as f32,
-                i16::from_le_bytes(v(2)) as f32,
-                i16::from_le_bytes(v(4)) as f32,
-            )
-        })
-        .collect()
+    let opts = InputOptions {
+        layout: Some("distance:u16,pan:i16,tilt:i16".parse()?),
+        ..InputOptions::default()
+    };
+    let input = io::input(Box::new(std::io::Cursor::new(bytes)));
+    let mut source = io::source_from(input, "bench.bin".as_ref(), &opts)?;
+    let mut chunk = Chunk::default();
+    source.read_chunk(&mut chunk, samples.len())?;
+    Ok((rig, chunk))
 }
 
 /// Copies `src` into `dst` on all cores: the memory ceiling of a stage that reads and writes
@@ -181,17 +172,16 @@ pub fn run(
         );
         // Packed records: decoded on the GPU (6 bytes uploaded a sample), and the same
         // records decoded on the CPU beforehand (12 bytes uploaded; the decoding not timed).
-        let (packed_rig, packed) = packed(&samples);
-        let pk = packed_rig.kernel_params();
-        let t = median(runs, || stage.transform_packed(&pk, &packed, &mut out))?;
+        let (packed_rig, chunk) = packed(&samples)?;
+        let (pk, records) = (packed_rig.kernel_params(), chunk.packed.as_ref().unwrap());
+        let t = median(runs, || stage.transform_packed(&pk, records, &mut out))?;
         row(
             &format!("gpu transform end to end, 6-byte records decoded on the gpu ({name})"),
             n,
             t,
             note,
         );
-        let decoded = decode(&packed);
-        let t = median(runs, || stage.transform(&pk, &decoded, &mut out))?;
+        let t = median(runs, || stage.transform(&pk, &chunk.samples, &mut out))?;
         row(
             &format!("gpu transform end to end, the same records decoded first ({name})"),
             n,
