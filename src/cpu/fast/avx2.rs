@@ -223,16 +223,7 @@ unsafe fn store_codes(p: *mut u8, code: __m256i) {
 /// The processor must support AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
 pub unsafe fn transform(k: &TransformParams, samples: &[Sample], out: &mut [Point]) -> usize {
-    // No limits are read without `CLASSIFY`.
-    let none = RawLimits {
-        distance_lo: 0.0,
-        distance_hi: 0.0,
-        pan_lo: 0.0,
-        pan_hi: 0.0,
-        tilt_lo: 0.0,
-        tilt_hi: 0.0,
-    };
-    dispatch::<false>(k, &none, samples, out, &mut []).0
+    dispatch(k, samples, out, None).0
 }
 
 /// [`transform`], and the reason codes of the same samples into `codes` from the values
@@ -249,16 +240,18 @@ pub unsafe fn transform_classify(
     codes: &mut [u8],
 ) -> (usize, bool) {
     assert_eq!(samples.len(), codes.len(), "one code per sample");
-    dispatch::<true>(k, limits, samples, out, codes)
+    dispatch(k, samples, out, Some((limits, codes)))
 }
 
+/// The limits to classify against and the codes to write, when classifying.
+type Classify<'a> = Option<(&'a RawLimits, &'a mut [u8])>;
+
 #[inline(always)]
-unsafe fn dispatch<const CLASSIFY: bool>(
+unsafe fn dispatch(
     k: &TransformParams,
-    limits: &RawLimits,
     samples: &[Sample],
     out: &mut [Point],
-    codes: &mut [u8],
+    classify: Classify,
 ) -> (usize, bool) {
     let [px, py, pz, _] = k.pan_translation;
     let [tx, ty, tz, _] = k.tilt_translation;
@@ -277,18 +270,18 @@ unsafe fn dispatch<const CLASSIFY: bool>(
         p: [splat(px), splat(py), splat(pz)],
         t: [splat(tx), splat(ty), splat(tz)],
     };
-    let args = (&c, limits, samples, out, codes);
+    let args = (&c, samples, out, classify);
     match (super::has_offsets(k), super::has_split(k)) {
-        (false, false) => run::<false, false, CLASSIFY>(args),
-        (false, true) => run::<false, true, CLASSIFY>(args),
-        (true, false) => run::<true, false, CLASSIFY>(args),
-        (true, true) => run::<true, true, CLASSIFY>(args),
+        (false, false) => run::<false, false>(args),
+        (false, true) => run::<false, true>(args),
+        (true, false) => run::<true, false>(args),
+        (true, true) => run::<true, true>(args),
     }
 }
 
 #[inline(always)]
-unsafe fn run<const OFFSET: bool, const SPLIT: bool, const CLASSIFY: bool>(
-    (c, limits, samples, out, codes): (&Consts, &RawLimits, &[Sample], &mut [Point], &mut [u8]),
+unsafe fn run<const OFFSET: bool, const SPLIT: bool>(
+    (c, samples, out, mut classify): (&Consts, &[Sample], &mut [Point], Classify),
 ) -> (usize, bool) {
     assert_eq!(samples.len(), out.len(), "one output point per sample");
     let n = samples.len() / STEP * STEP;
@@ -301,7 +294,7 @@ unsafe fn run<const OFFSET: bool, const SPLIT: bool, const CLASSIFY: bool>(
         // chains overlap.
         let a = load(src.add(3 * i));
         let b = load(src.add(3 * i + 24));
-        if CLASSIFY {
+        if let Some((limits, codes)) = classify.as_mut() {
             let (ca, cb) = (reason_codes(limits, a), reason_codes(limits, b));
             any = _mm256_or_si256(any, _mm256_or_si256(ca, cb));
             store_codes(codes.as_mut_ptr().add(i), ca);
