@@ -162,6 +162,7 @@ fn the_vector_path_is_bit_identical_to_one_sample_at_a_time() {
 /// flight, mapped and staging buffers.
 #[test]
 fn gpu_decodes_packed_records_as_the_cpu_does() {
+    use pantilt::io::raw::Scalar;
     use pantilt::io::{self, Chunk, InputOptions, Layout};
     use rand::seq::SliceRandom;
     use rand::Rng;
@@ -197,14 +198,13 @@ fn gpu_decodes_packed_records_as_the_cpu_does() {
         // them to f32 exactly, and f32 fields kept finite and moderate.
         let mut bytes = Vec::new();
         for _ in 0..n {
-            for (role, ty) in &layout.fields {
-                let _ = role;
-                match ty.size() {
-                    4 if format!("{ty:?}") == "F32" => {
-                        bytes.extend(rng.random_range(-1e4f32..1e4).to_le_bytes())
+            for &(_, ty) in &layout.fields {
+                match ty {
+                    Scalar::F32 => bytes.extend(rng.random_range(-1e4f32..1e4).to_le_bytes()),
+                    Scalar::U32 | Scalar::I32 => {
+                        bytes.extend(rng.random_range(0..1u32 << 24).to_le_bytes())
                     }
-                    4 => bytes.extend(rng.random_range(0..1u32 << 24).to_le_bytes()),
-                    size => bytes.extend((0..size).map(|_| rng.random::<u8>())),
+                    _ => bytes.extend((0..ty.size()).map(|_| rng.random::<u8>())),
                 }
             }
         }
