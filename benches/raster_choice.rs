@@ -8,10 +8,7 @@ use std::sync::Arc;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::DVec3;
 use pantilt::bench::synthetic;
-use pantilt::camera::Camera;
-use pantilt::depth::Renderer;
-use pantilt::gpu::{Gpu, GpuTransform};
-use pantilt::{Backend, Rig};
+use pantilt::{Backend, Camera, Gpu, GpuOptions, Renderer, Rig};
 
 const W: u32 = 1920;
 const H: u32 = 1080;
@@ -40,11 +37,11 @@ impl Hardware {
             label: Some("raster_hw"),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         });
-        let k = pantilt::TransformParams {
+        let k = pantilt::KernelParams {
             count: samples.len() as u32,
-            ..rig.kernel_params()
+            ..pantilt::KernelParams::new(rig)
         };
-        let c = cam.params(rig).unwrap();
+        let c = cam.params().unwrap();
         let init = |label, contents: &[u8], usage| {
             device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),
@@ -209,7 +206,7 @@ impl Hardware {
 }
 
 fn bench(c: &mut Criterion) {
-    let Ok(gpu) = Gpu::new().map(Arc::new) else {
+    let Ok(gpu) = Gpu::new(&GpuOptions::default()).map(Arc::new) else {
         eprintln!("raster_choice: no GPU adapter, nothing to compare");
         return;
     };
@@ -224,11 +221,11 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("raster_choice_1920x1080");
     g.sample_size(10);
     g.throughput(Throughput::Elements(n as u64));
-    let backend = Backend::Gpu(GpuTransform::new(gpu.clone()));
+    let backend = Backend::gpu(gpu.clone());
     g.bench_function(BenchmarkId::new("compute_atomic_min", n), |b| {
         b.iter(|| {
             let mut r = Renderer::new(&backend, &cam, &rig).unwrap();
-            r.draw(&rig, &samples).unwrap();
+            r.draw(&samples).unwrap();
             r.finish().unwrap()
         })
     });
@@ -236,7 +233,7 @@ fn bench(c: &mut Criterion) {
     // The two agree on what they draw (same pixels filled, nearest depths within f32).
     let hw_img = hw.frame();
     let mut r = Renderer::new(&backend, &cam, &rig).unwrap();
-    r.draw(&rig, &samples).unwrap();
+    r.draw(&samples).unwrap();
     let sw = r.finish().unwrap();
     let filled = |v: &[f32]| v.iter().filter(|&&x| x > 0.0).count();
     eprintln!(

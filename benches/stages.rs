@@ -8,13 +8,12 @@ use std::sync::Arc;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::DVec3;
 use pantilt::bench::synthetic;
-use pantilt::camera::Camera;
-use pantilt::cpu::{fast, reference};
-use pantilt::depth::Renderer;
-use pantilt::gpu::{Gpu, GpuTransform};
-use pantilt::io::{self, InputOptions, OutputOptions};
-use pantilt::pipeline::{self, Options};
-use pantilt::{Backend, Point, Rig};
+use pantilt::cpu::reference;
+use pantilt::cpu::transform::{self as fast, CpuKernel};
+use pantilt::gpu::GpuTransform;
+use pantilt::{
+    Backend, Camera, ConvertOptions, Gpu, GpuOptions, KernelParams, Point, Renderer, Rig,
+};
 
 fn sizes() -> Vec<usize> {
     if std::env::var("PANTILT_BENCH_QUICK").is_ok() {
@@ -33,12 +32,12 @@ fn rig() -> Rig {
 }
 
 fn gpu() -> Option<Arc<Gpu>> {
-    Gpu::new().ok().map(Arc::new)
+    Gpu::new(&GpuOptions::default()).ok().map(Arc::new)
 }
 
 fn transform(c: &mut Criterion) {
     let rig = rig();
-    let k = rig.kernel_params();
+    let k = KernelParams::new(&rig);
     let gpu = gpu();
     let mut g = c.benchmark_group("transform");
     g.sample_size(10);
@@ -52,7 +51,7 @@ fn transform(c: &mut Criterion) {
             });
         }
         g.bench_with_input(BenchmarkId::new("cpu_fast", n), &s, |b, s| {
-            b.iter(|| fast::transform(&k, s, &mut out))
+            b.iter(|| fast::transform(CpuKernel::Fastest, &k, s, &mut out))
         });
         if let Some(gpu) = &gpu {
             let mut stage = GpuTransform::new(gpu.clone());
@@ -71,9 +70,9 @@ fn transform(c: &mut Criterion) {
 fn render(c: &mut Criterion) {
     let rig = rig();
     let cam = Camera::looking(DVec3::ZERO, DVec3::X, 1920, 1080);
-    let mut backends = vec![("cpu", Backend::Cpu)];
+    let mut backends = vec![("cpu", Backend::cpu())];
     if let Some(gpu) = gpu() {
-        backends.push(("gpu", Backend::Gpu(GpuTransform::new(gpu))));
+        backends.push(("gpu", Backend::gpu(gpu)));
     }
     let mut g = c.benchmark_group("render_1920x1080");
     g.sample_size(10);
@@ -84,7 +83,7 @@ fn render(c: &mut Criterion) {
             g.bench_with_input(BenchmarkId::new(*name, n), &s, |b, s| {
                 b.iter(|| {
                     let mut r = Renderer::new(backend, &cam, &rig).unwrap();
-                    r.draw(&rig, s).unwrap();
+                    r.draw(s).unwrap();
                     r.finish().unwrap()
                 })
             });
@@ -103,20 +102,13 @@ fn convert(c: &mut Criterion) {
         std::fs::write(&input, bytemuck::cast_slice(&synthetic(n))).unwrap();
         let output = dir.path().join("out.ply");
         g.throughput(Throughput::Elements(n as u64));
+        let opts = ConvertOptions {
+            rig: rig.clone(),
+            ..ConvertOptions::default()
+        };
+        let mut backend = Backend::cpu();
         g.bench_function(BenchmarkId::new("cpu", n), |b| {
-            b.iter(|| {
-                let source = io::open_source(&input, &InputOptions::default()).unwrap();
-                let sink = io::open_sink(&output, &OutputOptions::default()).unwrap();
-                pipeline::convert(
-                    source,
-                    &rig,
-                    &mut Backend::Cpu,
-                    sink,
-                    &Options::default(),
-                    &mut |_, _| {},
-                )
-                .unwrap()
-            })
+            b.iter(|| pantilt::convert_file_on(&input, &output, &mut backend, &opts).unwrap())
         });
     }
     g.finish();

@@ -1,5 +1,5 @@
 // The pinhole camera of depth renders, shared by every rasterizer.
-// Keep in sync with `CameraParams` in src/camera.rs (112 bytes).
+// Keep in sync with `CameraParams` in src/camera.rs (96 bytes).
 struct Camera {
     eye: vec4<f32>,
     right: vec4<f32>,
@@ -10,11 +10,7 @@ struct Camera {
     cy: f32,
     near: f32,
     far: f32,
-    min_range: f32,
-    max_range: f32,
-    max_angle: f32,
     width: u32,
     height: u32,
     point_size: u32,
-    pad: u32,
 }

@@ -1,29 +1,15 @@
 // The depth render, a compute-shader rasterizer: each invocation transforms one raw sample
 // (transform.wgsl and camera.wgsl, prepended), projects it through a pinhole camera and keeps the nearest
 // depth per pixel with atomicMin on the f32 bits (positive floats order as their bits).
+// It keeps the samples every other path keeps (reason_code, the shared validity test).
 // Points never leave the device. CPU twin: src/cpu/render.rs.
 
-@group(0) @binding(0) var<uniform> params: TransformParams;
+@group(0) @binding(0) var<uniform> params: KernelParams;
 @group(0) @binding(1) var<storage, read> samples: array<f32>;
 @group(0) @binding(2) var<storage, read_write> depth: array<atomic<u32>>;
 @group(0) @binding(3) var<uniform> camera: Camera;
 
-fn is_finite(x: f32) -> bool {
-    return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
-}
-
-// The f32 twin of Rig::classify: finite, a return, angles and distance within limits.
-fn valid_sample(d_raw: f32, pan: f32, tilt: f32, k: TransformParams, cam: Camera) -> bool {
-    if !(is_finite(d_raw) && is_finite(pan) && is_finite(tilt)) || d_raw <= 0.0 {
-        return false;
-    }
-    let d = d_raw * k.distance_scale + k.distance_offset;
-    let a = abs(k.pan_scale * pan + k.pan_offset) * k.rad_per_unit;
-    let b = abs(k.tilt_scale * tilt + k.tilt_offset) * k.rad_per_unit;
-    return a <= cam.max_angle && b <= cam.max_angle && d >= cam.min_range && d <= cam.max_range;
-}
-
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -36,7 +22,7 @@ fn main(
     let d_raw = samples[3u * i];
     let pan = samples[3u * i + 1u];
     let tilt = samples[3u * i + 2u];
-    if !valid_sample(d_raw, pan, tilt, params, camera) {
+    if reason_code(d_raw, pan, tilt, params.limits) != 0u {
         return;
     }
     let p = transform_sample(d_raw, pan, tilt, params);

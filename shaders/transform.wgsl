@@ -1,12 +1,24 @@
-// The pan/tilt transform: raw samples (d, α, β in the rig's units) to points in metres.
-// CPU twin: src/cpu/fast.rs (same function names, same order of operations).
+// The pan/tilt transform and the validity test: raw samples (d, α, β in the rig's units) to
+// points in metres. CPU twins: src/cpu/transform.rs (same function names, same order of
+// operations) and RawLimits::code in src/kernel/validity.rs. Every number comes from the
+// generated prelude (src/kernel/mod.rs, wgsl_prelude), prepended by src/gpu/shaders.rs.
 //
 // The driver's sin/cos are not used: WGSL promises them only to 2^-11 absolute error. Angles
 // are reduced by quarter turns (Cody–Waite, exact for quarter counts below 2^16) and evaluated
 // with the minimax polynomials of Cephes' sinf/cosf on [-π/4, π/4].
 
-// Keep in sync with `TransformParams` in src/types.rs (80 bytes).
-struct TransformParams {
+// Keep in sync with `RawLimits` in src/kernel/validity.rs (24 bytes).
+struct RawLimits {
+    distance_lo: f32,
+    distance_hi: f32,
+    pan_lo: f32,
+    pan_hi: f32,
+    tilt_lo: f32,
+    tilt_hi: f32,
+}
+
+// Keep in sync with `KernelParams` in src/kernel/mod.rs (112 bytes).
+struct KernelParams {
     pan_translation: vec4<f32>,
     tilt_translation: vec4<f32>,
     pan_scale: f32,
@@ -21,6 +33,9 @@ struct TransformParams {
     quarter_mid: f32,
     quarter_lo: f32,
     count: u32,
+    limits: RawLimits,
+    // WGSL pads the struct to 112 bytes itself (a multiple of its 16-byte alignment), as the
+    // Rust twin's `pad` does.
 }
 
 // A quarter count and the remainder, in the rig's angle unit.
@@ -37,7 +52,7 @@ struct SinCos {
 
 // The Cody–Waite tail is skipped where the quarter turn is exact (90 degrees): a uniform
 // branch, and subtracting zero would change nothing.
-fn reduce(a: f32, k: TransformParams) -> Reduced {
+fn reduce(a: f32, k: KernelParams) -> Reduced {
     let q = round(a * k.inv_quarter);
     var r = a - q * k.quarter_hi;
     if k.quarter_mid != 0.0 || k.quarter_lo != 0.0 {
@@ -49,8 +64,8 @@ fn reduce(a: f32, k: TransformParams) -> Reduced {
 // sin and cos of x + q·π/2, for |x| ≤ π/4 (a little beyond is fine).
 fn sincos_quadrant(x: f32, q: i32) -> SinCos {
     let z = x * x;
-    let s = x + x * z * (-1.6666654611e-1 + z * (8.3321608736e-3 + z * -1.9515295891e-4));
-    let c = 1.0 - 0.5 * z + z * z * (4.166664568298827e-2 + z * (-1.388731625493765e-3 + z * 2.443315711809948e-5));
+    let s = x + x * z * (SIN0 + z * (SIN1 + z * SIN2));
+    let c = 1.0 - 0.5 * z + z * z * (COS0 + z * (COS1 + z * COS2));
     let swap = (q & 1) != 0;
     let s1 = select(s, c, swap);
     let c1 = select(c, s, swap);
@@ -60,7 +75,7 @@ fn sincos_quadrant(x: f32, q: i32) -> SinCos {
 // sin and cos of scale·raw + offset (rig units), reduced twice so that neither a large raw
 // angle nor the offset loses precision. Without offsets (`offsets` false, a uniform branch
 // as on the CPU) the second reduction is skipped.
-fn angle_sincos(raw: f32, scale: f32, offset: f32, offsets: bool, k: TransformParams) -> SinCos {
+fn angle_sincos(raw: f32, scale: f32, offset: f32, offsets: bool, k: KernelParams) -> SinCos {
     let a = reduce(scale * raw, k);
     if !offsets {
         return sincos_quadrant(a.r * k.rad_per_unit, a.q);
@@ -70,7 +85,7 @@ fn angle_sincos(raw: f32, scale: f32, offset: f32, offsets: bool, k: TransformPa
 }
 
 // One sample to one point: the closed form of seed eq. 5 with all six translation terms.
-fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: TransformParams) -> vec3<f32> {
+fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: KernelParams) -> vec3<f32> {
     let d = d_raw * k.distance_scale + k.distance_offset;
     let offsets = k.pan_offset != 0.0 || k.tilt_offset != 0.0;
     let a = angle_sincos(pan, k.pan_scale, k.pan_offset, offsets, k);
@@ -85,7 +100,45 @@ fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: TransformParams) -> vec3
     );
 }
 
+// A key that orders f32 values (NaN aside) as integers: the comparisons below are on these
+// keys, exact on any GPU, even one that flushes subnormal floats to zero.
+fn order_key(x: f32) -> u32 {
+    let b = bitcast<u32>(x);
+    return select(b | 0x80000000u, ~b, (b & 0x80000000u) != 0u);
+}
+
+fn within(x: f32, lo: f32, hi: f32) -> bool {
+    let key = order_key(x);
+    return key >= order_key(lo) && key <= order_key(hi);
+}
+
+// The validity test of RawLimits::code: 0 for a point, else the first reason that applies
+// (1 non-finite, 2 no return, 3 angle out of range, 4 below min_range, 5 above max_range).
+fn reason_code(d_raw: f32, pan: f32, tilt: f32, l: RawLimits) -> u32 {
+    let exponent = 0x7f800000u;
+    let finite = (bitcast<u32>(d_raw) & exponent) != exponent
+        && (bitcast<u32>(pan) & exponent) != exponent
+        && (bitcast<u32>(tilt) & exponent) != exponent;
+    if !finite {
+        return 1u;
+    }
+    // A return is a positive distance, subnormals included: above +0 in key order.
+    if order_key(d_raw) <= order_key(0.0) {
+        return 2u;
+    }
+    if !(within(pan, l.pan_lo, l.pan_hi) && within(tilt, l.tilt_lo, l.tilt_hi)) {
+        return 3u;
+    }
+    if order_key(d_raw) < order_key(l.distance_lo) {
+        return 4u;
+    }
+    if order_key(d_raw) > order_key(l.distance_hi) {
+        return 5u;
+    }
+    return 0u;
+}
+
 // The flat sample index of this invocation: dispatches are 2-D past 65535 workgroups.
 fn flat_index(wg: vec3<u32>, nwg: vec3<u32>, local: u32) -> u32 {
-    return (wg.y * nwg.x + wg.x) * 256u + local;
+    return (wg.y * nwg.x + wg.x) * WORKGROUP_SIZE + local;
 }

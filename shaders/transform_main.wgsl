@@ -2,11 +2,11 @@
 // Samples are three f32 each (d, α, β), points three f32 each (x, y, z): flat arrays, because
 // WGSL's vec3<f32> is 16-byte aligned and the host layout is 12 bytes.
 
-@group(0) @binding(0) var<uniform> params: TransformParams;
+@group(0) @binding(0) var<uniform> params: KernelParams;
 @group(0) @binding(1) var<storage, read> samples: array<f32>;
 @group(0) @binding(2) var<storage, read_write> points: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

@@ -3,8 +3,8 @@
 // (src/io/raw.rs: the integer's value, rounded once to f32), then transforms it exactly as
 // transform_main.wgsl does. The records are read as words: a field may start at any byte.
 
-// Keep in sync with `RecordLayout` in src/types.rs (32 bytes). Kinds: 0 u8, 1 i8, 2 u16,
-// 3 i16, 4 u32, 5 i32, 6 f32, little-endian.
+// Keep in sync with `RecordLayout` in src/kernel/mod.rs (32 bytes). Kinds: KIND_U8 ...
+// KIND_F32 (the prelude), little-endian.
 struct RecordLayout {
     record_len: u32,
     distance_at: u32,
@@ -16,7 +16,7 @@ struct RecordLayout {
     pad: u32,
 }
 
-@group(0) @binding(0) var<uniform> params: TransformParams;
+@group(0) @binding(0) var<uniform> params: KernelParams;
 @group(0) @binding(1) var<storage, read> records: array<u32>;
 @group(0) @binding(2) var<storage, read_write> points: array<f32>;
 @group(0) @binding(3) var<uniform> record: RecordLayout;
@@ -35,16 +35,17 @@ fn bits_at(at: u32) -> u32 {
 // The field of `kind` at byte `at`, with no branches: the bits, cut to the field's width,
 // sign-extended for the signed kinds, then converted (or reinterpreted, for f32).
 fn field(at: u32, kind: u32) -> f32 {
-    let width = select(select(32u, 16u, kind < 4u), 8u, kind < 2u);
+    let width = select(select(32u, 16u, kind <= KIND_I16), 8u, kind <= KIND_I8);
+    // The signed kinds are the odd ones.
     let signed = (kind & 1u) == 1u;
     let up = bits_at(at) << (32u - width);
     let u = up >> (32u - width);
     let i = bitcast<i32>(up) >> (32u - width);
     let v = select(f32(u), f32(i), signed);
-    return select(v, bitcast<f32>(bits_at(at)), kind == 6u);
+    return select(v, bitcast<f32>(bits_at(at)), kind == KIND_F32);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

@@ -1,136 +1,214 @@
 //! Choosing where the transform runs: `auto`, `cpu` or `gpu`.
 
+use std::str::FromStr;
 use std::sync::Arc;
 
-use crate::cpu;
+use crate::cpu::transform::{self as cpu, CpuKernel};
 use crate::error::Result;
-use crate::gpu::{Gpu, GpuTransform};
-use crate::io::Chunk;
-use crate::rig::{RawLimits, Rig};
-use crate::types::{Point, Sample, TransformParams};
+use crate::gpu::{Gpu, GpuOptions, GpuTransform};
+use crate::kernel::{KernelParams, PackedRecords};
+use crate::rig::Rig;
+use crate::sample::{Point, Sample};
 
-/// Which backend the user asked for.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+/// Which backend to use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum BackendKind {
-    /// A hardware GPU when there is one, else the CPU fast path. lavapipe and other software
-    /// adapters are passed over: on the same cores the CPU path is faster.
+    /// A hardware GPU when there is one, else the CPU. lavapipe and other software adapters
+    /// are passed over: on the same cores the CPU path is faster.
     #[default]
     Auto,
-    /// The CPU fast path (f32, all cores).
+    /// The CPU (f32, all cores).
     Cpu,
     /// The GPU (any adapter, lavapipe included); an error when there is none.
     Gpu,
 }
 
-/// A ready transform backend.
-pub enum Backend {
-    Cpu,
+impl BackendKind {
+    /// The names [`BackendKind::from_str`] takes.
+    pub const NAMES: [&'static str; 3] = ["auto", "cpu", "gpu"];
+}
+
+impl FromStr for BackendKind {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "auto" => Ok(BackendKind::Auto),
+            "cpu" => Ok(BackendKind::Cpu),
+            "gpu" => Ok(BackendKind::Gpu),
+            _ => Err(format!("'{s}' is not a backend (auto, cpu, gpu)")),
+        }
+    }
+}
+
+impl std::fmt::Display for BackendKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(Self::NAMES[*self as usize])
+    }
+}
+
+/// A ready transform backend: the CPU with a kernel, or a GPU context with its buffers.
+pub struct Backend {
+    inner: Inner,
+    /// Why `auto` chose the CPU, when it looked for a GPU.
+    note: Option<String>,
+}
+
+enum Inner {
+    Cpu(CpuKernel),
     Gpu(GpuTransform),
 }
 
+/// Samples as the compute stages take them: decoded, and (for packed raw records) the records
+/// themselves, which a discrete GPU decodes to save upload bytes.
+#[derive(Clone, Copy, Debug)]
+pub struct Samples<'a> {
+    /// The decoded samples.
+    pub samples: &'a [Sample],
+    /// The same samples as packed records, when they came as such.
+    pub packed: Option<PackedRecords<'a>>,
+}
+
+impl<'a> From<&'a [Sample]> for Samples<'a> {
+    fn from(samples: &'a [Sample]) -> Self {
+        Samples {
+            samples,
+            packed: None,
+        }
+    }
+}
+
 impl Backend {
-    /// Opens the backend `kind` asks for. For `auto`, `note` is told why the CPU was chosen
-    /// when a GPU was looked for and not used.
-    pub fn open(kind: BackendKind, note: &mut dyn FnMut(&str)) -> Result<Backend> {
+    /// The CPU with its fastest kernel.
+    pub fn cpu() -> Backend {
+        Backend::cpu_with(CpuKernel::default())
+    }
+
+    /// The CPU with `kernel`.
+    pub fn cpu_with(kernel: CpuKernel) -> Backend {
+        Backend {
+            inner: Inner::Cpu(kernel),
+            note: None,
+        }
+    }
+
+    /// A GPU context already open.
+    pub fn gpu(gpu: Arc<Gpu>) -> Backend {
+        Backend {
+            inner: Inner::Gpu(GpuTransform::new(gpu)),
+            note: None,
+        }
+    }
+
+    /// Opens the backend `kind` asks for, the GPU chosen by `gpu`; the CPU, where it is chosen,
+    /// runs `kernel`.
+    pub fn open(kind: BackendKind, gpu: &GpuOptions, kernel: CpuKernel) -> Result<Backend> {
         match kind {
-            BackendKind::Cpu => Ok(Backend::Cpu),
-            BackendKind::Gpu => Ok(Backend::Gpu(GpuTransform::new(Arc::new(Gpu::new()?)))),
+            BackendKind::Cpu => Ok(Backend::cpu_with(kernel)),
+            BackendKind::Gpu => Ok(Backend::gpu(Arc::new(Gpu::new(gpu)?))),
             BackendKind::Auto => {
-                if let Some(why) = Gpu::surely_absent() {
-                    note(&format!("using the CPU: {why}"));
-                    return Ok(Backend::Cpu);
+                let cpu = |why: String| Backend {
+                    note: Some(format!("using the CPU: {why}")),
+                    ..Backend::cpu_with(kernel)
+                };
+                if let Some(why) = Gpu::surely_absent(gpu) {
+                    return Ok(cpu(why));
                 }
                 // Look at the adapter before opening a device: opening lavapipe only to pass
                 // it over would cost more than the adapter query.
-                let gpu = Gpu::adapter().and_then(|adapter| {
-                    let info = adapter.get_info();
-                    if Gpu::is_hardware_adapter(&info) {
-                        Gpu::open(&adapter).map(Some)
-                    } else {
-                        note(&format!(
-                            "using the CPU: the only GPU adapter is {} ({:?}), a software one",
-                            info.name, info.device_type
-                        ));
-                        Ok(None)
-                    }
-                });
-                match gpu {
-                    Ok(Some(gpu)) => Ok(Backend::Gpu(GpuTransform::new(Arc::new(gpu)))),
-                    Ok(None) => Ok(Backend::Cpu),
-                    Err(e) => {
-                        note(&format!("using the CPU: {e}"));
-                        Ok(Backend::Cpu)
-                    }
+                let adapter = match Gpu::adapter(gpu) {
+                    Ok(a) => a,
+                    Err(e) => return Ok(cpu(e.to_string())),
+                };
+                let info = adapter.get_info();
+                if !Gpu::is_hardware_adapter(&info) {
+                    return Ok(cpu(format!(
+                        "the only GPU adapter is {} ({:?}), a software one",
+                        info.name, info.device_type
+                    )));
+                }
+                match Gpu::open(&adapter, gpu) {
+                    Ok(g) => Ok(Backend::gpu(Arc::new(g))),
+                    Err(e) => Ok(cpu(e.chain())),
                 }
             }
         }
     }
 
-    /// Opens a backend without notes.
-    pub fn new(kind: BackendKind) -> Result<Backend> {
-        Backend::open(kind, &mut |_| {})
+    /// Why `auto` chose the CPU, when it looked for a GPU and did not use one.
+    pub fn note(&self) -> Option<&str> {
+        self.note.as_deref()
     }
 
     /// One line saying what runs the transform.
     pub fn describe(&self) -> String {
-        match self {
-            Backend::Cpu => format!("cpu ({} threads)", rayon::current_num_threads()),
-            Backend::Gpu(g) => format!("gpu: {}", g.gpu().describe()),
+        match &self.inner {
+            Inner::Cpu(k) => format!(
+                "cpu ({} threads{})",
+                rayon::current_num_threads(),
+                if k.fuses() { "" } else { ", portable kernel" }
+            ),
+            Inner::Gpu(g) => format!("gpu: {}", g.gpu().describe()),
         }
     }
 
     /// The GPU context, when this backend has one.
-    pub fn gpu(&self) -> Option<&Arc<Gpu>> {
-        match self {
-            Backend::Cpu => None,
-            Backend::Gpu(g) => Some(g.gpu()),
+    pub fn gpu_context(&self) -> Option<&Arc<Gpu>> {
+        match &self.inner {
+            Inner::Cpu(_) => None,
+            Inner::Gpu(g) => Some(g.gpu()),
         }
     }
 
-    /// Transforms raw samples into points with the kernel constants `k`
-    /// ([`Rig::kernel_params`]); `out` has one point per sample.
+    /// The CPU kernel, when this backend is the CPU.
+    pub fn cpu_kernel(&self) -> Option<CpuKernel> {
+        match &self.inner {
+            Inner::Cpu(k) => Some(*k),
+            Inner::Gpu(_) => None,
+        }
+    }
+
+    /// Transforms raw samples into points with the kernel constants `k`; `out` has one point
+    /// per sample. Invalid samples are not filtered here: a NaN sample gives a NaN point.
     pub fn transform_into(
         &mut self,
-        k: &TransformParams,
+        k: &KernelParams,
         samples: &[Sample],
         out: &mut [Point],
     ) -> Result<()> {
-        match self {
-            Backend::Cpu => {
-                cpu::fast::transform(k, samples, out);
+        match &mut self.inner {
+            Inner::Cpu(kernel) => {
+                cpu::transform(*kernel, k, samples, out);
                 Ok(())
             }
-            Backend::Gpu(g) => g.transform(k, samples, out),
+            Inner::Gpu(g) => g.transform(k, samples, out),
         }
     }
 
-    /// [`Backend::transform_into`] of a chunk, and the reason code of every sample into
-    /// `codes` ([`RawLimits::code`]); whether any sample is invalid. On the GPU the CPU
-    /// classifies meanwhile, and a GPU whose transfers are copies (a discrete GPU: no mapped
-    /// buffers) decodes packed records itself, so it is sent the records' bytes, not 12 a
-    /// sample. Where buffers are mapped (lavapipe, integrated GPUs) nothing crosses a bus
-    /// and the shader's decoding would only add work (lavapipe: 21.1 against 32.7 M samples/s
-    /// with 6-byte records), so the samples the reader decoded are sent.
+    /// [`Backend::transform_into`], and the reason code of every sample into `codes`
+    /// (`k.limits`); whether any sample is invalid. On the GPU the CPU classifies meanwhile,
+    /// and a GPU whose transfers are copies (a discrete GPU: no mapped buffers) decodes packed
+    /// records itself, so it is sent the records' bytes, not 12 a sample. Where buffers are
+    /// mapped (lavapipe, integrated GPUs) nothing crosses a bus and the shader's decoding
+    /// would only add work (lavapipe: 21.1 against 32.7 M samples/s with 6-byte records), so
+    /// the decoded samples are sent.
     pub fn transform_classify(
         &mut self,
-        k: &TransformParams,
-        limits: &RawLimits,
-        chunk: &Chunk,
+        k: &KernelParams,
+        input: Samples,
         out: &mut [Point],
         codes: &mut [u8],
     ) -> Result<bool> {
-        let samples = &chunk.samples;
-        match self {
-            Backend::Cpu => Ok(cpu::fast::transform_classify(
-                k, limits, samples, out, codes,
-            )),
-            Backend::Gpu(g) => {
+        let samples = input.samples;
+        match &mut self.inner {
+            Inner::Cpu(kernel) => Ok(cpu::transform_classify(*kernel, k, samples, out, codes)),
+            Inner::Gpu(g) => {
+                let mapped = g.gpu().mapped;
                 let (done, any) = rayon::join(
-                    || match &chunk.packed {
-                        Some(packed) if !g.gpu().mapped => g.transform_packed(k, packed, out),
+                    || match input.packed {
+                        Some(packed) if !mapped => g.transform_packed(k, packed, out),
                         _ => g.transform(k, samples, out),
                     },
-                    || cpu::fast::classify(limits, samples, codes),
+                    || cpu::classify(&k.limits, samples, codes),
                 );
                 done.map(|()| any)
             }
@@ -141,7 +219,7 @@ impl Backend {
     /// filtered here: a NaN sample gives a NaN point (see [`Rig::classify`]).
     pub fn transform(&mut self, rig: &Rig, samples: &[Sample]) -> Result<Vec<Point>> {
         let mut out = vec![Point::default(); samples.len()];
-        self.transform_into(&rig.kernel_params(), samples, &mut out)?;
+        self.transform_into(&KernelParams::new(rig), samples, &mut out)?;
         Ok(out)
     }
 }

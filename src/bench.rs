@@ -1,31 +1,38 @@
 //! `pantilt bench`: the speed of every stage on this machine, in M samples/s, beside the
 //! ceiling measured in the same run — a multi-threaded memory copy of the same bytes (12 in,
-//! 12 out per sample) — so the figures mean something on any machine.
+//! 12 out per sample) — so the figures mean something on any machine. Public for the binary
+//! and the criterion benches, not part of the API.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
+use crate::backend::Backend;
 use crate::camera::Camera;
-use crate::cpu::{fast, reference};
-use crate::depth::Renderer;
+use crate::cpu::reference;
+use crate::cpu::transform::{self as cpu, CpuKernel};
 use crate::error::Result;
 use crate::gpu::{Gpu, GpuTransform};
 use crate::io::{self, Chunk, InputOptions};
+use crate::kernel::KernelParams;
+use crate::render::Renderer;
 use crate::rig::Rig;
-use crate::types::{Point, Sample};
-use crate::Backend;
+use crate::sample::{Point, Sample};
 
 /// One measured stage.
 #[derive(Clone, Debug)]
 pub struct Row {
+    /// What was measured.
     pub stage: String,
+    /// Samples per run.
     pub samples: usize,
+    /// The median run's wall time.
     pub median: Duration,
 }
 
 impl Row {
+    /// Millions of samples per second.
     pub fn rate(&self) -> f64 {
         self.samples as f64 / self.median.as_secs_f64() / 1e6
     }
@@ -64,7 +71,7 @@ pub fn synthetic(n: usize) -> Vec<Sample> {
 /// chunk holds both the records (for the GPU to decode) and the reader's samples.
 pub fn packed(samples: &[Sample]) -> Result<(Rig, Chunk)> {
     let rig = Rig {
-        distance_unit: crate::DistanceUnit::Mm,
+        distance_unit: crate::rig::DistanceUnit::Mm,
         pan_scale: 0.01,
         tilt_scale: 0.01,
         ..Rig::default()
@@ -108,7 +115,7 @@ pub fn run(
         tilt_translation: [0.03, 0.01, 0.04],
         ..Rig::default()
     };
-    let k = rig.kernel_params();
+    let k = KernelParams::new(&rig);
     let samples = synthetic(n);
     let mut out = vec![Point::default(); n];
     let mut rows = Vec::new();
@@ -133,16 +140,22 @@ pub fn run(
     })?;
     row("cpu reference (f64, 1 thread)", small, t, note);
     let t = median(runs, || {
-        fast::transform_serial(&k, &samples, &mut out);
+        cpu::transform_serial(CpuKernel::Fastest, &k, &samples, &mut out);
         Ok(())
     })?;
     row("cpu fast, 1 thread", n, t, note);
+    let threads = rayon::current_num_threads();
     let t = median(runs, || {
-        fast::transform(&k, &samples, &mut out);
+        cpu::transform(CpuKernel::Fastest, &k, &samples, &mut out);
+        Ok(())
+    })?;
+    row(&format!("cpu fast, {threads} threads"), n, t, note);
+    let t = median(runs, || {
+        cpu::transform(CpuKernel::Portable, &k, &samples, &mut out);
         Ok(())
     })?;
     row(
-        &format!("cpu fast, {} threads", rayon::current_num_threads()),
+        &format!("cpu portable kernel (no FMA), {threads} threads"),
         n,
         t,
         note,
@@ -152,8 +165,8 @@ pub fn run(
         ..Camera::looking(glam::DVec3::ZERO, glam::DVec3::X, 1920, 1080)
     };
     let t = median(runs, || {
-        let mut r = Renderer::new(&Backend::Cpu, &cam, &rig)?;
-        r.draw(&rig, &samples)?;
+        let mut r = Renderer::new(&Backend::cpu(), &cam, &rig)?;
+        r.draw(&samples)?;
         r.finish().map(|_| ())
     })?;
     row("depth render 1920x1080, cpu", n, t, note);
@@ -173,7 +186,10 @@ pub fn run(
         // Packed records: decoded on the GPU (6 bytes uploaded a sample), and the same
         // records decoded on the CPU beforehand (12 bytes uploaded; the decoding not timed).
         let (packed_rig, chunk) = packed(&samples)?;
-        let (pk, records) = (packed_rig.kernel_params(), chunk.packed.as_ref().unwrap());
+        let (pk, records) = (
+            KernelParams::new(&packed_rig),
+            chunk.packed_records().unwrap(),
+        );
         let t = median(runs, || stage.transform_packed(&pk, records, &mut out))?;
         row(
             &format!("gpu transform end to end, 6-byte records decoded on the gpu ({name})"),
@@ -188,10 +204,10 @@ pub fn run(
             t,
             note,
         );
-        let backend = Backend::Gpu(GpuTransform::new(gpu));
+        let backend = Backend::gpu(gpu);
         let t = median(runs, || {
             let mut r = Renderer::new(&backend, &cam, &rig)?;
-            r.draw(&rig, &samples)?;
+            r.draw(&samples)?;
             r.finish().map(|_| ())
         })?;
         row(&format!("depth render 1920x1080, gpu ({name})"), n, t, note);

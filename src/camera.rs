@@ -3,32 +3,41 @@
 
 use glam::DVec3;
 
-use crate::error::{Error, Result};
-use crate::rig::{Rig, MAX_ANGLE_RAD};
+use crate::error::CameraError;
 
 /// A pinhole camera: at `eye`, looking at `look_at`, `up` roughly up; `fov_deg` is the
 /// horizontal field of view; pixels are square and the principal point is the image centre.
+/// Positions are metres in the seed frame (x forward, y right, z up).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
+    /// Where the camera is.
     pub eye: DVec3,
+    /// A point it looks at.
     pub look_at: DVec3,
+    /// Roughly up; must not be parallel to the view direction.
     pub up: DVec3,
+    /// Horizontal field of view, degrees, in (0, 180).
     pub fov_deg: f64,
+    /// Image width, pixels (1 to 16384).
     pub width: u32,
+    /// Image height, pixels (1 to 16384).
     pub height: u32,
     /// Points nearer than this along the view axis are not drawn (metres).
     pub near: f64,
     /// Points farther than this along the view axis are not drawn (metres).
     pub far: f64,
-    /// Each point covers a square of this many pixels a side (1: one pixel).
+    /// Each point covers a square of this many pixels a side (1: one pixel; at most 64).
     pub point_size: u32,
 }
 
 /// The camera's orthonormal basis in the seed frame: image right, image down, view axis.
 #[derive(Clone, Copy, Debug)]
 pub struct Basis {
+    /// Image right.
     pub right: DVec3,
+    /// Image down.
     pub down: DVec3,
+    /// The view axis.
     pub forward: DVec3,
 }
 
@@ -51,50 +60,41 @@ impl Camera {
     /// Checks the camera can render, and returns its basis. In the seed frame (x forward,
     /// y right, z up) image right is `up × forward`: a camera at the origin looking along +x
     /// sees +y on the right, as a person behind the scanner does.
-    pub fn basis(&self) -> Result<Basis> {
-        let bad = |m: String| Err(Error::Camera(m));
+    pub fn basis(&self) -> Result<Basis, CameraError> {
         if !(self.eye.is_finite() && self.look_at.is_finite() && self.up.is_finite()) {
-            return bad("--eye, --look-at and --up must be finite numbers".into());
+            return Err(CameraError::NotFinite);
         }
         let view = self.look_at - self.eye;
         if view.length() < 1e-9 {
-            return bad(format!(
-                "--eye {} equals --look-at: the camera has no view direction",
-                fmt(self.eye)
-            ));
+            return Err(CameraError::NoViewDirection { eye: fmt(self.eye) });
         }
         let forward = view.normalize();
         let side = self.up.cross(forward);
         if self.up.length() < 1e-12 || side.length() < 1e-9 * self.up.length() {
-            return bad(format!(
-                "--up {} is parallel to the view direction {}: choose another up",
-                fmt(self.up),
-                fmt(forward)
-            ));
+            return Err(CameraError::UpParallel {
+                up: fmt(self.up),
+                forward: fmt(forward),
+            });
         }
         if !(self.fov_deg > 0.0 && self.fov_deg < 180.0) {
-            return bad(format!(
-                "--fov {} must be between 0 and 180 degrees",
-                self.fov_deg
-            ));
+            return Err(CameraError::FieldOfView { fov: self.fov_deg });
         }
         if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
-            return bad(format!(
-                "--size {}x{}: each side must be 1 to 16384 pixels",
-                self.width, self.height
-            ));
+            return Err(CameraError::Size {
+                width: self.width,
+                height: self.height,
+            });
         }
         if !(self.near > 0.0 && self.far > self.near) {
-            return bad(format!(
-                "near {} and far {} must satisfy 0 < near < far",
-                self.near, self.far
-            ));
+            return Err(CameraError::NearFar {
+                near: self.near,
+                far: self.far,
+            });
         }
         if self.point_size == 0 || self.point_size > 64 {
-            return bad(format!(
-                "--point-size {} must be 1 to 64 pixels",
-                self.point_size
-            ));
+            return Err(CameraError::PointSize {
+                size: self.point_size,
+            });
         }
         let right = side.normalize();
         Ok(Basis {
@@ -109,9 +109,8 @@ impl Camera {
         (self.width as f64 / 2.0) / (self.fov_deg.to_radians() / 2.0).tan()
     }
 
-    /// The kernel form, with the rig's range limits (the render filters invalid samples
-    /// itself, since points never leave the device).
-    pub fn params(&self, rig: &Rig) -> Result<CameraParams> {
+    /// The kernel form of the camera.
+    pub fn params(&self) -> Result<CameraParams, CameraError> {
         let b = self.basis()?;
         let v4 = |v: DVec3| [v.x as f32, v.y as f32, v.z as f32, 0.0];
         Ok(CameraParams {
@@ -124,70 +123,48 @@ impl Camera {
             cy: self.height as f32 / 2.0,
             near: self.near as f32,
             far: self.far as f32,
-            min_range: rig.min_range as f32,
-            max_range: rig.max_range.min(f32::MAX as f64) as f32,
-            max_angle: MAX_ANGLE_RAD as f32,
             width: self.width,
             height: self.height,
             point_size: self.point_size,
-            _pad: 0,
         })
     }
-}
-
-/// Parses `X,Y,Z`: three comma-separated finite numbers (`--eye`, `--look-at`, `--up`).
-pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("'{s}' is not three numbers X,Y,Z"))?;
-    match v[..] {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok(DVec3::new(x, y, z)),
-        _ => Err(format!("'{s}' is not three finite numbers X,Y,Z")),
-    }
-}
-
-/// Parses `WIDTHxHEIGHT` (`--size`).
-pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let err = || format!("'{s}' is not WIDTHxHEIGHT (e.g. 640x480)");
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(err)?;
-    let (w, h) = (
-        w.trim().parse::<u32>().map_err(|_| err())?,
-        h.trim().parse::<u32>().map_err(|_| err())?,
-    );
-    if w == 0 || h == 0 {
-        return Err(format!("'{s}': width and height must be at least 1"));
-    }
-    Ok((w, h))
 }
 
 fn fmt(v: DVec3) -> String {
     format!("{},{},{}", v.x, v.y, v.z)
 }
 
-/// The camera and the sample filter as the render kernels see them.
+/// The camera as the render kernels see it.
 ///
-/// Keep in sync with `Camera` in `shaders/camera.wgsl` (112 bytes, uniform layout).
+/// Keep in sync with `Camera` in `shaders/camera.wgsl` (96 bytes, uniform layout;
+/// `tests/shaders.rs` compares the two).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct CameraParams {
+    /// The eye; `w` unused.
     pub eye: [f32; 4],
+    /// Image right; `w` unused.
     pub right: [f32; 4],
+    /// Image down; `w` unused.
     pub down: [f32; 4],
+    /// The view axis; `w` unused.
     pub forward: [f32; 4],
+    /// Focal length, pixels.
     pub focal: f32,
+    /// Principal point, pixels from the left edge.
     pub cx: f32,
+    /// Principal point, pixels from the top edge.
     pub cy: f32,
+    /// Near plane, metres along the view axis.
     pub near: f32,
+    /// Far plane, metres along the view axis.
     pub far: f32,
-    pub min_range: f32,
-    pub max_range: f32,
-    pub max_angle: f32,
+    /// Pixels.
     pub width: u32,
+    /// Pixels.
     pub height: u32,
+    /// Pixels a side.
     pub point_size: u32,
-    pub _pad: u32,
 }
 
-const _: () = assert!(std::mem::size_of::<CameraParams>() == 112);
+const _: () = assert!(std::mem::size_of::<CameraParams>() == 96);

@@ -5,9 +5,14 @@
 
 use std::collections::BTreeSet;
 
-use crate::error::{Error, Result};
-use crate::io::{Chunk, SampleSource};
+use crate::cancel::Cancel;
+use crate::cpu::transform::classify;
+use crate::depth_image::DepthImage;
+use crate::error::{RangeImageError, Result};
+use crate::io::SampleSource;
+use crate::kernel::RawLimits;
 use crate::rig::Rig;
+use crate::stream::{Chunks, DEFAULT_CHUNK};
 
 /// Angles are binned in degrees; distinct values are told apart at this resolution.
 const QUANTUM_DEG: f64 = 1e-4;
@@ -19,11 +24,17 @@ const MAX_SIDE: f64 = 16384.0;
 /// The grid: bin centres at `pan0 + col · pan_step` and `tilt_top − row · tilt_step`, degrees.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Grid {
+    /// The pan angle of column 0, degrees.
     pub pan0: f64,
+    /// The tilt angle of row 0, degrees.
     pub tilt_top: f64,
+    /// Degrees per column.
     pub pan_step: f64,
+    /// Degrees per row.
     pub tilt_step: f64,
+    /// Columns.
     pub width: u32,
+    /// Rows.
     pub height: u32,
 }
 
@@ -53,12 +64,13 @@ impl Survey {
     }
 
     /// The step the scan's own angles show: the median gap between distinct values.
-    fn step(&self, what: &str) -> Result<f64> {
+    fn step(&self, axis: &'static str) -> Result<f64> {
         if self.values.len() > MAX_DISTINCT {
-            return Err(Error::Output(format!(
-                "the scan has more than {MAX_DISTINCT} distinct {what} angles, so it is not a \
-                 raster scan: give --{what}-step"
-            )));
+            return Err(RangeImageError::NotARaster {
+                axis,
+                max: MAX_DISTINCT,
+            }
+            .into());
         }
         let v: Vec<i64> = self.values.iter().copied().collect();
         let mut gaps: Vec<i64> = v.windows(2).map(|w| w[1] - w[0]).collect();
@@ -73,8 +85,11 @@ impl Survey {
 /// Counts of a range image.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RangeStats {
+    /// Samples read.
     pub samples: u64,
+    /// Pixels filled.
     pub placed: u64,
+    /// Invalid samples (the shared validity test), not placed.
     pub invalid: u64,
     /// Samples that fell in an already filled pixel (the nearer one was kept).
     pub shared: u64,
@@ -82,48 +97,77 @@ pub struct RangeStats {
     pub saturated: u64,
 }
 
+/// A range image: its grid, its pixels in millimetres (0: no sample), and its counts.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RangeImage {
+    /// Where each pixel lies in pan and tilt.
+    pub grid: Grid,
+    /// Millimetres per pixel, row by row from the top (0: no sample).
+    pub millimetres: Vec<u16>,
+    /// What was placed.
+    pub stats: RangeStats,
+}
+
+impl RangeImage {
+    /// The image as depth in metres.
+    pub fn depth_image(&self) -> DepthImage {
+        DepthImage::from_millimetres(self.grid.width, self.grid.height, &self.millimetres)
+    }
+}
+
+/// How to make a range image.
+#[derive(Clone, Debug, Default)]
+pub struct RangeImageOptions {
+    /// Degrees per column; `None`: the step the scan's pan angles show.
+    pub pan_step: Option<f64>,
+    /// Degrees per row; `None`: the step the scan's tilt angles show.
+    pub tilt_step: Option<f64>,
+    /// Stops the run.
+    pub cancel: Cancel,
+}
+
 /// Builds the range image in two passes over the input (`open` opens it afresh each time):
 /// the first finds the angle ranges and steps, the second fills the pixels.
 pub fn range_image(
     open: &dyn Fn() -> Result<Box<dyn SampleSource + Send>>,
     rig: &Rig,
-    pan_step: Option<f64>,
-    tilt_step: Option<f64>,
-) -> Result<(Grid, Vec<u16>, RangeStats)> {
+    opts: &RangeImageOptions,
+) -> Result<RangeImage> {
+    let limits = RawLimits::new(rig);
     let (mut pan, mut tilt) = (Survey::new(), Survey::new());
-    for_valid(open, rig, &mut |_, a, b| {
+    for_valid(open()?, rig, &limits, &opts.cancel, &mut |_, a, b| {
         pan.add(a);
         tilt.add(b);
     })?;
     if pan.min > pan.max {
-        return Err(Error::Output(
-            "the scan has no valid sample to place".into(),
-        ));
+        return Err(RangeImageError::NoValidSample.into());
     }
-    let pan_step = match pan_step {
+    let pan_step = match opts.pan_step {
         Some(s) => s,
         None => pan.step("pan")?,
     };
-    let tilt_step = match tilt_step {
+    let tilt_step = match opts.tilt_step {
         Some(s) => s,
         None => tilt.step("tilt")?,
     };
-    for (what, s) in [("pan", pan_step), ("tilt", tilt_step)] {
-        if !(s.is_finite() && s > 0.0) {
-            return Err(Error::Output(format!(
-                "--{what}-step {s} must be a positive number"
-            )));
+    for (axis, step) in [("pan", pan_step), ("tilt", tilt_step)] {
+        if !(step.is_finite() && step > 0.0) {
+            return Err(RangeImageError::BadStep { axis, step }.into());
         }
     }
-    let side = |span: f64, step: f64, what: &str| -> Result<u32> {
-        let n = (span / step).round() + 1.0;
-        if n > MAX_SIDE {
-            return Err(Error::Output(format!(
-                "a {what} step of {step} degrees over {span:.3} degrees makes {n} pixels (at \
-                 most {MAX_SIDE}): give a larger --{what}-step"
-            )));
+    let side = |span: f64, step: f64, axis: &'static str| -> Result<u32> {
+        let pixels = (span / step).round() + 1.0;
+        if pixels > MAX_SIDE {
+            return Err(RangeImageError::TooLarge {
+                axis,
+                step,
+                span,
+                pixels,
+                max: MAX_SIDE,
+            }
+            .into());
         }
-        Ok(n as u32)
+        Ok(pixels as u32)
     };
     let grid = Grid {
         pan0: pan.min,
@@ -135,7 +179,7 @@ pub fn range_image(
     };
     let mut pixels = vec![0u16; grid.width as usize * grid.height as usize];
     let mut stats = RangeStats::default();
-    let invalid = for_valid(open, rig, &mut |d, a, b| {
+    let invalid = for_valid(open()?, rig, &limits, &opts.cancel, &mut |d, a, b| {
         let col = ((a - grid.pan0) / grid.pan_step).round() as usize;
         let row = ((grid.tilt_top - b) / grid.tilt_step).round() as usize;
         let mm = (d * 1000.0).round();
@@ -155,28 +199,37 @@ pub fn range_image(
     })?;
     stats.invalid = invalid;
     stats.samples = stats.placed + stats.shared + invalid;
-    Ok((grid, pixels, stats))
+    Ok(RangeImage {
+        grid,
+        millimetres: pixels,
+        stats,
+    })
 }
 
-/// Calls `f(d metres, pan degrees, tilt degrees)` for each valid sample; returns how many
-/// were invalid.
+/// Calls `f(d metres, pan degrees, tilt degrees)` for each valid sample (the shared validity
+/// test); returns how many were invalid.
 fn for_valid(
-    open: &dyn Fn() -> Result<Box<dyn SampleSource + Send>>,
+    source: Box<dyn SampleSource + Send>,
     rig: &Rig,
+    limits: &RawLimits,
+    cancel: &Cancel,
     f: &mut dyn FnMut(f64, f64, f64),
 ) -> Result<u64> {
-    let mut source = open()?;
-    let mut chunk = Chunk::default();
+    let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
+    let mut codes = Vec::new();
     let mut invalid = 0;
-    while source.read_chunk(&mut chunk, 1 << 20)? > 0 {
-        for s in &chunk.samples {
-            if rig.classify(s).is_some() {
+    while let Some((chunk, _)) = chunks.next_chunk()? {
+        codes.resize(chunk.samples.len(), 0);
+        classify(limits, &chunk.samples, &mut codes);
+        for (s, &code) in chunk.samples.iter().zip(&codes) {
+            if code != 0 {
                 invalid += 1;
                 continue;
             }
             let (d, a, b) = rig.physical(s);
             f(d, a.to_degrees(), b.to_degrees());
         }
+        chunks.recycle(chunk);
     }
     Ok(invalid)
 }

@@ -1,5 +1,6 @@
 //! The rig: what turns a raw sample `(d, α, β)` into a point. All the geometry of pantilt lives
-//! here, in f64; the f32 kernels get their constants from [`Rig::kernel_params`].
+//! here, in f64, with the rig file's TOML; the f32 kernels get their constants from it through
+//! [`crate::kernel::KernelParams::new`], and the validity test is [`crate::kernel::validity`].
 //!
 //! Frame (the seed's): x forward, y right, z up. Positive α turns the beam from +x toward +y,
 //! positive β raises it toward +z.
@@ -10,20 +11,17 @@ use std::path::Path;
 use glam::{DMat4, DVec3, DVec4};
 use serde::Deserialize;
 
-use crate::error::{Error, Result};
-use crate::types::{Sample, TransformParams};
-
-/// Angles with a larger magnitude than this (in radians, after scale and offset) are invalid:
-/// the f32 kernels reduce angles by quarter turns with a 16-bit quarter count, and the accuracy
-/// bound holds only within it. 1e5 rad is about 16 000 turns.
-pub const MAX_ANGLE_RAD: f64 = 1.0e5;
+use crate::error::{Error, Result, RigError};
+use crate::sample::Sample;
 
 /// The unit of the raw pan and tilt values (and of `pan_offset`, `tilt_offset`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AngleUnit {
+    /// Degrees.
     #[default]
     Deg,
+    /// Radians.
     Rad,
 }
 
@@ -45,9 +43,12 @@ impl AngleUnit {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum DistanceUnit {
+    /// Metres.
     #[default]
     M,
+    /// Centimetres.
     Cm,
+    /// Millimetres.
     Mm,
 }
 
@@ -78,7 +79,9 @@ pub struct Rig {
     pub pan_translation: [f64; 3],
     /// `t = (tx, ty, tz)`: the tilt joint's translation (seed eq. 4), metres.
     pub tilt_translation: [f64; 3],
+    /// The unit of raw pan and tilt values and of the angle offsets.
     pub angle_unit: AngleUnit,
+    /// The unit of raw distances.
     pub distance_unit: DistanceUnit,
     /// Servo zero, in `angle_unit`: `α = pan_scale · raw + pan_offset`.
     pub pan_offset: f64,
@@ -114,57 +117,15 @@ impl Default for Rig {
     }
 }
 
-/// Why a sample is not turned into a point. The order is the order of the checks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Invalid {
-    /// A field is NaN or infinite.
-    NonFinite,
-    /// The raw distance is zero or negative: the sensor saw no return.
-    NoReturn,
-    /// An angle's magnitude exceeds [`MAX_ANGLE_RAD`].
-    AngleOutOfRange,
-    /// Nearer than `min_range`.
-    BelowMinRange,
-    /// Farther than `max_range`.
-    AboveMaxRange,
-}
-
-impl Invalid {
-    pub const ALL: [Invalid; 5] = [
-        Invalid::NonFinite,
-        Invalid::NoReturn,
-        Invalid::AngleOutOfRange,
-        Invalid::BelowMinRange,
-        Invalid::AboveMaxRange,
-    ];
-    /// The reason for a code of [`Rig::reason_code`] (0: none).
-    pub fn from_code(code: u8) -> Option<Invalid> {
-        code.checked_sub(1).map(|i| Invalid::ALL[i as usize])
-    }
-
-    /// A short name for reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Invalid::NonFinite => "non-finite",
-            Invalid::NoReturn => "no return",
-            Invalid::AngleOutOfRange => "angle out of range",
-            Invalid::BelowMinRange => "below min_range",
-            Invalid::AboveMaxRange => "above max_range",
-        }
-    }
-}
-
 impl Rig {
     /// Parses a rig from TOML text; `path` names it in errors.
     pub fn from_toml(text: &str, path: &Path) -> Result<Rig> {
-        let rig: Rig = toml::from_str(text).map_err(|e| Error::Rig {
+        let in_file = |source: RigError| Error::RigFile {
             path: path.to_owned(),
-            message: e.to_string().trim_end().to_owned(),
-        })?;
-        rig.validate().map_err(|e| Error::Rig {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
+            source,
+        };
+        let rig: Rig = toml::from_str(text).map_err(|e| in_file(RigError::Toml(e)))?;
+        rig.check().map_err(in_file)?;
         Ok(rig)
     }
 
@@ -175,44 +136,48 @@ impl Rig {
     }
 
     /// Checks that every value can be used: finite translations, non-zero finite scales,
-    /// `0 ≤ min_range ≤ max_range`.
+    /// finite offsets, `0 ≤ min_range ≤ max_range`.
     pub fn validate(&self) -> Result<()> {
-        let bad = |what: &str, v: f64| Err(Error::RigValue(format!("{what} = {v} is not allowed")));
-        for (name, t) in [
+        Ok(self.check()?)
+    }
+
+    fn check(&self) -> std::result::Result<(), RigError> {
+        let bad = |key, value, why| Err(RigError::Value { key, value, why });
+        for (key, t) in [
             ("pan_translation", self.pan_translation),
             ("tilt_translation", self.tilt_translation),
         ] {
             for v in t {
                 if !v.is_finite() {
-                    return bad(name, v);
+                    return bad(key, v, "metres must be finite");
                 }
             }
         }
-        for (name, v) in [
+        for (key, v) in [
             ("pan_scale", self.pan_scale),
             ("tilt_scale", self.tilt_scale),
         ] {
             if !v.is_finite() || v == 0.0 {
-                return bad(name, v);
+                return bad(key, v, "a scale must be finite and not zero");
             }
         }
-        for (name, v) in [
+        for (key, v) in [
             ("pan_offset", self.pan_offset),
             ("tilt_offset", self.tilt_offset),
             ("distance_offset", self.distance_offset),
         ] {
             if !v.is_finite() {
-                return bad(name, v);
+                return bad(key, v, "an offset must be finite");
             }
         }
         if self.min_range.is_nan() || self.min_range < 0.0 {
-            return bad("min_range", self.min_range);
+            return bad("min_range", self.min_range, "metres, at least 0");
         }
         if self.max_range.is_nan() || self.max_range < self.min_range {
-            return Err(Error::RigValue(format!(
-                "max_range = {} is below min_range = {}",
-                self.max_range, self.min_range
-            )));
+            return Err(RigError::Range {
+                min: self.min_range,
+                max: self.max_range,
+            });
         }
         Ok(())
     }
@@ -316,240 +281,5 @@ impl Rig {
             self.pan_rad(s.pan as f64),
             self.tilt_rad(s.tilt as f64),
         )
-    }
-
-    /// Whether a raw sample becomes a point, and if not, why (the first reason of
-    /// [`Invalid::ALL`] that applies).
-    #[inline]
-    pub fn classify(&self, s: &Sample) -> Option<Invalid> {
-        Invalid::from_code(self.reason_code(s))
-    }
-
-    /// [`Rig::classify`] as a number: 0 for a point, else one more than the reason's place in
-    /// [`Invalid::ALL`]. This is the definition, in f64; [`RawLimits`] is its fast form.
-    pub fn reason_code(&self, s: &Sample) -> u8 {
-        let finite = s.distance.is_finite() & s.pan.is_finite() & s.tilt.is_finite();
-        let (d, a, b) = self.physical(s);
-        let angles = (a.abs() <= MAX_ANGLE_RAD) & (b.abs() <= MAX_ANGLE_RAD);
-        if !finite {
-            1
-        } else if s.distance <= 0.0 {
-            2
-        } else if !angles {
-            3
-        } else if d < self.min_range {
-            4
-        } else if d > self.max_range {
-            5
-        } else {
-            0
-        }
-    }
-
-    /// The validity tests of [`Rig::reason_code`] as intervals of raw f32 values.
-    pub fn raw_limits(&self) -> RawLimits {
-        // Each physical value is a monotone function of its raw value (f64 rounding keeps
-        // order), so each test holds on an interval of raw values, found once by bisection
-        // on the f64 formula itself: the fast test then gives the same answer for every f32.
-        let angle = |scale: f64, to_rad: &dyn Fn(f32) -> f64| {
-            let low = |x: f32| to_rad(x) >= -MAX_ANGLE_RAD;
-            let high = |x: f32| to_rad(x) <= MAX_ANGLE_RAD;
-            if scale > 0.0 {
-                (first_true(&low), last_true(&high))
-            } else {
-                (first_true(&high), last_true(&low))
-            }
-        };
-        let (pan_lo, pan_hi) = angle(self.pan_scale, &|x| self.pan_rad(x as f64));
-        let (tilt_lo, tilt_hi) = angle(self.tilt_scale, &|x| self.tilt_rad(x as f64));
-        RawLimits {
-            distance_lo: first_true(&|x| self.distance_m(x as f64) >= self.min_range),
-            distance_hi: last_true(&|x| self.distance_m(x as f64) <= self.max_range),
-            pan_lo,
-            pan_hi,
-            tilt_lo,
-            tilt_hi,
-        }
-    }
-
-    /// The constants of the f32 kernels (CPU fast path and GPU shader).
-    pub fn kernel_params(&self) -> TransformParams {
-        let unit = self.angle_unit;
-        let quarter = unit.quarter_turn();
-        // Offsets are reduced to within half a turn here, in f64, so that adding them to a
-        // reduced angle in f32 costs no precision, whatever the offset.
-        let turn = 4.0 * quarter;
-        let reduce = |o: f64| (o - turn * (o / turn).round()) as f32;
-        // Cody–Waite split of the quarter turn: hi and mid have 8 significant bits, so
-        // q·hi and q·mid are exact in f32 for quarter counts q < 2^16.
-        let hi = round_to_bits(quarter, 8);
-        let mid = round_to_bits(quarter - hi, 8);
-        let lo = quarter - hi - mid;
-        let (p, t) = (self.pan_translation, self.tilt_translation);
-        TransformParams {
-            pan_translation: [p[0] as f32, p[1] as f32, p[2] as f32, 0.0],
-            tilt_translation: [t[0] as f32, t[1] as f32, t[2] as f32, 0.0],
-            pan_scale: self.pan_scale as f32,
-            pan_offset: reduce(self.pan_offset),
-            tilt_scale: self.tilt_scale as f32,
-            tilt_offset: reduce(self.tilt_offset),
-            distance_scale: self.distance_unit.to_m() as f32,
-            distance_offset: self.distance_offset as f32,
-            rad_per_unit: unit.to_rad() as f32,
-            inv_quarter: (1.0 / quarter) as f32,
-            quarter_hi: hi as f32,
-            quarter_mid: mid as f32,
-            quarter_lo: lo as f32,
-            count: 0,
-        }
-    }
-}
-
-/// [`Rig::reason_code`] with every test on raw f32 values: a raw sample is valid when each of
-/// its values lies in its interval (ends included). Infinite ends stand for "no limit" or,
-/// reversed, "nothing passes".
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RawLimits {
-    pub distance_lo: f32,
-    pub distance_hi: f32,
-    pub pan_lo: f32,
-    pub pan_hi: f32,
-    pub tilt_lo: f32,
-    pub tilt_hi: f32,
-}
-
-impl RawLimits {
-    /// The code [`Rig::reason_code`] gives `s`. Every test is computed and the first failing
-    /// one is picked with selects, not branches, so a loop over samples vectorizes: this runs
-    /// on every sample of every conversion.
-    #[inline(always)]
-    pub fn code(&self, s: &Sample) -> u8 {
-        let finite = s.distance.is_finite() & s.pan.is_finite() & s.tilt.is_finite();
-        let angles = (s.pan >= self.pan_lo)
-            & (s.pan <= self.pan_hi)
-            & (s.tilt >= self.tilt_lo)
-            & (s.tilt <= self.tilt_hi);
-        // From the last reason to the first, so that the first that applies is kept.
-        let mut code = 0;
-        code = if s.distance <= self.distance_hi {
-            code
-        } else {
-            5
-        };
-        code = if s.distance >= self.distance_lo {
-            code
-        } else {
-            4
-        };
-        code = if angles { code } else { 3 };
-        code = if s.distance > 0.0 { code } else { 2 };
-        if finite {
-            code
-        } else {
-            1
-        }
-    }
-
-    /// The code of every sample, into `codes` (same length); whether any sample is invalid.
-    pub fn codes(&self, samples: &[Sample], codes: &mut [u8]) -> bool {
-        assert_eq!(samples.len(), codes.len(), "one code per sample");
-        #[inline(always)]
-        fn run(limits: &RawLimits, samples: &[Sample], codes: &mut [u8]) -> bool {
-            let mut any = 0;
-            for (c, s) in codes.iter_mut().zip(samples) {
-                *c = limits.code(s);
-                any |= *c;
-            }
-            any != 0
-        }
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2")]
-        fn run_avx2(limits: &RawLimits, samples: &[Sample], codes: &mut [u8]) -> bool {
-            run(limits, samples, codes)
-        }
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the processor supports AVX2, checked just above.
-            return unsafe { run_avx2(self, samples, codes) };
-        }
-        run(self, samples, codes)
-    }
-}
-
-/// A key that orders f32 values (NaN aside) as integers, and back.
-fn order_key(x: f32) -> u32 {
-    let b = x.to_bits();
-    if b & 0x8000_0000 != 0 {
-        !b
-    } else {
-        b | 0x8000_0000
-    }
-}
-
-fn from_order_key(k: u32) -> f32 {
-    f32::from_bits(if k & 0x8000_0000 != 0 {
-        k & 0x7fff_ffff
-    } else {
-        !k
-    })
-}
-
-/// The least finite f32 for which `p`, false then true along the line, holds: −∞ when it
-/// holds for all, +∞ when for none.
-fn first_true(p: &dyn Fn(f32) -> bool) -> f32 {
-    if p(-f32::MAX) {
-        return f32::NEG_INFINITY;
-    }
-    if !p(f32::MAX) {
-        return f32::INFINITY;
-    }
-    // p(lo) is false and p(hi) true throughout.
-    let (mut lo, mut hi) = (order_key(-f32::MAX), order_key(f32::MAX));
-    while hi - lo > 1 {
-        let mid = lo + (hi - lo) / 2;
-        if p(from_order_key(mid)) {
-            hi = mid;
-        } else {
-            lo = mid;
-        }
-    }
-    from_order_key(hi)
-}
-
-/// The greatest finite f32 for which `p`, true then false along the line, holds: +∞ when it
-/// holds for all, −∞ when for none.
-fn last_true(p: &dyn Fn(f32) -> bool) -> f32 {
-    -first_true(&|x| p(-x))
-}
-
-/// `x` rounded to `bits` significant bits.
-fn round_to_bits(x: f64, bits: i32) -> f64 {
-    if x == 0.0 {
-        return 0.0;
-    }
-    let e = x.abs().log2().floor() as i32;
-    let scale = 2f64.powi(bits - 1 - e);
-    (x * scale).round() / scale
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn cody_waite_parts_are_short_and_sum_to_the_quarter() {
-        for unit in [AngleUnit::Deg, AngleUnit::Rad] {
-            let k = Rig {
-                angle_unit: unit,
-                ..Rig::default()
-            }
-            .kernel_params();
-            for part in [k.quarter_hi, k.quarter_mid] {
-                // 8 significant bits: the low 16 bits of the 24-bit mantissa are zero.
-                assert_eq!(part.to_bits() & 0xffff, 0, "{part} has more than 8 bits");
-            }
-            let sum = k.quarter_hi as f64 + k.quarter_mid as f64 + k.quarter_lo as f64;
-            assert!((sum - unit.quarter_turn()).abs() < 1e-14 * unit.quarter_turn());
-        }
     }
 }

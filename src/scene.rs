@@ -5,12 +5,14 @@
 use glam::DVec3;
 
 use crate::rig::Rig;
-use crate::types::Sample;
+use crate::sample::Sample;
 
 /// An axis-aligned box, metres.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Aabb {
+    /// The least corner.
     pub min: DVec3,
+    /// The greatest corner.
     pub max: DVec3,
 }
 
@@ -25,6 +27,7 @@ impl Aabb {
         (near <= far && far >= 0.0).then_some((near, far))
     }
 
+    /// Whether `p` is inside or on the box.
     pub fn contains(&self, p: DVec3) -> bool {
         p.cmpge(self.min).all() && p.cmple(self.max).all()
     }
@@ -33,7 +36,9 @@ impl Aabb {
 /// A room (seen from inside) and a solid box standing on its floor.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Scene {
+    /// The room's walls, floor and ceiling.
     pub room: Aabb,
+    /// The box on the floor.
     pub obstacle: Aabb,
 }
 
@@ -75,8 +80,11 @@ impl Scene {
 /// inclusive) in steps of `step` degrees, tilt varying fastest.
 #[derive(Clone, Copy, Debug)]
 pub struct RasterScan {
+    /// First and last pan angle, degrees.
     pub pan: (f64, f64),
+    /// First and last tilt angle, degrees.
     pub tilt: (f64, f64),
+    /// Degrees between neighbouring samples, both axes.
     pub step: f64,
 }
 

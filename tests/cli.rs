@@ -3,8 +3,30 @@
 
 mod common;
 
-use common::{backends, eq5, pantilt, promise, read_ply, rng};
+use common::{eq5, pantilt, promise, read_ply, rng};
 use rand::Rng;
+
+fn main() {
+    let mut trials = vec![
+        common::cpu(
+            "demo_runs_and_says_what_it_wrote",
+            demo_runs_and_says_what_it_wrote,
+        ),
+        common::cpu(
+            "gpu_backend_without_an_adapter_is_a_clear_error",
+            gpu_backend_without_an_adapter_is_a_clear_error,
+        ),
+    ];
+    trials.extend(common::both(
+        "convert_csv_in_degrees_and_centimetres",
+        convert_csv_in_degrees_and_centimetres,
+    ));
+    trials.extend(common::both(
+        "convert_raw_in_radians",
+        convert_raw_in_radians,
+    ));
+    common::main(trials);
+}
 
 const P: [f64; 3] = [0.012, -0.034, 0.081];
 const T: [f64; 3] = [0.025, 0.017, 0.043];
@@ -14,6 +36,25 @@ fn rig_toml(angle: &str, dist: &str) -> String {
         "pan_translation = {P:?}\ntilt_translation = {T:?}\nangle_unit = \"{angle}\"\n\
          distance_unit = \"{dist}\"\n"
     )
+}
+
+/// `pantilt convert INPUT --rig rig.toml --backend BACKEND` in `dir`, which must succeed: the
+/// cloud written and the summary.
+fn convert_on(dir: &std::path::Path, input: &str, backend: &str) -> (std::path::PathBuf, String) {
+    let out = format!("{input}-{backend}.ply");
+    let args = [
+        "convert",
+        input,
+        "--rig",
+        "rig.toml",
+        "--backend",
+        backend,
+        "-o",
+        &out,
+    ];
+    let (ok, _, err) = pantilt(&args, dir);
+    assert!(ok, "{backend}: {err}");
+    (dir.join(out), err)
 }
 
 fn check_points(ply: &std::path::Path, want: &[([f64; 3], f64)], seed: u64) {
@@ -32,8 +73,7 @@ fn check_points(ply: &std::path::Path, want: &[([f64; 3], f64)], seed: u64) {
     }
 }
 
-#[test]
-fn convert_csv_in_degrees_and_centimetres() {
+fn convert_csv_in_degrees_and_centimetres(backend: &'static str) {
     let (mut rng, seed) = rng("convert_csv");
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("rig.toml"), rig_toml("deg", "cm")).unwrap();
@@ -59,32 +99,15 @@ fn convert_csv_in_degrees_and_centimetres() {
         ));
     }
     std::fs::write(dir.path().join("scan.csv"), csv).unwrap();
-    for backend in backends() {
-        let out = format!("csv-{backend}.ply");
-        let (ok, _, err) = pantilt(
-            &[
-                "convert",
-                "scan.csv",
-                "--rig",
-                "rig.toml",
-                "--backend",
-                backend,
-                "-o",
-                &out,
-            ],
-            dir.path(),
-        );
-        assert!(ok, "{backend}: {err}");
-        assert!(
-            err.contains("written 3000"),
-            "{backend} reports its counts: {err}"
-        );
-        check_points(&dir.path().join(&out), &want, seed);
-    }
+    let (out, err) = convert_on(dir.path(), "scan.csv", backend);
+    assert!(
+        err.contains("written 3000"),
+        "{backend} reports its counts: {err}"
+    );
+    check_points(&out, &want, seed);
 }
 
-#[test]
-fn convert_raw_in_radians() {
+fn convert_raw_in_radians(backend: &'static str) {
     let (mut rng, seed) = rng("convert_raw");
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("rig.toml"), rig_toml("rad", "m")).unwrap();
@@ -104,27 +127,10 @@ fn convert_raw_in_radians() {
         want.push((eq5(P, T, d as f64, a as f64, b as f64), d as f64));
     }
     std::fs::write(dir.path().join("scan.bin"), bytes).unwrap();
-    for backend in backends() {
-        let out = format!("raw-{backend}.ply");
-        let (ok, _, err) = pantilt(
-            &[
-                "convert",
-                "scan.bin",
-                "--rig",
-                "rig.toml",
-                "--backend",
-                backend,
-                "-o",
-                &out,
-            ],
-            dir.path(),
-        );
-        assert!(ok, "{backend}: {err}");
-        check_points(&dir.path().join(&out), &want, seed);
-    }
+    let (out, _) = convert_on(dir.path(), "scan.bin", backend);
+    check_points(&out, &want, seed);
 }
 
-#[test]
 fn demo_runs_and_says_what_it_wrote() {
     let dir = tempfile::tempdir().unwrap();
     let (ok, out, err) = pantilt(&["demo", "--backend", "cpu"], dir.path());
@@ -139,7 +145,6 @@ fn demo_runs_and_says_what_it_wrote() {
     }
 }
 
-#[test]
 fn gpu_backend_without_an_adapter_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("s.bin"), [0u8; 12]).unwrap();
@@ -153,9 +158,9 @@ fn gpu_backend_without_an_adapter_is_a_clear_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no-such-adapter-anywhere"), "{err}");
     assert!(!dir.path().join("s.ply").exists());
-    // auto falls back to the CPU and says so.
+    // auto falls back to the CPU and, asked, says why.
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_pantilt"))
-        .args(["convert", "s.bin", "-o", "s.ply"])
+        .args(["convert", "s.bin", "-o", "s.ply", "--verbose"])
         .current_dir(dir.path())
         .env("WGPU_ADAPTER_NAME", "no-such-adapter-anywhere")
         .output()

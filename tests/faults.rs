@@ -5,6 +5,40 @@ mod common;
 
 use common::{pantilt, read_ply};
 
+fn main() {
+    common::main(vec![
+        common::cpu(
+            "csv_errors_name_line_field_and_value",
+            csv_errors_name_line_field_and_value,
+        ),
+        common::cpu(
+            "raw_file_with_stray_bytes_names_them",
+            raw_file_with_stray_bytes_names_them,
+        ),
+        common::cpu("missing_paths_are_named", missing_paths_are_named),
+        common::cpu(
+            "rig_file_errors_name_the_key_and_value",
+            rig_file_errors_name_the_key_and_value,
+        ),
+        common::cpu(
+            "invalid_samples_are_dropped_and_counted_by_reason",
+            invalid_samples_are_dropped_and_counted_by_reason,
+        ),
+        common::cpu(
+            "strict_fails_on_the_first_invalid_sample",
+            strict_fails_on_the_first_invalid_sample,
+        ),
+        common::cpu(
+            "keep_invalid_keeps_the_grid_with_nan_points",
+            keep_invalid_keeps_the_grid_with_nan_points,
+        ),
+        common::cpu(
+            "unknown_output_extension_is_an_error",
+            unknown_output_extension_is_an_error,
+        ),
+    ]);
+}
+
 fn dir_with(files: &[(&str, &[u8])]) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     for (name, bytes) in files {
@@ -34,7 +68,6 @@ fn fails(dir: &std::path::Path, args: &[&str]) -> String {
     err
 }
 
-#[test]
 fn csv_errors_name_line_field_and_value() {
     let csv = b"pan,tilt,distance\n1,2,3\n\n# note\n4,x5,6\n";
     let dir = dir_with(&[("s.csv", csv)]);
@@ -67,7 +100,6 @@ fn csv_errors_name_line_field_and_value() {
     assert!(err.contains("bin.csv:2: byte 0xff at column 5"), "{err}");
 }
 
-#[test]
 fn raw_file_with_stray_bytes_names_them() {
     let dir = dir_with(&[("s.bin", &[0u8; 12 * 10 + 5])]);
     let err = fails(dir.path(), &["s.bin"]);
@@ -77,7 +109,6 @@ fn raw_file_with_stray_bytes_names_them() {
     );
 }
 
-#[test]
 fn missing_paths_are_named() {
     let dir = dir_with(&[("s.bin", &[0u8; 12])]);
     let err = fails(dir.path(), &["nope.bin"]);
@@ -88,7 +119,6 @@ fn missing_paths_are_named() {
     assert!(err.contains("missing.toml"), "{err}");
 }
 
-#[test]
 fn rig_file_errors_name_the_key_and_value() {
     let dir = dir_with(&[
         ("s.bin", &[0u8; 12]),
@@ -128,7 +158,6 @@ const MIXED: [[f32; 3]; 7] = [
     [3.0, 90.0, 0.0],
 ];
 
-#[test]
 fn invalid_samples_are_dropped_and_counted_by_reason() {
     let dir = dir_with(&[
         ("s.bin", &raw(&MIXED)),
@@ -152,14 +181,15 @@ fn invalid_samples_are_dropped_and_counted_by_reason() {
     );
 }
 
-#[test]
 fn strict_fails_on_the_first_invalid_sample() {
     let dir = dir_with(&[("s.bin", &raw(&MIXED))]);
     let err = fails(dir.path(), &["s.bin", "--strict"]);
-    assert!(err.contains("sample 1 is invalid (no return)"), "{err}");
+    assert!(
+        err.contains("s.bin: byte 12: the sample is invalid (no return): distance 0, pan 10"),
+        "{err}"
+    );
 }
 
-#[test]
 fn keep_invalid_keeps_the_grid_with_nan_points() {
     let dir = dir_with(&[("s.bin", &raw(&MIXED))]);
     let (ok, _, err) = pantilt(
@@ -184,7 +214,6 @@ fn keep_invalid_keeps_the_grid_with_nan_points() {
     assert!(!dir.path().join("s.las").exists());
 }
 
-#[test]
 fn unknown_output_extension_is_an_error() {
     let dir = dir_with(&[("s.bin", &[0u8; 12])]);
     let (ok, _, err) = pantilt(&["convert", "s.bin", "-o", "s.obj"], dir.path());

@@ -6,6 +6,36 @@ mod common;
 use common::{eq5, pantilt, read_ply, rng};
 use rand::Rng;
 
+fn main() {
+    common::main(vec![
+        common::cpu(
+            "ply_binary_and_ascii_read_back_with_every_field",
+            ply_binary_and_ascii_read_back_with_every_field,
+        ),
+        common::cpu(
+            "intensity_is_carried_through_by_default",
+            intensity_is_carried_through_by_default,
+        ),
+        common::cpu("pcd_reads_back_with_pcd_rs", pcd_reads_back_with_pcd_rs),
+        common::cpu(
+            "the_library_writes_the_fields_its_sink_was_opened_with",
+            the_library_writes_the_fields_its_sink_was_opened_with,
+        ),
+        common::cpu(
+            "las_reads_back_with_the_las_crate",
+            las_reads_back_with_the_las_crate,
+        ),
+        common::cpu(
+            "las_refuses_fields_it_cannot_hold",
+            las_refuses_fields_it_cannot_hold,
+        ),
+        common::cpu(
+            "xyz_text_reads_back_and_flu_negates_y",
+            xyz_text_reads_back_and_flu_negates_y,
+        ),
+    ]);
+}
+
 const P: [f64; 3] = [0.01, 0.02, 0.05];
 const T: [f64; 3] = [0.03, -0.01, 0.04];
 
@@ -73,7 +103,6 @@ fn convert(dir: &std::path::Path, out: &str, extra: &[&str]) {
     assert!(ok, "{out}: {err}");
 }
 
-#[test]
 fn ply_binary_and_ascii_read_back_with_every_field() {
     let (mut rng, _) = rng("ply_read_back");
     let dir = tempfile::tempdir().unwrap();
@@ -95,7 +124,6 @@ fn ply_binary_and_ascii_read_back_with_every_field() {
     }
 }
 
-#[test]
 fn intensity_is_carried_through_by_default() {
     let (mut rng, _) = rng("intensity_default");
     let dir = tempfile::tempdir().unwrap();
@@ -107,7 +135,37 @@ fn intensity_is_carried_through_by_default() {
     }
 }
 
-#[test]
+/// Through the library's streaming pieces the field list has one home, the sink: a
+/// conversion writes the fields the sink was opened with (two lists that could disagree made
+/// the writer thread panic).
+fn the_library_writes_the_fields_its_sink_was_opened_with() {
+    use pantilt::{Backend, ConvertOptions, Field, OutputOptions, Rig};
+    let (mut rng, _) = rng("sink_fields");
+    let dir = tempfile::tempdir().unwrap();
+    let truth = scan(&mut rng, dir.path(), 300);
+    let rig = Rig::load(&dir.path().join("rig.toml")).unwrap();
+    let out = dir.path().join("lib.ply");
+    let source = pantilt::open_source(&dir.path().join("scan.csv"), &Default::default()).unwrap();
+    let sink = pantilt::open_sink(
+        &out,
+        &OutputOptions::default(),
+        &[Field::Range, Field::Index],
+    )
+    .unwrap();
+    let opts = ConvertOptions {
+        rig,
+        ..ConvertOptions::default()
+    };
+    let counts = pantilt::convert(source, sink, &mut Backend::cpu(), &opts).unwrap();
+    assert_eq!(counts.written, 300);
+    let got = read_ply(&out);
+    for (i, (g, t)) in got.iter().zip(&truth).enumerate() {
+        close("range", i, g["range"], t.d, 1e-6 * t.d);
+        close("index", i, g["index"], i as f64, 0.0);
+        assert!(!g.contains_key("intensity"), "only the sink's fields");
+    }
+}
+
 fn pcd_reads_back_with_pcd_rs() {
     let (mut rng, _) = rng("pcd_read_back");
     let dir = tempfile::tempdir().unwrap();
@@ -143,7 +201,6 @@ fn pcd_reads_back_with_pcd_rs() {
     }
 }
 
-#[test]
 fn las_reads_back_with_the_las_crate() {
     let (mut rng, _) = rng("las_read_back");
     let dir = tempfile::tempdir().unwrap();
@@ -166,7 +223,6 @@ fn las_reads_back_with_the_las_crate() {
     }
 }
 
-#[test]
 fn las_refuses_fields_it_cannot_hold() {
     let (mut rng, _) = rng("las_fields");
     let dir = tempfile::tempdir().unwrap();
@@ -181,7 +237,6 @@ fn las_refuses_fields_it_cannot_hold() {
     assert!(!dir.path().join("s.las").exists());
 }
 
-#[test]
 fn xyz_text_reads_back_and_flu_negates_y() {
     let (mut rng, _) = rng("xyz_read_back");
     let dir = tempfile::tempdir().unwrap();

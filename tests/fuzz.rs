@@ -16,8 +16,20 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use pantilt::io::{self, Chunk, Columns, InputFormat, InputOptions, Layout};
-use pantilt::Rig;
+use pantilt::{KernelParams, Rig};
 use rand::Rng;
+
+/// The command line's own value parsers (`--eye`, `--size`), from the binary's source.
+#[path = "../src/cli/values.rs"]
+#[allow(dead_code)]
+mod values;
+
+fn main() {
+    common::main(vec![
+        common::cpu("replay_corpus", replay_corpus),
+        common::ignored("fuzz", fuzz),
+    ]);
+}
 
 type Target = fn(&[u8]);
 
@@ -93,7 +105,7 @@ fn rig(bytes: &[u8]) {
     match Rig::from_toml(&text, Path::new("fuzz.toml")) {
         Ok(r) => {
             r.validate().unwrap();
-            let _ = r.kernel_params();
+            let _ = KernelParams::new(&r);
         }
         Err(e) => assert!(e.to_string().starts_with("rig file 'fuzz.toml'"), "{e}"),
     }
@@ -105,12 +117,12 @@ fn cli(bytes: &[u8]) {
         let (name, value) = line.split_once(' ').unwrap_or((line, ""));
         match name {
             "size" => {
-                if let Ok((w, h)) = pantilt::camera::parse_size(value) {
+                if let Ok((w, h)) = values::parse_size(value) {
                     assert!(w > 0 && h > 0);
                 }
             }
             "eye" | "look" => {
-                if let Ok(v) = pantilt::camera::parse_vec3(value) {
+                if let Ok(v) = values::parse_vec3(value) {
                     assert!(v.is_finite());
                 }
             }
@@ -162,7 +174,6 @@ fn fxhash(b: &[u8]) -> u64 {
     })
 }
 
-#[test]
 fn replay_corpus() {
     for (name, f) in TARGETS {
         let files = corpus(name);
@@ -248,8 +259,6 @@ fn mutate(rng: &mut rand::rngs::StdRng, seed: &[u8], pool: &[(PathBuf, Vec<u8>)]
     b
 }
 
-#[test]
-#[ignore = "bounded-time fuzzing; CI runs it with --ignored"]
 fn fuzz() {
     let secs: u64 = std::env::var("PANTILT_FUZZ_SECONDS")
         .ok()

@@ -8,6 +8,32 @@ use std::process::{Command, Stdio};
 
 use common::{eq5, pantilt, read_ply};
 
+fn main() {
+    let mut trials = vec![
+        common::cpu(
+            "text_in_every_separator_with_comments_and_blank_lines",
+            text_in_every_separator_with_comments_and_blank_lines,
+        ),
+        common::cpu(
+            "text_without_a_header_takes_columns",
+            text_without_a_header_takes_columns,
+        ),
+        common::cpu(
+            "header_names_with_units_and_aliases",
+            header_names_with_units_and_aliases,
+        ),
+        common::cpu(
+            "standard_input_and_any_chunk_size_give_the_same_cloud",
+            standard_input_and_any_chunk_size_give_the_same_cloud,
+        ),
+    ];
+    trials.extend(common::both(
+        "raw_layouts_decode_with_the_rig_scales",
+        raw_layouts_decode_with_the_rig_scales,
+    ));
+    common::main(trials);
+}
+
 /// Converts `input` (a file in `dir`) with `args` and returns the PLY's points.
 fn points(dir: &std::path::Path, input: &str, args: &[&str]) -> Vec<[f64; 3]> {
     points_on("cpu", &[], dir, input, args)
@@ -54,7 +80,6 @@ fn want() -> Vec<[f64; 3]> {
         .collect()
 }
 
-#[test]
 fn text_in_every_separator_with_comments_and_blank_lines() {
     let dir = tempfile::tempdir().unwrap();
     for (name, sep) in [
@@ -78,7 +103,6 @@ fn text_in_every_separator_with_comments_and_blank_lines() {
     }
 }
 
-#[test]
 fn text_without_a_header_takes_columns() {
     let dir = tempfile::tempdir().unwrap();
     let mut text = String::new();
@@ -100,7 +124,6 @@ fn text_without_a_header_takes_columns() {
     );
 }
 
-#[test]
 fn header_names_with_units_and_aliases() {
     let dir = tempfile::tempdir().unwrap();
     let mut text = String::from("\"Range (m)\",Alpha[deg],Beta[deg]\n");
@@ -111,8 +134,7 @@ fn header_names_with_units_and_aliases() {
     near(&points(dir.path(), "a.csv", &[]), &want());
 }
 
-#[test]
-fn raw_layouts_decode_with_the_rig_scales() {
+fn raw_layouts_decode_with_the_rig_scales(backend: &'static str) {
     let dir = tempfile::tempdir().unwrap();
     // A hobby rig: u16 distance in mm, i16 servo steps of 0.1°, pan reversed, a u8 flag.
     std::fs::write(
@@ -130,12 +152,11 @@ fn raw_layouts_decode_with_the_rig_scales() {
     std::fs::write(dir.path().join("servo.bin"), &bytes).unwrap();
     // On a GPU without mapped buffers (as a discrete one) the shader decodes these 7-byte
     // records itself; with them, the reader's samples are uploaded.
-    let mut runs = vec![("cpu", vec![])];
-    if common::backends().contains(&"gpu") {
-        runs.push(("gpu", vec![]));
-        runs.push(("gpu", vec![("PANTILT_NO_MAPPED_BUFFERS", "1")]));
+    let mut runs = vec![vec![]];
+    if backend == "gpu" {
+        runs.push(vec![("PANTILT_NO_MAPPED_BUFFERS", "1")]);
     }
-    for (backend, env) in runs {
+    for env in runs {
         let got = points_on(
             backend,
             &env,
@@ -160,14 +181,13 @@ fn raw_layouts_decode_with_the_rig_scales() {
     }
     std::fs::write(dir.path().join("f64.bin"), &bytes).unwrap();
     near(
-        &points(dir.path(), "f64.bin", &["--layout", "f64i"]),
+        &points_on(backend, &[], dir.path(), "f64.bin", &["--layout", "f64i"]),
         &want(),
     );
     let v = read_ply(&dir.path().join("out.ply"));
     assert!(v.iter().all(|p| p["intensity"] == 42.0));
 }
 
-#[test]
 fn standard_input_and_any_chunk_size_give_the_same_cloud() {
     let dir = tempfile::tempdir().unwrap();
     let mut text = String::from("pan,tilt,distance\n");

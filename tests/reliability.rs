@@ -10,13 +10,56 @@ use std::process::{Command, Stdio};
 use std::sync::Arc;
 
 use common::{gpu, pantilt, random_samples, read_ply, rng, tolerance};
-use pantilt::cpu::{fast, reference};
-use pantilt::gpu::{Gpu, GpuTransform};
+use pantilt::cpu::reference;
+use pantilt::cpu::transform::{self as fast, CpuKernel};
+use pantilt::gpu::GpuTransform;
 use pantilt::io::atomic::{AtomicOutput, FailAfter};
 use pantilt::io::{self, InputOptions, OutputOptions};
-use pantilt::pipeline::{self, Options};
-use pantilt::{Backend, BackendKind, Point, Rig, Sample};
+use pantilt::{Backend, ConvertOptions, Gpu, GpuOptions, KernelParams, Point, Rig, Sample};
 use rand::Rng;
+
+fn main() {
+    let mut trials = vec![
+        common::cpu(
+            "a_write_that_fails_part_way_leaves_the_old_output",
+            a_write_that_fails_part_way_leaves_the_old_output,
+        ),
+        common::cpu(
+            "a_full_tmpfs_gives_a_clear_error_and_no_partial_file",
+            a_full_tmpfs_gives_a_clear_error_and_no_partial_file,
+        ),
+        common::cpu(
+            "sigint_and_sigterm_stop_a_conversion_cleanly",
+            sigint_and_sigterm_stop_a_conversion_cleanly,
+        ),
+        common::cpu("several_conversions_at_once", several_conversions_at_once),
+        common::gpu_test(
+            "a_lost_gpu_device_is_an_error_not_a_hang",
+            a_lost_gpu_device_is_an_error_not_a_hang,
+        ),
+        common::cpu(
+            "auto_without_an_adapter_gives_the_cpu_result",
+            auto_without_an_adapter_gives_the_cpu_result,
+        ),
+    ];
+    trials.extend(common::both(
+        "every_sample_is_counted_whatever_the_chunking_and_backend",
+        every_sample_is_counted_whatever_the_chunking_and_backend,
+    ));
+    trials.extend(common::both(
+        "extreme_numbers_are_within_the_bound_or_invalid",
+        extreme_numbers_are_within_the_bound_or_invalid,
+    ));
+    common::main(trials);
+}
+
+/// The backend a test runs on, by name.
+fn backend(kind: &str) -> Backend {
+    match kind {
+        "gpu" => Backend::gpu(gpu()),
+        _ => Backend::cpu(),
+    }
+}
 
 /// Hands out its bytes a few at a time, so chunk and buffer edges fall inside records and
 /// inside text lines.
@@ -34,14 +77,6 @@ impl Read for Trickle {
         self.at += n;
         Ok(n)
     }
-}
-
-fn backends() -> Vec<BackendKind> {
-    let mut b = vec![BackendKind::Cpu];
-    if gpu().is_some() {
-        b.push(BackendKind::Gpu);
-    }
-    b
 }
 
 /// A scan with invalid samples of every kind mixed in.
@@ -64,10 +99,10 @@ fn mixed_scan(rng: &mut rand::rngs::StdRng, n: usize) -> Vec<Sample> {
 fn convert_bytes(
     bytes: Vec<u8>,
     name: &str,
-    kind: BackendKind,
+    backend: &mut Backend,
     chunk: usize,
     out: &Path,
-) -> pipeline::Counts {
+) -> pantilt::Counts {
     let rig = Rig {
         max_range: 60.0,
         ..Rig::default()
@@ -78,17 +113,16 @@ fn convert_bytes(
         step: 0,
     }));
     let source = io::source_from(input, Path::new(name), &InputOptions::default()).unwrap();
-    let sink = io::open_sink(out, &OutputOptions::default()).unwrap();
-    let mut backend = Backend::new(kind).unwrap();
-    let opts = Options {
+    let sink = io::open_sink(out, &OutputOptions::default(), &[]).unwrap();
+    let opts = ConvertOptions {
+        rig,
         chunk,
-        ..Options::default()
+        ..ConvertOptions::default()
     };
-    pipeline::convert(source, &rig, &mut backend, sink, &opts, &mut |_, _| {}).unwrap()
+    pantilt::convert(source, sink, backend, &opts).unwrap()
 }
 
-#[test]
-fn every_sample_is_counted_whatever_the_chunking_and_backend() {
+fn every_sample_is_counted_whatever_the_chunking_and_backend(kind: &'static str) {
     let (mut rng, seed) = rng("conservation");
     let samples = mixed_scan(&mut rng, 5000);
     let raw: Vec<u8> = bytemuck::cast_slice(&samples).to_vec();
@@ -103,12 +137,13 @@ fn every_sample_is_counted_whatever_the_chunking_and_backend() {
     let expect_written = samples.iter().filter(|s| rig.classify(s).is_none()).count() as u64;
     let dir = tempfile::tempdir().unwrap();
     let mut first: Option<Vec<_>> = None;
-    for kind in backends() {
+    let mut backend = backend(kind);
+    {
         for chunk in [1, 7, 256, 4999, 100_000] {
             for (name, bytes) in [("s.bin", raw.clone()), ("s.csv", text.clone().into_bytes())] {
                 let out = dir.path().join("out.ply");
-                let c = convert_bytes(bytes, name, kind, chunk, &out);
-                let what = format!("PANTILT_SEED={seed} {kind:?} chunk {chunk} {name}");
+                let c = convert_bytes(bytes, name, &mut backend, chunk, &out);
+                let what = format!("PANTILT_SEED={seed} {kind} chunk {chunk} {name}");
                 assert_eq!(c.read, samples.len() as u64, "{what}");
                 assert_eq!(c.read, c.written + c.dropped(), "{what}: {c}");
                 assert_eq!(c.written, expect_written, "{what}");
@@ -142,7 +177,6 @@ fn no_partials(dir: &Path) {
     assert!(left.is_empty(), "left behind: {left:?}");
 }
 
-#[test]
 fn a_write_that_fails_part_way_leaves_the_old_output() {
     let (mut rng, _) = rng("failing_writer");
     let samples = random_samples(&mut rng, &Rig::default(), 200_000);
@@ -158,21 +192,18 @@ fn a_write_that_fails_part_way_leaves_the_old_output() {
                 })
             })
             .unwrap();
-            let result = io::sink_into(out, &OutputOptions::default()).and_then(|sink| {
+            let result = io::sink_into(out, &OutputOptions::default(), &[]).and_then(|sink| {
                 let bytes = bytemuck::cast_slice(&samples).to_vec();
                 let input = io::input(Box::new(std::io::Cursor::new(bytes)));
                 let source = io::source_from(input, Path::new("s.bin"), &InputOptions::default())?;
-                let mut backend = Backend::new(BackendKind::Cpu)?;
-                pipeline::convert(
+                pantilt::convert(
                     source,
-                    &Rig::default(),
-                    &mut backend,
                     sink,
-                    &Options::default(),
-                    &mut |_, _| {},
+                    &mut Backend::cpu(),
+                    &ConvertOptions::default(),
                 )
             });
-            let err = result.expect_err("the disk is full").to_string();
+            let err = common::chain(&result.expect_err("the disk is full"));
             assert!(err.contains(&format!("out.{ext}")), "{ext}/{limit}: {err}");
             assert!(
                 err.to_lowercase().contains("no space") || err.contains("write failed"),
@@ -188,7 +219,6 @@ fn a_write_that_fails_part_way_leaves_the_old_output() {
     }
 }
 
-#[test]
 fn a_full_tmpfs_gives_a_clear_error_and_no_partial_file() {
     let dir = tempfile::tempdir().unwrap();
     let mnt = dir.path().join("small");
@@ -229,7 +259,6 @@ fn a_full_tmpfs_gives_a_clear_error_and_no_partial_file() {
     assert_eq!(listing.len(), 1, "only the old output remains: {listing:?}");
 }
 
-#[test]
 fn sigint_and_sigterm_stop_a_conversion_cleanly() {
     for signal in ["INT", "TERM"] {
         let dir = tempfile::tempdir().unwrap();
@@ -264,7 +293,6 @@ fn sigint_and_sigterm_stop_a_conversion_cleanly() {
     }
 }
 
-#[test]
 fn several_conversions_at_once() {
     let (mut rng, _) = rng("concurrent");
     let dir = tempfile::tempdir().unwrap();
@@ -304,8 +332,7 @@ fn several_conversions_at_once() {
     }
 }
 
-#[test]
-fn extreme_numbers_are_within_the_bound_or_invalid() {
+fn extreme_numbers_are_within_the_bound_or_invalid(kind: &'static str) {
     let (mut rng, seed) = rng("numerics");
     let rig = Rig {
         angle_unit: pantilt::AngleUnit::Rad,
@@ -328,17 +355,20 @@ fn extreme_numbers_are_within_the_bound_or_invalid() {
             rng.random_range(-1e4..1e4),
         ));
     }
-    let k = rig.kernel_params();
-    let mut paths: Vec<(&str, Vec<Point>)> = vec![];
-    let mut cpu = vec![Point::default(); samples.len()];
-    fast::transform(&k, &samples, &mut cpu);
-    paths.push(("cpu", cpu));
-    if let Some(g) = gpu() {
+    let k = KernelParams::new(&rig);
+    let mut paths: Vec<(String, Vec<Point>)> = vec![];
+    if kind == "gpu" {
         let mut out = vec![Point::default(); samples.len()];
-        GpuTransform::new(g)
+        GpuTransform::new(gpu())
             .transform(&k, &samples, &mut out)
             .unwrap();
-        paths.push(("gpu", out));
+        paths.push(("gpu".into(), out));
+    } else {
+        for kernel in [CpuKernel::Fastest, CpuKernel::Portable] {
+            let mut out = vec![Point::default(); samples.len()];
+            fast::transform(kernel, &k, &samples, &mut out);
+            paths.push((format!("cpu {kernel:?}"), out));
+        }
     }
     for (name, out) in &paths {
         for (i, (s, p)) in samples.iter().zip(out).enumerate() {
@@ -372,26 +402,21 @@ fn extreme_numbers_are_within_the_bound_or_invalid() {
     );
 }
 
-#[test]
 fn a_lost_gpu_device_is_an_error_not_a_hang() {
-    if gpu().is_none() {
-        return;
-    }
-    let g = Arc::new(Gpu::new().unwrap());
+    gpu();
+    let g = Arc::new(Gpu::new(&GpuOptions::default()).unwrap());
     let mut stage = GpuTransform::new(g.clone());
     let s = vec![Sample::new(1.0, 2.0, 3.0); 1000];
     let mut out = vec![Point::default(); 1000];
-    stage
-        .transform(&Rig::default().kernel_params(), &s, &mut out)
-        .unwrap();
+    let k = KernelParams::new(&Rig::default());
+    stage.transform(&k, &s, &mut out).unwrap();
     g.device.destroy();
     let err = stage
-        .transform(&Rig::default().kernel_params(), &s, &mut out)
+        .transform(&k, &s, &mut out)
         .expect_err("device destroyed");
     assert!(err.to_string().starts_with("GPU error"), "{err}");
 }
 
-#[test]
 fn auto_without_an_adapter_gives_the_cpu_result() {
     let dir = tempfile::tempdir().unwrap();
     let samples: Vec<Sample> = (0..5000)
@@ -411,7 +436,7 @@ fn auto_without_an_adapter_gives_the_cpu_result() {
         )
     };
     let (ok, err) = run(
-        &["convert", "s.bin", "-o", "auto.ply"],
+        &["convert", "s.bin", "-o", "auto.ply", "--verbose"],
         Some(("WGPU_BACKEND", "metal")),
     );
     assert!(ok && err.contains("using the CPU"), "{err}");
@@ -429,98 +454,4 @@ fn auto_without_an_adapter_gives_the_cpu_result() {
         Some(("WGPU_BACKEND", "metal")),
     );
     assert!(!ok && err.contains("mesa-vulkan-drivers"), "{err}");
-}
-
-/// The conversion's validity test runs on raw f32 values against limits derived once from the
-/// rig (`Rig::raw_limits`); it must give the f64 definition's answer (`Rig::reason_code`) for
-/// every sample, above all for those on and beside each limit.
-#[test]
-fn raw_limits_classify_exactly_as_the_f64_definition() {
-    let (mut rng, seed) = rng("raw-limits");
-    for round in 0..200 {
-        let mut rig = common::random_rig(&mut rng, round % 2 == 0);
-        if round % 4 < 2 {
-            // Encoder counts: scales far from ±1.
-            rig.pan_scale *= rng.random_range(1e-3..1e2);
-            rig.tilt_scale *= rng.random_range(1e-3..1e2);
-        }
-        rig.min_range = if rng.random_bool(0.7) {
-            rng.random_range(0.0..2.0)
-        } else {
-            0.0
-        };
-        rig.max_range = if rng.random_bool(0.7) {
-            rig.min_range + rng.random_range(0.0..50.0)
-        } else {
-            f64::INFINITY
-        };
-        let limits = rig.raw_limits();
-        let ends = [
-            limits.distance_lo,
-            limits.distance_hi,
-            limits.pan_lo,
-            limits.pan_hi,
-            limits.tilt_lo,
-            limits.tilt_hi,
-        ];
-        // Each end, its neighbours, and values no rig should mind or every rig should.
-        let mut values = vec![
-            0.0,
-            -0.0,
-            1.0,
-            -1.0,
-            f32::MIN_POSITIVE / 4.0,
-            f32::MAX,
-            -f32::MAX,
-        ];
-        values.extend([f32::INFINITY, f32::NEG_INFINITY, f32::NAN]);
-        for e in ends.into_iter().filter(|e| e.is_finite()) {
-            values.extend([e, e.next_up(), e.next_down(), -e]);
-        }
-        let mut samples = random_samples(&mut rng, &rig, 500);
-        for _ in 0..2000 {
-            let mut pick = || values[rng.random_range(0..values.len())];
-            samples.push(Sample::new(pick(), pick(), pick()));
-        }
-        for &v in &values {
-            samples.push(Sample::new(v, 0.0, 0.0));
-            samples.push(Sample::new(1.0, v, 0.0));
-            samples.push(Sample::new(1.0, 0.0, v));
-        }
-        let mut codes = vec![0; samples.len()];
-        let any = limits.codes(&samples, &mut codes);
-        for (s, &c) in samples.iter().zip(&codes) {
-            assert_eq!(
-                c,
-                rig.reason_code(s),
-                "PANTILT_SEED={seed} rig {rig:?} limits {limits:?} sample {s:?}"
-            );
-        }
-        assert_eq!(any, codes.iter().any(|&c| c != 0));
-        // The conversion's CPU path classifies inside the transform (its AVX2 kernel from the
-        // values it loaded): the same codes, and the same points as the transform alone.
-        let k = rig.kernel_params();
-        let (mut fused_codes, mut points, mut alone) = (
-            vec![9; samples.len()],
-            vec![Point::default(); samples.len()],
-            vec![Point::default(); samples.len()],
-        );
-        let fused_any =
-            fast::transform_classify(&k, &limits, &samples, &mut points, &mut fused_codes);
-        fast::transform(&k, &samples, &mut alone);
-        assert_eq!(fused_codes, codes, "PANTILT_SEED={seed} rig {rig:?}");
-        assert_eq!(fused_any, any);
-        // Bit for bit, except that a NaN is any NaN: which operand's NaN an FMA passes on
-        // depends on the instruction form the compiler picked (invalid samples are written as
-        // the one `Point::NAN` anyway).
-        let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
-        for (i, (a, b)) in points.iter().zip(&alone).enumerate() {
-            let ok = same(a.x, b.x) && same(a.y, b.y) && same(a.z, b.z);
-            assert!(
-                ok,
-                "PANTILT_SEED={seed} sample {i} {:?}: {a:?} {b:?}",
-                samples[i]
-            );
-        }
-    }
 }

@@ -3,17 +3,37 @@
 
 mod common;
 
-use std::sync::atomic::AtomicU32;
-
 use common::{gpu, rng};
 use glam::DVec3;
-use pantilt::camera::Camera;
-use pantilt::cpu::render::{render, EMPTY};
-use pantilt::depth::{DepthImage, Renderer};
 use pantilt::gpu::GpuDepth;
 use pantilt::scene::{demo_rig, RasterScan, Scene};
-use pantilt::{Backend, BackendKind, Rig, Sample};
+use pantilt::{
+    Backend, Camera, DepthImage, KernelParams, RangeImageOptions, Renderer, Rig, Sample,
+};
 use rand::Rng;
+
+fn main() {
+    let mut trials = vec![
+        common::gpu_test(
+            "gpu_matches_cpu_on_random_clouds_and_cameras",
+            gpu_matches_cpu_on_random_clouds_and_cameras,
+        ),
+        common::cpu("camera_edge_cases", camera_edge_cases),
+        common::cpu(
+            "range_image_of_a_raster_scan_has_one_pixel_per_sample",
+            range_image_of_a_raster_scan_has_one_pixel_per_sample,
+        ),
+        common::cpu(
+            "render_and_range_image_from_the_command_line",
+            render_and_range_image_from_the_command_line,
+        ),
+    ];
+    trials.extend(common::both(
+        "scanned_scene_renders_to_its_analytic_depth",
+        scanned_scene_renders_to_its_analytic_depth,
+    ));
+    common::main(trials);
+}
 
 /// Both images into target/render-failures/, for a person to look at.
 fn save(name: &str, images: &[(&str, &DepthImage)]) -> String {
@@ -29,19 +49,12 @@ fn save(name: &str, images: &[(&str, &DepthImage)]) -> String {
 }
 
 fn cpu_image(rig: &Rig, cam: &Camera, samples: &[Sample]) -> DepthImage {
-    let c = cam.params(rig).unwrap();
-    let depth: Vec<AtomicU32> = (0..c.width * c.height)
-        .map(|_| AtomicU32::new(EMPTY))
-        .collect();
-    render(&rig.kernel_params(), &c, samples, &depth);
-    let bits: Vec<u32> = depth.into_iter().map(|a| a.into_inner()).collect();
-    DepthImage::from_bits(c.width, c.height, &bits)
+    backend_image(&Backend::cpu(), rig, cam, samples)
 }
 
-fn backend_image(kind: BackendKind, rig: &Rig, cam: &Camera, samples: &[Sample]) -> DepthImage {
-    let backend = Backend::new(kind).unwrap();
-    let mut r = Renderer::new(&backend, cam, rig).unwrap();
-    r.draw(rig, samples).unwrap();
+fn backend_image(backend: &Backend, rig: &Rig, cam: &Camera, samples: &[Sample]) -> DepthImage {
+    let mut r = Renderer::new(backend, cam, rig).unwrap();
+    r.draw(samples).unwrap();
     r.finish().unwrap()
 }
 
@@ -82,8 +95,7 @@ fn scanner_sees(rig: &Rig, scene: &Scene, cam: &Camera, u: f64, v: f64) -> bool 
     scene.cast(o, to.normalize()) >= to.length() - 1e-3
 }
 
-#[test]
-fn scanned_scene_renders_to_its_analytic_depth() {
+fn scanned_scene_renders_to_its_analytic_depth(kind: &'static str) {
     let rig = demo_rig();
     let scene = Scene::default();
     // A dense scan of the front of the room; the camera sits at the scanner, looking at the
@@ -103,12 +115,12 @@ fn scanned_scene_renders_to_its_analytic_depth() {
             240,
         )
     };
-    let mut kinds = vec![BackendKind::Cpu];
-    if gpu().is_some() {
-        kinds.push(BackendKind::Gpu);
-    }
-    for kind in kinds {
-        let img = backend_image(kind, &rig, &cam, &samples);
+    let backend = match kind {
+        "gpu" => Backend::gpu(gpu()),
+        _ => Backend::cpu(),
+    };
+    {
+        let img = backend_image(&backend, &rig, &cam, &samples);
         let (mut covered, mut filled, mut good, mut box_px, mut box_ok) = (0, 0, 0, 0, 0);
         for y in 0..cam.height {
             for x in 0..cam.width {
@@ -145,18 +157,17 @@ fn scanned_scene_renders_to_its_analytic_depth() {
         let fill = filled as f64 / covered as f64;
         let within = good as f64 / filled as f64;
         let occluded = box_ok as f64 / box_px as f64;
-        eprintln!("{kind:?}: fill {fill:.4}, within 3 mm {within:.4}, box pixels {box_px} nearer {occluded:.4}");
+        common::note(&format!("{kind}: fill {fill:.4}, within 3 mm {within:.4}, box pixels {box_px} nearer {occluded:.4}"));
         assert!(
             fill >= 0.97 && within >= 0.99 && occluded >= 0.99 && box_px > 1000,
-            "{kind:?}: fill {fill:.4}, within 3 mm {within:.4}, box {occluded:.4}: {}",
-            save(&format!("scene-{kind:?}"), &[("render", &img)])
+            "{kind}: fill {fill:.4}, within 3 mm {within:.4}, box {occluded:.4}: {}",
+            save(&format!("scene-{kind}"), &[("render", &img)])
         );
     }
 }
 
-#[test]
 fn gpu_matches_cpu_on_random_clouds_and_cameras() {
-    let Some(gpu) = gpu() else { return };
+    let gpu = gpu();
     let (mut rng, seed) = rng("render_gpu_vs_cpu");
     for round in 0..6 {
         let rig = common::random_rig(&mut rng, round % 2 == 1);
@@ -183,9 +194,9 @@ fn gpu_matches_cpu_on_random_clouds_and_cameras() {
             )
         };
         let cpu = cpu_image(&rig, &cam, &samples);
-        let params = cam.params(&rig).unwrap();
+        let params = cam.params().unwrap();
         let mut stage = GpuDepth::new(gpu.clone(), &params).unwrap();
-        stage.draw(&rig.kernel_params(), &samples).unwrap();
+        stage.draw(&KernelParams::new(&rig), &samples).unwrap();
         let g = DepthImage::from_bits(params.width, params.height, &stage.finish().unwrap());
         // Same operations in the same order, but a driver may fuse a multiply-add: depths
         // then differ in the last bits (the f32 bound of the transform, 16 u·R, with R up to
@@ -201,10 +212,10 @@ fn gpu_matches_cpu_on_random_clouds_and_cameras() {
             })
             .count();
         let share = differ as f64 / cpu.metres.len() as f64;
-        eprintln!(
+        common::note(&format!(
             "round {round}: {differ} of {} pixels differ beyond f32 rounding",
             cpu.metres.len()
-        );
+        ));
         assert!(
             share <= 0.005,
             "PANTILT_SEED={seed} round {round}: {differ} of {} pixels differ: {}",
@@ -225,7 +236,6 @@ fn one_point_image(cam: &Camera, p: DVec3) -> DepthImage {
     cpu_image(&Rig::default(), cam, &[s])
 }
 
-#[test]
 fn camera_edge_cases() {
     let cam = Camera {
         fov_deg: 90.0,
@@ -271,7 +281,10 @@ fn camera_edge_cases() {
     let err = Camera::looking(DVec3::ONE, DVec3::ONE, 10, 10)
         .basis()
         .unwrap_err();
-    assert!(err.to_string().contains("equals --look-at"), "{err}");
+    assert!(
+        err.to_string().contains("equals the look-at point"),
+        "{err}"
+    );
     let up = Camera {
         up: DVec3::new(0.0, 0.0, 3.0),
         ..Camera::looking(DVec3::ZERO, DVec3::Z, 10, 10)
@@ -284,7 +297,6 @@ fn camera_edge_cases() {
     assert!(fov.basis().is_err());
 }
 
-#[test]
 fn range_image_of_a_raster_scan_has_one_pixel_per_sample() {
     let rig = demo_rig();
     let scan = RasterScan {
@@ -296,8 +308,9 @@ fn range_image_of_a_raster_scan_has_one_pixel_per_sample() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("s.bin");
     std::fs::write(&path, bytemuck::cast_slice(&samples)).unwrap();
-    let open = || pantilt::io::open_source(&path, &Default::default());
-    let (grid, pixels, stats) = pantilt::range_image::range_image(&open, &rig, None, None).unwrap();
+    let open = || pantilt::open_source(&path, &Default::default());
+    let range = pantilt::range_image(&open, &rig, &RangeImageOptions::default()).unwrap();
+    let (grid, pixels, stats) = (range.grid, range.millimetres, range.stats);
     assert_eq!((grid.width, grid.height), (161, 101));
     assert!((grid.pan_step - 0.5).abs() < 1e-9 && (grid.tilt_step - 0.5).abs() < 1e-9);
     assert_eq!(stats.placed as usize, samples.len());
@@ -312,7 +325,6 @@ fn range_image_of_a_raster_scan_has_one_pixel_per_sample() {
     assert_eq!(pixels[0], (samples[first].distance * 1000.0).round() as u16);
 }
 
-#[test]
 fn render_and_range_image_from_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
     // A wall 3 m ahead, scanned straight on: depth along the axis is 3000 mm everywhere.

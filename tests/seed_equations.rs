@@ -1,8 +1,34 @@
 //! The seed's equations by value: eq. 7 and eq. 9 on hand-worked cases, the general closed
 //! form with ty and py non-zero, the eq. 8 typo, and the invariants of the geometry.
 
+mod common;
+
 use glam::{DMat4, DVec3, DVec4};
 use pantilt::{AngleUnit, Rig, Sample};
+
+fn main() {
+    common::main(vec![
+        common::cpu("eq7_without_translations", eq7_without_translations),
+        common::cpu("eq9_with_tx_tz_px_pz", eq9_with_tx_tz_px_pz),
+        common::cpu("general_form_keeps_ty_and_py", general_form_keeps_ty_and_py),
+        common::cpu(
+            "eq8_typo_row2_col3_is_minus_sin_alpha_sin_beta",
+            eq8_typo_row2_col3_is_minus_sin_alpha_sin_beta,
+        ),
+        common::cpu(
+            "every_point_is_d_from_the_tilt_pivot_along_the_beam",
+            every_point_is_d_from_the_tilt_pivot_along_the_beam,
+        ),
+        common::cpu(
+            "positive_pan_turns_right_and_positive_tilt_raises",
+            positive_pan_turns_right_and_positive_tilt_raises,
+        ),
+        common::cpu(
+            "units_and_calibration_map_raw_values",
+            units_and_calibration_map_raw_values,
+        ),
+    ]);
+}
 
 const EPS: f64 = 1e-12;
 
@@ -21,7 +47,6 @@ fn deg(rig: Rig) -> Rig {
     }
 }
 
-#[test]
 fn eq7_without_translations() {
     // d = 2, α = 30°, β = 60°: x = 2·cos30·cos60 = √3/2, y = 2·sin30·cos60 = 1/2,
     // z = 2·sin60 = √3.
@@ -36,7 +61,6 @@ fn eq7_without_translations() {
     );
 }
 
-#[test]
 fn eq9_with_tx_tz_px_pz() {
     // Eq. 9 (ty = py = 0): d = 1, α = 90°, β = 0, t = (0.1, 0, 0.2), p = (0.3, 0, 0.4):
     // x = 0 + 0 + 0.3, y = 1·1 + 1·0.1 = 1.1, z = 0 + 0.2 + 0.4 = 0.6.
@@ -64,7 +88,6 @@ fn eq9_with_tx_tz_px_pz() {
     close(rig.point(d, a, b), eq9, "eq. 9");
 }
 
-#[test]
 fn general_form_keeps_ty_and_py() {
     // α = 90°, β = 0, d = 1, t = (0, 0.5, 0), p = (0, 0.25, 0): the tilt bracket's sideways
     // offset turns with the pan: x = −sin α·ty = −0.5, y = 1 + 0.25.
@@ -95,7 +118,6 @@ fn general_form_keeps_ty_and_py() {
     }
 }
 
-#[test]
 fn eq8_typo_row2_col3_is_minus_sin_alpha_sin_beta() {
     let rig = Rig::default();
     let (a, b) = (0.4f64, 0.9f64);
@@ -109,7 +131,6 @@ fn eq8_typo_row2_col3_is_minus_sin_alpha_sin_beta() {
     );
 }
 
-#[test]
 fn every_point_is_d_from_the_tilt_pivot_along_the_beam() {
     let rig = Rig {
         tilt_translation: [0.03, -0.02, 0.05],
@@ -135,7 +156,6 @@ fn every_point_is_d_from_the_tilt_pivot_along_the_beam() {
     }
 }
 
-#[test]
 fn positive_pan_turns_right_and_positive_tilt_raises() {
     let rig = Rig::default();
     let right = rig.point(1.0, 0.1, 0.0);
@@ -144,7 +164,6 @@ fn positive_pan_turns_right_and_positive_tilt_raises() {
     assert!(up.z > 0.0, "positive β raises toward +z");
 }
 
-#[test]
 fn units_and_calibration_map_raw_values() {
     let rig = Rig {
         angle_unit: AngleUnit::Deg,

@@ -2,10 +2,44 @@
 
 mod common;
 
-use common::{gpu, random_rig, random_samples, rng, tolerance};
-use pantilt::cpu::{fast, reference};
+use common::{cpu, gpu, gpu_test, random_rig, random_samples, rng, tolerance};
+use pantilt::cpu::reference;
+use pantilt::cpu::transform::{self as fast, CpuKernel};
 use pantilt::gpu::GpuTransform;
-use pantilt::{AngleUnit, Point, Rig, Sample};
+use pantilt::{AngleUnit, KernelParams, Point, Rig, Sample};
+
+fn main() {
+    common::main(vec![
+        cpu(
+            "fast_matches_reference_on_random_rigs_and_samples",
+            fast_matches_reference_on_random_rigs_and_samples,
+        ),
+        gpu_test(
+            "gpu_matches_reference_on_random_rigs_and_samples",
+            gpu_matches_reference_on_random_rigs_and_samples,
+        ),
+        gpu_test(
+            "gpu_chunks_and_2d_dispatch_cover_every_sample",
+            gpu_chunks_and_2d_dispatch_cover_every_sample,
+        ),
+        gpu_test("gpu_and_fast_agree_closely", gpu_and_fast_agree_closely),
+        cpu(
+            "nan_samples_give_nan_points_and_do_not_disturb_neighbours",
+            nan_samples_give_nan_points_and_do_not_disturb_neighbours,
+        ),
+        cpu(
+            "every_cpu_kernel_is_bit_identical_to_one_sample_at_a_time",
+            every_cpu_kernel_is_bit_identical_to_one_sample_at_a_time,
+        ),
+        gpu_test(
+            "gpu_decodes_packed_records_as_the_cpu_does",
+            gpu_decodes_packed_records_as_the_cpu_does,
+        ),
+    ]);
+}
+
+/// Both CPU kernels that ship.
+const KERNELS: [CpuKernel; 2] = [CpuKernel::Fastest, CpuKernel::Portable];
 
 /// Checks `got` against the f64 reference point by point; returns the worst error/tolerance.
 fn check(what: &str, seed: u64, rig: &Rig, samples: &[Sample], got: &[Point]) -> f64 {
@@ -27,23 +61,26 @@ fn check(what: &str, seed: u64, rig: &Rig, samples: &[Sample], got: &[Point]) ->
 
 const SIZES: [usize; 6] = [1, 255, 256, 257, 1000, 4099];
 
-#[test]
 fn fast_matches_reference_on_random_rigs_and_samples() {
     let (mut rng, seed) = rng("fast_matches_reference");
-    let mut worst = 0.0f64;
-    for (round, n) in SIZES.iter().chain(&[100_000]).enumerate() {
-        let rig = random_rig(&mut rng, round % 2 == 1);
-        let samples = random_samples(&mut rng, &rig, *n);
-        let mut out = vec![Point::default(); *n];
-        fast::transform(&rig.kernel_params(), &samples, &mut out);
-        worst = worst.max(check("cpu fast", seed, &rig, &samples, &out));
+    for kernel in KERNELS {
+        let mut worst = 0.0f64;
+        for (round, n) in SIZES.iter().chain(&[100_000]).enumerate() {
+            let rig = random_rig(&mut rng, round % 2 == 1);
+            let samples = random_samples(&mut rng, &rig, *n);
+            let mut out = vec![Point::default(); *n];
+            fast::transform(kernel, &KernelParams::new(&rig), &samples, &mut out);
+            let what = format!("cpu {kernel:?}");
+            worst = worst.max(check(&what, seed, &rig, &samples, &out));
+        }
+        common::note(&format!(
+            "cpu {kernel:?}: worst error is {worst:.3} of the tolerance"
+        ));
     }
-    eprintln!("cpu fast: worst error is {worst:.3} of the tolerance");
 }
 
-#[test]
 fn gpu_matches_reference_on_random_rigs_and_samples() {
-    let Some(gpu) = gpu() else { return };
+    let gpu = gpu();
     let (mut rng, seed) = rng("gpu_matches_reference");
     let mut stage = GpuTransform::new(gpu);
     let mut worst = 0.0f64;
@@ -52,17 +89,15 @@ fn gpu_matches_reference_on_random_rigs_and_samples() {
         let samples = random_samples(&mut rng, &rig, *n);
         let mut out = vec![Point::default(); *n];
         stage
-            .transform(&rig.kernel_params(), &samples, &mut out)
+            .transform(&KernelParams::new(&rig), &samples, &mut out)
             .unwrap();
         worst = worst.max(check("gpu", seed, &rig, &samples, &out));
     }
-    eprintln!("gpu: worst error is {worst:.3} of the tolerance");
+    common::note(&format!("gpu: worst error is {worst:.3} of the tolerance"));
 }
 
-#[test]
 fn gpu_chunks_and_2d_dispatch_cover_every_sample() {
-    let Some(gpu) = gpu() else { return };
-    let staging = common::gpu_staging().unwrap();
+    let (gpu, staging) = (gpu(), common::gpu_staging());
     assert!(!staging.mapped);
     let (mut rng, seed) = rng("gpu_chunks_and_2d_dispatch");
     for gpu in [gpu, staging] {
@@ -77,27 +112,26 @@ fn gpu_chunks_and_2d_dispatch_cover_every_sample() {
             let samples = random_samples(&mut rng, &rig, n);
             let mut out = vec![Point::new(-7.0, -7.0, -7.0); n];
             stage
-                .transform(&rig.kernel_params(), &samples, &mut out)
+                .transform(&KernelParams::new(&rig), &samples, &mut out)
                 .unwrap();
             check(&what, seed, &rig, &samples, &out);
         }
     }
 }
 
-#[test]
 fn gpu_and_fast_agree_closely() {
     // Both paths run the same operations in the same order; they differ only where the
     // driver contracts a multiply-add. Their gap is far inside either's tolerance.
-    let Some(gpu) = gpu() else { return };
+    let gpu = gpu();
     let (mut rng, seed) = rng("gpu_and_fast_agree");
     let rig = random_rig(&mut rng, true);
     let samples = random_samples(&mut rng, &rig, 50_000);
-    let k = rig.kernel_params();
+    let k = KernelParams::new(&rig);
     let (mut a, mut b) = (
         vec![Point::default(); samples.len()],
         vec![Point::default(); samples.len()],
     );
-    fast::transform(&k, &samples, &mut a);
+    fast::transform(CpuKernel::Fastest, &k, &samples, &mut a);
     GpuTransform::new(gpu)
         .transform(&k, &samples, &mut b)
         .unwrap();
@@ -115,7 +149,6 @@ fn gpu_and_fast_agree_closely() {
     }
 }
 
-#[test]
 fn nan_samples_give_nan_points_and_do_not_disturb_neighbours() {
     let rig = Rig::default();
     let samples = [
@@ -124,35 +157,51 @@ fn nan_samples_give_nan_points_and_do_not_disturb_neighbours() {
         Sample::new(1.0, f32::INFINITY, 0.0),
         Sample::new(1.0, 90.0, 0.0),
     ];
-    let mut out = vec![Point::default(); 4];
-    fast::transform(&rig.kernel_params(), &samples, &mut out);
-    assert!(out[1].x.is_nan() && out[2].x.is_nan());
-    assert!((out[0].x - 1.0).abs() < 1e-6 && (out[3].y - 1.0).abs() < 1e-6);
+    for kernel in KERNELS {
+        let mut out = vec![Point::default(); 4];
+        fast::transform(kernel, &KernelParams::new(&rig), &samples, &mut out);
+        assert!(out[1].x.is_nan() && out[2].x.is_nan());
+        assert!((out[0].x - 1.0).abs() < 1e-6 && (out[3].y - 1.0).abs() < 1e-6);
+    }
 }
 
-#[test]
-fn the_vector_path_is_bit_identical_to_one_sample_at_a_time() {
-    // The AVX2 builds (chosen at run time) compute the same operations as one sample at a
-    // time in the baseline build: unfused, the same bytes on every x86-64 machine; fused
-    // (AVX2 and FMA), the same bytes as exact `mul_add`s.
+fn every_cpu_kernel_is_bit_identical_to_one_sample_at_a_time() {
+    // Each kernel that ships, on every processor this runs on: the portable loop gives the
+    // bytes of the unfused formula one sample at a time (the same on every machine); the
+    // AVX2 + FMA kernel, where the processor has both, the bytes of exact `mul_add`s. The
+    // transform-and-classify pass gives the same points as the transform alone.
     let (mut rng, seed) = rng("vector_vs_scalar");
-    // Every specialization: with and without angle offsets, degrees and radians.
-    for round in 0..8 {
-        let mut rig = random_rig(&mut rng, round % 2 == 1);
-        rig.angle_unit = [AngleUnit::Deg, AngleUnit::Rad][(round / 2) % 2];
-        let samples = random_samples(&mut rng, &rig, 10_007);
-        let k = rig.kernel_params();
-        let (mut a, mut b) = (
-            vec![Point::default(); samples.len()],
-            vec![Point::default(); samples.len()],
-        );
-        fast::transform(&k, &samples, &mut a);
-        fast::transform_scalar(&k, &samples, &mut b, fast::fuses());
-        let same = a
-            .iter()
-            .zip(&b)
-            .all(|(p, q)| [p.x, p.y, p.z].map(f32::to_bits) == [q.x, q.y, q.z].map(f32::to_bits));
-        assert!(same, "PANTILT_SEED={seed}: round {round} differs");
+    for kernel in KERNELS {
+        // Every specialization: with and without angle offsets, degrees and radians.
+        for round in 0..8 {
+            let mut rig = random_rig(&mut rng, round % 2 == 1);
+            rig.angle_unit = [AngleUnit::Deg, AngleUnit::Rad][(round / 2) % 2];
+            let samples = random_samples(&mut rng, &rig, 10_007);
+            let k = KernelParams::new(&rig);
+            let n = samples.len();
+            let (mut a, mut b, mut c) = (
+                vec![Point::default(); n],
+                vec![Point::default(); n],
+                vec![Point::default(); n],
+            );
+            fast::transform(kernel, &k, &samples, &mut a);
+            fast::transform_scalar(&k, &samples, &mut b, kernel.fuses());
+            fast::transform_classify(kernel, &k, &samples, &mut c, &mut vec![0; n]);
+            let bits = |p: &Point| [p.x, p.y, p.z].map(f32::to_bits);
+            for (i, ((p, q), r)) in a.iter().zip(&b).zip(&c).enumerate() {
+                assert_eq!(
+                    bits(p),
+                    bits(q),
+                    "PANTILT_SEED={seed}: {kernel:?} round {round} sample {i} {:?}",
+                    samples[i]
+                );
+                let same_nan = p.x.is_nan() && r.x.is_nan();
+                assert!(
+                    bits(p) == bits(r) || same_nan,
+                    "{kernel:?} classify pass, sample {i}"
+                );
+            }
+        }
     }
 }
 
@@ -160,14 +209,12 @@ fn the_vector_path_is_bit_identical_to_one_sample_at_a_time() {
 /// of the same records, bit for bit: every field type, fields in any order and at any byte
 /// offset, records whose total length is not a whole number of words, several pieces in
 /// flight, mapped and staging buffers.
-#[test]
 fn gpu_decodes_packed_records_as_the_cpu_does() {
     use pantilt::io::raw::Scalar;
     use pantilt::io::{self, Chunk, InputOptions, Layout};
     use rand::seq::SliceRandom;
     use rand::Rng;
-    let Some(gpu) = gpu() else { return };
-    let staging = common::gpu_staging().unwrap();
+    let (gpu, staging) = (gpu(), common::gpu_staging());
     let (mut rng, seed) = rng("gpu_packed");
     let types = ["u8", "i8", "u16", "i16", "u32", "i32", "f32"];
     // One stage per context, reused: records of every length go through the same buffers.
@@ -177,21 +224,27 @@ fn gpu_decodes_packed_records_as_the_cpu_does() {
         stage
     });
     // Few rounds: lavapipe recompiles the shader for each new rig (it inlines uniform values).
-    for round in 0..12 {
+    // The first layout is the native one (three f32 in order), whose records are the samples
+    // already: it has no packed records, and a random shuffle produces it now and then.
+    for round in 0..13 {
         let stage = &mut stages[round % 2];
-        let mut fields: Vec<String> = ["distance", "pan", "tilt"]
-            .iter()
-            .map(|name| format!("{name}:{}", types[rng.random_range(0..types.len())]))
-            .collect();
-        for _ in 0..rng.random_range(0..3) {
-            let extra = ["skip:u8", "skip:u16", "skip:f64"];
-            fields.push(extra[rng.random_range(0..extra.len())].to_owned());
-        }
-        if round % 3 == 0 {
-            fields.push("intensity:u16".to_owned());
-        }
-        fields.shuffle(&mut rng);
-        let spec = fields.join(",");
+        let spec = if round == 0 {
+            "distance:f32,pan:f32,tilt:f32".to_owned()
+        } else {
+            let mut fields: Vec<String> = ["distance", "pan", "tilt"]
+                .iter()
+                .map(|name| format!("{name}:{}", types[rng.random_range(0..types.len())]))
+                .collect();
+            for _ in 0..rng.random_range(0..3) {
+                let extra = ["skip:u8", "skip:u16", "skip:f64"];
+                fields.push(extra[rng.random_range(0..extra.len())].to_owned());
+            }
+            if round % 3 == 0 {
+                fields.push("intensity:u16".to_owned());
+            }
+            fields.shuffle(&mut rng);
+            fields.join(",")
+        };
         let layout: Layout = spec.parse().unwrap();
         let n = [1, 3, 255, 1001, 4099][round % 5];
         // Random bytes, but 32-bit integers kept within ±2^24, where every driver converts
@@ -220,15 +273,14 @@ fn gpu_decodes_packed_records_as_the_cpu_does() {
             "PANTILT_SEED={seed} layout {spec}, {n} records, mapped buffers {}",
             stage.gpu().mapped
         );
-        let Some(packed) = &chunk.packed else {
-            assert!(
-                spec.contains("distance:f64") || spec.contains("pan:f64"),
-                "{what}"
-            );
+        let Some(packed) = chunk.packed_records() else {
+            // Only the native layout has no packed records: the shader decodes every other
+            // (distance, pan and tilt are never f64 here).
+            assert_eq!(spec, "distance:f32,pan:f32,tilt:f32", "{what}");
             continue;
         };
         let rig = random_rig(&mut rng, true);
-        let k = rig.kernel_params();
+        let k = KernelParams::new(&rig);
         let (mut decoded, mut from_samples) =
             (vec![Point::default(); n], vec![Point::default(); n]);
         stage.transform_packed(&k, packed, &mut decoded).unwrap();

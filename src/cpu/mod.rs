@@ -1,7 +1,8 @@
 //! The CPU paths: [`reference`](mod@reference), the literal f64 matrix product that every
-//! test trusts; [`fast`], the f32 production path (the twin of `shaders/transform.wgsl`); and
-//! [`render`], the depth render (the twin of `shaders/render_main.wgsl`).
+//! test trusts; [`transform`](mod@transform), the f32 production path (the twin of
+//! `shaders/transform.wgsl`); and [`render`](mod@render), the depth render (the twin of
+//! `shaders/render_main.wgsl`).
 
-pub mod fast;
 pub mod reference;
 pub mod render;
+pub mod transform;

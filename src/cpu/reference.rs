@@ -5,7 +5,7 @@
 use glam::{DVec3, DVec4};
 
 use crate::rig::Rig;
-use crate::types::{Point, Sample};
+use crate::sample::{Point, Sample};
 
 /// The f64 point of one raw sample.
 pub fn transform_sample(rig: &Rig, s: &Sample) -> DVec3 {

@@ -1,6 +1,5 @@
-//! The GPU context: the adapter is chosen from the environment (`WGPU_BACKEND`,
-//! `WGPU_ADAPTER_NAME`, `WGPU_POWER_PREF`), the device takes the adapter's full limits, and
-//! every pipeline is built here once.
+//! The GPU context: the adapter is chosen by [`GpuOptions`], the device takes the adapter's
+//! full limits, and every pipeline is built here once.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -13,19 +12,58 @@ use crate::gpu::transform::TransformPipeline;
 /// under a second even on lavapipe.
 const WAIT_LIMIT: Duration = Duration::from_secs(120);
 
-/// What to tell a user who has no adapter.
-const NO_ADAPTER_HINT: &str = "install a Vulkan driver (on Debian/Ubuntu, `apt-get install \
-    mesa-vulkan-drivers libvulkan1` gives the software one, lavapipe), or use --backend cpu";
+/// Which GPU adapter to use, and how. The command line fills these from `WGPU_BACKEND`,
+/// `WGPU_ADAPTER_NAME`, `WGPU_POWER_PREF` and `PANTILT_NO_MAPPED_BUFFERS`.
+#[derive(Clone, Debug)]
+pub struct GpuOptions {
+    /// The graphics APIs to look at; `None`: all of them.
+    pub backends: Option<wgpu::Backends>,
+    /// Use the adapter whose name contains this (case-insensitive).
+    pub adapter_name: Option<String>,
+    /// wgpu's choice among adapters when no name is given; `None`: high performance.
+    pub power_preference: Option<wgpu::PowerPreference>,
+    /// Map storage buffers directly where memory is unified (CPU adapters, integrated GPUs),
+    /// saving a staging copy each way. `false` takes the staging path a discrete GPU takes.
+    pub mapped_buffers: bool,
+}
+
+impl Default for GpuOptions {
+    fn default() -> Self {
+        GpuOptions {
+            backends: None,
+            adapter_name: None,
+            power_preference: None,
+            mapped_buffers: true,
+        }
+    }
+}
+
+impl GpuOptions {
+    fn instance(&self) -> wgpu::Instance {
+        wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends: self.backends.unwrap_or(wgpu::Backends::all()),
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        })
+    }
+
+    /// Whether these options ask for a particular adapter or backend.
+    fn asks(&self) -> bool {
+        self.backends.is_some() || self.adapter_name.is_some()
+    }
+}
 
 /// A device and queue with every pipeline pantilt uses.
 pub struct Gpu {
+    /// The device.
     pub device: wgpu::Device,
+    /// Its queue.
     pub queue: wgpu::Queue,
+    /// The adapter's description.
     pub info: wgpu::AdapterInfo,
     pub(crate) transform: TransformPipeline,
     pub(crate) transform_packed: TransformPipeline,
     pub(crate) depth: DepthPipeline,
-    /// Storage buffers can be mapped (`MAPPABLE_PRIMARY_BUFFERS` on unified memory).
+    /// Storage buffers are mapped (`MAPPABLE_PRIMARY_BUFFERS` on unified memory).
     pub mapped: bool,
     /// The first uncaptured error or device loss, reported by [`Gpu::wait`].
     fault: Arc<Mutex<Option<String>>>,
@@ -37,14 +75,9 @@ impl std::fmt::Debug for Gpu {
     }
 }
 
-fn instance() -> wgpu::Instance {
-    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
-}
-
-/// Every adapter wgpu can see under the current environment, described in one line each.
-pub fn adapter_list() -> Vec<String> {
-    let instance = instance();
-    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+/// Every adapter wgpu can see with `opts`, described in one line each.
+pub fn adapter_list(opts: &GpuOptions) -> Vec<String> {
+    pollster::block_on(opts.instance().enumerate_adapters(wgpu::Backends::all()))
         .iter()
         .map(|a| describe_info(&a.get_info()))
         .collect()
@@ -55,17 +88,16 @@ fn describe_info(info: &wgpu::AdapterInfo) -> String {
 }
 
 impl Gpu {
-    /// Opens the adapter the environment asks for: the one whose name contains
-    /// `WGPU_ADAPTER_NAME` when that is set, else wgpu's high-performance choice among the
-    /// backends in `WGPU_BACKEND` (all by default).
-    pub fn new() -> Result<Gpu> {
-        Gpu::open(&Gpu::adapter()?)
+    /// Opens the adapter `opts` asks for: the one whose name contains `adapter_name` when
+    /// that is set, else wgpu's choice (high performance by default) among `backends`.
+    pub fn new(opts: &GpuOptions) -> Result<Gpu> {
+        Gpu::open(&Gpu::adapter(opts)?, opts)
     }
 
     /// The adapter [`Gpu::new`] would open, without opening it (cheap: no device, no
     /// pipelines), so a caller can look at it first.
-    pub fn adapter() -> Result<wgpu::Adapter> {
-        pollster::block_on(pick_adapter(&instance()))
+    pub fn adapter(opts: &GpuOptions) -> Result<wgpu::Adapter> {
+        pollster::block_on(pick_adapter(opts))
     }
 
     /// Why no hardware GPU can be here, when that is known without asking the graphics
@@ -73,14 +105,9 @@ impl Gpu {
     /// renderD*` for Mesa's AMD and Intel drivers, `/dev/nvidia*` for NVIDIA's, `/dev/dxg` under
     /// WSL). With none, only software adapters can exist, and the check saves creating a
     /// Vulkan instance, which loads every installed driver (about 0.1 s and 60 MB). `None`
-    /// when a GPU may be there, or when `WGPU_BACKEND` or `WGPU_ADAPTER_NAME` asks for one.
-    pub fn surely_absent() -> Option<String> {
-        if std::env::var_os("WGPU_BACKEND").is_some()
-            || std::env::var_os("WGPU_ADAPTER_NAME").is_some()
-        {
-            return None;
-        }
-        if !cfg!(target_os = "linux") {
+    /// when a GPU may be there, or when `opts` ask for a particular backend or adapter.
+    pub fn surely_absent(opts: &GpuOptions) -> Option<String> {
+        if opts.asks() || !cfg!(target_os = "linux") {
             return None;
         }
         let render_node = std::fs::read_dir("/dev/dri").is_ok_and(|dir| {
@@ -105,16 +132,7 @@ impl Gpu {
     }
 
     /// Opens a device on `adapter` and builds every pipeline.
-    pub fn open(adapter: &wgpu::Adapter) -> Result<Gpu> {
-        Gpu::open_with(
-            adapter,
-            std::env::var_os("PANTILT_NO_MAPPED_BUFFERS").is_none(),
-        )
-    }
-
-    /// [`Gpu::open`], using mapped storage buffers only if `mapped_buffers` allows it (tests
-    /// reach the staging path that discrete GPUs take this way).
-    pub fn open_with(adapter: &wgpu::Adapter, mapped_buffers: bool) -> Result<Gpu> {
+    pub fn open(adapter: &wgpu::Adapter, opts: &GpuOptions) -> Result<Gpu> {
         let info = adapter.get_info();
         // On unified memory (CPU adapters, integrated GPUs) storage buffers can be mapped
         // directly, which saves a staging copy each way.
@@ -126,7 +144,7 @@ impl Gpu {
             && adapter
                 .features()
                 .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS)
-            && mapped_buffers;
+            && opts.mapped_buffers;
         let features = if mapped {
             wgpu::Features::MAPPABLE_PRIMARY_BUFFERS
         } else {
@@ -139,7 +157,10 @@ impl Gpu {
             required_limits: adapter.limits(),
             ..Default::default()
         }))
-        .map_err(|e| Error::NoGpu(format!("{}: cannot open the device: {e}", info.name)))?;
+        .map_err(|source| Error::OpenDevice {
+            adapter: info.name.clone(),
+            source,
+        })?;
 
         let fault = Arc::new(Mutex::new(None::<String>));
         let slot = fault.clone();
@@ -178,6 +199,13 @@ impl Gpu {
         Gpu::is_hardware_adapter(&self.info)
     }
 
+    fn error(&self, message: String) -> Error {
+        Error::Gpu {
+            adapter: self.info.name.clone(),
+            message,
+        }
+    }
+
     /// Waits for all submitted work; a device error, a lost device or a hang is an error.
     pub fn wait(&self) -> Result<()> {
         self.wait_for(None)
@@ -190,14 +218,13 @@ impl Gpu {
             timeout: Some(WAIT_LIMIT),
         });
         self.check()?;
-        res.map(|_| ())
-            .map_err(|e| Error::Gpu(format!("{}: {e}", self.info.name)))
+        res.map(|_| ()).map_err(|e| self.error(e.to_string()))
     }
 
     /// Reports the first device error seen so far, if any.
     pub fn check(&self) -> Result<()> {
         match self.fault.lock().unwrap().clone() {
-            Some(msg) => Err(Error::Gpu(msg)),
+            Some(msg) => Err(self.error(msg)),
             None => Ok(()),
         }
     }
@@ -231,8 +258,8 @@ impl Gpu {
         let result = status.lock().unwrap().take();
         match result {
             Some(Ok(())) => Ok(()),
-            Some(Err(e)) => Err(Error::Gpu(format!("map failed: {e}"))),
-            None => Err(Error::Gpu("a buffer mapping never completed".into())),
+            Some(Err(e)) => Err(self.error(format!("map failed: {e}"))),
+            None => Err(self.error("a buffer mapping never completed".into())),
         }
     }
 
@@ -255,7 +282,7 @@ impl Gpu {
                 let mut view = buffer
                     .slice(..padded as u64)
                     .get_mapped_range_mut()
-                    .map_err(|e| Error::Gpu(format!("map failed: {e}")))?;
+                    .map_err(|e| self.error(format!("map failed: {e}")))?;
                 view.slice(..whole).copy_from_slice(&bytes[..whole]);
                 view.slice(whole..).copy_from_slice(&tail[..padded - whole]);
             }
@@ -284,14 +311,15 @@ impl Gpu {
             &buffer
                 .slice(..out.len() as u64)
                 .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("map failed: {e}")))?,
+                .map_err(|e| self.error(format!("map failed: {e}")))?,
         );
         buffer.unmap();
         Ok(())
     }
 }
 
-async fn pick_adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter> {
+async fn pick_adapter(opts: &GpuOptions) -> Result<wgpu::Adapter> {
+    let instance = opts.instance();
     let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
     let seen = || {
         if adapters.is_empty() {
@@ -304,31 +332,30 @@ async fn pick_adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter> {
                 .join("; ")
         }
     };
-    if let Ok(want) = std::env::var("WGPU_ADAPTER_NAME") {
+    if let Some(want) = &opts.adapter_name {
         let lower = want.to_lowercase();
         return adapters
             .iter()
             .find(|a| a.get_info().name.to_lowercase().contains(&lower))
             .cloned()
-            .ok_or_else(|| {
-                Error::NoGpu(format!(
-                    "no GPU adapter's name contains WGPU_ADAPTER_NAME='{want}' (adapters: {}): \
-                     unset it, or {NO_ADAPTER_HINT}",
-                    seen()
-                ))
+            .ok_or_else(|| Error::NoAdapter {
+                wanted: format!("whose name contains '{want}'"),
+                seen: seen(),
             });
     }
     instance
         .request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::from_env()
+            power_preference: opts
+                .power_preference
                 .unwrap_or(wgpu::PowerPreference::HighPerformance),
             ..Default::default()
         })
         .await
-        .map_err(|e| {
-            let backends = std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "all".into());
-            Error::NoGpu(format!(
-                "no GPU adapter found (WGPU_BACKEND={backends}; {e}): {NO_ADAPTER_HINT}"
-            ))
+        .map_err(|e| Error::NoAdapter {
+            wanted: match opts.backends {
+                Some(b) => format!("for the backends {b:?} ({e})"),
+                None => format!("for any backend ({e})"),
+            },
+            seen: seen(),
         })
 }

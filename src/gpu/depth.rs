@@ -4,13 +4,19 @@
 
 use std::sync::Arc;
 
+/// A type's size as a buffer size.
+fn size_of<T>() -> u64 {
+    std::mem::size_of::<T>() as u64
+}
+
 use crate::camera::CameraParams;
 use crate::cpu::render::EMPTY;
-use crate::error::{Error, Result};
+use crate::error::{CameraError, Result};
 use crate::gpu::{
     bind_buffers, buffer, buffer_entry, compute_pipeline, encode_dispatch, max_chunk, Gpu,
 };
-use crate::types::{Sample, TransformParams};
+use crate::kernel::KernelParams;
+use crate::sample::Sample;
 
 /// The depth pipeline and its layout, built once per [`Gpu`].
 pub(crate) struct DepthPipeline {
@@ -56,15 +62,25 @@ impl GpuDepth {
         let pixels = cam.width as usize * cam.height as usize;
         let depth_bytes = (pixels * 4) as u64;
         if depth_bytes > limits.max_storage_buffer_binding_size {
-            return Err(Error::Camera(format!(
-                "{}x{} pixels do not fit this GPU's largest storage binding ({} bytes)",
-                cam.width, cam.height, limits.max_storage_buffer_binding_size
-            )));
+            return Err(CameraError::TooLargeForGpu {
+                width: cam.width,
+                height: cam.height,
+                limit: limits.max_storage_buffer_binding_size,
+            }
+            .into());
         }
         let buffer = |label, size, usage| buffer(device, label, size, usage);
         use wgpu::BufferUsages as U;
-        let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
-        let camera = buffer("camera", 112, U::UNIFORM | U::COPY_DST);
+        let params = buffer(
+            "params",
+            size_of::<KernelParams>(),
+            U::UNIFORM | U::COPY_DST,
+        );
+        let camera = buffer(
+            "camera",
+            size_of::<CameraParams>(),
+            U::UNIFORM | U::COPY_DST,
+        );
         let depth = buffer("depth", depth_bytes, U::STORAGE | U::COPY_SRC | U::COPY_DST);
         gpu.queue.write_buffer(&camera, 0, bytemuck::bytes_of(cam));
         gpu.queue
@@ -102,13 +118,13 @@ impl GpuDepth {
     }
 
     /// Draws raw samples into the image.
-    pub fn draw(&mut self, k: &TransformParams, samples: &[Sample]) -> Result<()> {
+    pub fn draw(&mut self, k: &KernelParams, samples: &[Sample]) -> Result<()> {
         let chunk = self.max_chunk.min(samples.len()).max(1);
         for s in samples.chunks(chunk) {
             let n = s.len();
             let max_groups = self.max_groups_per_dim;
             let gpu = self.gpu.clone();
-            let params = TransformParams {
+            let params = KernelParams {
                 count: n as u32,
                 ..*k
             };
@@ -117,7 +133,7 @@ impl GpuDepth {
             let (_, buf, bg) = self.bind(n);
             gpu.queue.write_buffer(buf, 0, bytemuck::cast_slice(s));
             let mut encoder = gpu.device.create_command_encoder(&Default::default());
-            encode_dispatch(&mut encoder, &gpu.depth.pipeline, bg, n, max_groups)?;
+            encode_dispatch(&gpu, &mut encoder, &gpu.depth.pipeline, bg, n, max_groups)?;
             gpu.queue.submit([encoder.finish()]);
             // Waiting here bounds the staging memory of queued uploads to one chunk.
             gpu.wait()?;

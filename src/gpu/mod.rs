@@ -2,16 +2,15 @@
 //! and one module per shader stage. Each stage has a CPU twin of the same name in [`crate::cpu`].
 
 mod context;
-pub mod depth;
+mod depth;
 pub mod shaders;
-pub mod transform;
+mod transform;
 
-pub use context::{adapter_list, Gpu};
+pub use context::{adapter_list, Gpu, GpuOptions};
 pub use depth::GpuDepth;
 pub use transform::GpuTransform;
 
-/// Workgroup size of every compute stage (`@workgroup_size(256)` in the shaders).
-pub const WORKGROUP: u32 = 256;
+use crate::kernel::WORKGROUP_SIZE as WORKGROUP;
 
 /// A bind-group layout entry for a buffer at `binding`, seen by compute shaders.
 pub(crate) fn buffer_entry(
@@ -116,13 +115,17 @@ pub(crate) fn bind_buffers(
 /// Records a compute pass that runs `pipeline` over `n` samples, one invocation each, in a
 /// 2-D grid of at most `max_per_dim` workgroups a side.
 pub(crate) fn encode_dispatch(
+    gpu: &Gpu,
     encoder: &mut wgpu::CommandEncoder,
     pipeline: &wgpu::ComputePipeline,
     bind_group: &wgpu::BindGroup,
     n: usize,
     max_per_dim: u32,
 ) -> crate::Result<()> {
-    let too_many = || crate::Error::Gpu(format!("{n} samples are too many for one dispatch"));
+    let too_many = || crate::Error::Gpu {
+        adapter: gpu.info.name.clone(),
+        message: format!("{n} samples are too many for one dispatch"),
+    };
     let groups = u32::try_from(n.div_ceil(WORKGROUP as usize)).map_err(|_| too_many())?;
     let (gx, gy) = dispatch_grid(groups, max_per_dim);
     if gx > max_per_dim || gy > max_per_dim {

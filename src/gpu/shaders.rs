@@ -1,5 +1,6 @@
 //! The WGSL sources of every stage, composed from `shaders/*.wgsl`. WGSL has no `#include`, so a
-//! stage is its shared library file followed by its entry point file.
+//! stage is the generated prelude of shared constants ([`crate::kernel::wgsl_prelude`]), the
+//! shared library files, then its entry point file.
 
 const TRANSFORM: &str = include_str!("../../shaders/transform.wgsl");
 const TRANSFORM_MAIN: &str = include_str!("../../shaders/transform_main.wgsl");
@@ -7,20 +8,25 @@ const TRANSFORM_PACKED_MAIN: &str = include_str!("../../shaders/transform_packed
 const CAMERA: &str = include_str!("../../shaders/camera.wgsl");
 const RENDER_MAIN: &str = include_str!("../../shaders/render_main.wgsl");
 
-/// The shared code of the depth renders — the transform of one sample, the dispatch index,
-/// the camera — for a module that brings its own entry point.
+/// The shared code of every stage — the constants, the transform and validity test of one
+/// sample, the dispatch index — for a module that brings its own entry point.
+pub fn library() -> String {
+    format!("{}\n{TRANSFORM}", crate::kernel::wgsl_prelude())
+}
+
+/// [`library`] with the camera, for a depth render that brings its own entry point.
 pub fn render_library() -> String {
-    format!("{TRANSFORM}\n{CAMERA}")
+    format!("{}\n{CAMERA}", library())
 }
 
 /// The transform stage: raw samples to points.
 pub fn transform() -> String {
-    format!("{TRANSFORM}\n{TRANSFORM_MAIN}")
+    format!("{}\n{TRANSFORM_MAIN}", library())
 }
 
 /// The transform stage for packed raw records, decoded on the GPU.
 pub fn transform_packed() -> String {
-    format!("{TRANSFORM}\n{TRANSFORM_PACKED_MAIN}")
+    format!("{}\n{TRANSFORM_PACKED_MAIN}", library())
 }
 
 /// The depth render: raw samples to the nearest depth per pixel.

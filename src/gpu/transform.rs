@@ -1,4 +1,5 @@
-//! The transform stage on the GPU: `shaders/transform.wgsl`, CPU twin `cpu::fast::transform`.
+//! The transform stage on the GPU: `shaders/transform_main.wgsl` (and `transform_packed_main.wgsl`
+//! for packed records), CPU twin `cpu::transform::transform`.
 //! Samples go up in chunks that fit one storage binding; buffers are made once and reused.
 
 use std::sync::Arc;
@@ -8,8 +9,8 @@ use crate::gpu::{
     bind_buffers, buffer, buffer_entry, compute_pipeline, encode_dispatch, max_chunk, max_chunk_of,
     Gpu,
 };
-use crate::io::Packed;
-use crate::types::{Point, RecordLayout, Sample, TransformParams};
+use crate::kernel::{KernelParams, PackedRecords, RecordLayout};
+use crate::sample::{Point, Sample};
 
 /// The pipeline and its bind-group layout, built once per [`Gpu`].
 pub(crate) struct TransformPipeline {
@@ -106,6 +107,7 @@ pub struct GpuTransform {
 }
 
 impl GpuTransform {
+    /// The stage on `gpu`; its buffers are made at the first call.
     pub fn new(gpu: Arc<Gpu>) -> Self {
         let limits = gpu.device.limits();
         GpuTransform {
@@ -128,6 +130,8 @@ impl GpuTransform {
 
     /// Lowers the chunk size and the workgroups per dimension, so that tests reach the
     /// chunking and 2-D dispatch paths with small inputs. Values above the device's are ignored.
+    #[cfg(feature = "test-util")]
+    #[doc(hidden)]
     pub fn set_limits_for_test(&mut self, max_chunk: usize, max_groups_per_dim: u32) {
         self.max_chunk = self.max_chunk.min(max_chunk.max(1));
         self.max_groups_per_dim = self.max_groups_per_dim.min(max_groups_per_dim.max(1));
@@ -165,8 +169,16 @@ impl GpuTransform {
         let mapped = self.gpu.mapped;
         self.slots = (0..SLOTS)
             .map(|_| {
-                let params = buffer("params", 80, U::UNIFORM | U::COPY_DST);
-                let record_layout = buffer("record layout", 32, U::UNIFORM | U::COPY_DST);
+                let params = buffer(
+                    "params",
+                    std::mem::size_of::<KernelParams>() as u64,
+                    U::UNIFORM | U::COPY_DST,
+                );
+                let record_layout = buffer(
+                    "record layout",
+                    std::mem::size_of::<RecordLayout>() as u64,
+                    U::UNIFORM | U::COPY_DST,
+                );
                 let input = need as u64;
                 let (samples, points, readback) = if mapped {
                     (
@@ -212,7 +224,7 @@ impl GpuTransform {
     /// piece i+1 is uploaded and submitted before piece i is read back.
     pub fn transform(
         &mut self,
-        k: &TransformParams,
+        k: &KernelParams,
         samples: &[Sample],
         out: &mut [Point],
     ) -> Result<()> {
@@ -225,8 +237,8 @@ impl GpuTransform {
     /// those of the samples the CPU's decoder makes of the same records.
     pub fn transform_packed(
         &mut self,
-        k: &TransformParams,
-        packed: &Packed,
+        k: &KernelParams,
+        packed: PackedRecords,
         out: &mut [Point],
     ) -> Result<()> {
         let len = packed.layout.record_len as usize;
@@ -235,13 +247,13 @@ impl GpuTransform {
             "one record per output point"
         );
         let input = Input::Packed {
-            layout: &packed.layout,
+            layout: packed.layout,
             bytes: &packed.bytes[..out.len() * len],
         };
         self.run(k, input, out)
     }
 
-    fn run(&mut self, k: &TransformParams, input: Input, out: &mut [Point]) -> Result<()> {
+    fn run(&mut self, k: &KernelParams, input: Input, out: &mut [Point]) -> Result<()> {
         if out.is_empty() {
             return Ok(());
         }
@@ -272,14 +284,14 @@ impl GpuTransform {
     fn submit(
         &self,
         slot: usize,
-        k: &TransformParams,
+        k: &KernelParams,
         input: Input,
         from: usize,
         n: usize,
         last_use: Option<wgpu::SubmissionIndex>,
     ) -> Result<wgpu::SubmissionIndex> {
         let (gpu, b) = (&self.gpu, &self.slots[slot]);
-        let params = TransformParams {
+        let params = KernelParams {
             count: n as u32,
             ..*k
         };
@@ -296,6 +308,7 @@ impl GpuTransform {
         gpu.upload(&b.samples, input.bytes(from, n), last_use)?;
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encode_dispatch(
+            gpu,
             &mut encoder,
             pipeline,
             bind_group,
@@ -318,11 +331,11 @@ impl GpuTransform {
 
     /// Dispatches the shader over the first `n` samples already on the device and waits:
     /// the compute-alone rate, for benchmarks.
-    pub fn compute_only(&mut self, k: &TransformParams, n: usize) -> Result<()> {
+    pub fn compute_only(&mut self, k: &KernelParams, n: usize) -> Result<()> {
         let n = n.min(self.max_chunk);
         self.ensure_slots(n, 12);
         let (gpu, b) = (&self.gpu, &self.slots[0]);
-        let params = TransformParams {
+        let params = KernelParams {
             count: n as u32,
             ..*k
         };
@@ -330,6 +343,7 @@ impl GpuTransform {
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encode_dispatch(
+            gpu,
             &mut encoder,
             &gpu.transform.pipeline,
             &b.bind_group,

@@ -16,11 +16,14 @@ pub trait OutputFile: Write + Seek + Send + Sync {}
 impl OutputFile for File {}
 
 /// A file that fails with "no space left" once `left` bytes are written: a full disk.
+#[cfg(feature = "test-util")]
+#[doc(hidden)]
 pub struct FailAfter {
     pub file: File,
     pub left: u64,
 }
 
+#[cfg(feature = "test-util")]
 impl Write for FailAfter {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         if buf.len() as u64 > self.left {
@@ -35,12 +38,14 @@ impl Write for FailAfter {
     }
 }
 
+#[cfg(feature = "test-util")]
 impl Seek for FailAfter {
     fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
         self.file.seek(pos)
     }
 }
 
+#[cfg(feature = "test-util")]
 impl OutputFile for FailAfter {}
 
 /// The buffered output file.
@@ -48,6 +53,7 @@ pub type OutputWriter = BufWriter<Box<dyn OutputFile>>;
 
 /// A buffered temporary file that becomes `dest` on [`AtomicOutput::commit`].
 pub struct AtomicOutput {
+    /// The temporary file, buffered.
     pub file: OutputWriter,
     temp: TempPath,
     dest: PathBuf,
@@ -56,11 +62,20 @@ pub struct AtomicOutput {
 impl AtomicOutput {
     /// Creates the temporary file beside `dest`. The folder must exist.
     pub fn create(dest: &Path) -> Result<AtomicOutput> {
-        Self::create_with(dest, |f| Box::new(f))
+        Self::create_wrapped(dest, |f| Box::new(f))
     }
 
     /// Like [`create`](Self::create), with the file wrapped by `wrap` (to inject faults).
+    #[cfg(feature = "test-util")]
+    #[doc(hidden)]
     pub fn create_with(
+        dest: &Path,
+        wrap: impl FnOnce(File) -> Box<dyn OutputFile>,
+    ) -> Result<AtomicOutput> {
+        Self::create_wrapped(dest, wrap)
+    }
+
+    fn create_wrapped(
         dest: &Path,
         wrap: impl FnOnce(File) -> Box<dyn OutputFile>,
     ) -> Result<AtomicOutput> {
@@ -148,4 +163,12 @@ pub fn commit_parts(temp: TempPath, dest: &Path) -> Result<()> {
     }
     temp.persist(dest).map_err(|e| Error::io(dest, e.error))?;
     Ok(())
+}
+
+/// Writes a whole small file (an image, a rig file) atomically: it appears complete or not at
+/// all.
+pub fn write_whole(dest: &Path, bytes: &[u8]) -> Result<()> {
+    let mut out = AtomicOutput::create(dest)?;
+    out.file.write_all(bytes).map_err(|e| out.err(e))?;
+    out.commit()
 }

@@ -54,6 +54,7 @@ impl Seek for Quiet {
     }
 }
 
+/// Writes a LAS file.
 pub struct LasSink {
     writer: Option<las::Writer<Quiet>>,
     dead: Arc<AtomicBool>,
@@ -63,14 +64,18 @@ pub struct LasSink {
 }
 
 impl LasSink {
-    pub fn new(out: AtomicOutput, opts: &OutputOptions) -> Result<LasSink> {
-        for f in &opts.fields {
-            if !matches!(f, Field::Intensity | Field::Index) {
-                return Err(Error::Output(format!(
-                    "LAS has no place for the field '{}' (it holds intensity and index)",
-                    f.name()
-                )));
-            }
+    /// A sink writing x, y, z and `fields` (intensity and index only) into `out`.
+    pub fn new(out: AtomicOutput, _opts: &OutputOptions, fields: Vec<Field>) -> Result<LasSink> {
+        if let Some(f) = fields
+            .iter()
+            .find(|f| !matches!(f, Field::Intensity | Field::Index))
+        {
+            return Err(Error::FieldNotHeld {
+                path: out.dest().to_owned(),
+                format: "LAS",
+                field: f.name(),
+                holds: "intensity and index",
+            });
         }
         let (file, temp, dest) = out.into_parts();
         let mut builder = las::Builder::from((1, 4));
@@ -81,9 +86,7 @@ impl LasSink {
         };
         builder.transforms = las::Vector { x: t, y: t, z: t };
         builder.generating_software = "pantilt".into();
-        let header = builder
-            .into_header()
-            .map_err(|e| Error::Output(format!("{}: {e}", dest.display())))?;
+        let header = builder.into_header().map_err(|e| las_err(&dest, e))?;
         let dead = Arc::new(AtomicBool::new(false));
         let quiet = Quiet {
             inner: file,
@@ -95,27 +98,34 @@ impl LasSink {
             dead,
             temp: Some(temp),
             dest,
-            fields: opts.fields.clone(),
+            fields,
         })
     }
 }
 
-fn las_err(dest: &std::path::Path, e: las::Error) -> Error {
-    Error::Output(format!("{}: {e}", dest.display()))
+fn las_err(dest: &std::path::Path, source: las::Error) -> Error {
+    Error::Las {
+        path: dest.to_owned(),
+        source,
+    }
 }
 
 impl PointSink for LasSink {
+    fn fields(&self) -> &[Field] {
+        &self.fields
+    }
+
     fn write(&mut self, batch: &Batch) -> Result<()> {
         let w = self.writer.as_mut().expect("not finished");
         let limit = i32::MAX as f64 * SCALE;
         for (i, p) in batch.points.iter().enumerate() {
             let (x, y, z) = (p.x as f64, p.y as f64, p.z as f64);
             if !(x.abs() < limit && y.abs() < limit && z.abs() < limit) {
-                return Err(Error::Output(format!(
-                    "{}: the point ({x}, {y}, {z}) cannot be stored in LAS (NaN, or farther \
-                     than {limit:.0} m at a 0.1 mm scale)",
-                    self.dest.display()
-                )));
+                return Err(Error::LasPoint {
+                    path: self.dest.clone(),
+                    point: [x, y, z],
+                    limit,
+                });
             }
             let mut pt = las::Point {
                 x,
@@ -142,10 +152,10 @@ impl PointSink for LasSink {
         let w = self.writer.take().expect("not finished");
         let quiet = w.into_inner().map_err(|e| las_err(&self.dest, e))?;
         if self.dead.load(Ordering::Relaxed) {
-            return Err(Error::Output(format!(
-                "{}: a write failed",
-                self.dest.display()
-            )));
+            return Err(Error::io(
+                &self.dest,
+                std::io::Error::other("a write failed"),
+            ));
         }
         let mut file = quiet
             .inner

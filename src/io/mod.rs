@@ -1,8 +1,11 @@
-//! Reading samples and writing points. Sources yield raw samples chunk by chunk
+//! Reading samples and writing points and images. Sources yield raw samples chunk by chunk
 //! ([`SampleSource`]); sinks take points chunk by chunk ([`PointSink`]) and write their file
-//! atomically, so memory stays bounded whatever the file size and a failed run leaves no file.
+//! atomically ([`atomic`]), so memory stays bounded whatever the file size and a failed run
+//! leaves no file. Readers: [`raw`] records and [`text`] scans. Writers: [`ply`], [`pcd`],
+//! [`las`], [`xyz`], and the PNG and TIFF encoders of depth images ([`image`]).
 
 pub mod atomic;
+pub mod image;
 pub mod las;
 pub mod pcd;
 pub mod ply;
@@ -13,9 +16,11 @@ pub mod xyz;
 use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::Path;
+use std::str::FromStr;
 
 use crate::error::{Error, Result};
-use crate::types::{Point, RecordLayout, Sample};
+use crate::kernel::{PackedRecords, RecordLayout};
+use crate::sample::{Point, Sample};
 
 pub use raw::Layout;
 pub use text::Columns;
@@ -23,28 +28,45 @@ pub use text::Columns;
 /// A chunk of samples as read, with the optional intensity column.
 #[derive(Default, Debug)]
 pub struct Chunk {
+    /// The samples.
     pub samples: Vec<Sample>,
     /// One value per sample when the input has an intensity (or strength) field.
     pub intensity: Option<Vec<f32>>,
     /// The records as read, when they are packed raw records the GPU can decode itself:
     /// uploading them costs the record's size per sample instead of 12 bytes.
     pub packed: Option<Packed>,
+    /// Each sample's 1-based line, for text inputs (for messages).
+    pub lines: Option<Vec<u64>>,
 }
 
 /// Raw records as read, and where their fields lie: the first `record_len` bytes are the
 /// chunk's first sample, and so on (`bytes` may run on past the last; it is reused).
 #[derive(Debug, Default)]
 pub struct Packed {
+    /// Where the fields lie.
     pub layout: RecordLayout,
+    /// The records.
     pub bytes: Vec<u8>,
 }
 
 impl Chunk {
+    /// Empties the chunk, keeping its buffers.
     pub fn clear(&mut self) {
         self.samples.clear();
         if let Some(i) = &mut self.intensity {
             i.clear();
         }
+        if let Some(l) = &mut self.lines {
+            l.clear();
+        }
+    }
+
+    /// The packed records as the GPU stage takes them, when the chunk has them.
+    pub fn packed_records(&self) -> Option<PackedRecords<'_>> {
+        self.packed.as_ref().map(|p| PackedRecords {
+            layout: &p.layout,
+            bytes: &p.bytes,
+        })
     }
 }
 
@@ -58,23 +80,41 @@ pub trait SampleSource {
     fn path(&self) -> &Path;
     /// Bytes consumed so far, for progress.
     fn bytes_read(&self) -> u64;
+    /// Bytes per record, for raw records (to name a sample's byte offset in messages).
+    fn record_len(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// What an input holds, when the extension does not say.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum InputFormat {
-    /// Raw binary records (see `--layout`).
+    /// Raw binary records (see [`Layout`]).
     Raw,
     /// Text: CSV, tab or space separated, with or without a header.
     Text,
 }
 
 impl InputFormat {
+    /// The names [`InputFormat::from_str`] takes.
+    pub const NAMES: [&'static str; 2] = ["raw", "text"];
+
     /// The format from a path's extension: `.bin` and `.raw` are raw, anything else text.
     pub fn from_path(path: &Path) -> InputFormat {
         match extension(path).as_deref() {
             Some("bin" | "raw") => InputFormat::Raw,
             _ => InputFormat::Text,
+        }
+    }
+}
+
+impl FromStr for InputFormat {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "raw" => Ok(InputFormat::Raw),
+            "text" => Ok(InputFormat::Text),
+            _ => Err(format!("'{s}' is not an input format (raw, text)")),
         }
     }
 }
@@ -100,6 +140,7 @@ pub fn extension(path: &Path) -> Option<String> {
 /// A reader that counts the bytes it hands out.
 pub struct Counting<R> {
     inner: R,
+    /// Bytes handed out so far.
     pub count: u64,
 }
 
@@ -156,14 +197,10 @@ pub fn source_from(
     path: &Path,
     opts: &InputOptions,
 ) -> Result<Box<dyn SampleSource + Send>> {
-    let format = opts.format.unwrap_or(if path == Path::new("-") {
-        if opts.layout.is_some() {
-            InputFormat::Raw
-        } else {
-            InputFormat::Text
-        }
-    } else if opts.layout.is_some() {
+    let format = opts.format.unwrap_or(if opts.layout.is_some() {
         InputFormat::Raw
+    } else if path == Path::new("-") {
+        InputFormat::Text
     } else {
         InputFormat::from_path(path)
     });
@@ -182,7 +219,7 @@ pub fn source_from(
 }
 
 /// A per-point field beyond x, y, z.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Field {
     /// The input's intensity or strength value.
     Intensity,
@@ -197,25 +234,54 @@ pub enum Field {
 }
 
 impl Field {
+    /// Every field, in the order of [`Field::NAMES`].
+    pub const ALL: [Field; 5] = [
+        Field::Intensity,
+        Field::Range,
+        Field::Pan,
+        Field::Tilt,
+        Field::Index,
+    ];
+    /// The names [`Field::from_str`] takes.
+    pub const NAMES: [&'static str; 5] = ["intensity", "range", "pan", "tilt", "index"];
+
+    /// The field's name in files and on the command line.
     pub fn name(self) -> &'static str {
-        match self {
-            Field::Intensity => "intensity",
-            Field::Range => "range",
-            Field::Pan => "pan",
-            Field::Tilt => "tilt",
-            Field::Index => "index",
-        }
+        Field::NAMES[Field::ALL.iter().position(|&f| f == self).unwrap()]
+    }
+}
+
+impl FromStr for Field {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Field::NAMES
+            .iter()
+            .position(|&n| n == s)
+            .map(|i| Field::ALL[i])
+            .ok_or_else(|| format!("'{s}' is not a field ({})", Field::NAMES.join(", ")))
+    }
+}
+
+impl std::fmt::Display for Field {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
 /// Points to write, with the fields the sink was opened with, all the same length.
 #[derive(Debug, Default)]
 pub struct Batch {
+    /// The points.
     pub points: Vec<Point>,
+    /// Intensity per point, when written.
     pub intensity: Vec<f32>,
+    /// Range per point, metres, when written.
     pub range: Vec<f32>,
+    /// Pan angle per point, radians, when written.
     pub pan: Vec<f32>,
+    /// Tilt angle per point, radians, when written.
     pub tilt: Vec<f32>,
+    /// Sample index per point, when written.
     pub index: Vec<u64>,
 }
 
@@ -245,6 +311,9 @@ impl Batch {
 /// Where points go. `finish` makes the file appear; dropping a sink without `finish` removes
 /// everything it wrote.
 pub trait PointSink: Send {
+    /// The fields each point carries besides x, y, z: what the conversion fills in.
+    fn fields(&self) -> &[Field];
+    /// Writes a batch (its fields are [`PointSink::fields`]).
     fn write(&mut self, batch: &Batch) -> Result<()>;
     /// Completes the file (headers, counts) and moves it into place.
     fn finish(self: Box<Self>) -> Result<()>;
@@ -253,57 +322,80 @@ pub trait PointSink: Send {
 /// An output format, chosen by the extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OutputFormat {
+    /// PLY, binary or ASCII.
     Ply,
+    /// PCD v0.7, binary.
     Pcd,
+    /// LAS 1.4, point format 6.
     Las,
+    /// Text, one point a line.
     Xyz,
 }
 
 impl OutputFormat {
+    /// The format of `path`, by its extension.
     pub fn from_path(path: &Path) -> Result<OutputFormat> {
         match extension(path).as_deref() {
             Some("ply") => Ok(OutputFormat::Ply),
             Some("pcd") => Ok(OutputFormat::Pcd),
             Some("las") => Ok(OutputFormat::Las),
             Some("xyz" | "txt") => Ok(OutputFormat::Xyz),
-            other => Err(Error::Output(format!(
-                "'{}': unknown output extension '{}': use .ply, .pcd, .las or .xyz",
-                path.display(),
-                other.unwrap_or("")
-            ))),
+            other => Err(Error::UnknownExtension {
+                path: path.to_owned(),
+                ext: other.unwrap_or("").to_owned(),
+                what: "output",
+                expected: ".ply, .pcd, .las or .xyz",
+            }),
         }
     }
 
-    /// Whether NaN points (from `--keep-invalid`) can be stored.
+    /// The format's name for messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            OutputFormat::Ply => "PLY",
+            OutputFormat::Pcd => "PCD",
+            OutputFormat::Las => "LAS",
+            OutputFormat::Xyz => "XYZ",
+        }
+    }
+
+    /// Whether NaN points (invalid samples kept) can be stored.
     pub fn holds_nan(self) -> bool {
         !matches!(self, OutputFormat::Las)
     }
 }
 
-/// How to write an output.
+/// How to write an output, beyond its fields.
 #[derive(Clone, Debug, Default)]
 pub struct OutputOptions {
-    pub fields: Vec<Field>,
     /// PLY only: ASCII instead of binary little-endian.
     pub ascii: bool,
     /// A comment for the header, where the format has one.
     pub comment: String,
 }
 
-/// Opens the sink for `path`, by extension.
-pub fn open_sink(path: &Path, opts: &OutputOptions) -> Result<Box<dyn PointSink>> {
-    sink_into(atomic::AtomicOutput::create(path)?, opts)
+/// Opens the sink for `path`, by extension, writing x, y, z and `fields`.
+pub fn open_sink(
+    path: &Path,
+    opts: &OutputOptions,
+    fields: &[Field],
+) -> Result<Box<dyn PointSink>> {
+    sink_into(atomic::AtomicOutput::create(path)?, opts, fields)
 }
 
 /// The sink for an atomic output already made, by its destination's extension.
-pub fn sink_into(out: atomic::AtomicOutput, opts: &OutputOptions) -> Result<Box<dyn PointSink>> {
+pub fn sink_into(
+    out: atomic::AtomicOutput,
+    opts: &OutputOptions,
+    fields: &[Field],
+) -> Result<Box<dyn PointSink>> {
     let path = out.dest().to_owned();
-    let path = path.as_path();
-    Ok(match OutputFormat::from_path(path)? {
-        OutputFormat::Ply => Box::new(ply::PlySink::new(out, opts)?),
-        OutputFormat::Pcd => Box::new(pcd::PcdSink::new(out, opts)?),
-        OutputFormat::Las => Box::new(las::LasSink::new(out, opts)?),
-        OutputFormat::Xyz => Box::new(xyz::XyzSink::new(out, opts)?),
+    let fields = fields.to_vec();
+    Ok(match OutputFormat::from_path(&path)? {
+        OutputFormat::Ply => Box::new(ply::PlySink::new(out, opts, fields)?),
+        OutputFormat::Pcd => Box::new(pcd::PcdSink::new(out, opts, fields)?),
+        OutputFormat::Las => Box::new(las::LasSink::new(out, opts, fields)?),
+        OutputFormat::Xyz => Box::new(xyz::XyzSink::new(out, opts, fields)?),
     })
 }
 
@@ -322,12 +414,8 @@ pub(crate) fn push_binary(
     for &f in fields {
         match f {
             Field::Index => {
-                let idx = u32::try_from(batch.index[i]).map_err(|_| {
-                    Error::Output(format!(
-                        "sample index {} does not fit the 32-bit index field",
-                        batch.index[i]
-                    ))
-                })?;
+                let index = batch.index[i];
+                let idx = u32::try_from(index).map_err(|_| Error::IndexOverflow { index })?;
                 buf.extend_from_slice(&idx.to_le_bytes());
             }
             _ => buf.extend_from_slice(&(batch.value(f, i) as f32).to_le_bytes()),

@@ -9,17 +9,19 @@ use crate::io::{write_binary, Batch, Field, OutputOptions, PointSink};
 
 const COUNT_WIDTH: usize = 20;
 
+/// Writes a PCD file.
 pub struct PcdSink {
     out: AtomicOutput,
     opts: OutputOptions,
+    fields: Vec<Field>,
     count: u64,
     buf: Vec<u8>,
 }
 
-fn header(n: u64, opts: &OutputOptions) -> String {
+fn header(n: u64, opts: &OutputOptions, fields: &[Field]) -> String {
     let mut names = vec!["x", "y", "z"];
     let mut types = vec!["F", "F", "F"];
-    for f in &opts.fields {
+    for f in fields {
         names.push(f.name());
         types.push(if *f == Field::Index { "U" } else { "F" });
     }
@@ -40,12 +42,14 @@ fn header(n: u64, opts: &OutputOptions) -> String {
 }
 
 impl PcdSink {
-    pub fn new(mut out: AtomicOutput, opts: &OutputOptions) -> Result<PcdSink> {
-        let h = header(0, opts);
+    /// A sink writing x, y, z and `fields` into `out`.
+    pub fn new(mut out: AtomicOutput, opts: &OutputOptions, fields: Vec<Field>) -> Result<PcdSink> {
+        let h = header(0, opts, &fields);
         out.file.write_all(h.as_bytes()).map_err(|e| out.err(e))?;
         Ok(PcdSink {
             out,
             opts: opts.clone(),
+            fields,
             count: 0,
             buf: Vec::new(),
         })
@@ -53,14 +57,18 @@ impl PcdSink {
 }
 
 impl PointSink for PcdSink {
+    fn fields(&self) -> &[Field] {
+        &self.fields
+    }
+
     fn write(&mut self, batch: &Batch) -> Result<()> {
-        write_binary(&mut self.out, &mut self.buf, batch, &self.opts.fields)?;
+        write_binary(&mut self.out, &mut self.buf, batch, &self.fields)?;
         self.count += batch.points.len() as u64;
         Ok(())
     }
 
     fn finish(mut self: Box<Self>) -> Result<()> {
-        let h = header(self.count, &self.opts);
+        let h = header(self.count, &self.opts, &self.fields);
         self.out.patch(0, h.as_bytes())?;
         self.out.commit()
     }

@@ -10,16 +10,18 @@ use crate::io::{write_binary, write_text, Batch, Field, OutputOptions, PointSink
 /// Digits reserved for the vertex count (u64::MAX has 20).
 const COUNT_WIDTH: usize = 20;
 
+/// Writes a PLY file.
 pub struct PlySink {
     out: AtomicOutput,
     opts: OutputOptions,
+    fields: Vec<Field>,
     count: u64,
     buf: Vec<u8>,
 }
 
 /// The header for `n` vertices. Its length does not depend on `n`: a comment line of spaces
 /// makes up for the digits, so the final header can overwrite the first in place.
-fn header(n: u64, opts: &OutputOptions) -> String {
+fn header(n: u64, opts: &OutputOptions, fields: &[Field]) -> String {
     let digits = n.to_string();
     let mut h = String::from("ply\n");
     h += if opts.ascii {
@@ -36,7 +38,7 @@ fn header(n: u64, opts: &OutputOptions) -> String {
     );
     h += &format!("element vertex {digits}\n");
     h += "property float x\nproperty float y\nproperty float z\n";
-    for f in &opts.fields {
+    for f in fields {
         let ty = if *f == Field::Index { "uint" } else { "float" };
         h += &format!("property {ty} {}\n", f.name());
     }
@@ -45,12 +47,14 @@ fn header(n: u64, opts: &OutputOptions) -> String {
 }
 
 impl PlySink {
-    pub fn new(mut out: AtomicOutput, opts: &OutputOptions) -> Result<PlySink> {
-        let h = header(0, opts);
+    /// A sink writing x, y, z and `fields` into `out`.
+    pub fn new(mut out: AtomicOutput, opts: &OutputOptions, fields: Vec<Field>) -> Result<PlySink> {
+        let h = header(0, opts, &fields);
         out.file.write_all(h.as_bytes()).map_err(|e| out.err(e))?;
         Ok(PlySink {
             out,
             opts: opts.clone(),
+            fields,
             count: 0,
             buf: Vec::new(),
         })
@@ -58,8 +62,12 @@ impl PlySink {
 }
 
 impl PointSink for PlySink {
+    fn fields(&self) -> &[Field] {
+        &self.fields
+    }
+
     fn write(&mut self, batch: &Batch) -> Result<()> {
-        let fields = &self.opts.fields;
+        let fields = &self.fields;
         if self.opts.ascii {
             write_text(&mut self.out, &mut self.buf, batch, fields)?;
         } else {
@@ -70,7 +78,7 @@ impl PointSink for PlySink {
     }
 
     fn finish(mut self: Box<Self>) -> Result<()> {
-        let h = header(self.count, &self.opts);
+        let h = header(self.count, &self.opts, &self.fields);
         self.out.patch(0, h.as_bytes())?;
         self.out.commit()
     }

@@ -8,14 +8,19 @@ use std::str::FromStr;
 
 use crate::error::{Error, Result};
 use crate::io::{Chunk, Input, Packed, SampleSource};
-use crate::types::{RecordLayout, Sample};
+use crate::kernel::RecordLayout;
+use crate::sample::Sample;
 
 /// What a field of a record is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Role {
+    /// The distance.
     Distance,
+    /// The pan angle.
     Pan,
+    /// The tilt angle.
     Tilt,
+    /// The intensity (or strength) value.
     Intensity,
     /// Bytes to skip (padding, a checksum, a field pantilt does not use).
     Skip,
@@ -23,6 +28,7 @@ pub enum Role {
 
 /// A little-endian scalar type.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum Scalar {
     U8,
     I8,
@@ -35,12 +41,39 @@ pub enum Scalar {
 }
 
 impl Scalar {
+    /// Every type.
+    pub const ALL: [Scalar; 8] = [
+        Scalar::U8,
+        Scalar::I8,
+        Scalar::U16,
+        Scalar::I16,
+        Scalar::U32,
+        Scalar::I32,
+        Scalar::F32,
+        Scalar::F64,
+    ];
+
+    /// Bytes.
     pub fn size(self) -> usize {
         match self {
             Scalar::U8 | Scalar::I8 => 1,
             Scalar::U16 | Scalar::I16 => 2,
             Scalar::U32 | Scalar::I32 | Scalar::F32 => 4,
             Scalar::F64 => 8,
+        }
+    }
+
+    /// The type's name in layouts.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scalar::U8 => "u8",
+            Scalar::I8 => "i8",
+            Scalar::U16 => "u16",
+            Scalar::I16 => "i16",
+            Scalar::U32 => "u32",
+            Scalar::I32 => "i32",
+            Scalar::F32 => "f32",
+            Scalar::F64 => "f64",
         }
     }
 
@@ -65,7 +98,9 @@ impl Scalar {
 /// and, for `i`, intensity).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layout {
+    /// The fields, in record order.
     pub fields: Vec<(Role, Scalar)>,
+    /// The layout as written.
     pub spec: String,
 }
 
@@ -108,16 +143,12 @@ impl Layout {
         };
         let mut at = 0;
         for &(role, ty) in &self.fields {
-            let kind = match ty {
-                Scalar::U8 => 0,
-                Scalar::I8 => 1,
-                Scalar::U16 => 2,
-                Scalar::I16 => 3,
-                Scalar::U32 => 4,
-                Scalar::I32 => 5,
-                Scalar::F32 => 6,
-                Scalar::F64 => u32::MAX,
-            };
+            // The shader's kind number is the type's place in `RecordLayout::KINDS`; f64 has
+            // none (WGSL has no f64).
+            let kind = RecordLayout::KINDS
+                .iter()
+                .position(|&k| k == ty.name())
+                .map_or(u32::MAX, |k| k as u32);
             let slot = match role {
                 Role::Distance => Some((&mut l.distance_at, &mut l.distance_kind)),
                 Role::Pan => Some((&mut l.pan_at, &mut l.pan_kind)),
@@ -169,20 +200,11 @@ impl FromStr for Layout {
                     )))
                 }
             };
-            let scalar = match ty.trim().to_ascii_lowercase().as_str() {
-                "u8" => Scalar::U8,
-                "i8" => Scalar::I8,
-                "u16" => Scalar::U16,
-                "i16" => Scalar::I16,
-                "u32" => Scalar::U32,
-                "i32" => Scalar::I32,
-                "f32" => Scalar::F32,
-                "f64" => Scalar::F64,
-                other => {
-                    return Err(err(format!(
-                        "unknown type '{other}' (use u8 i8 u16 i16 u32 i32 f32 f64)"
-                    )))
-                }
+            let ty = ty.trim().to_ascii_lowercase();
+            let Some(scalar) = Scalar::ALL.into_iter().find(|s| s.name() == ty) else {
+                return Err(err(format!(
+                    "unknown type '{ty}' (use u8 i8 u16 i16 u32 i32 f32 f64)"
+                )));
             };
             if role != Role::Skip && fields.iter().any(|(r, _)| *r == role) {
                 return Err(err(format!("field '{}' appears twice", name.trim())));
@@ -211,6 +233,7 @@ pub struct RawSource {
 }
 
 impl RawSource {
+    /// A reader of `layout` records from `input`, named `path` in messages.
     pub fn new(input: Input, path: PathBuf, layout: Layout) -> Self {
         RawSource {
             input,
@@ -313,5 +336,8 @@ impl SampleSource for RawSource {
     }
     fn bytes_read(&self) -> u64 {
         self.input.get_ref().count
+    }
+    fn record_len(&self) -> Option<usize> {
+        Some(self.layout.record_len())
     }
 }

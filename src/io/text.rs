@@ -1,27 +1,27 @@
 //! Text scans as microcontrollers print them: comma, semicolon, tab or space separated, with a
-//! header row naming the columns (any order, other columns ignored) or `--columns` when there
-//! is none; blank lines and `#` comments are skipped. Line numbers in errors are 1-based and
-//! count every line, header included.
+//! header row naming the columns (any order, other columns ignored) or, when there is none,
+//! the names given in [`crate::InputOptions::columns`]; blank lines and `#` comments are
+//! skipped. Line numbers in errors are 1-based and count every line, header included.
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use crate::error::{Error, Result};
+use crate::error::{ColumnsError, Error, Result, TextError};
 use crate::io::{Chunk, Input, SampleSource};
-use crate::types::Sample;
+use crate::sample::Sample;
 
-/// Column names by position, as `--columns pan,tilt,distance,...` gives them. Names other
+/// Column names by position (`pan,tilt,distance,...`), for text without a header. Names other
 /// than the known ones (`distance`/`dist`/`range`/`d`, `pan`/`alpha`, `tilt`/`beta`,
 /// `intensity`/`strength`) are columns to ignore.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Columns(pub Vec<String>);
 
 impl FromStr for Columns {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Columns, String> {
+    type Err = ColumnsError;
+    fn from_str(s: &str) -> std::result::Result<Columns, ColumnsError> {
         let names: Vec<String> = s.split(',').map(|n| n.trim().to_owned()).collect();
-        Mapping::from_names(&names).map_err(|m| format!("'{s}': {m}"))?;
+        Mapping::from_names(&names)?;
         Ok(Columns(names))
     }
 }
@@ -62,7 +62,7 @@ fn known(name: &str) -> Option<Known> {
 }
 
 impl Mapping {
-    fn from_names<S: AsRef<str>>(names: &[S]) -> std::result::Result<Mapping, String> {
+    fn from_names<S: AsRef<str>>(names: &[S]) -> std::result::Result<Mapping, ColumnsError> {
         let (mut d, mut p, mut t, mut i) = (None, None, None, None);
         for (k, name) in names.iter().enumerate() {
             let slot = match known(name.as_ref()) {
@@ -73,7 +73,9 @@ impl Mapping {
                 None => continue,
             };
             if slot.is_some() {
-                return Err(format!("column '{}' appears twice", name.as_ref()));
+                return Err(ColumnsError::Twice {
+                    name: name.as_ref().to_owned(),
+                });
             }
             *slot = Some(k);
         }
@@ -84,8 +86,11 @@ impl Mapping {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        let need = |v: Option<usize>, what: &str| {
-            v.ok_or_else(|| format!("no '{what}' column (columns: {})", listed()))
+        let need = |v: Option<usize>, missing: &'static str| {
+            v.ok_or_else(|| ColumnsError::Missing {
+                missing,
+                columns: listed(),
+            })
         };
         Ok(Mapping {
             distance: need(d, "distance")?,
@@ -162,21 +167,20 @@ impl TextSource {
     fn content<'a>(&self, buf: &'a [u8]) -> Result<Option<&'a str>> {
         let text = std::str::from_utf8(buf).map_err(|e| {
             let at = e.valid_up_to();
-            self.error(format!(
-                "byte 0x{:02x} at column {} is not text (UTF-8)",
-                buf[at],
-                at + 1
-            ))
+            self.error(TextError::NotText {
+                byte: buf[at],
+                column: at + 1,
+            })
         })?;
         let content = text.split('#').next().unwrap_or("").trim();
         Ok((!content.is_empty()).then_some(content))
     }
 
-    fn error(&self, message: String) -> Error {
+    fn error(&self, source: TextError) -> Error {
         Error::Text {
             path: self.path.clone(),
             line: self.line,
-            message,
+            source,
         }
     }
 
@@ -203,20 +207,12 @@ impl TextSource {
             (Some(c), _) => c.0.clone(),
             (None, true) => tokens,
             (None, false) => {
-                return Err(self.error(format!(
-                    "the first line '{content}' is data, not a header naming the columns \
-                     pan, tilt, distance: add a header or give --columns (e.g. --columns \
-                     pan,tilt,distance)"
-                )))
+                return Err(self.error(TextError::NoHeader {
+                    line: content.to_owned(),
+                }))
             }
         };
-        let mapping = Mapping::from_names(&names).map_err(|m| {
-            self.error(if self.columns.is_some() {
-                format!("--columns: {m}")
-            } else {
-                format!("the header names {m}: rename it, or give --columns")
-            })
-        })?;
+        let mapping = Mapping::from_names(&names).map_err(|m| self.error(m.into()))?;
         self.format = Some((delim, mapping, names));
         Ok(is_header)
     }
@@ -252,11 +248,11 @@ impl SampleSource for TextSource {
                     continue;
                 };
                 vals[slot] = tok.parse::<f32>().map_err(|_| {
-                    self.error(format!(
-                        "field {} ('{}') is '{tok}', not a number",
-                        k + 1,
-                        names.get(k).map(String::as_str).unwrap_or("?")
-                    ))
+                    self.error(TextError::NotANumber {
+                        field: k + 1,
+                        name: names.get(k).cloned().unwrap_or_else(|| "?".into()),
+                        value: tok.to_owned(),
+                    })
                 })?;
                 seen += 1;
             }
@@ -268,13 +264,14 @@ impl SampleSource for TextSource {
                     .flatten()
                     .max()
                     .unwrap();
-                return Err(self.error(format!(
-                    "{count} field(s), but column '{}' is field {}",
-                    names[last],
-                    last + 1
-                )));
+                return Err(self.error(TextError::TooFewFields {
+                    count,
+                    name: names[last].clone(),
+                    field: last + 1,
+                }));
             }
             chunk.samples.push(Sample::new(vals[0], vals[1], vals[2]));
+            chunk.lines.get_or_insert_with(Vec::new).push(self.line);
             if m.intensity.is_some() {
                 intensity.get_or_insert_with(Vec::new).push(vals[3]);
             }

@@ -1,18 +1,99 @@
-//! Helpers shared by the integration tests: seeded random inputs, the GPU (or a failure when
-//! CI requires one), and tolerances derived from f32 rounding.
+//! Helpers shared by the integration tests: the harness (GPU tests reported as ignored where
+//! no adapter exists, failures that name their random seed), seeded random inputs, the GPU,
+//! and tolerances derived from f32 rounding.
 #![allow(dead_code)]
 
+use std::cell::RefCell;
+use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, OnceLock};
 
-use pantilt::gpu::Gpu;
-use pantilt::{AngleUnit, DistanceUnit, Rig, Sample};
+use libtest_mimic::{Arguments, Failed, Trial};
+use pantilt::{AngleUnit, DistanceUnit, Gpu, GpuOptions, Rig, Sample};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
 /// f32's unit roundoff, 2^-24.
 pub const U: f64 = 1.0 / 16_777_216.0;
 
-/// A fresh seed per run (or `PANTILT_SEED`), printed so that a failure can be replayed.
+thread_local! {
+    /// The seeds the running test drew, for its failure message.
+    static SEEDS: RefCell<Vec<(String, u64)>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `f`; on a panic, fails with its message and the seeds it drew.
+fn guarded(f: impl FnOnce()) -> Result<(), Failed> {
+    SEEDS.with(|s| s.borrow_mut().clear());
+    let result = catch_unwind(AssertUnwindSafe(f));
+    let seeds = SEEDS.with(|s| s.take());
+    result.map_err(|panic| {
+        let msg = panic
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "panicked".into());
+        let replay: Vec<String> = seeds
+            .iter()
+            .map(|(what, seed)| format!("{what}: PANTILT_SEED={seed}"))
+            .collect();
+        if replay.is_empty() {
+            Failed::from(msg)
+        } else {
+            Failed::from(format!("{msg}\n(replay with {})", replay.join(", ")))
+        }
+    })
+}
+
+/// A test that needs no GPU.
+pub fn cpu(name: &str, f: fn()) -> Trial {
+    Trial::test(name, move || guarded(f))
+}
+
+/// A test that needs a GPU adapter: reported as ignored where there is none, unless
+/// `PANTILT_REQUIRE_GPU=1` (CI), where it runs and fails.
+pub fn gpu_test(name: &str, f: fn()) -> Trial {
+    Trial::test(name, move || guarded(f)).with_ignored_flag(!gpu_runs())
+}
+
+/// A test run once per backend, `name [cpu]` and `name [gpu]`; the GPU one as [`gpu_test`].
+pub fn both(name: &str, f: fn(&'static str)) -> Vec<Trial> {
+    vec![
+        Trial::test(format!("{name} [cpu]"), move || guarded(|| f("cpu"))),
+        Trial::test(format!("{name} [gpu]"), move || guarded(|| f("gpu")))
+            .with_ignored_flag(!gpu_runs()),
+    ]
+}
+
+/// A test that the default run skips (`--ignored` runs it), such as bounded fuzzing.
+pub fn ignored(name: &str, f: fn()) -> Trial {
+    Trial::test(name, move || guarded(f)).with_ignored_flag(true)
+}
+
+/// The harness: runs the trials as `cargo test` runs tests (filters, `--ignored`,
+/// `--test-threads`), and exits with its status.
+pub fn main(trials: Vec<Trial>) {
+    libtest_mimic::run(&Arguments::from_args(), trials).exit();
+}
+
+/// Whether GPU tests run: an adapter exists, or CI requires one (and they then fail).
+fn gpu_runs() -> bool {
+    required() || gpu_context().is_ok()
+}
+
+fn required() -> bool {
+    std::env::var("PANTILT_REQUIRE_GPU").is_ok_and(|v| v == "1")
+}
+
+fn gpu_context() -> &'static Result<Arc<Gpu>, String> {
+    static GPU: OnceLock<Result<Arc<Gpu>, String>> = OnceLock::new();
+    GPU.get_or_init(|| {
+        Gpu::new(&GpuOptions::default())
+            .map(Arc::new)
+            .map_err(|e| e.chain())
+    })
+}
+
+/// A fresh seed per run (or `PANTILT_SEED`), named in the test's failure message so that a
+/// failure can be replayed.
 pub fn rng(test: &str) -> (StdRng, u64) {
     let seed = std::env::var("PANTILT_SEED")
         .ok()
@@ -23,34 +104,39 @@ pub fn rng(test: &str) -> (StdRng, u64) {
                 .unwrap()
                 .as_nanos() as u64
         });
-    eprintln!("{test}: PANTILT_SEED={seed}");
+    SEEDS.with(|s| s.borrow_mut().push((test.to_owned(), seed)));
     (StdRng::seed_from_u64(seed), seed)
 }
 
-/// The GPU for tests. `None` (the test then checks nothing GPU-side) only when no adapter
-/// exists and `PANTILT_REQUIRE_GPU` is unset; with it set, a missing adapter fails the test.
-pub fn gpu() -> Option<Arc<Gpu>> {
-    static GPU: OnceLock<Result<Arc<Gpu>, String>> = OnceLock::new();
-    let required = std::env::var("PANTILT_REQUIRE_GPU").is_ok_and(|v| v == "1");
-    match GPU.get_or_init(|| Gpu::new().map(Arc::new).map_err(|e| e.to_string())) {
-        Ok(g) => Some(g.clone()),
-        Err(e) if required => panic!("PANTILT_REQUIRE_GPU=1 but no GPU: {e}"),
-        Err(e) => {
-            eprintln!("SKIPPING GPU checks (set PANTILT_REQUIRE_GPU=1 to fail instead): {e}");
-            None
-        }
+/// The GPU of GPU tests (see [`gpu_test`]); a missing adapter fails the test.
+pub fn gpu() -> Arc<Gpu> {
+    match gpu_context() {
+        Ok(g) => g.clone(),
+        Err(e) => panic!("no GPU adapter for a GPU test: {e}"),
     }
 }
 
 /// The test GPU opened a second time without mapped storage buffers, so that transfers go
 /// through staging copies as on a discrete GPU.
-pub fn gpu_staging() -> Option<Arc<Gpu>> {
-    gpu()?;
+pub fn gpu_staging() -> Arc<Gpu> {
+    gpu();
     static GPU: OnceLock<Arc<Gpu>> = OnceLock::new();
-    Some(
-        GPU.get_or_init(|| Arc::new(Gpu::open_with(&Gpu::adapter().unwrap(), false).unwrap()))
-            .clone(),
-    )
+    GPU.get_or_init(|| {
+        let opts = GpuOptions {
+            mapped_buffers: false,
+            ..GpuOptions::default()
+        };
+        Arc::new(Gpu::open(&Gpu::adapter(&opts).unwrap(), &opts).unwrap())
+    })
+    .clone()
+}
+
+/// Prints a figure worth seeing (the worst error against its bound, ...) when
+/// `PANTILT_TEST_VERBOSE=1`, so that a plain test run stays quiet.
+pub fn note(line: &str) {
+    if std::env::var("PANTILT_TEST_VERBOSE").is_ok_and(|v| v == "1") {
+        eprintln!("{line}");
+    }
 }
 
 /// A random rig with all six translation terms non-zero (up to 0.2 m), either angle unit and
@@ -182,14 +268,9 @@ pub fn pantilt_env(
     )
 }
 
-/// The backends to run end-to-end tests on: the CPU, and the GPU when one exists (always
-/// under `PANTILT_REQUIRE_GPU=1`, where a missing adapter fails in [`gpu`]).
-pub fn backends() -> Vec<&'static str> {
-    let mut b = vec!["cpu"];
-    if gpu().is_some() {
-        b.push("gpu");
-    }
-    b
+/// The error and its causes, as the command line prints them.
+pub fn chain(e: &pantilt::Error) -> String {
+    e.chain()
 }
 
 /// Reads a PLY's vertices with ply-rs-bw, an independent reader: x, y, z and every other

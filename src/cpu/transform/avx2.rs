@@ -1,6 +1,7 @@
 //! The fused (AVX2 + FMA) transform written with `std::arch` intrinsics: the same operations
 //! in the same order as `transform_sample_with::<_, _, true>`, so its results are bit for bit
-//! those of [`super::transform_sample_fused`] (tested). It exists for speed: the compiler's
+//! those of [`super::transform_sample_fused`] (tested). Every helper is a `#[target_feature]`
+//! function, so the compiler enforces that they run only where AVX2 and FMA are. It exists for speed: the compiler's
 //! vectorization of the loop runs one group of 8 samples at a time, and one sample's chain of
 //! dependent operations is long enough that the processor then waits on it; here each
 //! iteration carries two independent groups, and the records are (de)interleaved with a few
@@ -9,8 +10,8 @@
 
 use std::arch::x86_64::*;
 
-use crate::rig::RawLimits;
-use crate::types::{Point, Sample, TransformParams};
+use crate::kernel::{KernelParams, RawLimits, COS, SIN};
+use crate::sample::{Point, Sample};
 
 /// Samples per iteration: two groups of eight.
 pub const STEP: usize = 16;
@@ -32,14 +33,15 @@ struct Consts {
     t: [__m256; 3],
 }
 
-#[inline(always)]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
 fn splat(x: f32) -> __m256 {
-    // SAFETY: AVX is enabled wherever this is inlined (AVX2 functions only).
-    unsafe { _mm256_set1_ps(x) }
+    _mm256_set1_ps(x)
 }
 
 /// Eight samples (96 bytes at `p`) as three vectors: distances, pans, tilts.
-#[inline(always)]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
 unsafe fn load(p: *const f32) -> (__m256, __m256, __m256) {
     let m03 = _mm256_insertf128_ps(
         _mm256_castps128_ps256(_mm_loadu_ps(p)),
@@ -65,7 +67,8 @@ unsafe fn load(p: *const f32) -> (__m256, __m256, __m256) {
 }
 
 /// Three vectors of x, y, z as eight points (96 bytes at `p`).
-#[inline(always)]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
 unsafe fn store(p: *mut f32, x: __m256, y: __m256, z: __m256) {
     let rxy = _mm256_shuffle_ps::<0b10_00_10_00>(x, y);
     let ryz = _mm256_shuffle_ps::<0b11_01_11_01>(y, z);
@@ -82,8 +85,9 @@ unsafe fn store(p: *mut f32, x: __m256, y: __m256, z: __m256) {
 }
 
 /// `reduce::<SPLIT, true>`: the quarter count and the remainder.
-#[inline(always)]
-unsafe fn reduce<const SPLIT: bool>(a: __m256, c: &Consts) -> (__m256i, __m256) {
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn reduce<const SPLIT: bool>(a: __m256, c: &Consts) -> (__m256i, __m256) {
     let magic = splat(super::MAGIC);
     let t = _mm256_add_ps(_mm256_mul_ps(a, c.inv_quarter), magic);
     let q = _mm256_sub_ps(t, magic);
@@ -98,9 +102,11 @@ unsafe fn reduce<const SPLIT: bool>(a: __m256, c: &Consts) -> (__m256i, __m256) 
     (qi, _mm256_fnmadd_ps(q, c.lo, _mm256_fnmadd_ps(q, c.mid, r)))
 }
 
-/// `angle_reduce::<OFFSET, SPLIT, true>`: radians within about ±π/4 and a quarter count.
-#[inline(always)]
-unsafe fn angle<const OFFSET: bool, const SPLIT: bool>(
+/// The reductions of `angle_sincos::<OFFSET, SPLIT, true>`: radians within about ±π/4 and a
+/// quarter count.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn angle<const OFFSET: bool, const SPLIT: bool>(
     raw: __m256,
     scale: __m256,
     offset: __m256,
@@ -114,20 +120,21 @@ unsafe fn angle<const OFFSET: bool, const SPLIT: bool>(
     (_mm256_mul_ps(rb, c.rad), _mm256_add_epi32(qa, qb))
 }
 
-/// `sincos_quadrant_with::<true>`.
-#[inline(always)]
-unsafe fn sincos(x: __m256, q: __m256i) -> (__m256, __m256) {
+/// `sincos_quadrant::<true>`.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn sincos(x: __m256, q: __m256i) -> (__m256, __m256) {
     let z = _mm256_mul_ps(x, x);
     let ps = _mm256_fmadd_ps(
         z,
-        _mm256_fmadd_ps(z, splat(-1.951_529_6e-4), splat(8.332_161e-3)),
-        splat(-1.666_665_5e-1),
+        _mm256_fmadd_ps(z, splat(SIN[2]), splat(SIN[1])),
+        splat(SIN[0]),
     );
     let s = _mm256_fmadd_ps(_mm256_mul_ps(x, z), ps, x);
     let pc = _mm256_fmadd_ps(
         z,
-        _mm256_fmadd_ps(z, splat(2.443_315_7e-5), splat(-1.388_731_6e-3)),
-        splat(4.166_664_6e-2),
+        _mm256_fmadd_ps(z, splat(COS[2]), splat(COS[1])),
+        splat(COS[0]),
     );
     let c = _mm256_fmadd_ps(
         _mm256_mul_ps(z, z),
@@ -149,8 +156,9 @@ unsafe fn sincos(x: __m256, q: __m256i) -> (__m256, __m256) {
 }
 
 /// `transform_sample_with::<OFFSET, SPLIT, true>` on eight samples.
-#[inline(always)]
-unsafe fn group<const OFFSET: bool, const SPLIT: bool>(
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn group<const OFFSET: bool, const SPLIT: bool>(
     c: &Consts,
     (d_raw, pan, tilt): (__m256, __m256, __m256),
 ) -> (__m256, __m256, __m256) {
@@ -169,8 +177,9 @@ unsafe fn group<const OFFSET: bool, const SPLIT: bool>(
 
 /// The reason codes of eight samples ([`RawLimits::code`], the same tests and the same order
 /// of precedence), as 32-bit lanes.
-#[inline(always)]
-unsafe fn reason_codes(l: &RawLimits, (d, pan, tilt): (__m256, __m256, __m256)) -> __m256i {
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn reason_codes(l: &RawLimits, (d, pan, tilt): (__m256, __m256, __m256)) -> __m256i {
     let finite = |x: __m256| {
         let abs = _mm256_and_si256(_mm256_castps_si256(x), _mm256_set1_epi32(0x7fff_ffff));
         _mm256_cmpgt_epi32(_mm256_set1_epi32(0x7f80_0000), abs)
@@ -208,7 +217,8 @@ unsafe fn reason_codes(l: &RawLimits, (d, pan, tilt): (__m256, __m256, __m256)) 
 }
 
 /// Eight 32-bit codes as eight bytes at `p`.
-#[inline(always)]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
 unsafe fn store_codes(p: *mut u8, code: __m256i) {
     let words = _mm_packs_epi32(
         _mm256_castsi256_si128(code),
@@ -217,38 +227,26 @@ unsafe fn store_codes(p: *mut u8, code: __m256i) {
     _mm_storel_epi64(p as *mut __m128i, _mm_packus_epi16(words, words));
 }
 
-/// Transforms the first `samples.len() / STEP * STEP` samples; returns how many.
-///
-/// # Safety
-/// The processor must support AVX2 and FMA.
+/// Transforms the first `samples.len() / STEP * STEP` samples, and writes their reason codes
+/// (`k.limits`) into `codes` when given, from the values already loaded; returns how many, and
+/// whether any of them is invalid.
 #[target_feature(enable = "avx2,fma")]
-pub unsafe fn transform(k: &TransformParams, samples: &[Sample], out: &mut [Point]) -> usize {
-    dispatch(k, samples, out, None).0
-}
-
-/// [`transform`], and the reason codes of the same samples into `codes` from the values
-/// already loaded; also whether any of them is invalid.
-///
-/// # Safety
-/// The processor must support AVX2 and FMA.
-#[target_feature(enable = "avx2,fma")]
-pub unsafe fn transform_classify(
-    k: &TransformParams,
-    limits: &RawLimits,
+pub fn transform(
+    k: &KernelParams,
     samples: &[Sample],
     out: &mut [Point],
-    codes: &mut [u8],
+    codes: Option<&mut [u8]>,
 ) -> (usize, bool) {
-    assert_eq!(samples.len(), codes.len(), "one code per sample");
-    dispatch(k, samples, out, Some((limits, codes)))
+    dispatch(k, samples, out, codes.map(|c| (&k.limits, c)))
 }
 
 /// The limits to classify against and the codes to write, when classifying.
 type Classify<'a> = Option<(&'a RawLimits, &'a mut [u8])>;
 
-#[inline(always)]
-unsafe fn dispatch(
-    k: &TransformParams,
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn dispatch(
+    k: &KernelParams,
     samples: &[Sample],
     out: &mut [Point],
     classify: Classify,
@@ -271,7 +269,7 @@ unsafe fn dispatch(
         t: [splat(tx), splat(ty), splat(tz)],
     };
     let args = (&c, samples, out, classify);
-    match (super::has_offsets(k), super::has_split(k)) {
+    match (k.has_offsets(), k.has_split()) {
         (false, false) => run::<false, false>(args),
         (false, true) => run::<false, true>(args),
         (true, false) => run::<true, false>(args),
@@ -279,31 +277,39 @@ unsafe fn dispatch(
     }
 }
 
-#[inline(always)]
-unsafe fn run<const OFFSET: bool, const SPLIT: bool>(
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn run<const OFFSET: bool, const SPLIT: bool>(
     (c, samples, out, mut classify): (&Consts, &[Sample], &mut [Point], Classify),
 ) -> (usize, bool) {
     assert_eq!(samples.len(), out.len(), "one output point per sample");
+    if let Some((_, codes)) = &classify {
+        assert_eq!(codes.len(), samples.len(), "one code per sample");
+    }
     let n = samples.len() / STEP * STEP;
     let src = samples.as_ptr() as *const f32;
     let dst = out.as_mut_ptr() as *mut f32;
     let mut any = _mm256_setzero_si256();
     let mut i = 0;
     while i < n {
-        // Both groups' loads first, then both computations, so that their independent
-        // chains overlap.
-        let a = load(src.add(3 * i));
-        let b = load(src.add(3 * i + 24));
-        if let Some((limits, codes)) = classify.as_mut() {
-            let (ca, cb) = (reason_codes(limits, a), reason_codes(limits, b));
-            any = _mm256_or_si256(any, _mm256_or_si256(ca, cb));
-            store_codes(codes.as_mut_ptr().add(i), ca);
-            store_codes(codes.as_mut_ptr().add(i + 8), cb);
+        // SAFETY: i + STEP <= n <= the length of samples, out and codes, so every load and
+        // store below stays inside them (16 samples of 12 bytes, 16 codes).
+        unsafe {
+            // Both groups' loads first, then both computations, so that their independent
+            // chains overlap.
+            let a = load(src.add(3 * i));
+            let b = load(src.add(3 * i + 24));
+            if let Some((limits, codes)) = classify.as_mut() {
+                let (ca, cb) = (reason_codes(limits, a), reason_codes(limits, b));
+                any = _mm256_or_si256(any, _mm256_or_si256(ca, cb));
+                store_codes(codes.as_mut_ptr().add(i), ca);
+                store_codes(codes.as_mut_ptr().add(i + 8), cb);
+            }
+            let (ax, ay, az) = group::<OFFSET, SPLIT>(c, a);
+            let (bx, by, bz) = group::<OFFSET, SPLIT>(c, b);
+            store(dst.add(3 * i), ax, ay, az);
+            store(dst.add(3 * i + 24), bx, by, bz);
         }
-        let (ax, ay, az) = group::<OFFSET, SPLIT>(c, a);
-        let (bx, by, bz) = group::<OFFSET, SPLIT>(c, b);
-        store(dst.add(3 * i), ax, ay, az);
-        store(dst.add(3 * i + 24), bx, by, bz);
         i += STEP;
     }
     (n, _mm256_testz_si256(any, any) == 0)

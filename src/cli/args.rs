@@ -1,12 +1,15 @@
-//! The command line: clap definitions, with their doc comments as `--help`.
+//! The flags: clap definitions, with their doc comments as `--help`. Values with a library
+//! type are parsed by that type (`FromStr`), so their names have one home.
 
 use std::path::PathBuf;
+use std::str::FromStr;
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
 
-use pantilt::io::{Columns, Field, InputFormat, Layout};
-use pantilt::pipeline::Frame;
-use pantilt::BackendKind;
+use pantilt::{BackendKind, Columns, DVec3, Field, Frame, InputFormat, Layout};
+
+use super::values::{parse_size, parse_vec3};
 
 /// Pan/tilt lidar samples to point clouds and depth images, on the GPU or the CPU.
 #[derive(Parser, Debug)]
@@ -34,6 +37,23 @@ pub enum Command {
     Bench(Bench),
 }
 
+/// A parser for a library type from its names (shown in `--help` and in errors).
+fn named<T>(names: &'static [&'static str]) -> impl TypedValueParser<Value = T>
+where
+    T: FromStr + Clone + Send + Sync + 'static,
+    T::Err: std::fmt::Debug,
+{
+    PossibleValuesParser::new(names).map(|s| s.parse::<T>().expect("one of the names"))
+}
+
+fn parse_layout(s: &str) -> Result<Layout, String> {
+    s.parse::<Layout>().map_err(|e| e.to_string())
+}
+
+fn parse_columns(s: &str) -> Result<Columns, String> {
+    s.parse::<Columns>().map_err(|e| format!("'{s}': {e}"))
+}
+
 /// Where samples come from and how to read them.
 #[derive(Args, Debug, Clone)]
 pub struct Input {
@@ -46,7 +66,7 @@ pub struct Input {
     pub rig: Option<PathBuf>,
 
     /// Read the input as this format whatever its extension.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = named::<InputFormat>(&InputFormat::NAMES))]
     pub format: Option<InputFormat>,
 
     /// Raw record layout: a preset (f32, f64, f32i, f64i) or fields such as
@@ -55,12 +75,21 @@ pub struct Input {
     pub layout: Option<Layout>,
 
     /// Text columns by position, for text with no header, e.g. `pan,tilt,distance,strength`.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_columns)]
     pub columns: Option<Columns>,
 }
 
-fn parse_layout(s: &str) -> Result<Layout, String> {
-    s.parse::<Layout>().map_err(|e| e.to_string())
+/// Where a job runs.
+#[derive(Args, Debug, Clone)]
+pub struct Where {
+    /// Where the work runs: a hardware GPU when there is one (auto), the CPU, or any GPU
+    /// adapter, lavapipe included (gpu).
+    #[arg(long, value_parser = named::<BackendKind>(&BackendKind::NAMES), default_value = "auto")]
+    pub backend: BackendKind,
+
+    /// Say why the backend was chosen.
+    #[arg(short, long)]
+    pub verbose: bool,
 }
 
 #[derive(Args, Debug)]
@@ -72,18 +101,17 @@ pub struct Convert {
     #[arg(short, long, value_name = "OUTPUT")]
     pub output: PathBuf,
 
-    /// Where the transform runs.
-    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
-    pub backend: BackendKind,
+    #[command(flatten)]
+    pub run: Where,
 
     /// Per-point fields to write besides x, y, z (intensity is written by default when the
     /// input has it). Comma separated.
-    #[arg(long, value_enum, value_delimiter = ',')]
+    #[arg(long, value_parser = named::<Field>(&Field::NAMES), value_delimiter = ',')]
     pub fields: Option<Vec<Field>>,
 
     /// The output frame: seed (x forward, y right, z up) or flu (y left, as ROS, CloudCompare
     /// and Open3D expect).
-    #[arg(long, value_enum, default_value_t = Frame::Seed)]
+    #[arg(long, value_parser = named::<Frame>(&Frame::NAMES), default_value = "seed")]
     pub frame: Frame,
 
     /// Write ASCII PLY instead of binary.
@@ -103,7 +131,7 @@ pub struct Convert {
     pub quiet: bool,
 
     /// Samples per chunk (memory per chunk is about 40 bytes a sample).
-    #[arg(long, default_value_t = pantilt::pipeline::DEFAULT_CHUNK, hide = true)]
+    #[arg(long, default_value_t = pantilt::DEFAULT_CHUNK, hide = true)]
     pub chunk: usize,
 }
 
@@ -119,9 +147,8 @@ pub struct Demo {
     #[arg(long, default_value = "pantilt-demo")]
     pub out_dir: PathBuf,
 
-    /// Where the transform runs.
-    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
-    pub backend: BackendKind,
+    #[command(flatten)]
+    pub run: Where,
 }
 
 #[derive(Args, Debug)]
@@ -135,23 +162,23 @@ pub struct Render {
     pub output: PathBuf,
 
     /// The camera position, metres, in the seed frame (x forward, y right, z up).
-    #[arg(long, value_parser = pantilt::camera::parse_vec3, allow_hyphen_values = true)]
-    pub eye: glam::DVec3,
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub eye: DVec3,
 
     /// The point the camera looks at.
-    #[arg(long, value_parser = pantilt::camera::parse_vec3, allow_hyphen_values = true)]
-    pub look_at: glam::DVec3,
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub look_at: DVec3,
 
     /// The camera's up direction.
-    #[arg(long, value_parser = pantilt::camera::parse_vec3, default_value = "0,0,1", allow_hyphen_values = true)]
-    pub up: glam::DVec3,
+    #[arg(long, value_parser = parse_vec3, default_value = "0,0,1", allow_hyphen_values = true)]
+    pub up: DVec3,
 
     /// Horizontal field of view, degrees.
     #[arg(long, default_value_t = 90.0)]
     pub fov: f64,
 
     /// Image size in pixels.
-    #[arg(long, value_parser = pantilt::camera::parse_size, default_value = "640x480")]
+    #[arg(long, value_parser = parse_size, default_value = "640x480")]
     pub size: (u32, u32),
 
     /// Each point covers a square of this many pixels a side, closing holes in sparse scans.
@@ -168,9 +195,8 @@ pub struct Render {
     #[arg(long, value_name = "COLOR.png")]
     pub preview: Option<PathBuf>,
 
-    /// Where the render runs.
-    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
-    pub backend: BackendKind,
+    #[command(flatten)]
+    pub run: Where,
 
     /// No summary.
     #[arg(short, long)]
@@ -182,7 +208,8 @@ pub struct RangeImage {
     #[command(flatten)]
     pub input: Input,
 
-    /// The range image: 16-bit PNG of millimetres (0: no sample).
+    /// The range image: `.png` is 16-bit millimetres (0: no sample), `.tif`/`.tiff` 32-bit
+    /// float metres.
     #[arg(short, long, value_name = "RANGE.png")]
     pub output: PathBuf,
 

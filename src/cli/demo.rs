@@ -1,0 +1,124 @@
+//! `pantilt demo`: scans a built-in room, converts it, renders it, and says what it wrote.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use pantilt::io::atomic::write_whole;
+use pantilt::scene::{demo_rig, RasterScan, Scene};
+use pantilt::{Camera, Cancel, ConvertOptions, DVec3, OutputOptions, RangeImageOptions, Rig};
+
+use super::args::Demo;
+use super::convert::open_backend;
+use super::env::Env;
+
+/// The demo's camera: from behind and above the scanner, looking at the box.
+fn demo_camera() -> Camera {
+    Camera {
+        fov_deg: 75.0,
+        point_size: 3,
+        ..Camera::looking(
+            DVec3::new(-1.5, -1.2, 0.9),
+            DVec3::new(2.1, 0.0, -0.4),
+            800,
+            600,
+        )
+    }
+}
+
+fn demo_rig_toml(rig: &Rig) -> String {
+    format!(
+        "# The demo rig: bracket offsets of a few centimetres on both joints.\n\
+         pan_translation = {:?}\ntilt_translation = {:?}\nangle_unit = \"deg\"\ndistance_unit = \"m\"\n",
+        rig.pan_translation, rig.tilt_translation
+    )
+}
+
+pub fn run(d: Demo, env: &Env, cancel: &Cancel) -> Result<()> {
+    std::fs::create_dir_all(&d.out_dir)
+        .with_context(|| format!("cannot make the folder '{}'", d.out_dir.display()))?;
+    let rig = demo_rig();
+    let scene = Scene::default();
+    let scan = RasterScan::default();
+    let samples = scan.scan(&rig, &scene);
+    let raw = d.out_dir.join("scan.bin");
+    let rig_file = d.out_dir.join("rig.toml");
+    write_whole(&raw, bytemuck::cast_slice(&samples))?;
+    write_whole(&rig_file, demo_rig_toml(&rig).as_bytes())?;
+    let mut backend = open_backend(&d.run, env)?;
+    let cloud = d.out_dir.join("scan.ply");
+    let t = Instant::now();
+    let opts = ConvertOptions {
+        rig: rig.clone(),
+        output: OutputOptions {
+            comment: pantilt::Frame::Seed.describe().into(),
+            ..OutputOptions::default()
+        },
+        cancel: cancel.clone(),
+        ..ConvertOptions::default()
+    };
+    let counts = pantilt::convert_file_on(&raw, &cloud, &mut backend, &opts)?;
+    println!(
+        "pantilt demo: scanned a {:.0} x {:.0} x {:.1} m room with a box in it: {} samples \
+         ({} pan x {} tilt steps of {} deg)",
+        scene.room.max.x - scene.room.min.x,
+        scene.room.max.y - scene.room.min.y,
+        scene.room.max.z - scene.room.min.z,
+        samples.len(),
+        ((scan.pan.1 - scan.pan.0) / scan.step).round() + 1.0,
+        ((scan.tilt.1 - scan.tilt.0) / scan.step).round() + 1.0,
+        scan.step
+    );
+    println!(
+        "  raw scan:    {}  (f32 distance, pan, tilt; metres, degrees)",
+        raw.display()
+    );
+    println!("  rig:         {}", rig_file.display());
+    println!(
+        "  point cloud: {}  ({} points, binary PLY, x forward / y right / z up; {:.2} s on {})",
+        cloud.display(),
+        counts.written,
+        t.elapsed().as_secs_f64(),
+        backend.describe()
+    );
+    let camera = demo_camera();
+    let t = Instant::now();
+    let open = || pantilt::open_source(&raw, &Default::default());
+    let depth = pantilt::render(open()?, &rig, &camera, &backend, cancel)?;
+    let (depth_png, preview) = (
+        d.out_dir.join("depth.png"),
+        d.out_dir.join("depth-preview.png"),
+    );
+    depth.write_png_mm(&depth_png)?;
+    depth.write_preview(&preview)?;
+    println!(
+        "  depth image: {}  ({}x{}, 16-bit mm, from {:?} looking at {:?}; {:.2} s)",
+        depth_png.display(),
+        depth.width,
+        depth.height,
+        camera.eye.to_array(),
+        camera.look_at.to_array(),
+        t.elapsed().as_secs_f64()
+    );
+    println!("  preview:     {}  (near blue, far red)", preview.display());
+    let range_opts = RangeImageOptions {
+        cancel: cancel.clone(),
+        ..RangeImageOptions::default()
+    };
+    let range = pantilt::range_image(&open, &rig, &range_opts)?;
+    let range_png = d.out_dir.join("range.png");
+    let image = range.depth_image();
+    image.write_png_mm(&range_png)?;
+    image.write_preview(&d.out_dir.join("range-preview.png"))?;
+    println!(
+        "  range image: {}  ({}x{}, one pixel per pan/tilt step) and range-preview.png",
+        range_png.display(),
+        range.grid.width,
+        range.grid.height
+    );
+    println!(
+        "  again by hand: pantilt convert {} --rig {} -o scan.ply",
+        raw.display(),
+        rig_file.display()
+    );
+    Ok(())
+}

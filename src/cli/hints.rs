@@ -1,0 +1,91 @@
+//! What to change on the command line when the library reports an error: the library's
+//! errors say what is wrong in its own terms; this names the flag.
+
+use pantilt::{CameraError, ColumnsError, Error, RangeImageError, TextError};
+
+use super::args::Command;
+
+/// What the hints need to know of the command line.
+pub struct Context {
+    /// `--columns` was given.
+    columns: bool,
+}
+
+impl Context {
+    pub fn of(command: &Command) -> Context {
+        let input = match command {
+            Command::Convert(c) => Some(&c.input),
+            Command::Info(i) => Some(&i.input),
+            Command::Render(r) => Some(&r.input),
+            Command::RangeImage(r) => Some(&r.input),
+            _ => None,
+        };
+        Context {
+            columns: input.is_some_and(|i| i.columns.is_some()),
+        }
+    }
+
+    /// A line saying which flag to change, for errors that have one.
+    pub fn hint(&self, e: &anyhow::Error) -> Option<String> {
+        let error = e.chain().find_map(|c| c.downcast_ref::<Error>())?;
+        Some(match error {
+            Error::Text { source, .. } => match source {
+                TextError::NoHeader { .. } => "add a header row naming the columns, or give \
+                     --columns (e.g. --columns pan,tilt,distance)"
+                    .into(),
+                TextError::Columns(ColumnsError::Missing { .. }) if self.columns => {
+                    "--columns must name pan, tilt and distance".into()
+                }
+                TextError::Columns(_) if !self.columns => {
+                    "rename the header's columns, or give --columns".into()
+                }
+                _ => return None,
+            },
+            Error::InvalidSample { .. } => {
+                "--strict stops at any invalid sample; without it invalid samples are dropped \
+                 and counted"
+                    .into()
+            }
+            Error::NoAdapter { .. } | Error::OpenDevice { .. } => {
+                let unset = if std::env::var_os("WGPU_ADAPTER_NAME").is_some() {
+                    "unset WGPU_ADAPTER_NAME, or "
+                } else {
+                    ""
+                };
+                format!(
+                    "{unset}install a Vulkan driver (on Debian/Ubuntu, `apt-get install \
+                     mesa-vulkan-drivers libvulkan1` gives the software one, lavapipe), or use \
+                     --backend cpu"
+                )
+            }
+            Error::Camera(c) => match c {
+                CameraError::NotFinite => "--eye, --look-at and --up take finite numbers",
+                CameraError::NoViewDirection { .. } => "--eye equals --look-at: look elsewhere",
+                CameraError::UpParallel { .. } => "choose another --up",
+                CameraError::FieldOfView { .. } => "--fov takes 0 to 180 degrees",
+                CameraError::Size { .. } => "--size takes 1 to 16384 pixels a side",
+                CameraError::NearFar { .. } => "--far must be above 1 mm",
+                CameraError::PointSize { .. } => "--point-size takes 1 to 64 pixels",
+                CameraError::TooLargeForGpu { .. } => "give a smaller --size, or --backend cpu",
+                _ => return None,
+            }
+            .into(),
+            Error::RangeImage(r) => match r {
+                RangeImageError::NotARaster { axis, .. }
+                | RangeImageError::TooLarge { axis, .. } => {
+                    format!("give --{axis}-step")
+                }
+                RangeImageError::BadStep { axis, .. } => {
+                    format!("--{axis}-step takes degrees above 0")
+                }
+                _ => return None,
+            },
+            Error::NanNotHeld { .. } => {
+                "--keep-invalid needs a format that holds NaN points".into()
+            }
+            Error::NoIntensity { .. } => "leave intensity out of --fields".into(),
+            Error::FieldNotHeld { .. } => "leave it out of --fields".into(),
+            _ => return None,
+        })
+    }
+}

@@ -1,0 +1,99 @@
+//! What a scan holds — sample counts, invalid samples by reason, the ranges of distance and
+//! angles, the cloud's bounding box — read through the same chunk loop, validity test and
+//! transform as a conversion, so its counts are the conversion's.
+
+use crate::backend::{Backend, Samples};
+use crate::cancel::Cancel;
+use crate::convert::Counts;
+use crate::error::Result;
+use crate::io::SampleSource;
+use crate::kernel::KernelParams;
+use crate::rig::Rig;
+use crate::sample::Point;
+use crate::stream::{Chunks, DEFAULT_CHUNK};
+
+/// A running minimum and maximum.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Span {
+    /// The least value seen (+∞ when none).
+    pub min: f64,
+    /// The greatest value seen (−∞ when none).
+    pub max: f64,
+}
+
+impl Default for Span {
+    fn default() -> Self {
+        Span {
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+        }
+    }
+}
+
+impl Span {
+    /// Takes in a value.
+    pub fn add(&mut self, v: f64) {
+        self.min = self.min.min(v);
+        self.max = self.max.max(v);
+    }
+
+    /// Whether no value was seen.
+    pub fn is_empty(&self) -> bool {
+        self.min > self.max
+    }
+}
+
+/// What a scan holds.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ScanInfo {
+    /// Samples read, and how many a conversion would write and drop (by reason).
+    pub counts: Counts,
+    /// Distances of the valid samples, metres.
+    pub distance: Span,
+    /// Pan angles of the valid samples, degrees.
+    pub pan: Span,
+    /// Tilt angles of the valid samples, degrees.
+    pub tilt: Span,
+    /// The valid points' bounding box, metres, x, y, z (seed frame).
+    pub bbox: [Span; 3],
+}
+
+/// Reads `source` to the end and describes it.
+pub fn scan_info(
+    source: Box<dyn SampleSource + Send>,
+    rig: &Rig,
+    backend: &mut Backend,
+    cancel: &Cancel,
+) -> Result<ScanInfo> {
+    let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
+    let k = KernelParams::new(rig);
+    let mut info = ScanInfo::default();
+    let (mut points, mut codes) = (Vec::new(), Vec::new());
+    while let Some((chunk, _)) = chunks.next_chunk()? {
+        let n = chunk.samples.len();
+        points.resize(n, Point::default());
+        codes.resize(n, 0);
+        let input = Samples {
+            samples: &chunk.samples,
+            packed: chunk.packed_records(),
+        };
+        backend.transform_classify(&k, input, &mut points, &mut codes)?;
+        info.counts.read += n as u64;
+        for ((s, p), &code) in chunk.samples.iter().zip(&points).zip(&codes) {
+            if code != 0 {
+                info.counts.dropped[code as usize - 1] += 1;
+                continue;
+            }
+            info.counts.written += 1;
+            let (d, a, b) = rig.physical(s);
+            info.distance.add(d);
+            info.pan.add(a.to_degrees());
+            info.tilt.add(b.to_degrees());
+            for (span, v) in info.bbox.iter_mut().zip([p.x, p.y, p.z]) {
+                span.add(v as f64);
+            }
+        }
+        chunks.recycle(chunk);
+    }
+    Ok(info)
+}

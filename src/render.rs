@@ -1,0 +1,112 @@
+//! Depth renders: raw samples drawn through a [`Camera`] on the GPU or the CPU into a
+//! [`DepthImage`]. Both keep the nearest depth per pixel and the samples every other path
+//! keeps; the GPU transforms, projects and depth-tests on the device, and only the finished
+//! image comes back.
+
+use std::sync::atomic::AtomicU32;
+
+use crate::backend::Backend;
+use crate::camera::{Camera, CameraParams};
+use crate::cancel::Cancel;
+use crate::cpu::render::{self as cpu, EMPTY};
+use crate::cpu::transform::CpuKernel;
+use crate::depth_image::DepthImage;
+use crate::error::Result;
+use crate::gpu::GpuDepth;
+use crate::io::SampleSource;
+use crate::kernel::KernelParams;
+use crate::rig::Rig;
+use crate::sample::Sample;
+use crate::stream::{Chunks, DEFAULT_CHUNK};
+
+/// Draws samples into a depth image, where a backend runs: on its GPU, or on the CPU.
+pub struct Renderer {
+    k: KernelParams,
+    cam: CameraParams,
+    target: Target,
+}
+
+enum Target {
+    Cpu {
+        kernel: CpuKernel,
+        depth: Vec<AtomicU32>,
+    },
+    Gpu(GpuDepth),
+}
+
+impl Renderer {
+    /// An empty image for `camera`, of samples from `rig`, drawn where `backend` runs.
+    pub fn new(backend: &Backend, camera: &Camera, rig: &Rig) -> Result<Renderer> {
+        let cam = camera.params()?;
+        let target = match (backend.gpu_context(), backend.cpu_kernel()) {
+            (Some(gpu), _) => Target::Gpu(GpuDepth::new(gpu.clone(), &cam)?),
+            (None, kernel) => Target::Cpu {
+                kernel: kernel.unwrap_or_default(),
+                depth: (0..cam.width as usize * cam.height as usize)
+                    .map(|_| AtomicU32::new(EMPTY))
+                    .collect(),
+            },
+        };
+        Ok(Renderer {
+            k: KernelParams::new(rig),
+            cam,
+            target,
+        })
+    }
+
+    /// Draws raw samples (invalid ones are skipped, as a conversion drops them).
+    ///
+    /// ```
+    /// use pantilt::{Backend, Camera, DVec3, Renderer, Rig, Sample};
+    ///
+    /// // A wall 2 m ahead, seen from the scanner: the centre pixel is 2 m deep.
+    /// let samples: Vec<Sample> = (-10..=10)
+    ///     .flat_map(|p| (-10..=10).map(move |t| (p as f32, t as f32)))
+    ///     .map(|(p, t)| Sample::new(2.0 / (p.to_radians().cos() * t.to_radians().cos()), p, t))
+    ///     .collect();
+    /// let camera = Camera::looking(DVec3::ZERO, DVec3::X, 64, 48);
+    /// let mut renderer = Renderer::new(&Backend::cpu(), &camera, &Rig::default())?;
+    /// renderer.draw(&samples)?;
+    /// let image = renderer.finish()?;
+    /// assert!((image.at(32, 24) - 2.0).abs() < 1e-4);
+    /// # Ok::<(), pantilt::Error>(())
+    /// ```
+    pub fn draw(&mut self, samples: &[Sample]) -> Result<()> {
+        match &mut self.target {
+            Target::Cpu { kernel, depth } => {
+                cpu::render(*kernel, &self.k, &self.cam, samples, depth);
+                Ok(())
+            }
+            Target::Gpu(stage) => stage.draw(&self.k, samples),
+        }
+    }
+
+    /// The finished image.
+    pub fn finish(self) -> Result<DepthImage> {
+        let (w, h) = (self.cam.width, self.cam.height);
+        match self.target {
+            Target::Cpu { depth, .. } => {
+                let bits: Vec<u32> = depth.into_iter().map(AtomicU32::into_inner).collect();
+                Ok(DepthImage::from_bits(w, h, &bits))
+            }
+            Target::Gpu(stage) => Ok(DepthImage::from_bits(w, h, &stage.finish()?)),
+        }
+    }
+}
+
+/// Renders everything `source` yields through `camera`, where `backend` runs.
+pub fn render(
+    source: Box<dyn SampleSource + Send>,
+    rig: &Rig,
+    camera: &Camera,
+    backend: &Backend,
+    cancel: &Cancel,
+) -> Result<DepthImage> {
+    let mut renderer = Renderer::new(backend, camera, rig)?;
+    let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
+    while let Some((chunk, _)) = chunks.next_chunk()? {
+        renderer.draw(&chunk.samples)?;
+        chunks.recycle(chunk);
+    }
+    renderer.finish()
+}

@@ -1,0 +1,185 @@
+//! The one chunk loop: a reader thread opens the source and fills bounded chunks of samples,
+//! which the caller takes in turn and hands back for reuse. Every streaming job — convert, info,
+//! render, range image — reads through it, so each honours the cancel token (checked at least
+//! every 50 ms, even while the reader waits on a pipe or a serial port that has sent nothing
+//! yet) and reports progress the same way.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{channel, sync_channel, Receiver, RecvTimeoutError, Sender};
+use std::sync::Arc;
+use std::thread;
+use std::time::Duration;
+
+use crate::cancel::Cancel;
+use crate::error::{Error, Place, Result};
+use crate::io::{Chunk, SampleSource};
+
+/// Samples per chunk by default: 256 Ki samples is 3 MiB in and 3 MiB out, and a run holds
+/// about eight chunks in flight.
+pub const DEFAULT_CHUNK: usize = 1 << 18;
+
+/// How often a wait looks at the cancel token.
+const POLL: Duration = Duration::from_millis(50);
+
+/// Where a run is: samples read so far and input bytes consumed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Progress {
+    /// Samples read.
+    pub samples: u64,
+    /// Input bytes consumed.
+    pub bytes: u64,
+}
+
+/// Told of progress after each chunk (a progress bar, a log line). Shared, so options holding
+/// one can be cloned.
+pub type ProgressFn = Arc<dyn Fn(Progress) + Send + Sync>;
+
+/// What the reader knows of its source once it is open.
+#[derive(Clone, Debug)]
+pub struct SourceInfo {
+    /// The input's name for messages.
+    pub path: PathBuf,
+    /// Whether chunks carry intensity.
+    pub has_intensity: bool,
+    /// Bytes per record, for raw records.
+    pub record_len: Option<usize>,
+}
+
+impl SourceInfo {
+    /// Where sample `i` of `chunk`, the `index`-th of the input (0-based), is in the input:
+    /// its line for text, its first byte for raw records.
+    pub fn place(&self, chunk: &Chunk, i: usize, index: u64) -> Place {
+        if let Some(&line) = chunk.lines.as_ref().and_then(|l| l.get(i)) {
+            return Place::Line(line);
+        }
+        match self.record_len {
+            Some(len) => Place::Byte(index * len as u64),
+            None => Place::Index(index),
+        }
+    }
+}
+
+enum Msg {
+    Open(SourceInfo),
+    Chunk(Chunk, u64),
+    Failed(Error),
+}
+
+/// A function that opens a source, run on the reader thread.
+pub type Opener = Box<dyn FnOnce() -> Result<Box<dyn SampleSource + Send>> + Send>;
+
+/// Chunks from a source, read on their own thread.
+pub struct Chunks {
+    rx: Receiver<Msg>,
+    recycle: Sender<Chunk>,
+    cancel: Cancel,
+    info: Option<SourceInfo>,
+    /// Samples handed out so far.
+    read: u64,
+}
+
+impl Chunks {
+    /// Reads `source` in chunks of up to `max` samples.
+    pub fn new(source: Box<dyn SampleSource + Send>, max: usize, cancel: &Cancel) -> Chunks {
+        Chunks::open(Box::new(move || Ok(source)), max, cancel)
+    }
+
+    /// Opens the source with `open` on the reader thread (so that a source that blocks while
+    /// opening, such as a text scan waiting for its header on a pipe, can still be cancelled),
+    /// then reads it in chunks of up to `max` samples.
+    pub fn open(open: Opener, max: usize, cancel: &Cancel) -> Chunks {
+        let (tx, rx) = sync_channel::<Msg>(2);
+        let (recycle_tx, recycle_rx) = channel::<Chunk>();
+        let max = max.max(1);
+        // Detached, not joined: when the run ends early it may be blocked on a pipe, and it
+        // stops by itself at its next send.
+        thread::spawn(move || {
+            let mut source = match open() {
+                Ok(s) => s,
+                Err(e) => {
+                    let _ = tx.send(Msg::Failed(e));
+                    return;
+                }
+            };
+            let info = SourceInfo {
+                path: source.path().to_owned(),
+                has_intensity: source.has_intensity(),
+                record_len: source.record_len(),
+            };
+            if tx.send(Msg::Open(info)).is_err() {
+                return;
+            }
+            loop {
+                let mut chunk = recycle_rx.try_recv().unwrap_or_default();
+                match source.read_chunk(&mut chunk, max) {
+                    Ok(0) => break,
+                    Ok(_) => {
+                        if tx.send(Msg::Chunk(chunk, source.bytes_read())).is_err() {
+                            return;
+                        }
+                    }
+                    Err(e) => {
+                        let _ = tx.send(Msg::Failed(e));
+                        return;
+                    }
+                }
+            }
+        });
+        Chunks {
+            rx,
+            recycle: recycle_tx,
+            cancel: cancel.clone(),
+            info: None,
+            read: 0,
+        }
+    }
+
+    /// Waits for the next message, looking at the cancel token meanwhile; `None` at the end.
+    fn recv(&self) -> Result<Option<Msg>> {
+        loop {
+            self.cancel.check()?;
+            match self.rx.recv_timeout(POLL) {
+                Ok(Msg::Failed(e)) => return Err(e),
+                Ok(m) => {
+                    self.cancel.check()?;
+                    return Ok(Some(m));
+                }
+                Err(RecvTimeoutError::Timeout) => continue,
+                Err(RecvTimeoutError::Disconnected) => return Ok(None),
+            }
+        }
+    }
+
+    /// The source, once open (waits for the reader to open it).
+    pub fn info(&mut self) -> Result<&SourceInfo> {
+        if self.info.is_none() {
+            match self.recv()? {
+                Some(Msg::Open(info)) => self.info = Some(info),
+                _ => unreachable!("the reader sends the source first"),
+            }
+        }
+        Ok(self.info.as_ref().unwrap())
+    }
+
+    /// The next chunk and the progress after it; `None` at the end of the input.
+    pub fn next_chunk(&mut self) -> Result<Option<(Chunk, Progress)>> {
+        self.info()?;
+        match self.recv()? {
+            Some(Msg::Chunk(chunk, bytes)) => {
+                self.read += chunk.samples.len() as u64;
+                let progress = Progress {
+                    samples: self.read,
+                    bytes,
+                };
+                Ok(Some((chunk, progress)))
+            }
+            None => Ok(None),
+            Some(_) => unreachable!("the source is sent once"),
+        }
+    }
+
+    /// Hands a chunk back for the reader to fill again.
+    pub fn recycle(&self, chunk: Chunk) {
+        let _ = self.recycle.send(chunk);
+    }
+}
