@@ -17,7 +17,7 @@ struct RawLimits {
     tilt_hi: f32,
 }
 
-// Keep in sync with `KernelParams` in src/kernel/mod.rs (112 bytes).
+// Keep in sync with `KernelParams` in src/kernel/mod.rs (176 bytes).
 struct KernelParams {
     pan_translation: vec4<f32>,
     tilt_translation: vec4<f32>,
@@ -33,9 +33,14 @@ struct KernelParams {
     quarter_mid: f32,
     quarter_lo: f32,
     count: u32,
-    limits: RawLimits,
-    // WGSL pads the struct to 112 bytes itself (a multiple of its 16-byte alignment), as the
-    // Rust twin's `pad` does.
+    // The station's pose, row by row (rotation | position); applied when has_pose is 1.
+    pose_x: vec4<f32>,
+    pose_y: vec4<f32>,
+    pose_z: vec4<f32>,
+    has_pose: u32,
+    // A struct in a uniform starts on a 16-byte boundary (the Rust twin's `pad0`); WGSL pads
+    // the whole to 176 bytes itself (its `pad`).
+    @align(16) limits: RawLimits,
 }
 
 // A quarter count and the remainder, in the rig's angle unit.
@@ -93,11 +98,29 @@ fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: KernelParams) -> vec3<f3
     let p = k.pan_translation.xyz;
     let t = k.tilt_translation.xyz;
     let u = d * b.c + t.x;
-    return vec3<f32>(
+    let x = vec3<f32>(
         a.c * u - a.s * t.y + p.x,
         a.s * u + a.c * t.y + p.y,
         d * b.s + t.z + p.z,
     );
+    if k.has_pose == 0u {
+        return x;
+    }
+    return place(x, k);
+}
+
+// The point in the world frame of the station's pose (a uniform branch: most rigs have none).
+fn place(x: vec3<f32>, k: KernelParams) -> vec3<f32> {
+    return vec3<f32>(
+        place_row(k.pose_x, x),
+        place_row(k.pose_y, x),
+        place_row(k.pose_z, x),
+    );
+}
+
+// One world coordinate: the row's rotation times the point, plus its position.
+fn place_row(r: vec4<f32>, x: vec3<f32>) -> f32 {
+    return r.x * x.x + r.y * x.y + r.z * x.z + r.w;
 }
 
 // A key that orders f32 values (NaN aside) as integers: the comparisons below are on these

@@ -71,7 +71,7 @@ pub fn synthetic(n: usize) -> Vec<Sample> {
 /// chunk holds both the records (for the GPU to decode) and the reader's samples.
 pub fn packed(samples: &[Sample]) -> Result<(Rig, Chunk)> {
     let rig = Rig {
-        distance_unit: crate::rig::DistanceUnit::Mm,
+        distance_unit: Some(crate::rig::DistanceUnit::Mm),
         pan_scale: 0.01,
         tilt_scale: 0.01,
         ..Rig::default()

@@ -4,7 +4,7 @@
 //! is either written or counted as dropped, by reason.
 
 use std::fmt;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::mpsc::{channel, sync_channel, Receiver, SyncSender};
 use std::thread;
@@ -14,9 +14,12 @@ use crate::cancel::Cancel;
 use crate::cpu::transform::CpuKernel;
 use crate::error::{Error, Result};
 use crate::gpu::GpuOptions;
-use crate::io::{self, Batch, Chunk, Field, InputOptions, OutputFormat, OutputOptions, PointSink};
+use crate::io::{
+    self, BadLine, Batch, Chunk, Field, InputOptions, KeyColumn, OutputFormat, OutputOptions,
+    PointSink, ReadReport, SinkReport, BAD_LINE_EXAMPLES,
+};
 use crate::kernel::{Invalid, KernelParams};
-use crate::rig::Rig;
+use crate::rig::{HeaderUnits, Rig};
 use crate::sample::Point;
 use crate::stream::{Chunks, ProgressFn, SourceInfo, DEFAULT_CHUNK};
 
@@ -70,15 +73,20 @@ impl FromStr for Frame {
 /// invalid samples, in the seed frame, writing intensity when the input has it.
 #[derive(Clone, Default)]
 pub struct ConvertOptions {
-    /// The rig that turns samples into points.
+    /// The rig that turns samples into points (of every input, in [`convert_files`], unless
+    /// its [`Station`] gives its own).
     pub rig: Rig,
-    /// How to read the input ([`convert_file`] only).
+    /// How to read the inputs ([`convert_file`] and [`convert_files`]).
     pub input: InputOptions,
-    /// How to write the output ([`convert_file`] only).
+    /// How to write the output ([`convert_file`] and [`convert_files`]).
     pub output: OutputOptions,
-    /// Per-point fields besides x, y, z; `None`: intensity when the input has it
-    /// ([`convert_file`] only: [`convert`] writes the fields its sink was opened with).
+    /// Per-point fields besides x, y, z; `None`: intensity when the (first) input has it
+    /// ([`convert_file`] and [`convert_files`]: [`convert`] writes the fields its sink was
+    /// opened with).
     pub fields: Option<Vec<Field>>,
+    /// One output per distinct value of this column, named `STEM-VALUE.EXT` beside the
+    /// output ([`convert_file`] and [`convert_files`]).
+    pub split_by: Option<String>,
     /// What happens to invalid samples.
     pub policy: Policy,
     /// The frame of the points.
@@ -104,6 +112,7 @@ impl fmt::Debug for ConvertOptions {
             .field("input", &self.input)
             .field("output", &self.output)
             .field("fields", &self.fields)
+            .field("split_by", &self.split_by)
             .field("policy", &self.policy)
             .field("frame", &self.frame)
             .field("backend", &self.backend)
@@ -112,7 +121,17 @@ impl fmt::Debug for ConvertOptions {
     }
 }
 
-/// The books of a run: `read == written + dropped()` always holds at the end.
+/// One input of a merged cloud: a scan and the rig (with its pose) that took it.
+#[derive(Clone, Debug)]
+pub struct Station {
+    /// The scan (`-`: standard input).
+    pub path: PathBuf,
+    /// Its rig.
+    pub rig: Rig,
+}
+
+/// The books of a run: `read == written + dropped()` always holds at the end, and every data
+/// row of a text input is a sample read, a bad line, or a row the filters left out.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Counts {
     /// Samples read.
@@ -123,6 +142,22 @@ pub struct Counts {
     pub kept_nan: u64,
     /// Dropped samples, by reason, in the order of [`Invalid::ALL`] (index: reason code − 1).
     pub dropped: [u64; 5],
+    /// Bad lines skipped ([`crate::io::BadLines::Skip`]).
+    pub bad_lines: u64,
+    /// The first of them.
+    pub bad_line_examples: Vec<BadLine>,
+    /// Lines equal to the header, skipped.
+    pub repeated_headers: u64,
+    /// Rows (records) the filters left out.
+    pub unselected: u64,
+    /// LAS intensities outside 0..65535 or with a fraction, clamped and rounded.
+    pub clamped_intensity: u64,
+    /// The units a header named and the conversion used (`Distance (cm)`).
+    pub units_from_header: Vec<HeaderUnits>,
+    /// Each file written and its points (one, or one per value with `split_by`).
+    pub outputs: Vec<(PathBuf, u64)>,
+    /// The organized grid a PCD was written with (points per row, rows), when it has one.
+    pub grid: Option<(u64, u64)>,
 }
 
 impl Counts {
@@ -145,6 +180,16 @@ impl Counts {
             .map(|(&w, n)| (w, n))
             .collect()
     }
+
+    /// Takes in what a source saw besides samples.
+    pub(crate) fn add_report(&mut self, r: ReadReport) {
+        self.bad_lines += r.bad_lines;
+        let room = BAD_LINE_EXAMPLES.saturating_sub(self.bad_line_examples.len());
+        self.bad_line_examples
+            .extend(r.bad_line_examples.into_iter().take(room));
+        self.repeated_headers += r.repeated_headers;
+        self.unselected += r.unselected;
+    }
 }
 
 impl fmt::Display for Counts {
@@ -161,8 +206,30 @@ impl fmt::Display for Counts {
             let parts: Vec<String> = why.iter().map(|(w, n)| format!("{w} {n}")).collect();
             write!(f, " ({})", parts.join(", "))?;
         }
+        let s = |n: u64| if n == 1 { "" } else { "s" };
+        write!(f, ", {} bad line{}", self.bad_lines, s(self.bad_lines))?;
+        if self.repeated_headers > 0 {
+            let n = self.repeated_headers;
+            write!(f, "; {n} repeated header{} skipped", s(n))?;
+        }
+        if self.unselected > 0 {
+            write!(
+                f,
+                "; {} row{} left out by --where",
+                self.unselected,
+                s(self.unselected)
+            )?;
+        }
         if self.kept_nan > 0 {
             write!(f, "; {} invalid kept as NaN points", self.kept_nan)?;
+        }
+        if self.clamped_intensity > 0 {
+            let n = self.clamped_intensity;
+            write!(
+                f,
+                "; {n} intensit{} clamped to LAS's 0..65535",
+                if n == 1 { "y" } else { "ies" }
+            )?;
         }
         Ok(())
     }
@@ -192,7 +259,23 @@ pub fn convert_file_on(
     backend: &mut Backend,
     opts: &ConvertOptions,
 ) -> Result<Counts> {
-    // What the output can hold is checked before any work.
+    let station = Station {
+        path: input.to_owned(),
+        rig: opts.rig.clone(),
+    };
+    convert_files(&[station], output, backend, opts)
+}
+
+/// Converts several scans, each with its own rig and pose, into one cloud in their shared
+/// world frame (the `station` field holds each point's input, by position).
+pub fn convert_files(
+    stations: &[Station],
+    output: &Path,
+    backend: &mut Backend,
+    opts: &ConvertOptions,
+) -> Result<Counts> {
+    assert!(!stations.is_empty(), "at least one input");
+    // What the output can hold, and that it is not an input, is checked before any work.
     let format = OutputFormat::from_path(output)?;
     if opts.policy == Policy::Keep && !format.holds_nan() {
         return Err(Error::NanNotHeld {
@@ -200,22 +283,73 @@ pub fn convert_file_on(
             format: format.name(),
         });
     }
-    let (path, in_opts) = (input.to_owned(), opts.input.clone());
-    let mut chunks = Chunks::open(
-        Box::new(move || io::open_source(&path, &in_opts)),
-        chunk_len(opts),
-        &opts.cancel,
-    );
-    let info = chunks.info()?.clone();
+    for s in stations {
+        refuse_overwriting(&s.path, output)?;
+    }
+    let mut input = opts.input.clone();
+    if let Some(column) = &opts.split_by {
+        input.key_column = KeyColumn::Named(column.clone());
+    }
+    let open = |path: &Path| {
+        let (path, input) = (path.to_owned(), input.clone());
+        Chunks::open(
+            Box::new(move || io::open_source(&path, &input)),
+            chunk_len(opts),
+            &opts.cancel,
+        )
+    };
+    let mut first = open(&stations[0].path);
+    let has_intensity = first.info()?.has_intensity;
     let fields = opts.fields.clone().unwrap_or_else(|| {
-        if info.has_intensity {
+        if has_intensity {
             vec![Field::Intensity]
         } else {
             Vec::new()
         }
     });
-    let sink = io::open_sink(output, &opts.output, &fields)?;
-    run(chunks, &info, sink, backend, opts)
+    let sink: Box<dyn PointSink> = match &opts.split_by {
+        Some(column) => Box::new(io::split::SplitSink::new(
+            output,
+            &opts.output,
+            &fields,
+            column,
+        )?),
+        None => io::open_sink(output, &opts.output, &fields)?,
+    };
+    let mut first = Some(first);
+    let inputs = stations.iter().enumerate().map(|(i, s)| {
+        let chunks = match (i, first.take()) {
+            (0, Some(c)) => c,
+            _ => open(&s.path),
+        };
+        (chunks, s.rig.clone())
+    });
+    run(inputs, sink, backend, opts)
+}
+
+/// Refuses an output that is one of the inputs (the same file by device and inode, or by
+/// canonical path), which the conversion would overwrite while reading it.
+fn refuse_overwriting(input: &Path, output: &Path) -> Result<()> {
+    if input == Path::new("-") {
+        return Ok(());
+    }
+    let same = match (std::fs::metadata(input), std::fs::metadata(output)) {
+        #[cfg(unix)]
+        (Ok(a), Ok(b)) => {
+            use std::os::unix::fs::MetadataExt;
+            a.dev() == b.dev() && a.ino() == b.ino()
+        }
+        _ => matches!(
+            (input.canonicalize(), output.canonicalize()),
+            (Ok(a), Ok(b)) if a == b
+        ),
+    };
+    if same {
+        return Err(Error::OutputIsInput {
+            path: output.to_owned(),
+        });
+    }
+    Ok(())
 }
 
 /// Converts everything `source` yields into `sink`, writing the sink's fields. On any error,
@@ -227,9 +361,13 @@ pub fn convert(
     backend: &mut Backend,
     opts: &ConvertOptions,
 ) -> Result<Counts> {
-    let mut chunks = Chunks::new(source, chunk_len(opts), &opts.cancel);
-    let info = chunks.info()?.clone();
-    run(chunks, &info, sink, backend, opts)
+    let chunks = Chunks::new(source, chunk_len(opts), &opts.cancel);
+    run(
+        std::iter::once((chunks, opts.rig.clone())),
+        sink,
+        backend,
+        opts,
+    )
 }
 
 fn chunk_len(opts: &ConvertOptions) -> usize {
@@ -243,31 +381,114 @@ fn chunk_len(opts: &ConvertOptions) -> usize {
 /// Messages to the writer thread.
 enum ToWriter {
     Batch(Batch),
-    /// All batches sent: finish the file.
-    Finish,
+    /// All batches sent: finish the file, organized as this grid when one is known.
+    Finish(Option<(u64, u64)>),
 }
 
+/// Converts each input in turn (with its rig) into `sink`.
 fn run(
-    mut chunks: Chunks,
-    info: &SourceInfo,
+    inputs: impl Iterator<Item = (Chunks, Rig)>,
     sink: Box<dyn PointSink>,
     backend: &mut Backend,
     opts: &ConvertOptions,
 ) -> Result<Counts> {
     let fields = sink.fields().to_vec();
-    if fields.contains(&Field::Intensity) && !info.has_intensity {
-        return Err(Error::NoIntensity {
-            path: info.path.clone(),
-        });
-    }
+    let splitting = sink.splits();
     let (to_writer, free, writer) = spawn_writer(sink);
-    let k = KernelParams::new(&opts.rig);
     let mut counts = Counts::default();
-    // Reason codes (`Rig::reason_code`), one per sample of the chunk.
-    let mut why: Vec<u8> = Vec::new();
+    let mut raster = RasterShape::default();
     let result = (|| -> Result<()> {
+        for (station, (mut chunks, rig)) in inputs.enumerate() {
+            let info = chunks.info()?.clone();
+            if fields.contains(&Field::Intensity) && !info.has_intensity {
+                return Err(Error::NoIntensity { path: info.path });
+            }
+            if splitting && info.key_column.is_none() {
+                return Err(Error::NoSplitColumn { path: info.path });
+            }
+            let rig = if info.header_units == HeaderUnits::default() {
+                rig
+            } else {
+                counts.units_from_header.push(info.header_units.clone());
+                rig.with_header_units(&info.header_units)
+                    .map_err(|source| Error::RigForInput {
+                        path: info.path.clone(),
+                        source,
+                    })?
+            };
+            let job = Job {
+                rig: &rig,
+                k: KernelParams::new(&rig),
+                opts,
+                fields: &fields,
+                station: station as u32,
+                info: &info,
+            };
+            job.convert(
+                &mut chunks,
+                backend,
+                &to_writer,
+                &free,
+                &mut counts,
+                &mut raster,
+            )?;
+            counts.add_report(chunks.report());
+        }
+        Ok(())
+    })();
+    // A grid given must hold every point; one found is used where invalid samples were kept.
+    let result = result.and_then(|()| match opts.output.grid {
+        Some((w, h)) if w * h != counts.written => Err(Error::GridMismatch {
+            width: w,
+            height: h,
+            points: counts.written,
+        }),
+        Some(grid) => Ok(Some(grid)),
+        None if opts.policy == Policy::Keep => Ok(raster.grid()),
+        None => Ok(None),
+    });
+    if let Ok(grid) = &result {
+        let _ = to_writer.send(ToWriter::Finish(*grid));
+    }
+    drop(to_writer);
+    let written = writer
+        .join()
+        .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+    result?;
+    let report = written?;
+    counts.clamped_intensity = report.clamped_intensity;
+    counts.outputs = report.files;
+    counts.grid = report.grid;
+    debug_assert_eq!(counts.read, counts.written + counts.dropped());
+    Ok(counts)
+}
+
+/// The conversion of one input.
+struct Job<'a> {
+    rig: &'a Rig,
+    k: KernelParams,
+    opts: &'a ConvertOptions,
+    fields: &'a [Field],
+    station: u32,
+    info: &'a SourceInfo,
+}
+
+impl Job<'_> {
+    #[allow(clippy::too_many_arguments)]
+    fn convert(
+        &self,
+        chunks: &mut Chunks,
+        backend: &mut Backend,
+        to_writer: &SyncSender<ToWriter>,
+        free: &Receiver<Batch>,
+        counts: &mut Counts,
+        raster: &mut RasterShape,
+    ) -> Result<()> {
+        // Reason codes (`Rig::reason_code`), one per sample of the chunk.
+        let mut why: Vec<u8> = Vec::new();
+        let first_of_input = counts.read;
         while let Some((chunk, progress)) = chunks.next_chunk()? {
-            let first = counts.read;
+            let first = counts.read - first_of_input;
             let n = chunk.samples.len();
             why.resize(n, 0);
             let mut batch = free.try_recv().unwrap_or_default();
@@ -278,94 +499,165 @@ fn run(
                 samples: &chunk.samples,
                 packed: chunk.packed_records(),
             };
-            let any_invalid = backend.transform_classify(&k, input, &mut batch.points, &mut why)?;
-            if any_invalid && opts.policy == Policy::Strict {
+            let any_invalid =
+                backend.transform_classify(&self.k, input, &mut batch.points, &mut why)?;
+            if any_invalid && self.opts.policy == Policy::Strict {
                 let i = why.iter().position(|&c| c != 0).unwrap();
                 return Err(Error::InvalidSample {
-                    path: info.path.clone(),
-                    place: info.place(&chunk, i, first + i as u64),
+                    path: self.info.path.clone(),
+                    place: self.info.place(&chunk, i, first + i as u64),
                     reason: Invalid::from_code(why[i]).unwrap(),
                     sample: chunk.samples[i],
                 });
             }
+            if self.opts.policy == Policy::Keep {
+                for s in &chunk.samples {
+                    raster.add(s);
+                }
+            }
             let why = any_invalid.then_some(&why[..]);
-            fill_batch(&mut batch, &mut counts, opts, &fields, &chunk, why, first);
+            self.fill_batch(&mut batch, counts, &chunk, why, first);
             counts.read += n as u64;
             if to_writer.send(ToWriter::Batch(batch)).is_err() {
-                break; // the writer failed; its error is reported below
+                break; // the writer failed; its error is reported at the end
             }
             chunks.recycle(chunk);
-            if let Some(p) = &opts.progress {
+            if let Some(p) = &self.opts.progress {
                 p(progress);
             }
         }
         Ok(())
-    })();
-    drop(chunks);
-    if result.is_ok() {
-        let _ = to_writer.send(ToWriter::Finish);
     }
-    drop(to_writer);
-    let written = writer
-        .join()
-        .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-    result?;
-    written?;
-    debug_assert_eq!(counts.read, counts.written + counts.dropped());
-    Ok(counts)
-}
 
-/// Keeps the chunk's points that are kept (all of them under [`Policy::Keep`], the invalid
-/// ones as NaN) in `batch.points`, which holds one point per sample on entry, adds their
-/// fields, and counts what is dropped. `why` holds the samples' reason codes, or is `None`
-/// when every sample is valid.
-fn fill_batch(
-    batch: &mut Batch,
-    counts: &mut Counts,
-    opts: &ConvertOptions,
-    fields: &[Field],
-    chunk: &Chunk,
-    why: Option<&[u8]>,
-    first: u64,
-) {
-    let flip = opts.frame == Frame::Flu;
-    if !flip && fields.is_empty() && why.is_none() {
-        // The common case: every sample valid, points as computed.
-        counts.written += batch.points.len() as u64;
-        return;
-    }
-    let rig = &opts.rig;
-    let mut kept = 0;
-    for i in 0..chunk.samples.len() {
-        let code = why.map_or(0, |w| w[i]);
-        let p = match (code, opts.policy) {
-            (0, _) => batch.points[i],
-            (_, Policy::Keep) => {
-                counts.kept_nan += 1;
-                Point::NAN
+    /// Keeps the chunk's points that are kept (all of them under [`Policy::Keep`], the invalid
+    /// ones as NaN) in `batch.points`, which holds one point per sample on entry, adds their
+    /// fields, and counts what is dropped. `why` holds the samples' reason codes, or is `None`
+    /// when every sample is valid.
+    fn fill_batch(
+        &self,
+        batch: &mut Batch,
+        counts: &mut Counts,
+        chunk: &Chunk,
+        why: Option<&[u8]>,
+        first: u64,
+    ) {
+        let flip = self.opts.frame == Frame::Flu;
+        let keys = chunk.keys.as_ref();
+        if !flip && self.fields.is_empty() && why.is_none() && keys.is_none() {
+            // The common case: every sample valid, points as computed.
+            counts.written += batch.points.len() as u64;
+            return;
+        }
+        let rig = self.rig;
+        let mut kept = 0;
+        for i in 0..chunk.samples.len() {
+            let code = why.map_or(0, |w| w[i]);
+            let p = match (code, self.opts.policy) {
+                (0, _) => batch.points[i],
+                (_, Policy::Keep) => {
+                    counts.kept_nan += 1;
+                    Point::NAN
+                }
+                (code, _) => {
+                    counts.dropped[code as usize - 1] += 1;
+                    continue;
+                }
+            };
+            batch.points[kept] = if flip { Point::new(p.x, -p.y, p.z) } else { p };
+            kept += 1;
+            if let Some(k) = keys {
+                batch.keys.push(k[i].clone());
             }
-            (code, _) => {
-                counts.dropped[code as usize - 1] += 1;
-                continue;
-            }
-        };
-        batch.points[kept] = if flip { Point::new(p.x, -p.y, p.z) } else { p };
-        kept += 1;
-        let s = &chunk.samples[i];
-        for f in fields {
-            match f {
-                Field::Intensity => batch
-                    .intensity
-                    .push(chunk.intensity.as_ref().map_or(f32::NAN, |v| v[i])),
-                Field::Range => batch.range.push(rig.distance_m(s.distance as f64) as f32),
-                Field::Pan => batch.pan.push(rig.pan_rad(s.pan as f64) as f32),
-                Field::Tilt => batch.tilt.push(rig.tilt_rad(s.tilt as f64) as f32),
-                Field::Index => batch.index.push(first + i as u64),
+            let s = &chunk.samples[i];
+            for f in self.fields {
+                match f {
+                    Field::Intensity => batch
+                        .intensity
+                        .push(chunk.intensity.as_ref().map_or(f32::NAN, |v| v[i])),
+                    Field::Range => batch.range.push(rig.distance_m(s.distance as f64) as f32),
+                    Field::Pan => batch.pan.push(rig.pan_rad(s.pan as f64) as f32),
+                    Field::Tilt => batch.tilt.push(rig.tilt_rad(s.tilt as f64) as f32),
+                    Field::Index => batch.index.push(first + i as u64),
+                    Field::Station => batch.station.push(self.station),
+                }
             }
         }
+        batch.points.truncate(kept);
+        counts.written += kept as u64;
     }
-    batch.points.truncate(kept);
-    counts.written += kept as u64;
+}
+
+/// Whether the samples, in order, form a raster: runs of the same length along one axis
+/// (the fast one) while the other holds still, run after run. Streaming, constant memory.
+#[derive(Clone, Debug, Default)]
+struct RasterShape {
+    first: Option<(f32, f32)>,
+    /// Whether tilt is the axis that holds still within a run (pan varies fastest).
+    slow_is_tilt: Option<bool>,
+    /// The slow axis's value in the current run.
+    slow: f32,
+    /// Samples per run (known once the first run ends) and in the current run.
+    run_len: Option<u64>,
+    current: u64,
+    runs: u64,
+    broken: bool,
+}
+
+impl RasterShape {
+    fn add(&mut self, s: &crate::sample::Sample) {
+        if self.broken {
+            return;
+        }
+        let Some((p0, t0)) = self.first else {
+            self.first = Some((s.pan, s.tilt));
+            self.current = 1;
+            return;
+        };
+        let slow_is_tilt = match self.slow_is_tilt {
+            Some(t) => t,
+            None => {
+                // The second sample tells which axis moves.
+                let t = if s.tilt == t0 && s.pan != p0 {
+                    true
+                } else if s.pan == p0 && s.tilt != t0 {
+                    false
+                } else {
+                    self.broken = true;
+                    return;
+                };
+                self.slow_is_tilt = Some(t);
+                self.slow = if t { t0 } else { p0 };
+                t
+            }
+        };
+        let slow = if slow_is_tilt { s.tilt } else { s.pan };
+        if slow == self.slow {
+            self.current += 1;
+            if self.run_len.is_some_and(|n| self.current > n) {
+                self.broken = true;
+            }
+            return;
+        }
+        // A new run begins: the one before must have had the first run's length.
+        match self.run_len {
+            None => self.run_len = Some(self.current),
+            Some(n) if n != self.current => {
+                self.broken = true;
+                return;
+            }
+            Some(_) => {}
+        }
+        self.runs += 1;
+        self.slow = slow;
+        self.current = 1;
+    }
+
+    /// (samples per run, runs), when every run had the same length, and there are at least
+    /// two of each.
+    fn grid(&self) -> Option<(u64, u64)> {
+        let n = self.run_len?;
+        (!self.broken && self.current == n && n >= 2).then_some((n, self.runs + 1))
+    }
 }
 
 /// The writer thread: writes batches, finishes the file on [`ToWriter::Finish`], and drops
@@ -375,7 +667,7 @@ fn spawn_writer(
 ) -> (
     SyncSender<ToWriter>,
     Receiver<Batch>,
-    thread::JoinHandle<Result<()>>,
+    thread::JoinHandle<Result<SinkReport>>,
 ) {
     let (tx, rx) = sync_channel::<ToWriter>(2);
     let (free_tx, free_rx) = channel::<Batch>();
@@ -386,10 +678,15 @@ fn spawn_writer(
                     sink.write(&b)?;
                     let _ = free_tx.send(b);
                 }
-                ToWriter::Finish => return sink.finish(),
+                ToWriter::Finish(grid) => {
+                    if let Some((w, h)) = grid {
+                        sink.set_grid(w, h);
+                    }
+                    return sink.finish();
+                }
             }
         }
-        Ok(())
+        Ok(SinkReport::default())
     });
     (tx, free_rx, handle)
 }

@@ -158,6 +158,71 @@ pub enum Error {
         format: &'static str,
     },
 
+    /// A field asked for twice, which readers reject.
+    #[error("the field '{field}' is asked for twice")]
+    DuplicateField {
+        /// The field.
+        field: &'static str,
+    },
+
+    /// A text form asked of a format that has none.
+    #[error("'{}': {format} has no text form", path.display())]
+    NoTextForm {
+        /// The output.
+        path: PathBuf,
+        /// Its format's name.
+        format: &'static str,
+    },
+
+    /// An output that is one of the inputs.
+    #[error("'{}' is an input of this run: writing it would destroy it", path.display())]
+    OutputIsInput {
+        /// The file.
+        path: PathBuf,
+    },
+
+    /// A grid given for an organized cloud that does not hold its points.
+    #[error("a grid of {width}x{height} does not hold the {points} points written")]
+    GridMismatch {
+        /// Points per row.
+        width: u64,
+        /// Rows.
+        height: u64,
+        /// Points written.
+        points: u64,
+    },
+
+    /// An output split by a column, of an input that does not carry it.
+    #[error("{}: the input has no column to split by", path.display())]
+    NoSplitColumn {
+        /// The input.
+        path: PathBuf,
+    },
+
+    /// More distinct values of the split column than outputs pantilt keeps open.
+    #[error(
+        "column '{column}' has more than {max} distinct values: splitting by it would write \
+         more than {max} files (the first {max} were {first})"
+    )]
+    TooManySplits {
+        /// The column.
+        column: String,
+        /// The most outputs open at once.
+        max: usize,
+        /// The first values, for the message.
+        first: String,
+    },
+
+    /// A rig that cannot be used for an input (its header names a unit the rig contradicts).
+    #[error("{}", path.display())]
+    RigForInput {
+        /// The input.
+        path: PathBuf,
+        /// What is wrong.
+        #[source]
+        source: RigError,
+    },
+
     /// An intensity field asked of an input that has none.
     #[error("{}: the input has no intensity (or strength) column to write", path.display())]
     NoIntensity {
@@ -280,6 +345,18 @@ pub enum RigError {
         /// What is allowed.
         why: &'static str,
     },
+    /// The rig sets a unit and the input's header names another.
+    #[error("the rig sets {key} = \"{rig}\" but the header's column '{column}' says {header}")]
+    UnitConflict {
+        /// `distance_unit` or `angle_unit`.
+        key: &'static str,
+        /// The rig's unit.
+        rig: &'static str,
+        /// The header's column.
+        column: String,
+        /// The header's unit.
+        header: &'static str,
+    },
     /// `max_range` below `min_range`.
     #[error("max_range = {max} is below min_range = {min}")]
     Range {
@@ -303,6 +380,24 @@ pub enum TextError {
         name: String,
         /// What the field holds.
         value: String,
+    },
+    /// A field the scan uses holds a finite number beyond f32's range.
+    #[error("field {field} ('{name}') is {value:e}, beyond the range of a 32-bit float")]
+    BeyondF32 {
+        /// The field's 1-based position.
+        field: usize,
+        /// Its column's name.
+        name: String,
+        /// Its value.
+        value: f64,
+    },
+    /// More fields than the header's columns.
+    #[error("{count} fields, but the header has {expected} columns")]
+    FieldCount {
+        /// Fields on the line.
+        count: usize,
+        /// Columns in the header.
+        expected: usize,
     },
     /// Too few fields to reach a column the scan uses.
     #[error("{count} field(s), but column '{name}' is field {field}")]
@@ -334,6 +429,50 @@ pub enum TextError {
     /// twice.
     #[error("{0}")]
     Columns(#[from] ColumnsError),
+    /// A header in the middle of the data that is not the scan's header.
+    #[error("the line '{header}' is a header, but not the header '{first}' of line {first_line}")]
+    OtherHeader {
+        /// This line's columns.
+        header: String,
+        /// The scan's header.
+        first: String,
+        /// Its line.
+        first_line: u64,
+    },
+    /// The column names given disagree with the header the input has.
+    #[error("the header '{header}' disagrees with the columns given, '{columns}'")]
+    ColumnsDisagree {
+        /// The input's header.
+        header: String,
+        /// The names given.
+        columns: String,
+    },
+    /// A column to select or split by that the header does not name.
+    #[error("no column '{column}' (columns: {columns})")]
+    NoSuchColumn {
+        /// The column asked for.
+        column: String,
+        /// The columns there are.
+        columns: String,
+    },
+    /// A unit in a header name that pantilt does not know.
+    #[error("column '{column}' names the unit '{unit}', which is not one of {known}")]
+    UnknownUnit {
+        /// The column.
+        column: String,
+        /// Its unit.
+        unit: String,
+        /// The units pantilt knows for it.
+        known: &'static str,
+    },
+    /// The pan and tilt columns name different angle units.
+    #[error("columns '{first}' and '{second}' name different angle units")]
+    UnitsDisagree {
+        /// One column.
+        first: String,
+        /// The other.
+        second: String,
+    },
 }
 
 /// What is wrong with a list of column names.
@@ -348,11 +487,15 @@ pub enum ColumnsError {
         /// The columns there are, joined with ", ".
         columns: String,
     },
-    /// A column's role is named twice.
-    #[error("column '{name}' appears twice")]
+    /// Two columns name the same role (`d` and `range` are both the distance).
+    #[error("columns '{first}' and '{name}' both name the {role}")]
     Twice {
-        /// The second name.
+        /// The first column.
+        first: String,
+        /// The second.
         name: String,
+        /// What both name.
+        role: &'static str,
     },
 }
 

@@ -54,9 +54,19 @@ pub struct ScanInfo {
     pub pan: Span,
     /// Tilt angles of the valid samples, degrees.
     pub tilt: Span,
-    /// The valid points' bounding box, metres, x, y, z (seed frame).
+    /// The valid points' bounding box, metres, x, y, z (seed frame, the rig's pose applied).
     pub bbox: [Span; 3],
+    /// The input's columns (a text header, or a raw layout's fields).
+    pub columns: Vec<String>,
+    /// The key column (for logs, the one that looks like a run id) and its values with their
+    /// sample counts, in the order they first appear (at most [`MAX_RUNS`] values).
+    pub runs: Option<(String, Vec<(String, u64)>)>,
+    /// More distinct key values than [`MAX_RUNS`] were seen.
+    pub more_runs: bool,
 }
+
+/// The most distinct run values [`scan_info`] lists.
+pub const MAX_RUNS: usize = 100;
 
 /// Reads `source` to the end and describes it.
 pub fn scan_info(
@@ -65,9 +75,24 @@ pub fn scan_info(
     backend: &mut Backend,
     cancel: &Cancel,
 ) -> Result<ScanInfo> {
-    let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
-    let k = KernelParams::new(rig);
     let mut info = ScanInfo::default();
+    let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
+    let source_info = chunks.info()?.clone();
+    let rig = &rig
+        .with_header_units(&source_info.header_units)
+        .map_err(|source| crate::Error::RigForInput {
+            path: source_info.path.clone(),
+            source,
+        })?;
+    if source_info.header_units != Default::default() {
+        info.counts
+            .units_from_header
+            .push(source_info.header_units.clone());
+    }
+    info.columns = source_info.columns.clone();
+    let k = KernelParams::new(rig);
+    let mut runs: Vec<(std::sync::Arc<str>, u64)> = Vec::new();
+    let mut seen: std::collections::HashMap<std::sync::Arc<str>, usize> = Default::default();
     let (mut points, mut codes) = (Vec::new(), Vec::new());
     while let Some((chunk, _)) = chunks.next_chunk()? {
         let n = chunk.samples.len();
@@ -79,6 +104,16 @@ pub fn scan_info(
         };
         backend.transform_classify(&k, input, &mut points, &mut codes)?;
         info.counts.read += n as u64;
+        for key in chunk.keys.iter().flatten() {
+            match seen.get(key) {
+                Some(&i) => runs[i].1 += 1,
+                None if runs.len() < MAX_RUNS => {
+                    seen.insert(key.clone(), runs.len());
+                    runs.push((key.clone(), 1));
+                }
+                None => info.more_runs = true,
+            }
+        }
         for ((s, p), &code) in chunk.samples.iter().zip(&points).zip(&codes) {
             if code != 0 {
                 info.counts.dropped[code as usize - 1] += 1;
@@ -95,5 +130,10 @@ pub fn scan_info(
         }
         chunks.recycle(chunk);
     }
+    info.counts.add_report(chunks.report());
+    info.runs = source_info.key_column.map(|name| {
+        let values = runs.into_iter().map(|(k, n)| (k.to_string(), n)).collect();
+        (name, values)
+    });
     Ok(info)
 }

@@ -28,7 +28,7 @@
 //! # let (scan, cloud) = (dir.path().join("scan.csv"), dir.path().join("scan.ply"));
 //! std::fs::write(&scan, "pan,tilt,distance\n0,0,250\n90,10,120\n0,0,0\n")?;
 //! let opts = ConvertOptions {
-//!     rig: Rig { distance_unit: DistanceUnit::Cm, ..Rig::default() },
+//!     rig: Rig { distance_unit: Some(DistanceUnit::Cm), ..Rig::default() },
 //!     frame: Frame::Flu,
 //!     ..ConvertOptions::default()
 //! };
@@ -82,7 +82,10 @@ pub mod bench;
 pub use backend::{Backend, BackendKind, Samples};
 pub use camera::{Basis, Camera, CameraParams};
 pub use cancel::Cancel;
-pub use convert::{convert, convert_file, convert_file_on, ConvertOptions, Counts, Frame, Policy};
+pub use convert::{
+    convert, convert_file, convert_file_on, convert_files, ConvertOptions, Counts, Frame, Policy,
+    Station,
+};
 pub use cpu::transform::CpuKernel;
 pub use depth_image::{DepthFormat, DepthImage};
 pub use error::{
@@ -90,7 +93,7 @@ pub use error::{
 };
 pub use glam::{self, DVec3};
 pub use gpu::{Gpu, GpuOptions};
-pub use info::{scan_info, ScanInfo, Span};
+pub use info::{scan_info, ScanInfo, Span, MAX_RUNS};
 pub use io::{
     open_sink, open_source, Columns, Field, InputFormat, InputOptions, Layout, OutputFormat,
     OutputOptions, PointSink, SampleSource,
@@ -98,6 +101,6 @@ pub use io::{
 pub use kernel::{Invalid, KernelParams};
 pub use range_image::{range_image, Grid, RangeImage, RangeImageOptions, RangeStats};
 pub use render::{render, Renderer};
-pub use rig::{AngleUnit, DistanceUnit, Rig};
+pub use rig::{AngleUnit, DistanceUnit, HeaderUnits, Pose, Rig};
 pub use sample::{Point, Sample};
 pub use stream::{Progress, ProgressFn, SourceInfo, DEFAULT_CHUNK};

@@ -133,9 +133,16 @@ pub fn range_image(
     rig: &Rig,
     opts: &RangeImageOptions,
 ) -> Result<RangeImage> {
+    let first = open()?;
+    let rig = &rig
+        .with_header_units(&first.header_units())
+        .map_err(|source| crate::Error::RigForInput {
+            path: first.path().to_owned(),
+            source,
+        })?;
     let limits = RawLimits::new(rig);
     let (mut pan, mut tilt) = (Survey::new(), Survey::new());
-    for_valid(open()?, rig, &limits, &opts.cancel, &mut |_, a, b| {
+    for_valid(first, rig, &limits, &opts.cancel, &mut |_, a, b| {
         pan.add(a);
         tilt.add(b);
     })?;

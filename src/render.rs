@@ -102,8 +102,15 @@ pub fn render(
     backend: &Backend,
     cancel: &Cancel,
 ) -> Result<DepthImage> {
-    let mut renderer = Renderer::new(backend, camera, rig)?;
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
+    let info = chunks.info()?;
+    let rig = rig
+        .with_header_units(&info.header_units)
+        .map_err(|source| crate::Error::RigForInput {
+            path: info.path.clone(),
+            source,
+        })?;
+    let mut renderer = Renderer::new(backend, camera, &rig)?;
     while let Some((chunk, _)) = chunks.next_chunk()? {
         renderer.draw(&chunk.samples)?;
         chunks.recycle(chunk);

@@ -3,12 +3,13 @@
 //! [`crate::kernel::KernelParams::new`], and the validity test is [`crate::kernel::validity`].
 //!
 //! Frame (the seed's): x forward, y right, z up. Positive α turns the beam from +x toward +y,
-//! positive β raises it toward +z.
+//! positive β raises it toward +z. A rig may also hold its scanner's [`Pose`] in a world frame
+//! shared by several stations: the world point is `pose · X'`.
 
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::path::Path;
 
-use glam::{DMat4, DVec3, DVec4};
+use glam::{DMat3, DMat4, DVec3, DVec4};
 use serde::Deserialize;
 
 use crate::error::{Error, Result, RigError};
@@ -37,6 +38,22 @@ impl AngleUnit {
     pub fn quarter_turn(self) -> f64 {
         FRAC_PI_2 / self.to_rad()
     }
+    /// The unit's name in rig files and headers.
+    pub fn name(self) -> &'static str {
+        match self {
+            AngleUnit::Deg => "deg",
+            AngleUnit::Rad => "rad",
+        }
+    }
+    /// The unit a header names: `deg` (`degree`, `degrees`, `°`) or `rad` (`radian`,
+    /// `radians`).
+    pub fn from_header(name: &str) -> Option<AngleUnit> {
+        match name.trim().to_ascii_lowercase().as_str() {
+            "deg" | "degree" | "degrees" | "°" => Some(AngleUnit::Deg),
+            "rad" | "radian" | "radians" => Some(AngleUnit::Rad),
+            _ => None,
+        }
+    }
 }
 
 /// The unit of the raw distance values.
@@ -61,16 +78,102 @@ impl DistanceUnit {
             DistanceUnit::Mm => 0.001,
         }
     }
+    /// The unit's name in rig files and headers.
+    pub fn name(self) -> &'static str {
+        match self {
+            DistanceUnit::M => "m",
+            DistanceUnit::Cm => "cm",
+            DistanceUnit::Mm => "mm",
+        }
+    }
+    /// The unit a header names: `m`, `cm`, `mm` (or `metres`, `meters`, ...).
+    pub fn from_header(name: &str) -> Option<DistanceUnit> {
+        match name.trim().to_ascii_lowercase().as_str() {
+            "m" | "metre" | "metres" | "meter" | "meters" => Some(DistanceUnit::M),
+            "cm" | "centimetre" | "centimetres" | "centimeter" | "centimeters" => {
+                Some(DistanceUnit::Cm)
+            }
+            "mm" | "millimetre" | "millimetres" | "millimeter" | "millimeters" => {
+                Some(DistanceUnit::Mm)
+            }
+            _ => None,
+        }
+    }
 }
 
-/// A pan/tilt rig: the bracket translations of both joints and how raw values map to angles
-/// and metres. Read from TOML with [`Rig::load`]; every key is optional.
+/// The units a text input's header names, with the column that names each.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct HeaderUnits {
+    /// The distance column's name and unit.
+    pub distance: Option<(String, DistanceUnit)>,
+    /// An angle column's name and unit (pan and tilt must agree).
+    pub angle: Option<(String, AngleUnit)>,
+}
+
+/// Where a scanner stands in a world frame shared by several stations: rotated by `yaw`,
+/// `pitch` and `roll` (degrees; intrinsic z-y′-x″, so `R = Rz(yaw) · Ry(pitch) · Rx(roll)`), then
+/// moved to `position` (metres). The world point is `R · X' + position`.
+///
+/// The senses follow the scanner's own: positive yaw turns +x toward +y (as a positive pan
+/// does), positive pitch raises +x toward +z (as a positive tilt does), positive roll turns
+/// +y toward +z.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Pose {
+    /// The scanner's origin in the world frame, metres.
+    pub position: [f64; 3],
+    /// Degrees about z.
+    pub yaw: f64,
+    /// Degrees about the turned y.
+    pub pitch: f64,
+    /// Degrees about the turned x.
+    pub roll: f64,
+}
+
+impl Pose {
+    /// Whether the pose moves nothing.
+    pub fn is_identity(&self) -> bool {
+        *self == Pose::default()
+    }
+
+    /// `R = Rz(yaw) · Ry(pitch) · Rx(roll)`, with the matrices of `M_pan` (about z) and `M_tilt`
+    /// (about y).
+    pub fn rotation(&self) -> DMat3 {
+        let (sy, cy) = self.yaw.to_radians().sin_cos();
+        let (sp, cp) = self.pitch.to_radians().sin_cos();
+        let (sr, cr) = self.roll.to_radians().sin_cos();
+        // glam is column-major: each vector is a column.
+        let rz = DMat3::from_cols(DVec3::new(cy, sy, 0.0), DVec3::new(-sy, cy, 0.0), DVec3::Z);
+        let ry = DMat3::from_cols(DVec3::new(cp, 0.0, sp), DVec3::Y, DVec3::new(-sp, 0.0, cp));
+        let rx = DMat3::from_cols(DVec3::X, DVec3::new(0.0, cr, sr), DVec3::new(0.0, -sr, cr));
+        rz * ry * rx
+    }
+
+    /// The pose as a 4×4 matrix: `[R | position]`.
+    pub fn matrix(&self) -> DMat4 {
+        let r = self.rotation();
+        DMat4::from_cols(
+            r.x_axis.extend(0.0),
+            r.y_axis.extend(0.0),
+            r.z_axis.extend(0.0),
+            DVec3::from(self.position).extend(1.0),
+        )
+    }
+}
+
+/// A pan/tilt rig: the bracket translations of both joints, how raw values map to angles and
+/// metres, and where the scanner stands. Read from TOML with [`Rig::load`]; every key is
+/// optional.
 ///
 /// ```toml
 /// pan_translation = [0.0, 0.0, 0.05]   # p = (px, py, pz), metres
 /// tilt_translation = [0.02, 0.0, 0.03] # t = (tx, ty, tz), metres
 /// angle_unit = "deg"                   # or "rad"
 /// distance_unit = "cm"                 # "m", "cm" or "mm"
+///
+/// [pose]                               # where this station stands in a shared frame
+/// position = [4.0, 1.5, 0.0]           # metres
+/// yaw = 90.0                           # degrees about z, then pitch about y, roll about x
 /// ```
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -79,10 +182,12 @@ pub struct Rig {
     pub pan_translation: [f64; 3],
     /// `t = (tx, ty, tz)`: the tilt joint's translation (seed eq. 4), metres.
     pub tilt_translation: [f64; 3],
-    /// The unit of raw pan and tilt values and of the angle offsets.
-    pub angle_unit: AngleUnit,
-    /// The unit of raw distances.
-    pub distance_unit: DistanceUnit,
+    /// The unit of raw pan and tilt values and of the angle offsets; `None`: degrees, unless
+    /// a text input's header names the unit (`Pan (rad)`). See [`Rig::angle_unit`].
+    pub angle_unit: Option<AngleUnit>,
+    /// The unit of raw distances; `None`: metres, unless a text input's header names the
+    /// unit (`Distance (cm)`). See [`Rig::distance_unit`].
+    pub distance_unit: Option<DistanceUnit>,
     /// Servo zero, in `angle_unit`: `α = pan_scale · raw + pan_offset`.
     pub pan_offset: f64,
     /// Servo zero, in `angle_unit`: `β = tilt_scale · raw + tilt_offset`.
@@ -97,6 +202,8 @@ pub struct Rig {
     pub min_range: f64,
     /// Samples farther than this (metres) are dropped.
     pub max_range: f64,
+    /// Where the scanner stands in a shared world frame (identity: the scanner's own frame).
+    pub pose: Pose,
 }
 
 impl Default for Rig {
@@ -104,8 +211,8 @@ impl Default for Rig {
         Rig {
             pan_translation: [0.0; 3],
             tilt_translation: [0.0; 3],
-            angle_unit: AngleUnit::Deg,
-            distance_unit: DistanceUnit::M,
+            angle_unit: None,
+            distance_unit: None,
             pan_offset: 0.0,
             tilt_offset: 0.0,
             pan_scale: 1.0,
@@ -113,6 +220,7 @@ impl Default for Rig {
             distance_offset: 0.0,
             min_range: 0.0,
             max_range: f64::INFINITY,
+            pose: Pose::default(),
         }
     }
 }
@@ -161,10 +269,18 @@ impl Rig {
                 return bad(key, v, "a scale must be finite and not zero");
             }
         }
+        for v in self.pose.position {
+            if !v.is_finite() {
+                return bad("pose.position", v, "metres must be finite");
+            }
+        }
         for (key, v) in [
             ("pan_offset", self.pan_offset),
             ("tilt_offset", self.tilt_offset),
             ("distance_offset", self.distance_offset),
+            ("pose.yaw", self.pose.yaw),
+            ("pose.pitch", self.pose.pitch),
+            ("pose.roll", self.pose.roll),
         ] {
             if !v.is_finite() {
                 return bad(key, v, "an offset must be finite");
@@ -182,6 +298,49 @@ impl Rig {
         Ok(())
     }
 
+    /// The unit of raw angles: [`Rig::angle_unit`]'s, or degrees.
+    pub fn angle_unit(&self) -> AngleUnit {
+        self.angle_unit.unwrap_or_default()
+    }
+
+    /// The unit of raw distances: [`Rig::distance_unit`]'s, or metres.
+    pub fn distance_unit(&self) -> DistanceUnit {
+        self.distance_unit.unwrap_or_default()
+    }
+
+    /// The rig with the units a text input's header names (`Distance (cm)`, `Pan (rad)`)
+    /// where it sets none; an error that names both where it sets a different one.
+    pub fn with_header_units(&self, header: &HeaderUnits) -> std::result::Result<Rig, RigError> {
+        let mut rig = self.clone();
+        if let Some((column, unit)) = &header.distance {
+            match self.distance_unit {
+                Some(set) if set != *unit => {
+                    return Err(RigError::UnitConflict {
+                        key: "distance_unit",
+                        rig: set.name(),
+                        column: column.clone(),
+                        header: unit.name(),
+                    })
+                }
+                _ => rig.distance_unit = Some(*unit),
+            }
+        }
+        if let Some((column, unit)) = &header.angle {
+            match self.angle_unit {
+                Some(set) if set != *unit => {
+                    return Err(RigError::UnitConflict {
+                        key: "angle_unit",
+                        rig: set.name(),
+                        column: column.clone(),
+                        header: unit.name(),
+                    })
+                }
+                _ => rig.angle_unit = Some(*unit),
+            }
+        }
+        Ok(rig)
+    }
+
     /// `p` as a vector.
     pub fn p(&self) -> DVec3 {
         DVec3::from(self.pan_translation)
@@ -193,15 +352,15 @@ impl Rig {
 
     /// The pan angle α in radians for a raw pan value.
     pub fn pan_rad(&self, raw: f64) -> f64 {
-        (self.pan_scale * raw + self.pan_offset) * self.angle_unit.to_rad()
+        (self.pan_scale * raw + self.pan_offset) * self.angle_unit().to_rad()
     }
     /// The tilt angle β in radians for a raw tilt value.
     pub fn tilt_rad(&self, raw: f64) -> f64 {
-        (self.tilt_scale * raw + self.tilt_offset) * self.angle_unit.to_rad()
+        (self.tilt_scale * raw + self.tilt_offset) * self.angle_unit().to_rad()
     }
     /// The distance in metres for a raw distance value.
     pub fn distance_m(&self, raw: f64) -> f64 {
-        raw * self.distance_unit.to_m() + self.distance_offset
+        raw * self.distance_unit().to_m() + self.distance_offset
     }
 
     /// `M_pan(α)`, seed eq. 3: rotation by α about z, then the translation `p`.
@@ -259,6 +418,14 @@ impl Rig {
             sa * u + ca * t.y + p.y,
             d * sb + t.z + p.z,
         )
+    }
+
+    /// `p` (a point in the scanner's frame) in the world frame of the rig's [`Pose`].
+    pub fn world(&self, p: DVec3) -> DVec3 {
+        if self.pose.is_identity() {
+            return p;
+        }
+        self.pose.rotation() * p + DVec3::from(self.pose.position)
     }
 
     /// The tilt pivot for pan angle α: `o(α) = R_pan(α)·t + p`. Every point at α lies at

@@ -119,16 +119,18 @@ impl RasterScan {
     /// The samples a perfect sensor on `rig` records scanning `scene`, in the rig's units
     /// (angles are written in degrees or radians as the rig says).
     pub fn scan(&self, rig: &Rig, scene: &Scene) -> Vec<Sample> {
-        let to_unit = 1.0 / rig.angle_unit.to_rad();
+        let to_unit = 1.0 / rig.angle_unit().to_rad();
         self.angles()
             .into_iter()
             .map(|(pd, td)| {
                 let (a, b) = (pd.to_radians(), td.to_radians());
-                let d = scene.cast(rig.pivot(a), Rig::beam_direction(a, b));
+                // The scene is in the world frame of the rig's pose.
+                let r = rig.pose.rotation();
+                let d = scene.cast(rig.world(rig.pivot(a)), r * Rig::beam_direction(a, b));
                 // Raw values invert the rig's calibration: raw = (angle − offset) / scale.
                 let raw_a = (a * to_unit - rig.pan_offset) / rig.pan_scale;
                 let raw_b = (b * to_unit - rig.tilt_offset) / rig.tilt_scale;
-                let raw_d = (d - rig.distance_offset) / rig.distance_unit.to_m();
+                let raw_d = (d - rig.distance_offset) / rig.distance_unit().to_m();
                 Sample::new(raw_d as f32, raw_a as f32, raw_b as f32)
             })
             .collect()

@@ -12,7 +12,8 @@ use std::time::Duration;
 
 use crate::cancel::Cancel;
 use crate::error::{Error, Place, Result};
-use crate::io::{Chunk, SampleSource};
+use crate::io::{Chunk, ReadReport, SampleSource};
+use crate::rig::HeaderUnits;
 
 /// Samples per chunk by default: 256 Ki samples is 3 MiB in and 3 MiB out, and a run holds
 /// about eight chunks in flight.
@@ -43,6 +44,12 @@ pub struct SourceInfo {
     pub has_intensity: bool,
     /// Bytes per record, for raw records.
     pub record_len: Option<usize>,
+    /// The units a text header names.
+    pub header_units: HeaderUnits,
+    /// The input's columns.
+    pub columns: Vec<String>,
+    /// The column whose values chunks carry as keys.
+    pub key_column: Option<String>,
 }
 
 impl SourceInfo {
@@ -52,8 +59,13 @@ impl SourceInfo {
         if let Some(&line) = chunk.lines.as_ref().and_then(|l| l.get(i)) {
             return Place::Line(line);
         }
+        let record = chunk
+            .records
+            .as_ref()
+            .and_then(|r| r.get(i).copied())
+            .unwrap_or(index);
         match self.record_len {
-            Some(len) => Place::Byte(index * len as u64),
+            Some(len) => Place::Byte(record * len as u64),
             None => Place::Index(index),
         }
     }
@@ -62,6 +74,8 @@ impl SourceInfo {
 enum Msg {
     Open(SourceInfo),
     Chunk(Chunk, u64),
+    /// The input is done; what the source saw besides samples.
+    Done(ReadReport),
     Failed(Error),
 }
 
@@ -74,6 +88,7 @@ pub struct Chunks {
     recycle: Sender<Chunk>,
     cancel: Cancel,
     info: Option<SourceInfo>,
+    report: Option<ReadReport>,
     /// Samples handed out so far.
     read: u64,
 }
@@ -105,6 +120,9 @@ impl Chunks {
                 path: source.path().to_owned(),
                 has_intensity: source.has_intensity(),
                 record_len: source.record_len(),
+                header_units: source.header_units(),
+                columns: source.columns(),
+                key_column: source.key_column(),
             };
             if tx.send(Msg::Open(info)).is_err() {
                 return;
@@ -112,7 +130,10 @@ impl Chunks {
             loop {
                 let mut chunk = recycle_rx.try_recv().unwrap_or_default();
                 match source.read_chunk(&mut chunk, max) {
-                    Ok(0) => break,
+                    Ok(0) => {
+                        let _ = tx.send(Msg::Done(source.report()));
+                        return;
+                    }
                     Ok(_) => {
                         if tx.send(Msg::Chunk(chunk, source.bytes_read())).is_err() {
                             return;
@@ -130,6 +151,7 @@ impl Chunks {
             recycle: recycle_tx,
             cancel: cancel.clone(),
             info: None,
+            report: None,
             read: 0,
         }
     }
@@ -173,9 +195,19 @@ impl Chunks {
                 };
                 Ok(Some((chunk, progress)))
             }
+            Some(Msg::Done(report)) => {
+                self.report = Some(report);
+                Ok(None)
+            }
             None => Ok(None),
             Some(_) => unreachable!("the source is sent once"),
         }
+    }
+
+    /// What the source saw besides samples: bad lines, repeated headers, rows left out. Known
+    /// once [`Chunks::next_chunk`] has said the input is done.
+    pub fn report(&self) -> ReadReport {
+        self.report.clone().unwrap_or_default()
     }
 
     /// Hands a chunk back for the reader to fill again.

@@ -198,7 +198,7 @@ fn keep_invalid_keeps_the_grid_with_nan_points() {
     );
     assert!(ok, "{err}");
     assert!(
-        err.contains("written 7, dropped 0; 3 invalid kept as NaN points"),
+        err.contains("written 7, dropped 0, 0 bad lines; 3 invalid kept as NaN points"),
         "{err}"
     );
     let v = read_ply(&dir.path().join("s.ply"));

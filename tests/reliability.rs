@@ -335,7 +335,7 @@ fn several_conversions_at_once() {
 fn extreme_numbers_are_within_the_bound_or_invalid(kind: &'static str) {
     let (mut rng, seed) = rng("numerics");
     let rig = Rig {
-        angle_unit: pantilt::AngleUnit::Rad,
+        angle_unit: Some(pantilt::AngleUnit::Rad),
         ..Rig::default()
     };
     let mut samples = vec![

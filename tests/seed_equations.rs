@@ -42,7 +42,7 @@ fn close(a: DVec3, b: DVec3, what: &str) {
 
 fn deg(rig: Rig) -> Rig {
     Rig {
-        angle_unit: AngleUnit::Deg,
+        angle_unit: Some(AngleUnit::Deg),
         ..rig
     }
 }
@@ -166,8 +166,8 @@ fn positive_pan_turns_right_and_positive_tilt_raises() {
 
 fn units_and_calibration_map_raw_values() {
     let rig = Rig {
-        angle_unit: AngleUnit::Deg,
-        distance_unit: pantilt::DistanceUnit::Cm,
+        angle_unit: Some(AngleUnit::Deg),
+        distance_unit: Some(pantilt::DistanceUnit::Cm),
         pan_scale: -0.5,
         pan_offset: 10.0,
         tilt_offset: -5.0,

@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{cpu, gpu, gpu_test, random_rig, random_samples, rng, tolerance};
+use common::{cpu, gpu, gpu_test, random_pose, random_rig, random_samples, rng, tolerance};
 use pantilt::cpu::reference;
 use pantilt::cpu::transform::{self as fast, CpuKernel};
 use pantilt::gpu::GpuTransform;
@@ -61,12 +61,22 @@ fn check(what: &str, seed: u64, rig: &Rig, samples: &[Sample], got: &[Point]) ->
 
 const SIZES: [usize; 6] = [1, 255, 256, 257, 1000, 4099];
 
+/// A random rig for round `round`: calibrated on odd rounds, and on every third round placed
+/// as a station up to 1 km away.
+fn posed_rig(rng: &mut rand::rngs::StdRng, round: usize) -> Rig {
+    let mut rig = random_rig(rng, round % 2 == 1);
+    if round % 3 == 2 {
+        rig.pose = random_pose(rng, 1000.0);
+    }
+    rig
+}
+
 fn fast_matches_reference_on_random_rigs_and_samples() {
     let (mut rng, seed) = rng("fast_matches_reference");
     for kernel in KERNELS {
         let mut worst = 0.0f64;
         for (round, n) in SIZES.iter().chain(&[100_000]).enumerate() {
-            let rig = random_rig(&mut rng, round % 2 == 1);
+            let rig = posed_rig(&mut rng, round);
             let samples = random_samples(&mut rng, &rig, *n);
             let mut out = vec![Point::default(); *n];
             fast::transform(kernel, &KernelParams::new(&rig), &samples, &mut out);
@@ -85,7 +95,7 @@ fn gpu_matches_reference_on_random_rigs_and_samples() {
     let mut stage = GpuTransform::new(gpu);
     let mut worst = 0.0f64;
     for (round, n) in SIZES.iter().chain(&[100_000]).enumerate() {
-        let rig = random_rig(&mut rng, round % 2 == 1);
+        let rig = posed_rig(&mut rng, round);
         let samples = random_samples(&mut rng, &rig, *n);
         let mut out = vec![Point::default(); *n];
         stage
@@ -172,10 +182,13 @@ fn every_cpu_kernel_is_bit_identical_to_one_sample_at_a_time() {
     // transform-and-classify pass gives the same points as the transform alone.
     let (mut rng, seed) = rng("vector_vs_scalar");
     for kernel in KERNELS {
-        // Every specialization: with and without angle offsets, degrees and radians.
-        for round in 0..8 {
+        // Every specialization: with and without angle offsets, degrees and radians, a pose.
+        for round in 0..12 {
             let mut rig = random_rig(&mut rng, round % 2 == 1);
-            rig.angle_unit = [AngleUnit::Deg, AngleUnit::Rad][(round / 2) % 2];
+            rig.angle_unit = Some([AngleUnit::Deg, AngleUnit::Rad][(round / 2) % 2]);
+            if round >= 8 {
+                rig.pose = random_pose(&mut rng, 1000.0);
+            }
             let samples = random_samples(&mut rng, &rig, 10_007);
             let k = KernelParams::new(&rig);
             let n = samples.len();

@@ -41,7 +41,7 @@ fn main() {
 /// up to ten turns, range limits.
 fn edge_rig(rng: &mut StdRng, round: usize) -> Rig {
     let mut rig = random_rig(rng, round.is_multiple_of(2));
-    let turn = 4.0 * rig.angle_unit.quarter_turn();
+    let turn = 4.0 * rig.angle_unit().quarter_turn();
     if round % 4 < 2 {
         // Encoder counts: scales far from ±1.
         rig.pan_scale *= rng.random_range(1e-3..1e2);

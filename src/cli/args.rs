@@ -7,6 +7,7 @@ use std::str::FromStr;
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
 
+use pantilt::io::{Filter, LasVersion};
 use pantilt::{BackendKind, Columns, DVec3, Field, Frame, InputFormat, Layout};
 
 use super::values::{parse_size, parse_vec3};
@@ -54,17 +55,60 @@ fn parse_columns(s: &str) -> Result<Columns, String> {
     s.parse::<Columns>().map_err(|e| format!("'{s}': {e}"))
 }
 
-/// Where samples come from and how to read them.
+fn parse_filter(s: &str) -> Result<Filter, String> {
+    s.parse::<Filter>()
+}
+
+fn parse_char(s: &str) -> Result<char, String> {
+    match s {
+        "tab" | "\\t" => Ok('\t'),
+        "space" | " " => Ok(' '),
+        _ => {
+            let mut c = s.chars();
+            match (c.next(), c.next()) {
+                (Some(ch), None) => Ok(ch),
+                _ => Err(format!("'{s}' is not one character (or tab, space)")),
+            }
+        }
+    }
+}
+
+fn parse_grid(s: &str) -> Result<(u64, u64), String> {
+    let (w, h) = parse_size(s)?;
+    Ok((w as u64, h as u64))
+}
+
+/// What a bad line does: a text line whose field count differs from the header's, or whose
+/// used fields are not numbers (a line the serial link mangled).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnBadLine {
+    /// Stop with an error that names the file, line, field and value; write nothing.
+    Error,
+    /// Skip it, and list it (the first 20) on stderr.
+    Warn,
+    /// Skip it; the summary counts it.
+    Skip,
+}
+
+/// The scan: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
+/// standard input (text unless --layout or --format raw is given).
 #[derive(Args, Debug, Clone)]
 pub struct Input {
     /// The scan: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
     /// standard input (text unless --layout or --format raw is given).
     pub input: PathBuf,
 
-    /// The rig file (TOML): translations, units, offsets, scales, range limits.
+    /// The rig file (TOML): translations, units, offsets, scales, range limits, pose.
     #[arg(long, value_name = "RIG.toml")]
     pub rig: Option<PathBuf>,
 
+    #[command(flatten)]
+    pub read: Read,
+}
+
+/// How to read the input.
+#[derive(Args, Debug, Clone)]
+pub struct Read {
     /// Read the input as this format whatever its extension.
     #[arg(long, value_parser = named::<InputFormat>(&InputFormat::NAMES))]
     pub format: Option<InputFormat>,
@@ -74,9 +118,28 @@ pub struct Input {
     #[arg(long, value_parser = parse_layout)]
     pub layout: Option<Layout>,
 
-    /// Text columns by position, for text with no header, e.g. `pan,tilt,distance,strength`.
+    /// Text columns by position, for text with no header, e.g. `pan,tilt,distance,strength`
+    /// (a first line that names columns must name these).
     #[arg(long, value_parser = parse_columns)]
     pub columns: Option<Columns>,
+
+    /// Text: the field separator (a character, `tab` or `space`); default: detected.
+    #[arg(long, value_parser = parse_char)]
+    pub delimiter: Option<char>,
+
+    /// Text: the decimal mark (`.` or `,`); default: `,` where the data shows one and commas
+    /// do not separate fields.
+    #[arg(long, value_parser = parse_char)]
+    pub decimal: Option<char>,
+
+    /// What a bad line does (a line the serial link mangled).
+    #[arg(long, value_enum, default_value_t = OnBadLine::Error)]
+    pub on_bad_line: OnBadLine,
+
+    /// Keep only rows where COLUMN holds VALUE (repeatable; all must hold; numbers compare as
+    /// numbers, so `runId=21` matches 21 and 21.0). Text columns, or named raw fields.
+    #[arg(long = "where", value_name = "COLUMN=VALUE", value_parser = parse_filter)]
+    pub filters: Vec<Filter>,
 }
 
 /// Where a job runs.
@@ -94,18 +157,34 @@ pub struct Where {
 
 #[derive(Args, Debug)]
 pub struct Convert {
+    /// The scans: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
+    /// standard input. Several scans (stations, each with its rig's pose) merge into one
+    /// cloud.
+    #[arg(required = true, value_name = "INPUT")]
+    pub inputs: Vec<PathBuf>,
+
+    /// The rig file (TOML): translations, units, offsets, scales, range limits, pose. One for
+    /// all inputs, or one per input, in order.
+    #[arg(long, value_name = "RIG.toml")]
+    pub rig: Vec<PathBuf>,
+
     #[command(flatten)]
-    pub input: Input,
+    pub read: Read,
 
     /// The point cloud to write; its extension picks the format (.ply .pcd .las .xyz).
     #[arg(short, long, value_name = "OUTPUT")]
     pub output: PathBuf,
 
+    /// One output per distinct value of this column, named STEM-VALUE.EXT beside --output
+    /// (`-o scan.ply --split-by runId` writes scan-21.ply, scan-22.ply, ...).
+    #[arg(long, value_name = "COLUMN")]
+    pub split_by: Option<String>,
+
     #[command(flatten)]
     pub run: Where,
 
     /// Per-point fields to write besides x, y, z (intensity is written by default when the
-    /// input has it). Comma separated.
+    /// input has it; station is the input's position among several). Comma separated.
     #[arg(long, value_parser = named::<Field>(&Field::NAMES), value_delimiter = ',')]
     pub fields: Option<Vec<Field>>,
 
@@ -114,15 +193,26 @@ pub struct Convert {
     #[arg(long, value_parser = named::<Frame>(&Frame::NAMES), default_value = "seed")]
     pub frame: Frame,
 
-    /// Write ASCII PLY instead of binary.
+    /// Write ASCII PLY or PCD instead of binary.
     #[arg(long)]
     pub ascii: bool,
+
+    /// The LAS version: 1.4 (point format 6), or 1.2 (point format 1) for viewers that read
+    /// only 1.2.
+    #[arg(long, value_parser = named::<LasVersion>(&LasVersion::NAMES), default_value = "1.4")]
+    pub las_version: LasVersion,
+
+    /// PCD: write an organized cloud of this many points a row and rows (their product must
+    /// be the points written). With --keep-invalid, a raster scan's grid is found by itself.
+    #[arg(long, value_name = "WIDTHxHEIGHT", value_parser = parse_grid)]
+    pub grid: Option<(u64, u64)>,
 
     /// Fail on the first invalid sample (non-finite, no return, out of range); write nothing.
     #[arg(long, conflicts_with = "keep_invalid")]
     pub strict: bool,
 
-    /// Keep invalid samples as NaN points (PLY, PCD, XYZ), so an organized scan keeps its grid.
+    /// Keep invalid samples as NaN points (PLY, PCD, XYZ), so an organized scan keeps its grid
+    /// (a PCD of a raster scan is written organized).
     #[arg(long)]
     pub keep_invalid: bool,
 

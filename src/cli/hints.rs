@@ -13,15 +13,15 @@ pub struct Context {
 
 impl Context {
     pub fn of(command: &Command) -> Context {
-        let input = match command {
-            Command::Convert(c) => Some(&c.input),
-            Command::Info(i) => Some(&i.input),
-            Command::Render(r) => Some(&r.input),
-            Command::RangeImage(r) => Some(&r.input),
+        let read = match command {
+            Command::Convert(c) => Some(&c.read),
+            Command::Info(i) => Some(&i.input.read),
+            Command::Render(r) => Some(&r.input.read),
+            Command::RangeImage(r) => Some(&r.input.read),
             _ => None,
         };
         Context {
-            columns: input.is_some_and(|i| i.columns.is_some()),
+            columns: read.is_some_and(|r| r.columns.is_some()),
         }
     }
 
@@ -33,6 +33,25 @@ impl Context {
                 TextError::NoHeader { .. } => "add a header row naming the columns, or give \
                      --columns (e.g. --columns pan,tilt,distance)"
                     .into(),
+                TextError::NotANumber { .. }
+                | TextError::BeyondF32 { .. }
+                | TextError::TooFewFields { .. }
+                | TextError::FieldCount { .. } => {
+                    "a line the serial link mangled? --on-bad-line skip (or warn) skips such \
+                     lines and counts them"
+                        .into()
+                }
+                TextError::NoSuchColumn { .. } => {
+                    "--where and --split-by take a column the header names".into()
+                }
+                TextError::ColumnsDisagree { .. } => {
+                    "leave --columns out to use the header, or make them agree".into()
+                }
+                TextError::UnknownUnit { .. } | TextError::UnitsDisagree { .. } => {
+                    "rename the column's unit (m, cm, mm; deg, rad), or drop it and set the \
+                     unit in the rig file"
+                        .into()
+                }
                 TextError::Columns(ColumnsError::Missing { .. }) if self.columns => {
                     "--columns must name pan, tilt and distance".into()
                 }

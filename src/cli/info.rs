@@ -1,6 +1,7 @@
-//! `pantilt info`.
+//! `pantilt info`: what a scan (or a serial log) holds, and what `convert` would write.
 
 use anyhow::Result;
+use pantilt::io::{BadLines, KeyColumn};
 use pantilt::{Cancel, Span};
 
 use super::args::Info;
@@ -17,12 +18,29 @@ fn show(span: &Span, unit: &str) -> String {
 
 pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
     let rig = load_rig(i.input.rig.as_deref())?;
-    let source = pantilt::open_source(&i.input.input, &input_options(&i.input))?;
+    // A report: bad lines are counted and shown, not fatal; a run-id column is tallied.
+    let opts = pantilt::InputOptions {
+        bad_lines: BadLines::Skip,
+        key_column: KeyColumn::RunLike,
+        ..input_options(&i.input.read)
+    };
+    let source = pantilt::open_source(&i.input.input, &opts)?;
     // The CPU, as a conversion on a machine without a GPU: the same counts on any backend.
     let mut backend = pantilt::Backend::cpu_with(env.cpu_kernel);
     let info = pantilt::scan_info(source, &rig, &mut backend, cancel)?;
     let c = &info.counts;
     println!("input:    {}", i.input.input.display());
+    if !info.columns.is_empty() {
+        println!("columns:  {}", info.columns.join(", "));
+    }
+    for units in &c.units_from_header {
+        if let Some((column, unit)) = &units.distance {
+            println!("units:    distance in {} (from '{column}')", unit.name());
+        }
+        if let Some((column, unit)) = &units.angle {
+            println!("units:    angles in {} (from '{column}')", unit.name());
+        }
+    }
     println!(
         "samples:  {} ({} valid, {} invalid)",
         c.read,
@@ -32,6 +50,29 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
     for (why, n) in c.dropped_by_reason() {
         println!("  {why}: {n}");
     }
+    if let Some((column, runs)) = &info.runs {
+        let more = if info.more_runs { ", and more" } else { "" };
+        println!("runs:     {} values of '{column}'{more}", runs.len());
+        for (value, n) in runs {
+            println!("  {column}={value}: {n} samples");
+        }
+    }
+    if c.bad_lines > 0 || c.repeated_headers > 0 {
+        println!(
+            "lines:    {} bad, {} repeated headers",
+            c.bad_lines, c.repeated_headers
+        );
+        for b in &c.bad_line_examples {
+            println!("  bad: {b}");
+        }
+        let more = c.bad_lines - c.bad_line_examples.len() as u64;
+        if more > 0 {
+            println!("  ... and {more} more bad lines");
+        }
+    }
+    if c.unselected > 0 {
+        println!("rows:     {} left out by --where", c.unselected);
+    }
     println!("distance: {}", show(&info.distance, "m"));
     println!("pan:      {}", show(&info.pan, "deg"));
     println!("tilt:     {}", show(&info.tilt, "deg"));
@@ -40,6 +81,19 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
         show(&info.bbox[0], "m"),
         show(&info.bbox[1], "m"),
         show(&info.bbox[2], "m")
+    );
+    let bad = if c.bad_lines > 0 {
+        format!(
+            " (it fails at the first of the {} bad lines unless --on-bad-line skip)",
+            c.bad_lines
+        )
+    } else {
+        String::new()
+    };
+    println!(
+        "convert:  would write {} points, dropping {} invalid samples{bad}",
+        c.written,
+        c.dropped()
     );
     Ok(())
 }

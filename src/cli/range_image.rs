@@ -16,7 +16,7 @@ pub fn run(r: RangeImage, cancel: &Cancel) -> Result<()> {
     }
     DepthFormat::from_path(&r.output)?;
     let rig = load_rig(r.input.rig.as_deref())?;
-    let opts = input_options(&r.input);
+    let opts = input_options(&r.input.read);
     let open = || pantilt::open_source(&r.input.input, &opts);
     let range = pantilt::range_image(
         &open,

@@ -27,7 +27,7 @@ pub fn run(r: Render, env: &Env, cancel: &Cancel) -> Result<()> {
     DepthFormat::from_path(&r.output)?;
     let backend = open_backend(&r.run, env)?;
     let t = Instant::now();
-    let source = pantilt::open_source(&r.input.input, &input_options(&r.input))?;
+    let source = pantilt::open_source(&r.input.input, &input_options(&r.input.read))?;
     let image = pantilt::render(source, &rig, &camera, &backend, cancel)
         .with_context(|| format!("rendering '{}'", r.input.input.display()))?;
     image.write(&r.output)?;

@@ -1,16 +1,16 @@
 //! The oracle: each sample through the literal f64 product `M_pan(α) · M_tilt(β) · [d 0 0 1]ᵀ`
-//! (seed eq. 5), built by [`Rig::m_scan`]. Slow and obviously right; tests compare every fast
-//! path with it.
+//! (seed eq. 5), built by [`Rig::m_scan`], then the station's pose ([`crate::Pose::matrix`]).
+//! Slow and obviously right; tests compare every fast path with it.
 
 use glam::{DVec3, DVec4};
 
 use crate::rig::Rig;
 use crate::sample::{Point, Sample};
 
-/// The f64 point of one raw sample.
+/// The f64 point of one raw sample: `pose · M_pan(α) · M_tilt(β) · [d 0 0 1]ᵀ`.
 pub fn transform_sample(rig: &Rig, s: &Sample) -> DVec3 {
     let (d, alpha, beta) = rig.physical(s);
-    let x = rig.m_scan(alpha, beta) * DVec4::new(d, 0.0, 0.0, 1.0);
+    let x = rig.pose.matrix() * rig.m_scan(alpha, beta) * DVec4::new(d, 0.0, 0.0, 1.0);
     x.truncate()
 }
 

@@ -150,11 +150,38 @@ fn transform_sample_as<const FMA: bool>(
     tilt: f32,
     k: &KernelParams,
 ) -> Point {
-    match (k.has_offsets(), k.has_split()) {
+    let x = match (k.has_offsets(), k.has_split()) {
         (false, false) => transform_sample_with::<false, false, FMA>(d_raw, pan, tilt, k),
         (false, true) => transform_sample_with::<false, true, FMA>(d_raw, pan, tilt, k),
         (true, false) => transform_sample_with::<true, false, FMA>(d_raw, pan, tilt, k),
         (true, true) => transform_sample_with::<true, true, FMA>(d_raw, pan, tilt, k),
+    };
+    if k.has_pose == 0 {
+        return x;
+    }
+    place::<FMA>(&x, k)
+}
+
+/// The point in the world frame of the station's pose: `shaders/transform.wgsl`'s `place`.
+#[inline(always)]
+fn place<const FMA: bool>(x: &Point, k: &KernelParams) -> Point {
+    #[inline(always)]
+    fn row<const FMA: bool>(r: &[f32; 4], x: &Point) -> f32 {
+        madd::<FMA>(r[2], x.z, madd::<FMA>(r[1], x.y, r[0] * x.x)) + r[3]
+    }
+    Point::new(
+        row::<FMA>(&k.pose_x, x),
+        row::<FMA>(&k.pose_y, x),
+        row::<FMA>(&k.pose_z, x),
+    )
+}
+
+/// [`place`] on every point, in place, after the kernels have transformed them: a pass over
+/// points still in cache, so the transform kernels need no pose variants.
+#[inline(always)]
+fn place_all<const FMA: bool>(k: &KernelParams, out: &mut [Point]) {
+    for p in out {
+        *p = place::<FMA>(p, k);
     }
 }
 
@@ -233,11 +260,25 @@ fn serial(
         let (done, any) = unsafe { avx2::transform(k, samples, out, codes.as_deref_mut()) };
         // SAFETY: as above.
         unsafe { transform_fused_tail(k, &samples[done..], &mut out[done..]) };
+        if k.has_pose != 0 {
+            // SAFETY: as above.
+            unsafe { place_all_fused(k, out) };
+        }
         return codes.is_some_and(|c| k.limits.codes(&samples[done..], &mut c[done..])) | any;
     }
     let _ = kernel;
     transform_loop::<false>(k, samples, out);
+    if k.has_pose != 0 {
+        place_all::<false>(k, out);
+    }
     codes.is_some_and(|c| k.limits.codes(samples, c))
+}
+
+/// [`place_all`] fused, as the AVX2 + FMA kernel fuses.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn place_all_fused(k: &KernelParams, out: &mut [Point]) {
+    place_all::<true>(k, out)
 }
 
 /// [`RawLimits::code`] of every sample into `codes`, on all cores; whether any is invalid.

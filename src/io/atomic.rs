@@ -100,7 +100,7 @@ impl AtomicOutput {
             .prefix(&format!(".{name}."))
             .suffix(".partial")
             .tempfile_in(&dir)
-            .map_err(|e| Error::io(&dir, e))?
+            .map_err(|e| Error::io(dest, without_path(e)))?
             .into_parts();
         Ok(AtomicOutput {
             file: BufWriter::with_capacity(1 << 20, wrap(file)),
@@ -148,6 +148,21 @@ impl AtomicOutput {
     /// with [`commit_parts`] (for writers, like las's, that take ownership of the file).
     pub fn into_parts(self) -> (OutputWriter, TempPath, PathBuf) {
         (self.file, self.temp, self.dest)
+    }
+}
+
+/// The operating system's error inside one of tempfile's, whose message names the temporary
+/// file: the user gave the destination, and the message names that instead.
+fn without_path(e: std::io::Error) -> std::io::Error {
+    let os = e
+        .get_ref()
+        .and_then(|inner| inner.source())
+        .and_then(|s| s.downcast_ref::<std::io::Error>())
+        .and_then(std::io::Error::raw_os_error)
+        .or_else(|| e.raw_os_error());
+    match os {
+        Some(code) => std::io::Error::from_raw_os_error(code),
+        None => std::io::Error::from(e.kind()),
     }
 }
 

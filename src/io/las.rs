@@ -1,6 +1,8 @@
-//! LAS 1.4, point format 6, through the `las` crate. Coordinates are stored as integers at a
-//! 0.1 mm scale (±214 km around the origin). Intensity is clamped to LAS's u16; the sample
-//! index goes into GPS time. LAS has no place for NaN points, range, pan or tilt.
+//! LAS 1.4 point format 6 (the default) or LAS 1.2 point format 1 (for viewers that read only
+//! 1.2), through the `las` crate. Coordinates are stored as integers at a 0.1 mm scale (±214 km
+//! around the origin). Intensity is rounded and clamped to LAS's u16 (and the clamped ones
+//! counted); the sample index goes into GPS time, the station into the point source id. LAS has
+//! no place for NaN points, range, pan or tilt.
 
 use std::io::{Seek, SeekFrom, Write};
 use std::path::PathBuf;
@@ -11,7 +13,7 @@ use tempfile::TempPath;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::{commit_parts, AtomicOutput, OutputWriter};
-use crate::io::{Batch, Field, OutputOptions, PointSink};
+use crate::io::{Batch, Field, LasVersion, OutputOptions, PointSink, SinkReport};
 
 /// The LAS coordinate scale, metres per integer step.
 pub const SCALE: f64 = 1.0e-4;
@@ -61,25 +63,32 @@ pub struct LasSink {
     temp: Option<TempPath>,
     dest: PathBuf,
     fields: Vec<Field>,
+    count: u64,
+    clamped: u64,
 }
 
 impl LasSink {
-    /// A sink writing x, y, z and `fields` (intensity and index only) into `out`.
-    pub fn new(out: AtomicOutput, _opts: &OutputOptions, fields: Vec<Field>) -> Result<LasSink> {
+    /// A sink writing x, y, z and `fields` (intensity, index and station only) into `out`.
+    pub fn new(out: AtomicOutput, opts: &OutputOptions, fields: Vec<Field>) -> Result<LasSink> {
         if let Some(f) = fields
             .iter()
-            .find(|f| !matches!(f, Field::Intensity | Field::Index))
+            .find(|f| !matches!(f, Field::Intensity | Field::Index | Field::Station))
         {
             return Err(Error::FieldNotHeld {
                 path: out.dest().to_owned(),
                 format: "LAS",
                 field: f.name(),
-                holds: "intensity and index",
+                holds: "intensity, index and station",
             });
         }
         let (file, temp, dest) = out.into_parts();
-        let mut builder = las::Builder::from((1, 4));
-        builder.point_format = las::point::Format::new(6).expect("format 6 exists");
+        // Both formats hold intensity, GPS time and the point source id.
+        let (version, format) = match opts.las_version {
+            LasVersion::V1_2 => ((1, 2), 1),
+            LasVersion::V1_4 => ((1, 4), 6),
+        };
+        let mut builder = las::Builder::from(version);
+        builder.point_format = las::point::Format::new(format).expect("formats 1 and 6 exist");
         let t = las::Transform {
             scale: SCALE,
             offset: 0.0,
@@ -99,6 +108,8 @@ impl LasSink {
             temp: Some(temp),
             dest,
             fields,
+            count: 0,
+            clamped: 0,
         })
     }
 }
@@ -137,18 +148,31 @@ impl PointSink for LasSink {
             for f in &self.fields {
                 match f {
                     Field::Intensity => {
-                        pt.intensity = batch.intensity[i].round().clamp(0.0, 65535.0) as u16
+                        let v = batch.intensity[i];
+                        let held = v.round().clamp(0.0, 65535.0);
+                        if held != v {
+                            self.clamped += 1;
+                        }
+                        pt.intensity = held as u16;
                     }
                     Field::Index => pt.gps_time = Some(batch.index[i] as f64),
+                    Field::Station => {
+                        let station = batch.station[i];
+                        pt.point_source_id =
+                            u16::try_from(station).map_err(|_| Error::IndexOverflow {
+                                index: station as u64,
+                            })?
+                    }
                     _ => unreachable!("checked in new"),
                 }
             }
             w.write_point(pt).map_err(|e| las_err(&self.dest, e))?;
         }
+        self.count += batch.points.len() as u64;
         Ok(())
     }
 
-    fn finish(mut self: Box<Self>) -> Result<()> {
+    fn finish(mut self: Box<Self>) -> Result<SinkReport> {
         let w = self.writer.take().expect("not finished");
         let quiet = w.into_inner().map_err(|e| las_err(&self.dest, e))?;
         if self.dead.load(Ordering::Relaxed) {
@@ -162,7 +186,12 @@ impl PointSink for LasSink {
             .into_inner()
             .map_err(|e| Error::io(&self.dest, e.into_error()))?;
         file.flush().map_err(|e| Error::io(&self.dest, e))?;
-        commit_parts(self.temp.take().unwrap(), &self.dest)
+        commit_parts(self.temp.take().unwrap(), &self.dest)?;
+        Ok(SinkReport {
+            clamped_intensity: self.clamped,
+            files: vec![(self.dest.clone(), self.count)],
+            grid: None,
+        })
     }
 }
 

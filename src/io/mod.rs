@@ -10,6 +10,7 @@ pub mod las;
 pub mod pcd;
 pub mod ply;
 pub mod raw;
+pub mod split;
 pub mod text;
 pub mod xyz;
 
@@ -20,6 +21,7 @@ use std::str::FromStr;
 
 use crate::error::{Error, Result};
 use crate::kernel::{PackedRecords, RecordLayout};
+use crate::rig::HeaderUnits;
 use crate::sample::{Point, Sample};
 
 pub use raw::Layout;
@@ -37,6 +39,10 @@ pub struct Chunk {
     pub packed: Option<Packed>,
     /// Each sample's 1-based line, for text inputs (for messages).
     pub lines: Option<Vec<u64>>,
+    /// Each sample's value of the key column ([`InputOptions::key_column`]), normalized.
+    pub keys: Option<Vec<std::sync::Arc<str>>>,
+    /// Each sample's 0-based record, for raw inputs whose filters leave records out.
+    pub records: Option<Vec<u64>>,
 }
 
 /// Raw records as read, and where their fields lie: the first `record_len` bytes are the
@@ -58,6 +64,9 @@ impl Chunk {
         }
         if let Some(l) = &mut self.lines {
             l.clear();
+        }
+        if let Some(k) = &mut self.keys {
+            k.clear();
         }
     }
 
@@ -83,6 +92,22 @@ pub trait SampleSource {
     /// Bytes per record, for raw records (to name a sample's byte offset in messages).
     fn record_len(&self) -> Option<usize> {
         None
+    }
+    /// The units a text header names (`Distance (cm)`).
+    fn header_units(&self) -> HeaderUnits {
+        HeaderUnits::default()
+    }
+    /// The input's columns (a text header or the names given; a raw layout's fields).
+    fn columns(&self) -> Vec<String> {
+        Vec::new()
+    }
+    /// The name of the column whose value chunks carry in `keys`, if any.
+    fn key_column(&self) -> Option<String> {
+        None
+    }
+    /// What the source saw besides samples, so far.
+    fn report(&self) -> ReadReport {
+        ReadReport::default()
     }
 }
 
@@ -126,8 +151,117 @@ pub struct InputOptions {
     pub format: Option<InputFormat>,
     /// The raw record layout (raw inputs; default `distance:f32,pan:f32,tilt:f32`).
     pub layout: Option<Layout>,
-    /// Column names for text without a header.
+    /// Column names for text without a header (a first line that names columns must name
+    /// these).
     pub columns: Option<Columns>,
+    /// Text: the field separator (`' '` for runs of blanks); `None`: detected from the first
+    /// line (`,`, `;`, tab, else blanks).
+    pub delimiter: Option<char>,
+    /// Text: the decimal mark, `.` or `,`; `None`: `,` where the first data line shows one
+    /// and commas do not separate fields.
+    pub decimal: Option<char>,
+    /// Text: what a bad line does (a mangled line from a serial link).
+    pub bad_lines: BadLines,
+    /// Keep only the rows (records) where every filter holds.
+    pub filters: Vec<Filter>,
+    /// A column whose value each sample carries (to split a log into runs).
+    pub key_column: KeyColumn,
+}
+
+/// What a bad line does: a text line whose field count differs from the header's, or whose
+/// used fields are not numbers.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum BadLines {
+    /// Fail at the first one, naming the file, line, field and value.
+    #[default]
+    Fail,
+    /// Skip and count them; the first [`BAD_LINE_EXAMPLES`] are kept in the report.
+    Skip,
+}
+
+/// How many bad lines a report quotes.
+pub const BAD_LINE_EXAMPLES: usize = 20;
+
+/// `COLUMN=VALUE`: keep the rows whose `COLUMN` holds `VALUE`. Numbers compare as numbers
+/// (`runId=21` matches `21` and `21.0`), other text as written.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Filter {
+    /// The column (a header name, a `--columns` name, or a raw layout field's name).
+    pub column: String,
+    /// The value it must hold.
+    pub value: String,
+}
+
+impl FromStr for Filter {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Filter, String> {
+        match s.split_once('=') {
+            Some((c, v)) if !c.trim().is_empty() => Ok(Filter {
+                column: c.trim().to_owned(),
+                value: v.trim().to_owned(),
+            }),
+            _ => Err(format!("'{s}' is not COLUMN=VALUE")),
+        }
+    }
+}
+
+impl Filter {
+    /// The value wanted, normalized as cells are compared (numbers as numbers).
+    pub fn normalized(&self) -> String {
+        text::normalize(&self.value)
+    }
+}
+
+/// Which column's value each sample carries.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum KeyColumn {
+    /// None.
+    #[default]
+    None,
+    /// This one (an error if the input has no such column).
+    Named(String),
+    /// The first column that looks like a run id (`run`, `runId`, `scan`, `pass`, `station`,
+    /// `..._id`), if any: for reports.
+    RunLike,
+}
+
+/// A bad line that was skipped.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct BadLine {
+    /// The input.
+    pub path: std::path::PathBuf,
+    /// The line, 1-based.
+    pub line: u64,
+    /// What it holds.
+    pub content: String,
+    /// Why it is bad.
+    pub reason: String,
+}
+
+impl std::fmt::Display for BadLine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}:{}: {}: {}",
+            self.path.display(),
+            self.line,
+            self.reason,
+            self.content
+        )
+    }
+}
+
+/// What a source saw besides its samples: lines with no sample in them.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ReadReport {
+    /// Bad lines skipped.
+    pub bad_lines: u64,
+    /// The first [`BAD_LINE_EXAMPLES`] of them.
+    pub bad_line_examples: Vec<BadLine>,
+    /// Lines equal to the header, skipped (the header printed again before a run).
+    pub repeated_headers: u64,
+    /// Rows the filters left out.
+    pub unselected: u64,
 }
 
 /// The lowercase extension of a path.
@@ -205,16 +339,8 @@ pub fn source_from(
         InputFormat::from_path(path)
     });
     Ok(match format {
-        InputFormat::Raw => Box::new(raw::RawSource::new(
-            bytes,
-            path.to_owned(),
-            opts.layout.clone().unwrap_or_default(),
-        )),
-        InputFormat::Text => Box::new(text::TextSource::new(
-            bytes,
-            path.to_owned(),
-            opts.columns.clone(),
-        )?),
+        InputFormat::Raw => Box::new(raw::RawSource::new(bytes, path.to_owned(), opts)?),
+        InputFormat::Text => Box::new(text::TextSource::new(bytes, path.to_owned(), opts)?),
     })
 }
 
@@ -229,21 +355,29 @@ pub enum Field {
     Pan,
     /// The tilt angle β, radians.
     Tilt,
-    /// The sample's 0-based position in the input.
+    /// The sample's 0-based position in its input.
     Index,
+    /// The input's 0-based position among the inputs of a merged cloud.
+    Station,
 }
 
 impl Field {
     /// Every field, in the order of [`Field::NAMES`].
-    pub const ALL: [Field; 5] = [
+    pub const ALL: [Field; 6] = [
         Field::Intensity,
         Field::Range,
         Field::Pan,
         Field::Tilt,
         Field::Index,
+        Field::Station,
     ];
     /// The names [`Field::from_str`] takes.
-    pub const NAMES: [&'static str; 5] = ["intensity", "range", "pan", "tilt", "index"];
+    pub const NAMES: [&'static str; 6] = ["intensity", "range", "pan", "tilt", "index", "station"];
+
+    /// Whether the field holds whole numbers (written as unsigned integers).
+    pub fn is_integer(self) -> bool {
+        matches!(self, Field::Index | Field::Station)
+    }
 
     /// The field's name in files and on the command line.
     pub fn name(self) -> &'static str {
@@ -283,6 +417,10 @@ pub struct Batch {
     pub tilt: Vec<f32>,
     /// Sample index per point, when written.
     pub index: Vec<u64>,
+    /// Station (input) per point, when written.
+    pub station: Vec<u32>,
+    /// The key column's value per point, when the output is split by it.
+    pub keys: Vec<std::sync::Arc<str>>,
 }
 
 impl Batch {
@@ -294,6 +432,8 @@ impl Batch {
         self.pan.clear();
         self.tilt.clear();
         self.index.clear();
+        self.station.clear();
+        self.keys.clear();
     }
 
     /// The value of a scalar field at `i`, as f64.
@@ -304,6 +444,7 @@ impl Batch {
             Field::Pan => self.pan[i] as f64,
             Field::Tilt => self.tilt[i] as f64,
             Field::Index => self.index[i] as f64,
+            Field::Station => self.station[i] as f64,
         }
     }
 }
@@ -313,10 +454,30 @@ impl Batch {
 pub trait PointSink: Send {
     /// The fields each point carries besides x, y, z: what the conversion fills in.
     fn fields(&self) -> &[Field];
+    /// Whether the sink splits points by their key (`Batch::keys` must be filled).
+    fn splits(&self) -> bool {
+        false
+    }
     /// Writes a batch (its fields are [`PointSink::fields`]).
     fn write(&mut self, batch: &Batch) -> Result<()>;
+    /// The points form an organized grid, `width` points a row (the scan's fast axis) and
+    /// `height` rows; formats with a place for it record it.
+    fn set_grid(&mut self, width: u64, height: u64) {
+        let _ = (width, height);
+    }
     /// Completes the file (headers, counts) and moves it into place.
-    fn finish(self: Box<Self>) -> Result<()>;
+    fn finish(self: Box<Self>) -> Result<SinkReport>;
+}
+
+/// What a sink did besides writing the points.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct SinkReport {
+    /// LAS intensities outside 0..65535 or with a fraction, clamped and rounded.
+    pub clamped_intensity: u64,
+    /// The files written, with their points.
+    pub files: Vec<(std::path::PathBuf, u64)>,
+    /// The grid the file records (PCD), if any.
+    pub grid: Option<(u64, u64)>,
 }
 
 /// An output format, chosen by the extension.
@@ -368,10 +529,43 @@ impl OutputFormat {
 /// How to write an output, beyond its fields.
 #[derive(Clone, Debug, Default)]
 pub struct OutputOptions {
-    /// PLY only: ASCII instead of binary little-endian.
+    /// PLY and PCD: text instead of binary little-endian (LAS has no text form).
     pub ascii: bool,
     /// A comment for the header, where the format has one.
     pub comment: String,
+    /// LAS: the version (and point format) written.
+    pub las_version: LasVersion,
+    /// PCD: an organized grid, points per row and rows (their product must be the number of
+    /// points); `None`: found from the scan when invalid samples are kept as NaN points.
+    pub grid: Option<(u64, u64)>,
+}
+
+/// The LAS version written.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LasVersion {
+    /// LAS 1.2, point format 1 (intensity, GPS time), for viewers that read only 1.2.
+    V1_2,
+    /// LAS 1.4, point format 6.
+    #[default]
+    V1_4,
+}
+
+impl LasVersion {
+    /// The names [`LasVersion::from_str`] takes.
+    pub const NAMES: [&'static str; 2] = ["1.2", "1.4"];
+}
+
+impl FromStr for LasVersion {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "1.2" => Ok(LasVersion::V1_2),
+            "1.4" => Ok(LasVersion::V1_4),
+            _ => Err(format!(
+                "'{s}' is not a LAS version pantilt writes (1.2, 1.4)"
+            )),
+        }
+    }
 }
 
 /// Opens the sink for `path`, by extension, writing x, y, z and `fields`.
@@ -380,7 +574,26 @@ pub fn open_sink(
     opts: &OutputOptions,
     fields: &[Field],
 ) -> Result<Box<dyn PointSink>> {
+    check_fields(path, opts, fields)?;
     sink_into(atomic::AtomicOutput::create(path)?, opts, fields)
+}
+
+/// What is refused before a file is made: a field asked for twice, text LAS.
+fn check_fields(path: &Path, opts: &OutputOptions, fields: &[Field]) -> Result<()> {
+    if let Some(f) = fields
+        .iter()
+        .enumerate()
+        .find_map(|(i, f)| fields[..i].contains(f).then_some(f))
+    {
+        return Err(Error::DuplicateField { field: f.name() });
+    }
+    if opts.ascii && OutputFormat::from_path(path)? == OutputFormat::Las {
+        return Err(Error::NoTextForm {
+            path: path.to_owned(),
+            format: "LAS",
+        });
+    }
+    Ok(())
 }
 
 /// The sink for an atomic output already made, by its destination's extension.
@@ -390,6 +603,7 @@ pub fn sink_into(
     fields: &[Field],
 ) -> Result<Box<dyn PointSink>> {
     let path = out.dest().to_owned();
+    check_fields(&path, opts, fields)?;
     let fields = fields.to_vec();
     Ok(match OutputFormat::from_path(&path)? {
         OutputFormat::Ply => Box::new(ply::PlySink::new(out, opts, fields)?),
@@ -418,6 +632,7 @@ pub(crate) fn push_binary(
                 let idx = u32::try_from(index).map_err(|_| Error::IndexOverflow { index })?;
                 buf.extend_from_slice(&idx.to_le_bytes());
             }
+            Field::Station => buf.extend_from_slice(&batch.station[i].to_le_bytes()),
             _ => buf.extend_from_slice(&(batch.value(f, i) as f32).to_le_bytes()),
         }
     }
@@ -469,6 +684,7 @@ pub(crate) fn push_text(buf: &mut Vec<u8>, batch: &Batch, i: usize, fields: &[Fi
     for &f in fields {
         let _ = match f {
             Field::Index => write!(buf, " {}", batch.index[i]),
+            Field::Station => write!(buf, " {}", batch.station[i]),
             _ => write!(buf, " {}", batch.value(f, i) as f32),
         };
     }

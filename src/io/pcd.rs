@@ -1,11 +1,12 @@
-//! PCD v0.7, binary: float32 `x y z` and optional fields, one row (`HEIGHT 1`). WIDTH and
-//! POINTS are patched in at the end, padded with spaces so the header keeps its length.
+//! PCD v0.7, binary or ASCII: float32 `x y z` and optional fields. One row (`HEIGHT 1`), or an
+//! organized grid (`WIDTH` points a row, `HEIGHT` rows) when the scan is one. WIDTH, HEIGHT
+//! and POINTS are patched in at the end, padded with spaces so the header keeps its length.
 
 use std::io::Write;
 
 use crate::error::Result;
 use crate::io::atomic::AtomicOutput;
-use crate::io::{write_binary, Batch, Field, OutputOptions, PointSink};
+use crate::io::{write_binary, write_text, Batch, Field, OutputOptions, PointSink, SinkReport};
 
 const COUNT_WIDTH: usize = 20;
 
@@ -15,42 +16,51 @@ pub struct PcdSink {
     opts: OutputOptions,
     fields: Vec<Field>,
     count: u64,
+    grid: Option<(u64, u64)>,
     buf: Vec<u8>,
 }
 
-fn header(n: u64, opts: &OutputOptions, fields: &[Field]) -> String {
+fn header(n: u64, grid: Option<(u64, u64)>, opts: &OutputOptions, fields: &[Field]) -> String {
     let mut names = vec!["x", "y", "z"];
     let mut types = vec!["F", "F", "F"];
     for f in fields {
         names.push(f.name());
-        types.push(if *f == Field::Index { "U" } else { "F" });
+        types.push(if f.is_integer() { "U" } else { "F" });
     }
     let k = names.len();
-    let pad = " ".repeat(COUNT_WIDTH - n.to_string().len());
-    let mut h = String::from("# .PCD v0.7 - Point Cloud Data file format\n");
+    let (w, h) = grid.unwrap_or((n, 1));
+    let pad = |v: u64| " ".repeat(COUNT_WIDTH - v.to_string().len());
+    let mut s = String::from("# .PCD v0.7 - Point Cloud Data file format\n");
     if !opts.comment.is_empty() {
-        h += &format!("# {}\n", opts.comment.replace('\n', " "));
+        s += &format!("# {}\n", opts.comment.replace('\n', " "));
     }
-    h += "VERSION 0.7\n";
-    h += &format!("FIELDS {}\n", names.join(" "));
-    h += &format!("SIZE {}\n", vec!["4"; k].join(" "));
-    h += &format!("TYPE {}\n", types.join(" "));
-    h += &format!("COUNT {}\n", vec!["1"; k].join(" "));
-    h += &format!("WIDTH {n}{pad}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n");
-    h += &format!("POINTS {n}{pad}\nDATA binary\n");
-    h
+    s += "VERSION 0.7\n";
+    s += &format!("FIELDS {}\n", names.join(" "));
+    s += &format!("SIZE {}\n", vec!["4"; k].join(" "));
+    s += &format!("TYPE {}\n", types.join(" "));
+    s += &format!("COUNT {}\n", vec!["1"; k].join(" "));
+    s += &format!("WIDTH {w}{}\nHEIGHT {h}{}\n", pad(w), pad(h));
+    s += "VIEWPOINT 0 0 0 1 0 0 0\n";
+    s += &format!("POINTS {n}{}\n", pad(n));
+    s += if opts.ascii {
+        "DATA ascii\n"
+    } else {
+        "DATA binary\n"
+    };
+    s
 }
 
 impl PcdSink {
     /// A sink writing x, y, z and `fields` into `out`.
     pub fn new(mut out: AtomicOutput, opts: &OutputOptions, fields: Vec<Field>) -> Result<PcdSink> {
-        let h = header(0, opts, &fields);
+        let h = header(0, None, opts, &fields);
         out.file.write_all(h.as_bytes()).map_err(|e| out.err(e))?;
         Ok(PcdSink {
             out,
             opts: opts.clone(),
             fields,
             count: 0,
+            grid: opts.grid,
             buf: Vec::new(),
         })
     }
@@ -62,14 +72,29 @@ impl PointSink for PcdSink {
     }
 
     fn write(&mut self, batch: &Batch) -> Result<()> {
-        write_binary(&mut self.out, &mut self.buf, batch, &self.fields)?;
+        if self.opts.ascii {
+            write_text(&mut self.out, &mut self.buf, batch, &self.fields)?;
+        } else {
+            write_binary(&mut self.out, &mut self.buf, batch, &self.fields)?;
+        }
         self.count += batch.points.len() as u64;
         Ok(())
     }
 
-    fn finish(mut self: Box<Self>) -> Result<()> {
-        let h = header(self.count, &self.opts, &self.fields);
+    fn set_grid(&mut self, width: u64, height: u64) {
+        self.grid = Some((width, height));
+    }
+
+    fn finish(mut self: Box<Self>) -> Result<SinkReport> {
+        let grid = self.grid.filter(|(w, h)| w * h == self.count);
+        let h = header(self.count, grid, &self.opts, &self.fields);
         self.out.patch(0, h.as_bytes())?;
-        self.out.commit()
+        let dest = self.out.dest().to_owned();
+        self.out.commit()?;
+        Ok(SinkReport {
+            files: vec![(dest, self.count)],
+            grid,
+            ..SinkReport::default()
+        })
     }
 }

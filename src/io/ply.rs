@@ -5,7 +5,7 @@ use std::io::Write;
 
 use crate::error::Result;
 use crate::io::atomic::AtomicOutput;
-use crate::io::{write_binary, write_text, Batch, Field, OutputOptions, PointSink};
+use crate::io::{write_binary, write_text, Batch, Field, OutputOptions, PointSink, SinkReport};
 
 /// Digits reserved for the vertex count (u64::MAX has 20).
 const COUNT_WIDTH: usize = 20;
@@ -39,7 +39,7 @@ fn header(n: u64, opts: &OutputOptions, fields: &[Field]) -> String {
     h += &format!("element vertex {digits}\n");
     h += "property float x\nproperty float y\nproperty float z\n";
     for f in fields {
-        let ty = if *f == Field::Index { "uint" } else { "float" };
+        let ty = if f.is_integer() { "uint" } else { "float" };
         h += &format!("property {ty} {}\n", f.name());
     }
     h += "end_header\n";
@@ -77,9 +77,14 @@ impl PointSink for PlySink {
         Ok(())
     }
 
-    fn finish(mut self: Box<Self>) -> Result<()> {
+    fn finish(mut self: Box<Self>) -> Result<SinkReport> {
         let h = header(self.count, &self.opts, &self.fields);
         self.out.patch(0, h.as_bytes())?;
-        self.out.commit()
+        let dest = self.out.dest().to_owned();
+        self.out.commit()?;
+        Ok(SinkReport {
+            files: vec![(dest, self.count)],
+            ..SinkReport::default()
+        })
     }
 }

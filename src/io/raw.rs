@@ -7,12 +7,13 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use crate::error::{Error, Result};
-use crate::io::{Chunk, Input, Packed, SampleSource};
+use crate::io::text::{normalize, Keys};
+use crate::io::{Chunk, Input, InputOptions, KeyColumn, Packed, ReadReport, SampleSource};
 use crate::kernel::RecordLayout;
 use crate::sample::Sample;
 
 /// What a field of a record is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Role {
     /// The distance.
     Distance,
@@ -24,6 +25,8 @@ pub enum Role {
     Intensity,
     /// Bytes to skip (padding, a checksum, a field pantilt does not use).
     Skip,
+    /// A field with a name of its own (a run id, a timestamp), to select and split by.
+    Named(String),
 }
 
 /// A little-endian scalar type.
@@ -93,9 +96,9 @@ impl Scalar {
 }
 
 /// A record layout: its fields in order. Written as `name:type,...`, with names `distance`,
-/// `pan`, `tilt`, `intensity` (or `strength`) and `skip`, and types `u8 i8 u16 i16 u32 i32 f32
-/// f64`; or one of the presets `f32` (the default), `f64`, `f32i`, `f64i` (distance, pan, tilt
-/// and, for `i`, intensity).
+/// `pan`, `tilt`, `intensity` (or `strength`), `skip`, or any other name for a field to select
+/// or split by (`run:u16`), and types `u8 i8 u16 i16 u32 i32 f32 f64`; or one of the presets
+/// `f32` (the default), `f64`, `f32i`, `f64i` (distance, pan, tilt and, for `i`, intensity).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layout {
     /// The fields, in record order.
@@ -130,6 +133,44 @@ impl Layout {
         self.fields.iter().any(|(r, _)| *r == Role::Intensity)
     }
 
+    /// The byte offset and type of the field named `name`.
+    fn named(&self, name: &str) -> Option<(usize, Scalar)> {
+        let mut at = 0;
+        for (role, ty) in &self.fields {
+            let this = match role {
+                Role::Named(n) => n.eq_ignore_ascii_case(name),
+                Role::Distance => name.eq_ignore_ascii_case("distance"),
+                Role::Pan => name.eq_ignore_ascii_case("pan"),
+                Role::Tilt => name.eq_ignore_ascii_case("tilt"),
+                Role::Intensity => name.eq_ignore_ascii_case("intensity"),
+                Role::Skip => false,
+            };
+            if this {
+                return Some((at, *ty));
+            }
+            at += ty.size();
+        }
+        None
+    }
+
+    /// The fields' names.
+    fn names(&self) -> Vec<String> {
+        self.fields
+            .iter()
+            .map(|(role, ty)| {
+                let name = match role {
+                    Role::Distance => "distance",
+                    Role::Pan => "pan",
+                    Role::Tilt => "tilt",
+                    Role::Intensity => "intensity",
+                    Role::Skip => "skip",
+                    Role::Named(n) => n,
+                };
+                format!("{name}:{}", ty.name())
+            })
+            .collect()
+    }
+
     /// Where the distance, pan and tilt lie, for the GPU to decode the records itself; `None`
     /// for the native f32 layout (its records are the samples already) and where one of the
     /// three is f64 (WGSL has no f64).
@@ -142,7 +183,7 @@ impl Layout {
             ..RecordLayout::default()
         };
         let mut at = 0;
-        for &(role, ty) in &self.fields {
+        for &(ref role, ty) in &self.fields {
             // The shader's kind number is the type's place in `RecordLayout::KINDS`; f64 has
             // none (WGSL has no f64).
             let kind = RecordLayout::KINDS
@@ -153,7 +194,7 @@ impl Layout {
                 Role::Distance => Some((&mut l.distance_at, &mut l.distance_kind)),
                 Role::Pan => Some((&mut l.pan_at, &mut l.pan_kind)),
                 Role::Tilt => Some((&mut l.tilt_at, &mut l.tilt_kind)),
-                Role::Intensity | Role::Skip => None,
+                Role::Intensity | Role::Skip | Role::Named(_) => None,
             };
             if let Some((field_at, field_kind)) = slot {
                 if kind == u32::MAX {
@@ -194,10 +235,17 @@ impl FromStr for Layout {
                 "tilt" => Role::Tilt,
                 "intensity" | "strength" => Role::Intensity,
                 "skip" | "_" => Role::Skip,
-                other => {
-                    return Err(err(format!(
-                        "unknown field name '{other}' (use distance, pan, tilt, intensity, skip)"
-                    )))
+                _ => {
+                    let name = name.trim();
+                    let word = name
+                        .chars()
+                        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+                    if name.is_empty() || !word {
+                        return Err(err(format!(
+                            "field name '{name}' is not a word (letters, digits, _ and -)"
+                        )));
+                    }
+                    Role::Named(name.to_owned())
                 }
             };
             let ty = ty.trim().to_ascii_lowercase();
@@ -230,18 +278,61 @@ pub struct RawSource {
     layout: Layout,
     bytes: Vec<u8>,
     records: u64,
+    /// Each filter's field (offset, type) and the value it wants.
+    filters: Vec<(usize, Scalar, String)>,
+    /// The key field's offset, type and name.
+    key: Option<(usize, Scalar, String)>,
+    keys: Keys,
+    report: ReadReport,
 }
 
 impl RawSource {
-    /// A reader of `layout` records from `input`, named `path` in messages.
-    pub fn new(input: Input, path: PathBuf, layout: Layout) -> Self {
-        RawSource {
+    /// A reader of the records `opts.layout` describes (the default layout when it names
+    /// none) from `input`, named `path` in messages.
+    pub fn new(input: Input, path: PathBuf, opts: &InputOptions) -> Result<Self> {
+        let layout = opts.layout.clone().unwrap_or_default();
+        let field = |name: &str| {
+            layout.named(name).ok_or_else(|| Error::Layout {
+                spec: layout.spec.clone(),
+                message: format!(
+                    "no field '{name}' to select or split by (fields: {})",
+                    layout.names().join(",")
+                ),
+            })
+        };
+        let filters = opts
+            .filters
+            .iter()
+            .map(|f| {
+                let (at, ty) = field(&f.column)?;
+                Ok((at, ty, f.normalized()))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let key = match &opts.key_column {
+            KeyColumn::Named(name) => {
+                let (at, ty) = field(name)?;
+                Some((at, ty, name.trim().to_owned()))
+            }
+            KeyColumn::RunLike => layout.fields.iter().find_map(|(role, _)| match role {
+                Role::Named(n) => {
+                    let (at, ty) = layout.named(n)?;
+                    Some((at, ty, n.clone()))
+                }
+                _ => None,
+            }),
+            KeyColumn::None => None,
+        };
+        Ok(RawSource {
             input,
             path,
             layout,
             bytes: Vec::new(),
             records: 0,
-        }
+            filters,
+            key,
+            keys: Keys::default(),
+            report: ReadReport::default(),
+        })
     }
 
     /// Fills `buf` as far as the input allows; returns the bytes read.
@@ -273,7 +364,8 @@ impl RawSource {
 impl SampleSource for RawSource {
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<usize> {
         let len = self.layout.record_len();
-        if self.layout.is_native() {
+        let plain = self.filters.is_empty() && self.key.is_none();
+        if self.layout.is_native() && plain {
             // The bytes of the file are the samples: read straight into them (a recycled
             // chunk already has the length, so nothing is zeroed).
             chunk.intensity = None;
@@ -289,8 +381,12 @@ impl SampleSource for RawSource {
         }
         chunk.clear();
         // The records stay with the chunk when the GPU can decode them (it then uploads them
-        // instead of the samples); the buffer comes back with the recycled chunk.
-        let gpu_layout = self.layout.record_layout();
+        // instead of the samples), and when every record is a sample; the buffer comes back
+        // with the recycled chunk.
+        let gpu_layout = self
+            .layout
+            .record_layout()
+            .filter(|_| self.filters.is_empty());
         let mut bytes = match chunk.packed.take() {
             Some(p) => p.bytes,
             None => std::mem::take(&mut self.bytes),
@@ -302,11 +398,22 @@ impl SampleSource for RawSource {
             return Err(self.stray(whole, got));
         }
         let mut intensity = self.layout.has_intensity().then(Vec::new);
+        let mut keys = self.key.is_some().then(Vec::new);
+        let mut records = (!self.filters.is_empty()).then(Vec::new);
         chunk.samples.reserve(whole);
-        for rec in bytes[..whole * len].chunks_exact(len) {
+        for (r, rec) in bytes[..whole * len].chunks_exact(len).enumerate() {
+            let value = |at: usize, ty: Scalar| normalize(&ty.read(&rec[at..]).to_string());
+            if !self
+                .filters
+                .iter()
+                .all(|(at, ty, want)| value(*at, *ty) == *want)
+            {
+                self.report.unselected += 1;
+                continue;
+            }
             let mut s = Sample::default();
             let mut at = 0;
-            for &(role, ty) in &self.layout.fields {
+            for &(ref role, ty) in &self.layout.fields {
                 let v = ty.read(&rec[at..]) as f32;
                 at += ty.size();
                 match role {
@@ -314,18 +421,26 @@ impl SampleSource for RawSource {
                     Role::Pan => s.pan = v,
                     Role::Tilt => s.tilt = v,
                     Role::Intensity => intensity.as_mut().unwrap().push(v),
-                    Role::Skip => {}
+                    Role::Skip | Role::Named(_) => {}
                 }
             }
             chunk.samples.push(s);
+            if let (Some(keys), Some((at, ty, _))) = (&mut keys, &self.key) {
+                keys.push(self.keys.get(value(*at, *ty)));
+            }
+            if let Some(records) = &mut records {
+                records.push(self.records + r as u64);
+            }
         }
         chunk.intensity = intensity;
+        chunk.keys = keys;
+        chunk.records = records;
         match gpu_layout {
             Some(layout) => chunk.packed = Some(Packed { layout, bytes }),
             None => self.bytes = bytes,
         }
         self.records += whole as u64;
-        Ok(whole)
+        Ok(chunk.samples.len())
     }
 
     fn has_intensity(&self) -> bool {
@@ -339,5 +454,14 @@ impl SampleSource for RawSource {
     }
     fn record_len(&self) -> Option<usize> {
         Some(self.layout.record_len())
+    }
+    fn columns(&self) -> Vec<String> {
+        self.layout.names()
+    }
+    fn key_column(&self) -> Option<String> {
+        self.key.as_ref().map(|k| k.2.clone())
+    }
+    fn report(&self) -> ReadReport {
+        self.report.clone()
     }
 }

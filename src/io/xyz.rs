@@ -2,13 +2,14 @@
 
 use crate::error::Result;
 use crate::io::atomic::AtomicOutput;
-use crate::io::{write_text, Batch, Field, OutputOptions, PointSink};
+use crate::io::{write_text, Batch, Field, OutputOptions, PointSink, SinkReport};
 
 /// Writes a XYZ file.
 pub struct XyzSink {
     out: AtomicOutput,
     fields: Vec<Field>,
     buf: Vec<u8>,
+    count: u64,
 }
 
 impl XyzSink {
@@ -18,6 +19,7 @@ impl XyzSink {
             out,
             fields,
             buf: Vec::new(),
+            count: 0,
         })
     }
 }
@@ -28,10 +30,16 @@ impl PointSink for XyzSink {
     }
 
     fn write(&mut self, batch: &Batch) -> Result<()> {
+        self.count += batch.points.len() as u64;
         write_text(&mut self.out, &mut self.buf, batch, &self.fields)
     }
 
-    fn finish(self: Box<Self>) -> Result<()> {
-        self.out.commit()
+    fn finish(self: Box<Self>) -> Result<SinkReport> {
+        let dest = self.out.dest().to_owned();
+        self.out.commit()?;
+        Ok(SinkReport {
+            files: vec![(dest, self.count)],
+            ..SinkReport::default()
+        })
     }
 }

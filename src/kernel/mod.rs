@@ -37,8 +37,10 @@ pub const SPLIT_BITS: i32 = 8;
 /// Angles: `α = pan_scale · raw + pan_offset` in the rig's angle unit, reduced by quarter turns
 /// (`quarter_hi + quarter_mid + quarter_lo`, a Cody–Waite split so `q · quarter` stays exact),
 /// then multiplied by `rad_per_unit`. Distance: `d = distance_scale · raw + distance_offset`.
+/// The station's pose, when it has one, maps the point into the world frame:
+/// `x_world = pose_x.xyz · X' + pose_x.w`, and so on.
 ///
-/// Keep in sync with `KernelParams` in `shaders/transform.wgsl` (112 bytes, uniform layout;
+/// Keep in sync with `KernelParams` in `shaders/transform.wgsl` (176 bytes, uniform layout;
 /// `tests/shaders.rs` compares the two).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -71,18 +73,28 @@ pub struct KernelParams {
     pub quarter_lo: f32,
     /// Samples in this dispatch (GPU only; the CPU uses the slice length).
     pub count: u32,
+    /// The pose's first row: the rotation's row and the position's x.
+    pub pose_x: [f32; 4],
+    /// The pose's second row.
+    pub pose_y: [f32; 4],
+    /// The pose's third row.
+    pub pose_z: [f32; 4],
+    /// 1 when the rig has a pose to apply, 0 for the scanner's own frame.
+    pub has_pose: u32,
+    /// To the 16-byte boundary where WGSL puts `limits` (it has no member for this).
+    pub pad0: [u32; 3],
     /// Which raw samples are valid: the one validity test of every path.
     pub limits: RawLimits,
     /// To a multiple of 16 bytes, as WGSL pads the struct (it has no member for this).
     pub pad: [u32; 2],
 }
 
-const _: () = assert!(std::mem::size_of::<KernelParams>() == 112);
+const _: () = assert!(std::mem::size_of::<KernelParams>() == 176);
 
 impl KernelParams {
     /// The constants of the f32 kernels for `rig`.
     pub fn new(rig: &Rig) -> KernelParams {
-        let unit = rig.angle_unit;
+        let unit = rig.angle_unit();
         let quarter = unit.quarter_turn();
         // Offsets are reduced to within half a turn here, in f64, so that adding them to a
         // reduced angle in f32 costs no precision, whatever the offset.
@@ -92,6 +104,12 @@ impl KernelParams {
         let mid = round_to_bits(quarter - hi, SPLIT_BITS);
         let lo = quarter - hi - mid;
         let (p, t) = (rig.pan_translation, rig.tilt_translation);
+        let r = rig.pose.rotation();
+        let at = rig.pose.position;
+        let row = |i: usize| {
+            let v = r.row(i);
+            [v.x as f32, v.y as f32, v.z as f32, at[i] as f32]
+        };
         KernelParams {
             pan_translation: [p[0] as f32, p[1] as f32, p[2] as f32, 0.0],
             tilt_translation: [t[0] as f32, t[1] as f32, t[2] as f32, 0.0],
@@ -99,7 +117,7 @@ impl KernelParams {
             pan_offset: reduce(rig.pan_offset),
             tilt_scale: rig.tilt_scale as f32,
             tilt_offset: reduce(rig.tilt_offset),
-            distance_scale: rig.distance_unit.to_m() as f32,
+            distance_scale: rig.distance_unit().to_m() as f32,
             distance_offset: rig.distance_offset as f32,
             rad_per_unit: unit.to_rad() as f32,
             inv_quarter: (1.0 / quarter) as f32,
@@ -107,6 +125,11 @@ impl KernelParams {
             quarter_mid: mid as f32,
             quarter_lo: lo as f32,
             count: 0,
+            pose_x: row(0),
+            pose_y: row(1),
+            pose_z: row(2),
+            has_pose: !rig.pose.is_identity() as u32,
+            pad0: [0; 3],
             limits: RawLimits::new(rig),
             pad: [0; 2],
         }
@@ -241,6 +264,10 @@ pub fn host_layouts() -> Vec<HostLayout> {
                 quarter_mid,
                 quarter_lo,
                 count,
+                pose_x,
+                pose_y,
+                pose_z,
+                has_pose,
                 limits,
             ]
         ),
@@ -280,7 +307,7 @@ mod tests {
     fn cody_waite_parts_are_short_and_sum_to_the_quarter() {
         for unit in [AngleUnit::Deg, AngleUnit::Rad] {
             let k = KernelParams::new(&Rig {
-                angle_unit: unit,
+                angle_unit: Some(unit),
                 ..Rig::default()
             });
             for part in [k.quarter_hi, k.quarter_mid] {

@@ -147,17 +147,18 @@ pub fn random_rig(rng: &mut StdRng, calibrated: bool) -> Rig {
     let mut rig = Rig {
         pan_translation: p,
         tilt_translation: tt,
-        angle_unit: if rng.random_bool(0.5) {
+        angle_unit: Some(if rng.random_bool(0.5) {
             AngleUnit::Deg
         } else {
             AngleUnit::Rad
-        },
-        distance_unit: [DistanceUnit::M, DistanceUnit::Cm, DistanceUnit::Mm]
-            [rng.random_range(0..3)],
+        }),
+        distance_unit: Some(
+            [DistanceUnit::M, DistanceUnit::Cm, DistanceUnit::Mm][rng.random_range(0..3)],
+        ),
         ..Rig::default()
     };
     if calibrated {
-        let turn = 4.0 * rig.angle_unit.quarter_turn();
+        let turn = 4.0 * rig.angle_unit().quarter_turn();
         rig.pan_scale = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
         rig.tilt_scale = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
         rig.pan_offset = rng.random_range(-turn..turn);
@@ -170,7 +171,7 @@ pub fn random_rig(rng: &mut StdRng, calibrated: bool) -> Rig {
 /// Random raw samples for `rig`: distances from 1 cm to 100 m (in the rig's unit), angles
 /// mostly within a turn, a quarter of them far outside ±π (up to ±1e4 rad).
 pub fn random_samples(rng: &mut StdRng, rig: &Rig, n: usize) -> Vec<Sample> {
-    let unit = rig.angle_unit.to_rad();
+    let unit = rig.angle_unit().to_rad();
     let half_turn = std::f64::consts::PI / unit;
     let far = 1.0e4 / unit;
     (0..n)
@@ -184,9 +185,40 @@ pub fn random_samples(rng: &mut StdRng, rig: &Rig, n: usize) -> Vec<Sample> {
                 }
             };
             let (a, b) = (angle(rng), angle(rng));
-            Sample::new((d_m / rig.distance_unit.to_m()) as f32, a as f32, b as f32)
+            Sample::new(
+                (d_m / rig.distance_unit().to_m()) as f32,
+                a as f32,
+                b as f32,
+            )
         })
         .collect()
+}
+
+/// A random station pose: any yaw, pitch and roll, and a position up to `reach` metres away.
+pub fn random_pose(rng: &mut StdRng, reach: f64) -> pantilt::Pose {
+    let mut c = || rng.random_range(-reach..reach);
+    pantilt::Pose {
+        position: [c(), c(), c()],
+        yaw: rng.random_range(-180.0..180.0),
+        pitch: rng.random_range(-90.0..90.0),
+        roll: rng.random_range(-180.0..180.0),
+    }
+}
+
+/// An independent f64 world point: `Rz(yaw)·Ry(pitch)·Rx(roll)·x + position` written out with
+/// plain arrays, in the senses of the scanner's own pan (about z) and tilt (about y).
+pub fn posed(pose: &pantilt::Pose, x: [f64; 3]) -> [f64; 3] {
+    let (sy, cy) = pose.yaw.to_radians().sin_cos();
+    let (sp, cp) = pose.pitch.to_radians().sin_cos();
+    let (sr, cr) = pose.roll.to_radians().sin_cos();
+    let rz = [[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]];
+    let ry = [[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]];
+    let rx = [[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]];
+    let apply = |m: [[f64; 3]; 3], v: [f64; 3]| {
+        [0, 1, 2].map(|r| m[r][0] * v[0] + m[r][1] * v[1] + m[r][2] * v[2])
+    };
+    let v = apply(rz, apply(ry, apply(rx, x)));
+    [0, 1, 2].map(|i| v[i] + pose.position[i])
 }
 
 /// The bound in metres on an f32 kernel's error for one sample, against the f64 reference.
@@ -195,9 +227,12 @@ pub fn random_samples(rng: &mut StdRng, rig: &Rig, n: usize) -> Vec<Sample> {
 /// sin from the polynomial are within 3 ulp (2^-24 relative units) of the truth, the distance
 /// conversion and the five products and sums each round once, and the f32 copies of `t`, `p`
 /// and the offsets round once — 16 u·R covers them with margin. A scaled angle (scale ≠ ±1)
-/// adds the rounding of `scale·raw`, u·|scale·raw| radians, times `d`.
+/// adds the rounding of `scale·raw`, u·|scale·raw| radians, times `d`. A pose adds, for each
+/// of the three world coordinates, the rounding of the f32 rotation's nine entries and of its
+/// products and sums (terms up to `|X'| ≤ R`) and of the position (`|position|`): 16 u·R +
+/// 4 u·|position| more covers them.
 pub fn tolerance(rig: &Rig, s: &Sample) -> f64 {
-    let d = (s.distance as f64 * rig.distance_unit.to_m()).abs() + rig.distance_offset.abs();
+    let d = (s.distance as f64 * rig.distance_unit().to_m()).abs() + rig.distance_offset.abs();
     let r = d
         + glam::DVec3::from(rig.tilt_translation).length()
         + glam::DVec3::from(rig.pan_translation).length();
@@ -205,10 +240,15 @@ pub fn tolerance(rig: &Rig, s: &Sample) -> f64 {
         if scale.abs() == 1.0 {
             0.0
         } else {
-            (scale * raw as f64).abs() * rig.angle_unit.to_rad()
+            (scale * raw as f64).abs() * rig.angle_unit().to_rad()
         }
     };
-    16.0 * U * r + U * d * (scaled(rig.pan_scale, s.pan) + scaled(rig.tilt_scale, s.tilt))
+    let pose = if rig.pose.is_identity() {
+        0.0
+    } else {
+        16.0 * U * r + 4.0 * U * glam::DVec3::from(rig.pose.position).length()
+    };
+    16.0 * U * r + U * d * (scaled(rig.pan_scale, s.pan) + scaled(rig.tilt_scale, s.tilt)) + pose
 }
 
 /// An independent f64 implementation of seed eq. 5 — plain 4×4 arrays, nothing from pantilt:
