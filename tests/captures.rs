@@ -70,6 +70,10 @@ fn main() {
             a_read_only_destination_is_named,
         ),
     ];
+    trials.push(common::cpu(
+        "a_corrupted_line_never_changes_another_lines_point",
+        a_corrupted_line_never_changes_another_lines_point,
+    ));
     trials.extend(common::both(
         "a_serial_log_splits_into_runs_that_match_the_reference",
         a_serial_log_splits_into_runs_that_match_the_reference,
@@ -947,4 +951,97 @@ fn stations_with_poses_merge_into_one_cloud(backend: &'static str) {
 /// frame, plus the rounding of a world position of `dist` metres in f32 (2.4e-7 · dist).
 fn station_promise(d: f64, dist: f64) -> f64 {
     promise(d) + 2.4e-7 * dist
+}
+
+/// Damage as a serial link does it, at random places after each line's first field (an id
+/// kept intact): characters dropped, doubled or replaced, fields run together. Whatever each
+/// damaged line becomes (a bad line, or a different sample), every other line's point is the
+/// one the clean log gives, bit for bit.
+fn a_corrupted_line_never_changes_another_lines_point() {
+    let (mut rng, seed) = rng("corruption");
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let n = 3000;
+    let mut lines = vec!["strength,pan,tilt,distance".to_owned()];
+    for id in 0..n {
+        lines.push(format!(
+            "{id},{:.2},{:.2},{:.3}",
+            rng.random_range(-180.0..180.0f64),
+            rng.random_range(-60.0..60.0f64),
+            rng.random_range(0.2..30.0f64)
+        ));
+    }
+    let clean = format!("{}\n", lines.join("\n"));
+    let mut damaged = lines.clone();
+    let mut hit = std::collections::HashSet::new();
+    for _ in 0..300 {
+        let id = rng.random_range(0..n);
+        let line = &mut damaged[id + 1];
+        let keep = line.find(',').unwrap() + 1;
+        if line.len() <= keep + 1 {
+            continue;
+        }
+        let at = rng.random_range(keep..line.len());
+        let mut bytes = line.clone().into_bytes();
+        match rng.random_range(0..4) {
+            0 => {
+                bytes.remove(at);
+            }
+            1 => bytes.insert(at, bytes[at]),
+            2 => bytes[at] = b"x-.,;5"[rng.random_range(0..6)],
+            _ => {
+                let end = (at + 4).min(bytes.len());
+                bytes.drain(at..end);
+            }
+        }
+        *line = String::from_utf8(bytes).unwrap();
+        hit.insert(id);
+    }
+    std::fs::write(d.join("clean.csv"), clean).unwrap();
+    std::fs::write(d.join("damaged.csv"), format!("{}\n", damaged.join("\n"))).unwrap();
+    for name in ["clean", "damaged"] {
+        let (ok, _, err) = pantilt(
+            &[
+                "convert",
+                &format!("{name}.csv"),
+                "--on-bad-line",
+                "skip",
+                "-o",
+                &format!("{name}.ply"),
+            ],
+            d,
+        );
+        assert!(ok, "{name}: {err}");
+    }
+    let by_id = |name: &str| -> HashMap<u64, Vec<[u32; 3]>> {
+        let mut m: HashMap<u64, Vec<[u32; 3]>> = HashMap::new();
+        for v in read_ply(&d.join(format!("{name}.ply"))) {
+            let bits = [v["x"], v["y"], v["z"]].map(|c| (c as f32).to_bits());
+            m.entry(v["intensity"] as u64).or_default().push(bits);
+        }
+        m
+    };
+    let (clean, damaged) = (by_id("clean"), by_id("damaged"));
+    assert_eq!(clean.len(), n);
+    let mut checked = 0;
+    for id in 0..n as u64 {
+        if hit.contains(&(id as usize)) {
+            assert!(
+                damaged.get(&id).is_none_or(|v| v.len() == 1),
+                "PANTILT_SEED={seed}"
+            );
+            continue;
+        }
+        assert_eq!(
+            damaged.get(&id),
+            clean.get(&id),
+            "PANTILT_SEED={seed}: line of id {id}"
+        );
+        checked += 1;
+    }
+    assert!(
+        checked > n - 310 && hit.len() > 200,
+        "{checked} lines checked, {} hit",
+        hit.len()
+    );
 }

@@ -260,7 +260,12 @@ fn a_full_tmpfs_gives_a_clear_error_and_no_partial_file() {
 }
 
 fn sigint_and_sigterm_stop_a_conversion_cleanly() {
-    for signal in ["INT", "TERM"] {
+    for (signal, before_any_byte) in [
+        ("INT", false),
+        ("TERM", false),
+        ("INT", true),
+        ("TERM", true),
+    ] {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("out.ply"), b"old").unwrap();
         let mut child = Command::new(env!("CARGO_BIN_EXE_pantilt"))
@@ -271,23 +276,36 @@ fn sigint_and_sigterm_stop_a_conversion_cleanly() {
             .spawn()
             .unwrap();
         let mut stdin = child.stdin.take().unwrap();
-        stdin.write_all(b"pan,tilt,distance\n").unwrap();
-        for i in 0..500 {
-            writeln!(stdin, "{i},1,2").unwrap();
+        // Either some samples are through, with a partial file open, or the conversion waits
+        // on a serial port or a FIFO that has sent nothing yet.
+        if !before_any_byte {
+            stdin.write_all(b"pan,tilt,distance\n").unwrap();
+            for i in 0..500 {
+                writeln!(stdin, "{i},1,2").unwrap();
+            }
+            stdin.flush().unwrap();
         }
-        stdin.flush().unwrap();
         std::thread::sleep(std::time::Duration::from_millis(500));
-        // The conversion is waiting for more input, with a partial file open.
         let status = Command::new("kill")
             .args([&format!("-{signal}"), &child.id().to_string()])
             .status()
             .unwrap();
         assert!(status.success());
-        let out = child.wait_with_output().unwrap();
+        let what = format!("SIG{signal}, before any byte: {before_any_byte}");
+        // It must stop by itself, input still open: give it 5 s, then end it and fail.
+        let start = std::time::Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            if start.elapsed() > std::time::Duration::from_secs(5) {
+                let _ = child.kill();
+                panic!("{what}: still running 5 s after the signal");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
         drop(stdin);
+        let out = child.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "SIG{signal}: {err}");
-        assert!(err.contains("interrupted"), "SIG{signal}: {err}");
+        assert!(!out.status.success(), "{what}: {err}");
+        assert!(err.contains("interrupted"), "{what}: {err}");
         assert_eq!(std::fs::read(dir.path().join("out.ply")).unwrap(), b"old");
         no_partials(dir.path());
     }

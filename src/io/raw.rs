@@ -359,10 +359,9 @@ impl RawSource {
             records: self.records + whole as u64,
         }
     }
-}
 
-impl SampleSource for RawSource {
-    fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<usize> {
+    /// Up to `max` records into `chunk`: the samples kept, and the records read.
+    fn read_records(&mut self, chunk: &mut Chunk, max: usize) -> Result<(usize, usize)> {
         let len = self.layout.record_len();
         let plain = self.filters.is_empty() && self.key.is_none();
         if self.layout.is_native() && plain {
@@ -377,7 +376,7 @@ impl SampleSource for RawSource {
             }
             chunk.samples.truncate(whole);
             self.records += whole as u64;
-            return Ok(whole);
+            return Ok((whole, whole));
         }
         chunk.clear();
         // The records stay with the chunk when the GPU can decode them (it then uploads them
@@ -440,7 +439,19 @@ impl SampleSource for RawSource {
             None => self.bytes = bytes,
         }
         self.records += whole as u64;
-        Ok(chunk.samples.len())
+        Ok((chunk.samples.len(), whole))
+    }
+}
+
+impl SampleSource for RawSource {
+    fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<usize> {
+        // Filters may leave out every record read: read on, so that 0 means the end.
+        loop {
+            let (samples, records) = self.read_records(chunk, max)?;
+            if samples > 0 || records == 0 {
+                return Ok(samples);
+            }
+        }
     }
 
     fn has_intensity(&self) -> bool {

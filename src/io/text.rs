@@ -289,7 +289,7 @@ struct Format {
     delimiter_known: bool,
     mapping: Mapping,
     names: Vec<String>,
-    /// The header's fields normalized, to recognize it when it is printed again.
+    /// The header's fields (unquoted, trimmed), to recognize it when it is printed again.
     header: Option<Vec<String>>,
     /// The header's line.
     header_line: u64,
@@ -493,7 +493,7 @@ impl TextSource {
             delimiter,
             delimiter_known: self.opts.delimiter.is_some() || !is_header || header_here,
             mapping,
-            header: header_here.then(|| tokens.iter().map(|t| normalize(t)).collect()),
+            header: header_here.then(|| tokens.clone()),
             header_line: if header_here { self.line } else { 0 },
             first_line: self.line,
             names,
@@ -628,7 +628,7 @@ impl TextSource {
         let mut tokens = Vec::with_capacity(f.names.len());
         f.delimiter.split(content, &mut tokens);
         if let Some(h) = &f.header {
-            if tokens.len() == h.len() && tokens.iter().zip(h).all(|(t, h)| normalize(t) == *h) {
+            if tokens.len() == h.len() && tokens.iter().zip(h).all(|(t, h)| t == h) {
                 self.report.repeated_headers += 1;
                 return Ok(None);
             }
