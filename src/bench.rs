@@ -93,6 +93,31 @@ pub fn packed(samples: &[Sample]) -> Result<(Rig, Chunk)> {
     Ok((rig, chunk))
 }
 
+/// A room scanned with LIDAR-Lite-class noise (1 cm) by a rig whose tilt bracket, tilt zero
+/// and range bias are off, about `n` samples over pan ±90° and tilt −40..60°; and the start
+/// rig a calibration begins from (those forgotten).
+pub fn room_scan(n: usize) -> (Vec<Sample>, Rig) {
+    let truth = Rig {
+        tilt_translation: [-0.03, 0.012, 0.04],
+        tilt_offset: 2.0,
+        distance_offset: -0.02,
+        ..Rig::default()
+    };
+    // (180 / step + 1) · (100 / step + 1) ≈ n.
+    let step = (18_000.0 / n as f64).sqrt();
+    let scan = crate::scene::RasterScan {
+        pan: (-90.0, 90.0),
+        tilt: (-40.0, 60.0),
+        step,
+    };
+    let (samples, _) = scan.scan_with_noise(&truth, &crate::scene::Scene::default(), 0.01, 7);
+    let start = Rig {
+        tilt_translation: [0.0, 0.0, 0.04],
+        ..Rig::default()
+    };
+    (samples, start)
+}
+
 /// Copies `src` into `dst` on all cores: the memory ceiling of a stage that reads and writes
 /// the same bytes.
 pub fn parallel_copy(src: &[Sample], dst: &mut [Point]) {
@@ -170,6 +195,17 @@ pub fn run(
         r.finish().map(|_| ())
     })?;
     row("depth render 1920x1080, cpu", n, t, note);
+    let (room, start) = room_scan(n.min(1 << 20));
+    let opts = crate::calibrate::CalibrateOptions::default();
+    let t = median(runs.min(3), || {
+        crate::calibrate::calibrate(&room, &start, &opts).map(|_| ())
+    })?;
+    row(
+        "calibrate 4 terms from a room scan (1 cm noise)",
+        room.len(),
+        t,
+        note,
+    );
     if let Some(gpu) = gpu {
         let name = gpu.info.name.clone();
         let mut stage = GpuTransform::new(gpu.clone());

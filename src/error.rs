@@ -275,6 +275,10 @@ pub enum Error {
     #[error(transparent)]
     RangeImage(#[from] RangeImageError),
 
+    /// A calibration that refuses rather than guesses.
+    #[error(transparent)]
+    Calibration(crate::calibrate::CalibrationError),
+
     /// The run was cancelled (a signal, or [`crate::Cancel::cancel`]) before it finished;
     /// nothing was written.
     #[error("interrupted: the output was not written")]

@@ -59,6 +59,7 @@
 #![warn(missing_docs)]
 
 mod backend;
+mod calibrate;
 mod camera;
 mod cancel;
 mod convert;
@@ -80,6 +81,10 @@ mod stream;
 pub mod bench;
 
 pub use backend::{Backend, BackendKind, Samples};
+pub use calibrate::{
+    calibrate, calibrate_source, CalibrateOptions, Calibration, CalibrationError, FittedTerm,
+    PlaneFit, Term,
+};
 pub use camera::{Basis, Camera, CameraParams};
 pub use cancel::Cancel;
 pub use convert::{

@@ -10,13 +10,13 @@ use std::f64::consts::{FRAC_PI_2, PI};
 use std::path::Path;
 
 use glam::{DMat3, DMat4, DVec3, DVec4};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result, RigError};
 use crate::sample::Sample;
 
 /// The unit of the raw pan and tilt values (and of `pan_offset`, `tilt_offset`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AngleUnit {
     /// Degrees.
@@ -57,7 +57,7 @@ impl AngleUnit {
 }
 
 /// The unit of the raw distance values.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum DistanceUnit {
     /// Metres.
@@ -117,7 +117,7 @@ pub struct HeaderUnits {
 /// The senses follow the scanner's own: positive yaw turns +x toward +y (as a positive pan
 /// does), positive pitch raises +x toward +z (as a positive tilt does), positive roll turns
 /// +y toward +z.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Pose {
     /// The scanner's origin in the world frame, metres.
@@ -175,7 +175,7 @@ impl Pose {
 /// position = [4.0, 1.5, 0.0]           # metres
 /// yaw = 90.0                           # degrees about z, then pitch about y, roll about x
 /// ```
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Rig {
     /// `p = (px, py, pz)`: the pan joint's translation (seed eq. 3), metres.
@@ -184,9 +184,11 @@ pub struct Rig {
     pub tilt_translation: [f64; 3],
     /// The unit of raw pan and tilt values and of the angle offsets; `None`: degrees, unless
     /// a text input's header names the unit (`Pan (rad)`). See [`Rig::angle_unit`].
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub angle_unit: Option<AngleUnit>,
     /// The unit of raw distances; `None`: metres, unless a text input's header names the
     /// unit (`Distance (cm)`). See [`Rig::distance_unit`].
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub distance_unit: Option<DistanceUnit>,
     /// Servo zero, in `angle_unit`: `α = pan_scale · raw + pan_offset`.
     pub pan_offset: f64,

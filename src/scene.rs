@@ -16,7 +16,54 @@ pub struct Aabb {
     pub max: DVec3,
 }
 
+/// A plane `normal · x + offset = 0`, `normal` a unit vector.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plane {
+    /// The unit normal.
+    pub normal: DVec3,
+    /// The offset: `−normal · x` for any point `x` on the plane.
+    pub offset: f64,
+}
+
+impl Plane {
+    /// The signed distance of `x` from the plane.
+    pub fn distance(&self, x: DVec3) -> f64 {
+        self.normal.dot(x) + self.offset
+    }
+}
+
 impl Aabb {
+    /// The face the ray `o + s·dir` meets, entering (`entering`) or leaving the box: its
+    /// plane.
+    fn face(&self, o: DVec3, dir: DVec3, entering: bool) -> Plane {
+        let inv = dir.recip();
+        let t0 = (self.min - o) * inv;
+        let t1 = (self.max - o) * inv;
+        let (near, far) = (t0.min(t1), t0.max(t1));
+        let axis = if entering {
+            near.max_position()
+        } else {
+            far.min_position()
+        };
+        // The face on the side the ray crosses: the min or the max along `axis`.
+        let at_max = if entering {
+            dir[axis] < 0.0
+        } else {
+            dir[axis] > 0.0
+        };
+        let mut normal = DVec3::ZERO;
+        normal[axis] = 1.0;
+        let value = if at_max {
+            self.max[axis]
+        } else {
+            self.min[axis]
+        };
+        Plane {
+            normal,
+            offset: -value,
+        }
+    }
+
     /// The entry and exit distances of the ray `o + s·dir`, when it meets the box.
     pub fn slab(&self, o: DVec3, dir: DVec3) -> Option<(f64, f64)> {
         let inv = dir.recip();
@@ -66,6 +113,18 @@ impl Scene {
         match self.obstacle.slab(o, dir) {
             Some((near, _)) if near >= 0.0 => near.min(wall),
             _ => wall,
+        }
+    }
+
+    /// The distance along the unit ray `o + s·dir` to the first surface, and that surface's
+    /// plane (a wall, the floor, the ceiling, or a face of the box).
+    pub fn surface(&self, o: DVec3, dir: DVec3) -> (f64, Plane) {
+        let wall = self.room.slab(o, dir).map_or(f64::INFINITY, |(_, far)| far);
+        match self.obstacle.slab(o, dir) {
+            Some((near, _)) if near >= 0.0 && near < wall => {
+                (near, self.obstacle.face(o, dir, true))
+            }
+            _ => (wall, self.room.face(o, dir, false)),
         }
     }
 
@@ -119,21 +178,63 @@ impl RasterScan {
     /// The samples a perfect sensor on `rig` records scanning `scene`, in the rig's units
     /// (angles are written in degrees or radians as the rig says).
     pub fn scan(&self, rig: &Rig, scene: &Scene) -> Vec<Sample> {
+        self.scan_with_noise(rig, scene, 0.0, 0).0
+    }
+
+    /// [`RasterScan::scan`] by a rangefinder whose distances have Gaussian noise of `sigma`
+    /// metres (drawn from `seed`), and the plane of the surface each sample hit.
+    pub fn scan_with_noise(
+        &self,
+        rig: &Rig,
+        scene: &Scene,
+        sigma: f64,
+        seed: u64,
+    ) -> (Vec<Sample>, Vec<Plane>) {
+        let mut noise = Gaussian::new(seed);
         let to_unit = 1.0 / rig.angle_unit().to_rad();
-        self.angles()
+        let r = rig.pose.rotation();
+        let mut planes = Vec::new();
+        let samples = self
+            .angles()
             .into_iter()
             .map(|(pd, td)| {
                 let (a, b) = (pd.to_radians(), td.to_radians());
                 // The scene is in the world frame of the rig's pose.
-                let r = rig.pose.rotation();
-                let d = scene.cast(rig.world(rig.pivot(a)), r * Rig::beam_direction(a, b));
+                let (d, plane) =
+                    scene.surface(rig.world(rig.pivot(a)), r * Rig::beam_direction(a, b));
+                planes.push(plane);
+                let d = d + sigma * noise.next();
                 // Raw values invert the rig's calibration: raw = (angle − offset) / scale.
                 let raw_a = (a * to_unit - rig.pan_offset) / rig.pan_scale;
                 let raw_b = (b * to_unit - rig.tilt_offset) / rig.tilt_scale;
                 let raw_d = (d - rig.distance_offset) / rig.distance_unit().to_m();
                 Sample::new(raw_d as f32, raw_a as f32, raw_b as f32)
             })
-            .collect()
+            .collect();
+        (samples, planes)
+    }
+}
+
+/// Normal deviates from a seed (xorshift64* and the Box–Muller transform): enough for
+/// synthetic sensor noise, reproducible, and no dependency.
+struct Gaussian(u64);
+
+impl Gaussian {
+    fn new(seed: u64) -> Gaussian {
+        Gaussian(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+    }
+
+    fn uniform(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let x = self.0.wrapping_mul(0x2545_F491_4F6C_DD1D);
+        ((x >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+
+    fn next(&mut self) -> f64 {
+        let (u, v) = (self.uniform(), self.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
     }
 }
 

@@ -30,6 +30,8 @@ pub enum Command {
     Render(Render),
     /// Make the scan's own range image: one pixel per pan/tilt bin.
     RangeImage(RangeImage),
+    /// Fit the rig's unknown offsets (tx, ty, tilt zero, range bias) from one scan of a room.
+    Calibrate(Calibrate),
     /// Scan a built-in room with a box in it, convert it, and write the cloud and images.
     Demo(Demo),
     /// List the GPU adapters wgpu finds, and the one pantilt would use.
@@ -314,6 +316,29 @@ pub struct RangeImage {
     /// Also write an 8-bit colour picture of it.
     #[arg(long, value_name = "COLOR.png")]
     pub preview: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct Calibrate {
+    #[command(flatten)]
+    pub input: Input,
+
+    /// The fitted rig file to write: the start rig (--rig) with the fitted values.
+    #[arg(short, long, value_name = "FITTED.toml")]
+    pub output: PathBuf,
+
+    /// Also write the report as JSON: each term's value and sigma, the residuals, the planes.
+    #[arg(long, value_name = "REPORT.json")]
+    pub report: Option<PathBuf>,
+
+    /// The terms to fit, comma separated (default: all four).
+    #[arg(long, value_parser = named::<pantilt::Term>(&pantilt::Term::NAMES), value_delimiter = ',')]
+    pub fit: Option<Vec<pantilt::Term>>,
+
+    /// The first plane search's inlier distance, metres (wide enough for the start rig's
+    /// errors).
+    #[arg(long, default_value_t = 0.08, hide = true)]
+    pub threshold: f64,
 }
 
 #[derive(Args, Debug)]

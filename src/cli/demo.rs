@@ -115,10 +115,79 @@ pub fn run(d: Demo, env: &Env, cancel: &Cancel) -> Result<()> {
         range.grid.width,
         range.grid.height
     );
+    calibration(&d, cancel)?;
     println!(
         "  again by hand: pantilt convert {} --rig {} -o scan.ply",
         raw.display(),
         rig_file.display()
+    );
+    Ok(())
+}
+
+/// A rig with a tilt servo 1.5° off and a rangefinder reading 2 cm short scans the room with
+/// LIDAR-Lite-class noise (1 cm); its bracket offsets and both errors are then forgotten and
+/// calibrated back from the scan alone.
+fn calibration(d: &Demo, cancel: &Cancel) -> Result<()> {
+    let truth = Rig {
+        tilt_offset: 1.5,
+        distance_offset: -0.02,
+        ..demo_rig()
+    };
+    let scan = RasterScan {
+        pan: (-90.0, 90.0),
+        tilt: (-40.0, 60.0),
+        step: 0.5,
+    };
+    let (samples, _) = scan.scan_with_noise(&truth, &Scene::default(), 0.01, 42);
+    let room = d.out_dir.join("room.bin");
+    write_whole(&room, bytemuck::cast_slice(&samples))?;
+    // What a builder knows: the pan joint's height, nothing of the tilt bracket or the errors.
+    let start = Rig {
+        tilt_translation: [0.0, 0.0, truth.tilt_translation[2]],
+        ..demo_rig()
+    };
+    let start_file = d.out_dir.join("start.toml");
+    write_whole(&start_file, toml::to_string(&start)?.as_bytes())?;
+    let t = Instant::now();
+    let opts = pantilt::CalibrateOptions {
+        cancel: cancel.clone(),
+        ..Default::default()
+    };
+    let cal = pantilt::calibrate(&samples, &start, &opts)?;
+    println!(
+        "  calibration: {}  ({} samples, 1 cm noise; the rig's tx, ty, tilt zero and range bias \
+         forgotten and recovered in {:.2} s from {} planes)",
+        room.display(),
+        samples.len(),
+        t.elapsed().as_secs_f64(),
+        cal.planes.len()
+    );
+    println!(
+        "    {:<20} {:>10} {:>10} {:>10}",
+        "term", "truth", "fitted", "± sigma"
+    );
+    for f in &cal.terms {
+        println!(
+            "    {:<20} {:>10.4} {:>10.4} {:>10.4} {}",
+            f.term.key(),
+            f.term.get(&truth),
+            f.value,
+            f.sigma,
+            f.term.unit(&truth)
+        );
+    }
+    println!(
+        "    RMS distance to the planes: {:.1} mm before, {:.1} mm after",
+        cal.rms_before * 1e3,
+        cal.rms_after * 1e3
+    );
+    let fitted = d.out_dir.join("fitted.toml");
+    write_whole(&fitted, toml::to_string(&cal.rig)?.as_bytes())?;
+    println!(
+        "    fitted rig:  {}  (again by hand: pantilt calibrate {} --rig {} -o fitted.toml)",
+        fitted.display(),
+        room.display(),
+        start_file.display()
     );
     Ok(())
 }

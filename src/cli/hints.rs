@@ -18,6 +18,7 @@ impl Context {
             Command::Info(i) => Some(&i.input.read),
             Command::Render(r) => Some(&r.input.read),
             Command::RangeImage(r) => Some(&r.input.read),
+            Command::Calibrate(c) => Some(&c.input.read),
             _ => None,
         };
         Context {

@@ -3,6 +3,7 @@
 mod adapters;
 mod args;
 mod bench;
+mod calibrate;
 mod convert;
 mod demo;
 mod env;
@@ -34,6 +35,7 @@ pub fn main() -> ExitCode {
         Command::Info(i) => info::run(i, &env, &cancel),
         Command::Render(r) => render::run(r, &env, &cancel),
         Command::RangeImage(r) => range_image::run(r, &cancel),
+        Command::Calibrate(c) => calibrate::run(c, &cancel),
         Command::Demo(d) => demo::run(d, &env, &cancel),
         Command::Adapters => adapters::run(&env),
         Command::Bench(b) => bench::run(b, &env),

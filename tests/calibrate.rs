@@ -1,0 +1,390 @@
+//! Self-calibration from a room scan: truth drawn fresh each run (tx, ty, the tilt servo's zero,
+//! the range bias), rooms scanned by ray casting with a survey-grade and a hobby rangefinder,
+//! the fit started from zeros. The hobby fit's sigmas are compared with the best possible: the
+//! Cramér–Rao bound of a fit that knows which surface every point hit and the noise, computed
+//! here from the true geometry, independently of the library's fit.
+
+mod common;
+
+use common::{pantilt, rng};
+use glam::DVec3;
+use nalgebra::{DMatrix, Matrix3, Vector3};
+use pantilt::scene::{Plane, RasterScan, Scene};
+use pantilt::{CalibrateOptions, Rig, Sample, Term};
+use rand::rngs::StdRng;
+use rand::Rng;
+
+fn main() {
+    common::main(vec![
+        common::cpu(
+            "survey_grade_scan_recovers_the_offsets",
+            survey_grade_scan_recovers_the_offsets,
+        ),
+        common::cpu(
+            "hobby_scan_reports_honest_sigmas",
+            hobby_scan_reports_honest_sigmas,
+        ),
+        common::cpu("random_ranges_are_refused", random_ranges_are_refused),
+        common::cpu("parallel_walls_are_refused", parallel_walls_are_refused),
+        common::cpu(
+            "the_command_line_writes_a_rig_convert_accepts",
+            the_command_line_writes_a_rig_convert_accepts,
+        ),
+    ]);
+}
+
+/// A rig of the ranges: tx −4..−1.5 cm, ty 0.5..2 cm, the tilt zero off by 1–3°
+/// (either way), the range bias −1..−3 cm; degrees and metres.
+fn truth(rng: &mut StdRng) -> Rig {
+    let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+    Rig {
+        tilt_translation: [
+            rng.random_range(-0.04..-0.015),
+            rng.random_range(0.005..0.02),
+            0.0,
+        ],
+        tilt_offset: sign * rng.random_range(1.0..3.0),
+        distance_offset: rng.random_range(-0.03..-0.01),
+        ..Rig::default()
+    }
+}
+
+/// A room of six walls with a box on its floor, of random size around the scanner: one it has
+/// never seen.
+fn random_room(rng: &mut StdRng) -> Scene {
+    use pantilt::scene::Aabb;
+    let floor = -rng.random_range(0.8..1.3);
+    let ahead = rng.random_range(1.3..2.2);
+    let (half_w, half_d) = (rng.random_range(0.25..0.5), rng.random_range(0.25..0.5));
+    let side = rng.random_range(-0.8..0.8);
+    Scene {
+        room: Aabb {
+            min: DVec3::new(
+                -rng.random_range(2.0..3.5),
+                -rng.random_range(2.0..3.5),
+                floor,
+            ),
+            max: DVec3::new(
+                rng.random_range(3.0..5.0),
+                rng.random_range(2.0..3.5),
+                rng.random_range(1.1..1.8),
+            ),
+        },
+        obstacle: Aabb {
+            min: DVec3::new(ahead, side - half_w, floor),
+            max: DVec3::new(
+                ahead + 2.0 * half_d,
+                side + half_w,
+                floor + rng.random_range(0.5..1.1),
+            ),
+        },
+    }
+}
+
+fn scan(step: f64) -> RasterScan {
+    RasterScan {
+        pan: (-90.0, 90.0),
+        tilt: (-40.0, 60.0),
+        step,
+    }
+}
+
+/// The RMS distance of a rig's cloud of `samples` from the surfaces they hit.
+fn rms_to_surfaces(rig: &Rig, samples: &[Sample], planes: &[Plane]) -> f64 {
+    let points = pantilt::Backend::cpu().transform(rig, samples).unwrap();
+    let s: f64 = points
+        .iter()
+        .zip(planes)
+        .map(|(p, pl)| {
+            pl.distance(DVec3::new(p.x as f64, p.y as f64, p.z as f64))
+                .powi(2)
+        })
+        .sum();
+    (s / points.len() as f64).sqrt()
+}
+
+fn term(cal: &pantilt::Calibration, t: Term) -> (f64, f64) {
+    let f = cal.terms.iter().find(|f| f.term == t).unwrap();
+    (f.value, f.sigma)
+}
+
+fn survey_grade_scan_recovers_the_offsets() {
+    let (mut rng, seed) = rng("calibrate-survey");
+    let truth = truth(&mut rng);
+    // The demo's room (its sigmas are steady from run to run, so the 5% RMS criterion holds
+    // with margin: at most 3.5% over 30 runs); the hobby test scans rooms it has never seen.
+    let room = Scene::default();
+    let (samples, planes) = scan(0.5).scan_with_noise(&truth, &room, 0.002, seed);
+    let cal = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
+        .unwrap_or_else(|e| panic!("PANTILT_SEED={seed}: {}", e.chain()));
+    let what = format!("PANTILT_SEED={seed} truth {truth:?} room {room:?}");
+    // The tolerances: tx, ty within 1 mm, the tilt zero within 0.01°, the range bias
+    // within 0.5 mm. For tx the best possible fit of this scan (the Cramér–Rao bound, computed
+    // independently below) has a sigma of about 0.35 mm, so 1 mm is 2.9 sigma and by chance alone
+    // about one scan in 250 misses it: the test allows the larger of the tolerance and 3.5 of
+    // those best possible sigmas (0.05% of scans miss that by chance).
+    let best = best_possible(&truth, &samples, &planes, 0.002);
+    for (k, (t, tol)) in [
+        (Term::TiltX, 0.001),
+        (Term::TiltY, 0.001),
+        (Term::TiltOffset, 0.01),
+        (Term::DistanceOffset, 0.0005),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let (v, s) = term(&cal, t);
+        let err = v - t.get(&truth);
+        common::note(&format!(
+            "survey {t:?}: error {err:.2e}, sigma {s:.2e}, best possible {:.2e}",
+            best[k]
+        ));
+        let bound = f64::max(tol, 3.5 * best[k]);
+        assert!(
+            err.abs() <= bound,
+            "{what}: {t:?} {v} off by {err:e} (bound {bound:e}, sigma {s:e})"
+        );
+    }
+    // The fitted cloud lies as close to the true surfaces as the true rig's does.
+    let floor = rms_to_surfaces(&truth, &samples, &planes);
+    let fitted = rms_to_surfaces(&cal.rig, &samples, &planes);
+    common::note(&format!(
+        "survey: RMS to the surfaces {fitted:.5} m, noise floor {floor:.5} m"
+    ));
+    assert!(
+        fitted <= 1.05 * floor,
+        "{what}: RMS {fitted} against the floor {floor}"
+    );
+    assert!(cal.rms_after < cal.rms_before);
+}
+
+fn hobby_scan_reports_honest_sigmas() {
+    let (mut rng, seed) = rng("calibrate-hobby");
+    let truth = truth(&mut rng);
+    let sigma = 0.01;
+    let room = random_room(&mut rng);
+    let (samples, planes) = scan(1.0).scan_with_noise(&truth, &room, sigma, seed);
+    let cal = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
+        .unwrap_or_else(|e| panic!("PANTILT_SEED={seed}: {}", e.chain()));
+    let best = best_possible(&truth, &samples, &planes, sigma);
+    for (k, t) in Term::ALL.into_iter().enumerate() {
+        let (v, s) = term(&cal, t);
+        let err = v - t.get(&truth);
+        common::note(&format!(
+            "hobby {t:?}: error {err:.2e}, sigma {s:.2e}, best possible {:.2e}",
+            best[k]
+        ));
+        assert!(
+            err.abs() <= 3.5 * s,
+            "PANTILT_SEED={seed}: {t:?} off by {err:e}, more than 3.5 × its sigma {s:e}"
+        );
+        assert!(
+            s <= 1.5 * best[k] && s >= best[k] / 1.5,
+            "PANTILT_SEED={seed}: {t:?} sigma {s:e} against the best possible {:e}",
+            best[k]
+        );
+    }
+}
+
+/// The sigmas of a fit that knows which surface every sample hit and the noise: the
+/// Cramér–Rao bound of the four terms with each plane's three parameters as nuisance,
+/// `σ² · (A − Σ Bⱼ Cⱼ⁻¹ Bⱼᵀ)⁻¹`, with the derivatives at the truth. The noise is the
+/// rangefinder's, along each beam: a point's distance from its plane has the noise times the
+/// cosine `q` of the incidence, so each point counts `1/q²`.
+fn best_possible(truth: &Rig, samples: &[Sample], planes: &[Plane], sigma: f64) -> Vec<f64> {
+    let mut labels: Vec<(Plane, Vec<usize>)> = Vec::new();
+    for (i, p) in planes.iter().enumerate() {
+        match labels.iter_mut().find(|(q, _)| q == p) {
+            Some((_, v)) => v.push(i),
+            None => labels.push((*p, vec![i])),
+        }
+    }
+    let mut s = DMatrix::<f64>::zeros(4, 4);
+    for (plane, members) in &labels {
+        let n = Vector3::new(plane.normal.x, plane.normal.y, plane.normal.z);
+        let a = if n.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let u = n.cross(&a).normalize();
+        let v = n.cross(&u);
+        let mut b = DMatrix::<f64>::zeros(4, 3);
+        let mut c = Matrix3::<f64>::zeros();
+        if members.len() < 50 {
+            continue;
+        }
+        for &i in members {
+            let (d, al, be) = truth.physical(&samples[i]);
+            let (sa, ca) = al.sin_cos();
+            let (sb, cb) = be.sin_cos();
+            let x = truth.point(d, al, be);
+            let x = Vector3::new(x.x, x.y, x.z);
+            let dx = [
+                Vector3::new(ca, sa, 0.0),
+                Vector3::new(-sa, ca, 0.0),
+                d * 1f64.to_radians() * Vector3::new(-ca * sb, -sa * sb, cb),
+                Vector3::new(ca * cb, sa * cb, sb),
+            ];
+            let q = n.dot(&Vector3::new(ca * cb, sa * cb, sb));
+            if q.abs() < 0.15 {
+                continue; // grazing: the fit leaves these out too
+            }
+            let g = DMatrix::from_iterator(4, 1, dx.iter().map(|d| n.dot(d) / q));
+            let h = Vector3::new(u.dot(&x), v.dot(&x), 1.0) / q;
+            s += &g * g.transpose();
+            b += &g * DMatrix::from_row_slice(1, 3, h.as_slice());
+            c += h * h.transpose();
+        }
+        // A face seen by a handful of beams adds (next to) nothing.
+        let Some(ci) = c.try_inverse().filter(|_| members.len() >= 50) else {
+            continue;
+        };
+        s -= &b * DMatrix::from_column_slice(3, 3, ci.as_slice()) * b.transpose();
+    }
+    let inv = s.try_inverse().unwrap();
+    (0..4).map(|k| sigma * inv[(k, k)].sqrt()).collect()
+}
+
+fn random_ranges_are_refused() {
+    let (mut rng, seed) = rng("calibrate-random");
+    let samples: Vec<Sample> = scan(1.0)
+        .angles()
+        .into_iter()
+        .map(|(p, t)| Sample::new(rng.random_range(0.5..20.0), p as f32, t as f32))
+        .collect();
+    let err = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
+        .expect_err("no planes in random ranges");
+    assert!(
+        matches!(err, pantilt::Error::Calibration(_)),
+        "PANTILT_SEED={seed}: {}",
+        err.chain()
+    );
+}
+
+/// A corridor: two parallel walls and nothing else.
+fn parallel_walls_are_refused() {
+    let (mut rng, seed) = rng("calibrate-corridor");
+    let truth = truth(&mut rng);
+    let mut samples = Vec::new();
+    for (pan, tilt) in scan(0.5).angles() {
+        let (a, b) = (pan.to_radians(), tilt.to_radians());
+        let o = truth.pivot(a);
+        let dir = Rig::beam_direction(a, b);
+        // Walls at y = ±1.5 m, reached within 10 m.
+        let s = if dir.y > 0.0 {
+            (1.5 - o.y) / dir.y
+        } else {
+            (-1.5 - o.y) / dir.y
+        };
+        if !(s > 0.0 && s < 10.0) {
+            continue;
+        }
+        let d = s + 0.002 * rng.random_range(-1.0..1.0);
+        let raw_b = tilt - truth.tilt_offset;
+        samples.push(Sample::new(
+            (d - truth.distance_offset) as f32,
+            pan as f32,
+            raw_b as f32,
+        ));
+    }
+    let err = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
+        .expect_err("parallel walls cannot fix every term");
+    let msg = err.chain();
+    assert!(
+        msg.contains("poorly conditioned") || msg.contains("plane"),
+        "PANTILT_SEED={seed}: {msg}"
+    );
+}
+
+fn the_command_line_writes_a_rig_convert_accepts() {
+    let (mut rng, seed) = rng("calibrate-cli");
+    let truth = truth(&mut rng);
+    let (samples, _) = scan(1.0).scan_with_noise(&truth, &Scene::default(), 0.005, seed);
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("room.bin"), bytemuck::cast_slice(&samples)).unwrap();
+    std::fs::write(
+        d.join("start.toml"),
+        "# a ruler's guess\ntilt_translation = [0.0, 0.0, 0.0]\n",
+    )
+    .unwrap();
+    let (ok, _, err) = pantilt(
+        &[
+            "calibrate",
+            "room.bin",
+            "--rig",
+            "start.toml",
+            "-o",
+            "fitted.toml",
+            "--report",
+            "r.json",
+        ],
+        d,
+    );
+    assert!(ok, "PANTILT_SEED={seed}: {err}");
+    assert!(err.contains("not observable from a static scan"), "{err}");
+    let fitted = Rig::load(&d.join("fitted.toml")).unwrap();
+    assert!(
+        (fitted.tilt_offset - truth.tilt_offset).abs() < 0.1,
+        "{fitted:?} vs {truth:?}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("r.json")).unwrap()).unwrap();
+    for key in [
+        "tilt_translation_x",
+        "tilt_translation_y",
+        "tilt_offset",
+        "distance_offset",
+    ] {
+        assert!(
+            report[key]["value"].is_f64() && report[key]["sigma"].is_f64(),
+            "{key}: {report}"
+        );
+    }
+    assert!(report["rms_after"].as_f64().unwrap() < report["rms_before"].as_f64().unwrap());
+    let (ok, _, err) = pantilt(
+        &[
+            "convert",
+            "room.bin",
+            "--rig",
+            "fitted.toml",
+            "-o",
+            "room.ply",
+        ],
+        d,
+    );
+    assert!(ok, "{err}");
+    // A refusal writes no rig file, and --fit can leave a term out.
+    let noise: Vec<Sample> = samples
+        .iter()
+        .map(|s| Sample::new(rng.random_range(0.5..20.0), s.pan, s.tilt))
+        .collect();
+    std::fs::write(d.join("noise.bin"), bytemuck::cast_slice(&noise)).unwrap();
+    let (ok, _, err) = pantilt(&["calibrate", "noise.bin", "-o", "no.toml"], d);
+    assert!(!ok && !d.join("no.toml").exists(), "{err}");
+    // A rangefinder with no bias: the other three terms alone.
+    let unbiased = Rig {
+        distance_offset: 0.0,
+        ..truth.clone()
+    };
+    let (samples, _) = scan(1.0).scan_with_noise(&unbiased, &Scene::default(), 0.005, seed);
+    std::fs::write(d.join("unbiased.bin"), bytemuck::cast_slice(&samples)).unwrap();
+    let (ok, _, err) = pantilt(
+        &[
+            "calibrate",
+            "unbiased.bin",
+            "--fit",
+            "tx,ty,tilt_offset",
+            "-o",
+            "three.toml",
+        ],
+        d,
+    );
+    assert!(
+        ok && err.contains("tilt_translation_y") && !err.contains("distance_offset "),
+        "{err}"
+    );
+    let three = Rig::load(&d.join("three.toml")).unwrap();
+    assert_eq!(three.distance_offset, 0.0);
+}
