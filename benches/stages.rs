@@ -58,9 +58,10 @@ fn transform(c: &mut Criterion) {
             g.bench_with_input(BenchmarkId::new("gpu_end_to_end", n), &s, |b, s| {
                 b.iter(|| stage.transform(&k, s, &mut out).unwrap())
             });
-            let m = n.min(stage.max_chunk());
-            g.bench_with_input(BenchmarkId::new("gpu_compute_alone", m), &m, |b, &m| {
-                b.iter(|| stage.compute_only(&k, m).unwrap())
+            let m = stage.stage_for_compute(&k, &s).unwrap();
+            g.throughput(Throughput::Elements(m as u64));
+            g.bench_function(BenchmarkId::new("gpu_compute_alone", m), |b| {
+                b.iter(|| stage.compute_only().unwrap())
             });
         }
     }

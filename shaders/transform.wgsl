@@ -103,13 +103,17 @@ fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: KernelParams) -> vec3<f3
         a.s * u + a.c * t.y + p.y,
         d * b.s + t.z + p.z,
     );
-    if k.has_pose == 0u {
+    if !HAS_POSE {
         return x;
     }
     return place(x, k);
 }
 
-// The point in the world frame of the station's pose (a uniform branch: most rigs have none).
+// Whether samples are placed by the station's pose (KernelParams.has_pose, the CPU's test): a
+// pipeline constant, so that the pipeline of a rig without one has no trace of it.
+override HAS_POSE: bool = false;
+
+// The point in the world frame of the station's pose.
 fn place(x: vec3<f32>, k: KernelParams) -> vec3<f32> {
     return vec3<f32>(
         place_row(k.pose_x, x),
@@ -132,33 +136,25 @@ fn order_key(x: f32) -> u32 {
 
 fn within(x: f32, lo: f32, hi: f32) -> bool {
     let key = order_key(x);
-    return key >= order_key(lo) && key <= order_key(hi);
+    return (key >= order_key(lo)) & (key <= order_key(hi));
 }
 
 // The validity test of RawLimits::code: 0 for a point, else the first reason that applies
 // (1 non-finite, 2 no return, 3 angle out of range, 4 below min_range, 5 above max_range).
+// Every test is made and the code chosen from the last reason to the first, without
+// branches: lanes of a workgroup that disagree cost nothing extra.
 fn reason_code(d_raw: f32, pan: f32, tilt: f32, l: RawLimits) -> u32 {
     let exponent = 0x7f800000u;
-    let finite = (bitcast<u32>(d_raw) & exponent) != exponent
-        && (bitcast<u32>(pan) & exponent) != exponent
-        && (bitcast<u32>(tilt) & exponent) != exponent;
-    if !finite {
-        return 1u;
-    }
+    let finite = ((bitcast<u32>(d_raw) & exponent) != exponent)
+        & ((bitcast<u32>(pan) & exponent) != exponent)
+        & ((bitcast<u32>(tilt) & exponent) != exponent);
+    let d = order_key(d_raw);
+    var code = select(5u, 0u, d <= order_key(l.distance_hi));
+    code = select(4u, code, d >= order_key(l.distance_lo));
+    code = select(3u, code, within(pan, l.pan_lo, l.pan_hi) & within(tilt, l.tilt_lo, l.tilt_hi));
     // A return is a positive distance, subnormals included: above +0 in key order.
-    if order_key(d_raw) <= order_key(0.0) {
-        return 2u;
-    }
-    if !(within(pan, l.pan_lo, l.pan_hi) && within(tilt, l.tilt_lo, l.tilt_hi)) {
-        return 3u;
-    }
-    if order_key(d_raw) < order_key(l.distance_lo) {
-        return 4u;
-    }
-    if order_key(d_raw) > order_key(l.distance_hi) {
-        return 5u;
-    }
-    return 0u;
+    code = select(2u, code, d > order_key(0.0));
+    return select(1u, code, finite);
 }
 
 // The flat sample index of this invocation: dispatches are 2-D past 65535 workgroups.

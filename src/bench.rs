@@ -13,7 +13,7 @@ use crate::camera::Camera;
 use crate::cpu::reference;
 use crate::cpu::transform::{self as cpu, CpuKernel};
 use crate::error::Result;
-use crate::gpu::{Gpu, GpuTransform};
+use crate::gpu::{Gpu, GpuDepth, GpuTransform};
 use crate::io::{self, Chunk, InputOptions};
 use crate::kernel::KernelParams;
 use crate::render::Renderer;
@@ -29,6 +29,9 @@ pub struct Row {
     pub samples: usize,
     /// The median run's wall time.
     pub median: Duration,
+    /// The rate of the row this one is compared with (a render with its transform), measured
+    /// in the same run.
+    pub versus: Option<(String, f64)>,
 }
 
 impl Row {
@@ -149,9 +152,11 @@ pub fn run(
             stage: stage.into(),
             samples,
             median,
+            versus: None,
         };
         note(&format!("{:<40} {:>9.1} M samples/s", r.stage, r.rate()));
         rows.push(r);
+        rows.len() - 1
     };
     let t = median(runs, || {
         parallel_copy(&samples, &mut out);
@@ -174,7 +179,7 @@ pub fn run(
         cpu::transform(CpuKernel::Fastest, &k, &samples, &mut out);
         Ok(())
     })?;
-    row(&format!("cpu fast, {threads} threads"), n, t, note);
+    let cpu_transform = row(&format!("cpu fast, {threads} threads"), n, t, note);
     let t = median(runs, || {
         cpu::transform(CpuKernel::Portable, &k, &samples, &mut out);
         Ok(())
@@ -185,16 +190,28 @@ pub fn run(
         t,
         note,
     );
-    let cam = Camera {
+    // Renders: the whole job of a `Renderer` (a new image, every sample drawn, the image
+    // finished), at a large and a small size (cache misses against contention on few pixels).
+    let mut renders = Vec::new();
+    let camera = |w, h| Camera {
         fov_deg: 90.0,
-        ..Camera::looking(glam::DVec3::ZERO, glam::DVec3::X, 1920, 1080)
+        ..Camera::looking(glam::DVec3::ZERO, glam::DVec3::X, w, h)
     };
-    let t = median(runs, || {
-        let mut r = Renderer::new(&Backend::cpu(), &cam, &rig)?;
-        r.draw(&samples)?;
-        r.finish().map(|_| ())
-    })?;
-    row("depth render 1920x1080, cpu", n, t, note);
+    for (w, h) in [(1920, 1080), (64, 64)] {
+        let cam = camera(w, h);
+        let t = median(runs, || {
+            let mut r = Renderer::new(&Backend::cpu(), &cam, &rig)?;
+            r.draw(&samples)?;
+            r.finish().map(|_| ())
+        })?;
+        let i = row(
+            &format!("cpu depth render {w}x{h}, {threads} threads"),
+            n,
+            t,
+            note,
+        );
+        renders.push((i, cpu_transform));
+    }
     let (room, start) = room_scan(n.min(1 << 20));
     let opts = crate::calibrate::CalibrateOptions::default();
     let t = median(runs.min(3), || {
@@ -210,10 +227,10 @@ pub fn run(
         let name = gpu.info.name.clone();
         let mut stage = GpuTransform::new(gpu.clone());
         let t = median(runs, || stage.transform(&k, &samples, &mut out))?;
-        row(&format!("gpu transform end to end ({name})"), n, t, note);
-        let chunk = n.min(stage.max_chunk());
-        let t = median(runs, || stage.compute_only(&k, chunk))?;
-        row(
+        let gpu_transform = row(&format!("gpu transform end to end ({name})"), n, t, note);
+        let chunk = stage.stage_for_compute(&k, &samples)?;
+        let t = median(runs, || stage.compute_only())?;
+        let gpu_compute = row(
             &format!("gpu transform compute alone ({name})"),
             chunk,
             t,
@@ -240,13 +257,35 @@ pub fn run(
             t,
             note,
         );
-        let backend = Backend::gpu(gpu);
+        drop(stage);
+        let backend = Backend::gpu(gpu.clone());
+        let cam = camera(1920, 1080);
         let t = median(runs, || {
             let mut r = Renderer::new(&backend, &cam, &rig)?;
             r.draw(&samples)?;
             r.finish().map(|_| ())
         })?;
-        row(&format!("depth render 1920x1080, gpu ({name})"), n, t, note);
+        let i = row(
+            &format!("gpu depth render 1920x1080 end to end ({name})"),
+            n,
+            t,
+            note,
+        );
+        renders.push((i, gpu_transform));
+        let mut depth = GpuDepth::new(gpu, &cam.params()?)?;
+        let chunk = depth.stage_for_compute(&k, &samples)?;
+        let t = median(runs, || depth.compute_only())?;
+        let i = row(
+            &format!("gpu depth render 1920x1080 compute alone ({name})"),
+            chunk,
+            t,
+            note,
+        );
+        renders.push((i, gpu_compute));
+    }
+    for (render, transform) in renders {
+        let versus = (rows[transform].stage.clone(), rows[transform].rate());
+        rows[render].versus = Some(versus);
     }
     Ok(rows)
 }
@@ -255,11 +294,15 @@ pub fn run(
 pub fn table(rows: &[Row]) -> String {
     let ceiling = rows.first().map_or(1.0, Row::rate);
     let mut s = String::from(
-        "| stage | samples | M samples/s | of the ceiling |\n| --- | ---: | ---: | ---: |\n",
+        "| stage | samples | M samples/s | of the ceiling | of its transform |\n\
+         | --- | ---: | ---: | ---: | ---: |\n",
     );
     for r in rows {
+        let versus = r.versus.as_ref().map_or(String::new(), |(_, rate)| {
+            format!("{:.0}%", 100.0 * r.rate() / rate)
+        });
         s += &format!(
-            "| {} | {} | {:.1} | {:.0}% |\n",
+            "| {} | {} | {:.1} | {:.0}% | {versus} |\n",
             r.stage,
             r.samples,
             r.rate(),

@@ -4,6 +4,8 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use crate::cpu::render::EMPTY;
 use crate::error::{Error, Result};
 use crate::io::{self, image};
@@ -45,11 +47,12 @@ impl DepthFormat {
 }
 
 impl DepthImage {
-    /// From a depth buffer of f32 bits ([`EMPTY`] for no point).
-    pub fn from_bits(width: u32, height: u32, bits: &[u32]) -> DepthImage {
+    /// From a depth buffer of f32 bits ([`EMPTY`] for no point), converted in place (the
+    /// standard library reuses the buffer's memory).
+    pub fn from_bits(width: u32, height: u32, bits: Vec<u32>) -> DepthImage {
         let metres = bits
-            .iter()
-            .map(|&b| if b == EMPTY { 0.0 } else { f32::from_bits(b) })
+            .into_iter()
+            .map(|b| if b == EMPTY { 0.0 } else { f32::from_bits(b) })
             .collect();
         DepthImage {
             width,
@@ -79,9 +82,12 @@ impl DepthImage {
 
     /// Millimetres, rounded, for the 16-bit PNG (0: no point).
     pub fn millimetres(&self) -> Vec<u16> {
+        // Half away from zero: m · 1000 is exact in f64 (24 + 10 bits), and so is adding 0.5
+        // below 2^16, so the truncation of x + 0.5 is `x.round()` for every x ≥ 0 (and 0
+        // below), without x86-64's library call for `round`.
         self.metres
-            .iter()
-            .map(|&m| (m as f64 * 1000.0).round().clamp(0.0, 65535.0) as u16)
+            .par_iter()
+            .map(|&m| (m as f64 * 1000.0 + 0.5).clamp(0.0, 65535.0) as u16)
             .collect()
     }
 
@@ -132,5 +138,45 @@ impl DepthImage {
             }
         }
         image::write_rgb_png(path, self.width, self.height, rgb)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::DepthImage;
+
+    #[test]
+    fn millimetres_round_half_away_from_zero_as_f64_round_does() {
+        // Every f32 next to each half millimetre up to 70 m, and a spread of others.
+        let mut metres = Vec::new();
+        for k in (0..140_000u32).step_by(7) {
+            let m = (k as f64 + 0.5) / 1000.0;
+            let f = m as f32;
+            metres.extend([
+                f,
+                f32::from_bits(f.to_bits() + 1),
+                f32::from_bits(f.to_bits().max(1) - 1),
+            ]);
+        }
+        metres.extend([
+            0.0,
+            -0.0,
+            -0.0004,
+            -1.0,
+            f32::NAN,
+            f32::INFINITY,
+            65.5355,
+            65.5345,
+            1e-30,
+        ]);
+        let img = DepthImage {
+            width: metres.len() as u32,
+            height: 1,
+            metres: metres.clone(),
+        };
+        for (&m, got) in metres.iter().zip(img.millimetres()) {
+            let want = (m as f64 * 1000.0).round().clamp(0.0, 65535.0) as u16;
+            assert_eq!(got, want, "{m:e} m");
+        }
     }
 }

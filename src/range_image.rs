@@ -126,13 +126,20 @@ pub struct RangeImageOptions {
     pub cancel: Cancel,
 }
 
-/// Builds the range image in two passes over the input (`open` opens it afresh each time):
-/// the first finds the angle ranges and steps, the second fills the pixels.
+/// Builds the range image. With both steps given it reads the input once (`open` is called
+/// once: standard input works, and memory holds the image, not the input); otherwise in two
+/// passes (`open` opens it afresh each time): the first finds the angle ranges and steps, the
+/// second fills the pixels.
 pub fn range_image(
     open: &dyn Fn() -> Result<Box<dyn SampleSource + Send>>,
     rig: &Rig,
     opts: &RangeImageOptions,
 ) -> Result<RangeImage> {
+    for (axis, step) in [("pan", opts.pan_step), ("tilt", opts.tilt_step)] {
+        if let Some(step) = step.filter(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(RangeImageError::BadStep { axis, step }.into());
+        }
+    }
     let first = open()?;
     let rig = &rig
         .with_header_units(&first.header_units())
@@ -141,10 +148,14 @@ pub fn range_image(
             source,
         })?;
     let limits = RawLimits::new(rig);
+    if let (Some(pan_step), Some(tilt_step)) = (opts.pan_step, opts.tilt_step) {
+        return one_pass(first, rig, &limits, pan_step, tilt_step, &opts.cancel);
+    }
     let (mut pan, mut tilt) = (Survey::new(), Survey::new());
     for_valid(first, rig, &limits, &opts.cancel, &mut |_, a, b| {
         pan.add(a);
         tilt.add(b);
+        Ok(())
     })?;
     if pan.min > pan.max {
         return Err(RangeImageError::NoValidSample.into());
@@ -162,20 +173,6 @@ pub fn range_image(
             return Err(RangeImageError::BadStep { axis, step }.into());
         }
     }
-    let side = |span: f64, step: f64, axis: &'static str| -> Result<u32> {
-        let pixels = (span / step).round() + 1.0;
-        if pixels > MAX_SIDE {
-            return Err(RangeImageError::TooLarge {
-                axis,
-                step,
-                span,
-                pixels,
-                max: MAX_SIDE,
-            }
-            .into());
-        }
-        Ok(pixels as u32)
-    };
     let grid = Grid {
         pan0: pan.min,
         tilt_top: tilt.max,
@@ -189,20 +186,10 @@ pub fn range_image(
     let invalid = for_valid(open()?, rig, &limits, &opts.cancel, &mut |d, a, b| {
         let col = ((a - grid.pan0) / grid.pan_step).round() as usize;
         let row = ((grid.tilt_top - b) / grid.tilt_step).round() as usize;
-        let mm = (d * 1000.0).round();
-        if mm > 65535.0 {
-            stats.saturated += 1;
-        }
-        let mm = mm.clamp(1.0, 65535.0) as u16;
         let px = &mut pixels[row.min(grid.height as usize - 1) * grid.width as usize
             + col.min(grid.width as usize - 1)];
-        if *px == 0 {
-            stats.placed += 1;
-            *px = mm;
-        } else {
-            stats.shared += 1;
-            *px = (*px).min(mm);
-        }
+        keep_nearest(px, d, &mut stats);
+        Ok(())
     })?;
     stats.invalid = invalid;
     stats.samples = stats.placed + stats.shared + invalid;
@@ -213,6 +200,192 @@ pub fn range_image(
     })
 }
 
+/// Pixels per side of a span of `span` degrees in steps of `step`.
+fn side(span: f64, step: f64, axis: &'static str) -> Result<u32> {
+    let pixels = (span / step).round() + 1.0;
+    if pixels > MAX_SIDE {
+        return Err(RangeImageError::TooLarge {
+            axis,
+            step,
+            span,
+            pixels,
+            max: MAX_SIDE,
+        }
+        .into());
+    }
+    Ok(pixels as u32)
+}
+
+/// Puts a sample `d` metres away into its pixel: the nearest sample is kept.
+fn keep_nearest(px: &mut u16, d: f64, stats: &mut RangeStats) {
+    let mm = (d * 1000.0).round();
+    if mm > 65535.0 {
+        stats.saturated += 1;
+    }
+    let mm = mm.clamp(1.0, 65535.0) as u16;
+    if *px == 0 {
+        stats.placed += 1;
+        *px = mm;
+    } else {
+        stats.shared += 1;
+        *px = (*px).min(mm);
+    }
+}
+
+/// The range image in one pass, for given steps: bins counted from the first valid sample's
+/// angles (so that samples sit at bin centres, as in the two-pass image, whose bins start at
+/// the least angles), on a canvas grown as samples fall outside it.
+fn one_pass(
+    source: Box<dyn SampleSource + Send>,
+    rig: &Rig,
+    limits: &RawLimits,
+    pan_step: f64,
+    tilt_step: f64,
+    cancel: &Cancel,
+) -> Result<RangeImage> {
+    let mut anchor: Option<(f64, f64)> = None;
+    let mut canvas: Option<Canvas> = None;
+    let mut stats = RangeStats::default();
+    let invalid = for_valid(source, rig, limits, cancel, &mut |d, a, b| {
+        let (a0, b0) = *anchor.get_or_insert((a, b));
+        // Columns from the left (pan grows), rows from the top (tilt falls).
+        let col = ((a - a0) / pan_step).round() as i64;
+        let row = ((b0 - b) / tilt_step).round() as i64;
+        let canvas = canvas.get_or_insert_with(|| Canvas::new(col, row));
+        keep_nearest(canvas.pixel(col, row, pan_step, tilt_step)?, d, &mut stats);
+        Ok(())
+    })?;
+    let (Some((a0, b0)), Some(canvas)) = (anchor, canvas) else {
+        return Err(RangeImageError::NoValidSample.into());
+    };
+    stats.invalid = invalid;
+    stats.samples = stats.placed + stats.shared + invalid;
+    let (used, pixels) = canvas.into_used();
+    let grid = Grid {
+        pan0: a0 + used.c0 as f64 * pan_step,
+        tilt_top: b0 - used.r0 as f64 * tilt_step,
+        pan_step,
+        tilt_step,
+        width: used.width() as u32,
+        height: used.height() as u32,
+    };
+    Ok(RangeImage {
+        grid,
+        millimetres: pixels,
+        stats,
+    })
+}
+
+/// Inclusive bounds of bins: columns `c0..=c1`, rows `r0..=r1`.
+#[derive(Clone, Copy)]
+struct Bounds {
+    c0: i64,
+    c1: i64,
+    r0: i64,
+    r1: i64,
+}
+
+impl Bounds {
+    fn of(col: i64, row: i64) -> Bounds {
+        Bounds {
+            c0: col,
+            c1: col,
+            r0: row,
+            r1: row,
+        }
+    }
+    fn with(self, col: i64, row: i64) -> Bounds {
+        Bounds {
+            c0: self.c0.min(col),
+            c1: self.c1.max(col),
+            r0: self.r0.min(row),
+            r1: self.r1.max(row),
+        }
+    }
+    fn holds(&self, col: i64, row: i64) -> bool {
+        (self.c0..=self.c1).contains(&col) && (self.r0..=self.r1).contains(&row)
+    }
+    fn width(&self) -> usize {
+        (self.c1 - self.c0 + 1) as usize
+    }
+    fn height(&self) -> usize {
+        (self.r1 - self.r0 + 1) as usize
+    }
+}
+
+/// Pixels that grow to take any bin: `room` is what is allocated, `used` the bins drawn.
+/// Growth copies the pixels, so the image costs about its own size in memory, whatever the
+/// input's.
+struct Canvas {
+    room: Bounds,
+    used: Bounds,
+    pixels: Vec<u16>,
+}
+
+impl Canvas {
+    fn new(col: i64, row: i64) -> Canvas {
+        Canvas {
+            room: Bounds::of(col, row),
+            used: Bounds::of(col, row),
+            pixels: vec![0],
+        }
+    }
+
+    /// The pixel of bin (`col`, `row`); an error when the bins drawn would span more than
+    /// [`MAX_SIDE`] pixels.
+    fn pixel(&mut self, col: i64, row: i64, pan_step: f64, tilt_step: f64) -> Result<&mut u16> {
+        if !self.room.holds(col, row) {
+            let used = self.used.with(col, row);
+            side((used.width() - 1) as f64 * pan_step, pan_step, "pan")?;
+            side((used.height() - 1) as f64 * tilt_step, tilt_step, "tilt")?;
+            self.grow(used, col, row);
+        }
+        self.used = self.used.with(col, row);
+        let at = (row - self.room.r0) as usize * self.room.width() + (col - self.room.c0) as usize;
+        Ok(&mut self.pixels[at])
+    }
+
+    /// New room for `used`, with as much again beyond it on a side that grew (toward `col`,
+    /// `row`), so that a scan growing the image line by line copies it a few times, not once
+    /// a line.
+    fn grow(&mut self, used: Bounds, col: i64, row: i64) {
+        let max = MAX_SIDE as i64;
+        let extra = |n: usize| (n as i64).min(max - n as i64).max(0);
+        let (ew, eh) = (extra(used.width()), extra(used.height()));
+        let mut room = used;
+        if col < self.room.c0 {
+            room.c0 -= ew;
+        } else if col > self.room.c1 {
+            room.c1 += ew;
+        }
+        if row < self.room.r0 {
+            room.r0 -= eh;
+        } else if row > self.room.r1 {
+            room.r1 += eh;
+        }
+        let mut pixels = vec![0u16; room.width() * room.height()];
+        let old = self.used;
+        for r in old.r0..=old.r1 {
+            let from =
+                (r - self.room.r0) as usize * self.room.width() + (old.c0 - self.room.c0) as usize;
+            let to = (r - room.r0) as usize * room.width() + (old.c0 - room.c0) as usize;
+            pixels[to..to + old.width()].copy_from_slice(&self.pixels[from..from + old.width()]);
+        }
+        (self.room, self.pixels) = (room, pixels);
+    }
+
+    /// The bins drawn: their top left bin and their pixels, row by row.
+    fn into_used(self) -> (Bounds, Vec<u16>) {
+        let (room, used) = (self.room, self.used);
+        let mut out = Vec::with_capacity(used.width() * used.height());
+        for r in used.r0..=used.r1 {
+            let from = (r - room.r0) as usize * room.width() + (used.c0 - room.c0) as usize;
+            out.extend_from_slice(&self.pixels[from..from + used.width()]);
+        }
+        (used, out)
+    }
+}
+
 /// Calls `f(d metres, pan degrees, tilt degrees)` for each valid sample (the shared validity
 /// test); returns how many were invalid.
 fn for_valid(
@@ -220,7 +393,7 @@ fn for_valid(
     rig: &Rig,
     limits: &RawLimits,
     cancel: &Cancel,
-    f: &mut dyn FnMut(f64, f64, f64),
+    f: &mut dyn FnMut(f64, f64, f64) -> Result<()>,
 ) -> Result<u64> {
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
     let mut codes = Vec::new();
@@ -234,7 +407,7 @@ fn for_valid(
                 continue;
             }
             let (d, a, b) = rig.physical(s);
-            f(d, a.to_degrees(), b.to_degrees());
+            f(d, a.to_degrees(), b.to_degrees())?;
         }
         chunks.recycle(chunk);
     }

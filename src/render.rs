@@ -3,13 +3,10 @@
 //! keeps; the GPU transforms, projects and depth-tests on the device, and only the finished
 //! image comes back.
 
-use std::sync::atomic::AtomicU32;
-
 use crate::backend::Backend;
 use crate::camera::{Camera, CameraParams};
 use crate::cancel::Cancel;
-use crate::cpu::render::{self as cpu, EMPTY};
-use crate::cpu::transform::CpuKernel;
+use crate::cpu::render::CpuDepth;
 use crate::depth_image::DepthImage;
 use crate::error::Result;
 use crate::gpu::GpuDepth;
@@ -27,10 +24,7 @@ pub struct Renderer {
 }
 
 enum Target {
-    Cpu {
-        kernel: CpuKernel,
-        depth: Vec<AtomicU32>,
-    },
+    Cpu(CpuDepth),
     Gpu(GpuDepth),
 }
 
@@ -40,12 +34,7 @@ impl Renderer {
         let cam = camera.params()?;
         let target = match (backend.gpu_context(), backend.cpu_kernel()) {
             (Some(gpu), _) => Target::Gpu(GpuDepth::new(gpu.clone(), &cam)?),
-            (None, kernel) => Target::Cpu {
-                kernel: kernel.unwrap_or_default(),
-                depth: (0..cam.width as usize * cam.height as usize)
-                    .map(|_| AtomicU32::new(EMPTY))
-                    .collect(),
-            },
+            (None, kernel) => Target::Cpu(CpuDepth::new(kernel.unwrap_or_default(), &cam)),
         };
         Ok(Renderer {
             k: KernelParams::new(rig),
@@ -73,8 +62,8 @@ impl Renderer {
     /// ```
     pub fn draw(&mut self, samples: &[Sample]) -> Result<()> {
         match &mut self.target {
-            Target::Cpu { kernel, depth } => {
-                cpu::render(*kernel, &self.k, &self.cam, samples, depth);
+            Target::Cpu(depth) => {
+                depth.draw(&self.k, samples);
                 Ok(())
             }
             Target::Gpu(stage) => stage.draw(&self.k, samples),
@@ -85,23 +74,29 @@ impl Renderer {
     pub fn finish(self) -> Result<DepthImage> {
         let (w, h) = (self.cam.width, self.cam.height);
         match self.target {
-            Target::Cpu { depth, .. } => {
-                let bits: Vec<u32> = depth.into_iter().map(AtomicU32::into_inner).collect();
-                Ok(DepthImage::from_bits(w, h, &bits))
-            }
-            Target::Gpu(stage) => Ok(DepthImage::from_bits(w, h, &stage.finish()?)),
+            Target::Cpu(depth) => Ok(DepthImage::from_bits(w, h, depth.finish())),
+            Target::Gpu(stage) => Ok(DepthImage::from_bits(w, h, stage.finish()?)),
         }
     }
 }
 
 /// Renders everything `source` yields through `camera`, where `backend` runs.
 pub fn render(
-    source: Box<dyn SampleSource + Send>,
+    mut source: Box<dyn SampleSource + Send>,
     rig: &Rig,
     camera: &Camera,
     backend: &Backend,
     cancel: &Cancel,
 ) -> Result<DepthImage> {
+    if let Some(map) = source.mapped()? {
+        // A large file of samples as stored: drawn in place, without a copy.
+        let mut renderer = Renderer::new(backend, camera, rig)?;
+        for part in map.samples().chunks(4 * DEFAULT_CHUNK) {
+            cancel.check()?;
+            renderer.draw(part)?;
+        }
+        return renderer.finish();
+    }
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
     let info = chunks.info()?;
     let rig = rig

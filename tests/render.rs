@@ -20,8 +20,20 @@ fn main() {
         ),
         common::cpu("camera_edge_cases", camera_edge_cases),
         common::cpu(
+            "a_large_raw_file_renders_in_place_as_read",
+            a_large_raw_file_renders_in_place_as_read,
+        ),
+        common::cpu(
+            "cpu_render_is_the_transform_then_the_projection",
+            cpu_render_is_the_transform_then_the_projection,
+        ),
+        common::cpu(
             "range_image_of_a_raster_scan_has_one_pixel_per_sample",
             range_image_of_a_raster_scan_has_one_pixel_per_sample,
+        ),
+        common::cpu(
+            "range_image_in_one_pass_is_the_two_pass_image",
+            range_image_in_one_pass_is_the_two_pass_image,
         ),
         common::cpu(
             "render_and_range_image_from_the_command_line",
@@ -169,8 +181,14 @@ fn scanned_scene_renders_to_its_analytic_depth(kind: &'static str) {
 fn gpu_matches_cpu_on_random_clouds_and_cameras() {
     let gpu = gpu();
     let (mut rng, seed) = rng("render_gpu_vs_cpu");
+    // Pixels drawn without and with a pose: the comparison means something for both.
+    let mut drawn = [0; 2];
     for round in 0..6 {
-        let rig = common::random_rig(&mut rng, round % 2 == 1);
+        let mut rig = common::random_rig(&mut rng, round % 2 == 1);
+        if round >= 4 {
+            // The pipelines placed by a station's pose.
+            rig.pose = common::random_pose(&mut rng, 3.0);
+        }
         let samples = common::random_samples(&mut rng, &rig, 50_000);
         let eye = DVec3::new(
             rng.random_range(-2.0..2.0),
@@ -197,7 +215,7 @@ fn gpu_matches_cpu_on_random_clouds_and_cameras() {
         let params = cam.params().unwrap();
         let mut stage = GpuDepth::new(gpu.clone(), &params).unwrap();
         stage.draw(&KernelParams::new(&rig), &samples).unwrap();
-        let g = DepthImage::from_bits(params.width, params.height, &stage.finish().unwrap());
+        let g = DepthImage::from_bits(params.width, params.height, stage.finish().unwrap());
         // Same operations in the same order, but a driver may fuse a multiply-add: depths
         // then differ in the last bits (the f32 bound of the transform, 16 u·R, with R up to
         // 100 m plus the eye's distance: 2e-4 m), and now and then a point crosses a pixel
@@ -213,9 +231,11 @@ fn gpu_matches_cpu_on_random_clouds_and_cameras() {
             .count();
         let share = differ as f64 / cpu.metres.len() as f64;
         common::note(&format!(
-            "round {round}: {differ} of {} pixels differ beyond f32 rounding",
-            cpu.metres.len()
+            "round {round}: {differ} of {} pixels differ beyond f32 rounding ({} drawn)",
+            cpu.metres.len(),
+            cpu.filled()
         ));
+        drawn[usize::from(round >= 4)] += cpu.filled();
         assert!(
             share <= 0.005,
             "PANTILT_SEED={seed} round {round}: {differ} of {} pixels differ: {}",
@@ -226,6 +246,160 @@ fn gpu_matches_cpu_on_random_clouds_and_cameras() {
             )
         );
     }
+    assert!(
+        drawn.iter().all(|&n| n > 1000),
+        "PANTILT_SEED={seed}: drawn {drawn:?}"
+    );
+}
+fn projected_image(
+    kernel: pantilt::CpuKernel,
+    rig: &Rig,
+    cam: &Camera,
+    samples: &[Sample],
+) -> Vec<u32> {
+    let k = KernelParams::new(rig);
+    let mut points = vec![pantilt::Point::default(); samples.len()];
+    let mut codes = vec![0u8; samples.len()];
+    pantilt::cpu::transform::transform_classify(kernel, &k, samples, &mut points, &mut codes);
+    let c = cam.params().unwrap();
+    let (w, h) = (c.width as i64, c.height as i64);
+    let mut bits = vec![u32::MAX; (w * h) as usize];
+    let dot = |v: [f32; 3], b: [f32; 4]| v[0] * b[0] + v[1] * b[1] + v[2] * b[2];
+    for (p, _) in points.iter().zip(&codes).filter(|(_, &c)| c == 0) {
+        let v = [p.x - c.eye[0], p.y - c.eye[1], p.z - c.eye[2]];
+        let z = dot(v, c.forward);
+        if !(z > c.near && z <= c.far) {
+            continue;
+        }
+        let u = c.cx + c.focal * (dot(v, c.right) / z);
+        let t = c.cy + c.focal * (dot(v, c.down) / z);
+        let reach = (c.width + c.height + c.point_size) as f32;
+        if u.abs() > reach || t.abs() > reach {
+            continue;
+        }
+        let half = (c.point_size / 2) as i64;
+        let (col0, row0) = (u.floor() as i64 - half, t.floor() as i64 - half);
+        for row in row0..row0 + c.point_size as i64 {
+            for col in col0..col0 + c.point_size as i64 {
+                if (0..w).contains(&col) && (0..h).contains(&row) {
+                    let px = &mut bits[(row * w + col) as usize];
+                    *px = (*px).min(z.to_bits());
+                }
+            }
+        }
+    }
+    bits
+}
+
+fn cpu_render_is_the_transform_then_the_projection() {
+    let (mut rng, seed) = rng("render_cpu_exact");
+    let mut filled = 0;
+    for round in 0..12 {
+        let mut rig = common::random_rig(&mut rng, round % 2 == 1);
+        if round % 3 == 2 {
+            rig.pose = common::random_pose(&mut rng, 3.0);
+        }
+        // Any count (the kernels' groups of 16 and blocks of 4096 leave tails), and a few
+        // invalid samples.
+        let n = [5, 4096 * 3 + 7, 70_001][round % 3];
+        let mut samples = common::random_samples(&mut rng, &rig, n);
+        for _ in 0..n / 50 + 1 {
+            let i = rng.random_range(0..n);
+            samples[i].distance = [f32::NAN, -1.0, 0.0, f32::INFINITY][rng.random_range(0..4)];
+        }
+        let look = DVec3::new(
+            rng.random_range(-5.0..5.0),
+            rng.random_range(-5.0..5.0),
+            rng.random_range(-5.0..5.0),
+        );
+        let cam = Camera {
+            fov_deg: rng.random_range(20.0..150.0),
+            point_size: if round < 8 { 1 } else { rng.random_range(2..4) },
+            far: rng.random_range(5.0..65.0),
+            ..Camera::looking(
+                DVec3::new(rng.random_range(-1.0..1.0), 0.0, 0.0),
+                look,
+                rng.random_range(1..400),
+                rng.random_range(1..400),
+            )
+        };
+        for kernel in [pantilt::CpuKernel::Fastest, pantilt::CpuKernel::Portable] {
+            let img = backend_image(&Backend::cpu_with(kernel), &rig, &cam, &samples);
+            let want = DepthImage::from_bits(
+                cam.width,
+                cam.height,
+                projected_image(kernel, &rig, &cam, &samples),
+            );
+            let differ = img
+                .metres
+                .iter()
+                .zip(&want.metres)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
+            assert_eq!(
+                differ,
+                0,
+                "PANTILT_SEED={seed} round {round} {kernel:?}: {differ} of {} pixels differ",
+                img.metres.len()
+            );
+            filled += img.filled();
+            if kernel == pantilt::CpuKernel::Fastest {
+                // The shared buffer of atomics that images too large for a buffer per worker
+                // are drawn into: the same image.
+                let mut shared =
+                    pantilt::cpu::render::CpuDepth::new_shared(kernel, &cam.params().unwrap());
+                shared.draw(&KernelParams::new(&rig), &samples);
+                let shared = DepthImage::from_bits(cam.width, cam.height, shared.finish());
+                assert_eq!(
+                    shared, img,
+                    "PANTILT_SEED={seed} round {round}: shared buffer"
+                );
+            }
+        }
+    }
+    // The cameras see enough of the clouds for the comparison to mean something.
+    assert!(
+        filled > 10_000,
+        "PANTILT_SEED={seed}: only {filled} pixels drawn"
+    );
+}
+
+/// A raw file large enough to be mapped ([`pantilt::io::SampleSource::mapped`]) renders to
+/// the image of the same samples drawn from memory, and a partial last record is the same
+/// error as when the file is read.
+fn a_large_raw_file_renders_in_place_as_read() {
+    let (mut rng, seed) = rng("render_mapped");
+    let rig = common::random_rig(&mut rng, true);
+    let n = 1_500_000; // 18 MB: above the size from which files are mapped
+    let samples = common::random_samples(&mut rng, &rig, n);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scan.bin");
+    std::fs::write(&path, bytemuck::cast_slice(&samples)).unwrap();
+    let cam = Camera {
+        fov_deg: 120.0,
+        ..Camera::looking(DVec3::ZERO, DVec3::new(1.0, 0.3, 0.2), 200, 150)
+    };
+    let render = |path: &std::path::Path| {
+        let source = pantilt::open_source(path, &Default::default())?;
+        pantilt::render(source, &rig, &cam, &Backend::cpu(), &pantilt::Cancel::new())
+    };
+    let mapped = render(&path).unwrap();
+    let drawn = cpu_image(&rig, &cam, &samples);
+    assert!(
+        drawn.filled() > 1000,
+        "PANTILT_SEED={seed}: {} pixels",
+        drawn.filled()
+    );
+    assert_eq!(mapped, drawn, "PANTILT_SEED={seed}");
+    // Five stray bytes: refused, naming where the partial record starts.
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes.extend([1, 2, 3, 4, 5]);
+    std::fs::write(&path, &bytes).unwrap();
+    let err = render(&path).unwrap_err();
+    assert!(
+        matches!(err, pantilt::Error::StrayBytes { offset, stray: 5, .. } if offset == 12 * n as u64),
+        "{err}"
+    );
 }
 
 fn one_point_image(cam: &Camera, p: DVec3) -> DepthImage {
@@ -323,6 +497,83 @@ fn range_image_of_a_raster_scan_has_one_pixel_per_sample() {
         .position(|s| s.pan == -40.0 && s.tilt == 30.0)
         .unwrap();
     assert_eq!(pixels[0], (samples[first].distance * 1000.0).round() as u16);
+}
+
+/// With both steps given, the range image is made in one pass: for a raster scan in any
+/// order (the canvas grows in every direction), with invalid samples and repeats, it is the
+/// image the two passes find, pixel for pixel and count for count.
+fn range_image_in_one_pass_is_the_two_pass_image() {
+    use rand::seq::SliceRandom;
+    let (mut rng, seed) = rng("range_one_pass");
+    let rig = demo_rig();
+    let scan = RasterScan {
+        pan: (-60.0, 45.0),
+        tilt: (-20.0, 35.0),
+        step: 0.25,
+    };
+    let mut samples = scan.scan(&rig, &Scene::default());
+    // A second run over part of the scan, a few corrupted samples, and any order.
+    let again: Vec<Sample> = samples
+        .iter()
+        .step_by(7)
+        .map(|s| Sample {
+            distance: s.distance * 1.01,
+            ..*s
+        })
+        .collect();
+    samples.extend(again);
+    for _ in 0..50 {
+        let i = rng.random_range(0..samples.len());
+        samples[i].distance = f32::NAN;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for round in 0..3 {
+        if round > 0 {
+            samples.shuffle(&mut rng);
+        }
+        let path = dir.path().join("s.bin");
+        std::fs::write(&path, bytemuck::cast_slice(&samples)).unwrap();
+        let opened = std::cell::Cell::new(0);
+        let open = || {
+            opened.set(opened.get() + 1);
+            pantilt::open_source(&path, &Default::default())
+        };
+        let two = pantilt::range_image(&open, &rig, &RangeImageOptions::default()).unwrap();
+        assert_eq!(opened.replace(0), 2);
+        let steps = RangeImageOptions {
+            pan_step: Some(two.grid.pan_step),
+            tilt_step: Some(two.grid.tilt_step),
+            ..Default::default()
+        };
+        let one = pantilt::range_image(&open, &rig, &steps).unwrap();
+        assert_eq!(opened.get(), 1, "one pass opens the input once");
+        let (g1, g2) = (one.grid, two.grid);
+        assert_eq!(
+            (g1.width, g1.height),
+            (g2.width, g2.height),
+            "PANTILT_SEED={seed} round {round}"
+        );
+        assert!(
+            (g1.pan0 - g2.pan0).abs() < 1e-9 && (g1.tilt_top - g2.tilt_top).abs() < 1e-9,
+            "{g1:?} {g2:?}"
+        );
+        assert_eq!(one.stats, two.stats, "PANTILT_SEED={seed} round {round}");
+        assert_eq!(
+            one.millimetres, two.millimetres,
+            "PANTILT_SEED={seed} round {round}"
+        );
+        assert_eq!(one.stats.invalid, 50);
+    }
+    // A step too fine for the largest image is refused once the bins drawn span too much.
+    let path = dir.path().join("s.bin");
+    let open = || pantilt::open_source(&path, &Default::default());
+    let fine = RangeImageOptions {
+        pan_step: Some(0.001),
+        tilt_step: Some(0.25),
+        ..Default::default()
+    };
+    let err = pantilt::range_image(&open, &rig, &fine).unwrap_err();
+    assert!(err.to_string().contains("pan"), "{err}");
 }
 
 fn render_and_range_image_from_the_command_line() {
@@ -442,4 +693,41 @@ fn render_and_range_image_from_the_command_line() {
     let r = r.as_luma16().unwrap();
     assert_eq!(r.dimensions(), (201, 151), "one pixel per 0.2° step");
     assert!(r.pixels().all(|p| p.0[0] >= 3000));
+
+    // From standard input: refused without the steps (two passes), the same image with them.
+    let piped = |args: &[&str]| {
+        use std::io::Write;
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_pantilt"))
+            .args(args)
+            .current_dir(dir.path())
+            .stdin(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let bytes = std::fs::read(dir.path().join("wall.bin")).unwrap();
+        // The child may refuse before reading: a closed pipe is then no failure here.
+        let _ = child.stdin.take().unwrap().write_all(&bytes);
+        let out = child.wait_with_output().unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, err) = piped(&["range-image", "-", "--format", "raw", "-o", "s.png"]);
+    assert!(!ok && err.contains("--pan-step"), "{err}");
+    let (ok, err) = piped(&[
+        "range-image",
+        "-",
+        "--format",
+        "raw",
+        "-o",
+        "s.png",
+        "--pan-step",
+        "0.2",
+        "--tilt-step",
+        "0.2",
+    ]);
+    assert!(ok, "{err}");
+    let s = image::open(dir.path().join("s.png")).unwrap();
+    assert_eq!(s.as_luma16().unwrap(), r, "the image of the file");
 }

@@ -305,7 +305,8 @@ pub struct RangeImage {
     #[arg(short, long, value_name = "RANGE.png")]
     pub output: PathBuf,
 
-    /// Degrees per column (default: the step the scan's pan angles show).
+    /// Degrees per column (default: the step the scan's pan angles show, found in a first
+    /// pass). With --tilt-step too, the input is read once: standard input works.
     #[arg(long)]
     pub pan_step: Option<f64>,
 

@@ -9,9 +9,11 @@ use super::args::RangeImage;
 use super::convert::{input_options, load_rig};
 
 pub fn run(r: RangeImage, cancel: &Cancel) -> Result<()> {
-    if r.input.input == Path::new("-") {
+    let one_pass = r.pan_step.is_some() && r.tilt_step.is_some();
+    if r.input.input == Path::new("-") && !one_pass {
         anyhow::bail!(
-            "range-image reads its input twice (angles, then pixels): give a file, not '-'"
+            "range-image finds the grid in a first pass over its input and fills it in a \
+             second: give --pan-step and --tilt-step to read standard input once, or a file"
         );
     }
     DepthFormat::from_path(&r.output)?;

@@ -7,7 +7,7 @@
 use rayon::prelude::*;
 
 #[cfg(target_arch = "x86_64")]
-mod avx2;
+pub(crate) mod avx2;
 
 use crate::kernel::{KernelParams, RawLimits, COS, SIN};
 use crate::sample::{Point, Sample};
@@ -261,8 +261,9 @@ fn serial(
         // SAFETY: as above.
         unsafe { transform_fused_tail(k, &samples[done..], &mut out[done..]) };
         if k.has_pose != 0 {
+            // The kernel placed its groups' points; the tail's are left.
             // SAFETY: as above.
-            unsafe { place_all_fused(k, out) };
+            unsafe { place_all_fused(k, &mut out[done..]) };
         }
         return codes.is_some_and(|c| k.limits.codes(&samples[done..], &mut c[done..])) | any;
     }

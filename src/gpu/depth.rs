@@ -1,8 +1,11 @@
 //! The depth render on the GPU: `shaders/render_main.wgsl`, CPU twin `cpu::render`. Raw
-//! samples go up chunk by chunk; transform, projection and the nearest-depth test all run in
-//! one dispatch, and only the finished depth buffer comes back.
+//! samples go up piece by piece, each written while the one before draws; transform,
+//! projection and the nearest-depth test all run in one dispatch, and only the finished depth
+//! buffer comes back.
 
 use std::sync::Arc;
+
+use rayon::prelude::*;
 
 /// A type's size as a buffer size.
 fn size_of<T>() -> u64 {
@@ -21,7 +24,7 @@ use crate::sample::Sample;
 /// The depth pipeline and its layout, built once per [`Gpu`].
 pub(crate) struct DepthPipeline {
     pub layout: wgpu::BindGroupLayout,
-    pub pipeline: wgpu::ComputePipeline,
+    pub pipeline: crate::gpu::Pipelines,
 }
 
 impl DepthPipeline {
@@ -42,14 +45,40 @@ impl DepthPipeline {
     }
 }
 
-/// One depth image being drawn on the GPU.
+/// Sets of sample buffers used in turn: while one piece draws, the next is written.
+const SLOTS: usize = 2;
+
+/// A call is cut into at least this many pieces when that leaves each at least
+/// [`MIN_PIECE`] samples, so that the uploads and the drawing overlap.
+const PIECES: usize = 8;
+
+/// The smallest piece worth its own submission.
+const MIN_PIECE: usize = 1 << 16;
+
+/// A sample buffer and its bind group.
+struct Slot {
+    capacity: usize,
+    samples: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    /// The submission that last read it.
+    last_use: Option<wgpu::SubmissionIndex>,
+}
+
+/// One depth image being drawn on the GPU. The buffer holds the inverted depth bits
+/// (`!bits`, kept with `atomicMax`), so that the zeros a new buffer starts with are "nothing
+/// here": no upload before the first sample.
 pub struct GpuDepth {
     gpu: Arc<Gpu>,
     pixels: usize,
     params: wgpu::Buffer,
     camera: wgpu::Buffer,
     depth: wgpu::Buffer,
-    samples: Option<(usize, wgpu::Buffer, wgpu::BindGroup)>,
+    slots: Vec<Slot>,
+    /// The slot the next piece goes to.
+    next: usize,
+    /// The samples [`GpuDepth::stage_for_compute`] left in the first slot, and
+    /// whether they have a pose.
+    staged: (usize, bool),
     max_chunk: usize,
     max_groups_per_dim: u32,
 }
@@ -81,10 +110,9 @@ impl GpuDepth {
             size_of::<CameraParams>(),
             U::UNIFORM | U::COPY_DST,
         );
-        let depth = buffer("depth", depth_bytes, U::STORAGE | U::COPY_SRC | U::COPY_DST);
+        // wgpu zeroes a new buffer: every pixel starts empty.
+        let depth = buffer("depth", depth_bytes, U::STORAGE | U::COPY_SRC);
         gpu.queue.write_buffer(&camera, 0, bytemuck::bytes_of(cam));
-        gpu.queue
-            .write_buffer(&depth, 0, bytemuck::cast_slice(&vec![EMPTY; pixels]));
         Ok(GpuDepth {
             max_chunk: max_chunk(&limits),
             max_groups_per_dim: limits.max_compute_workgroups_per_dimension,
@@ -93,52 +121,136 @@ impl GpuDepth {
             params,
             camera,
             depth,
-            samples: None,
+            slots: Vec::new(),
+            next: 0,
+            staged: (0, false),
         })
     }
 
-    fn bind(&mut self, n: usize) -> &(usize, wgpu::Buffer, wgpu::BindGroup) {
-        if self.samples.as_ref().is_none_or(|s| s.0 < n) {
-            let device = &self.gpu.device;
-            let buf = buffer(
-                device,
-                "samples",
-                (n.max(1) * 12) as u64,
-                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-            );
-            let bg = bind_buffers(
-                device,
-                "depth",
-                &self.gpu.depth.layout,
-                &[&self.params, &buf, &self.depth, &self.camera],
-            );
-            self.samples = Some((n.max(1), buf, bg));
+    /// Makes sure every slot holds at least `n` samples.
+    fn ensure_slots(&mut self, n: usize) -> Result<()> {
+        if self.slots.first().is_some_and(|s| s.capacity >= n) {
+            return Ok(());
         }
-        self.samples.as_ref().unwrap()
+        // Buffers still read by submitted work are dropped only once it is done.
+        self.gpu.wait()?;
+        let device = &self.gpu.device;
+        use wgpu::BufferUsages as U;
+        let usage = if self.gpu.mapped {
+            U::STORAGE | U::MAP_WRITE
+        } else {
+            U::STORAGE | U::COPY_DST
+        };
+        self.slots = (0..SLOTS)
+            .map(|_| {
+                let samples = buffer(device, "samples", (n * 12) as u64, usage);
+                let bind_group = bind_buffers(
+                    device,
+                    "depth",
+                    &self.gpu.depth.layout,
+                    &[&self.params, &samples, &self.depth, &self.camera],
+                );
+                Slot {
+                    capacity: n,
+                    samples,
+                    bind_group,
+                    last_use: None,
+                }
+            })
+            .collect();
+        self.next = 0;
+        self.staged = (0, false);
+        Ok(())
     }
 
-    /// Draws raw samples into the image.
+    /// Draws raw samples into the image, piece by piece, two in flight: a piece is written
+    /// while the one before it draws. Returns once the last piece is submitted.
     pub fn draw(&mut self, k: &KernelParams, samples: &[Sample]) -> Result<()> {
-        let chunk = self.max_chunk.min(samples.len()).max(1);
-        for s in samples.chunks(chunk) {
-            let n = s.len();
-            let max_groups = self.max_groups_per_dim;
-            let gpu = self.gpu.clone();
+        if samples.is_empty() {
+            return Ok(());
+        }
+        let piece = samples
+            .len()
+            .div_ceil(PIECES)
+            .max(MIN_PIECE)
+            .min(samples.len())
+            .min(self.max_chunk)
+            .max(1);
+        self.ensure_slots(piece)?;
+        for s in samples.chunks(piece) {
+            let gpu = &self.gpu;
+            let slot = &mut self.slots[self.next];
+            let last_use = slot.last_use.take();
+            if !gpu.mapped {
+                // Bounds the staging memory of queued uploads to the pieces in flight.
+                if let Some(index) = &last_use {
+                    gpu.wait_for(Some(index.clone()))?;
+                }
+            }
+            // Mapped, the upload waits for the slot's last piece itself.
+            gpu.upload(&slot.samples, bytemuck::cast_slice(s), last_use)?;
             let params = KernelParams {
-                count: n as u32,
+                count: s.len() as u32,
                 ..*k
             };
             gpu.queue
                 .write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
-            let (_, buf, bg) = self.bind(n);
-            gpu.queue.write_buffer(buf, 0, bytemuck::cast_slice(s));
             let mut encoder = gpu.device.create_command_encoder(&Default::default());
-            encode_dispatch(&gpu, &mut encoder, &gpu.depth.pipeline, bg, n, max_groups)?;
-            gpu.queue.submit([encoder.finish()]);
-            // Waiting here bounds the staging memory of queued uploads to one chunk.
-            gpu.wait()?;
+            encode_dispatch(
+                gpu,
+                &mut encoder,
+                gpu.depth.pipeline.get(k.has_pose != 0),
+                &slot.bind_group,
+                s.len(),
+                self.max_groups_per_dim,
+            )?;
+            slot.last_use = Some(gpu.queue.submit([encoder.finish()]));
+            self.next = (self.next + 1) % SLOTS;
         }
         Ok(())
+    }
+
+    /// Uploads the first [`max_chunk`](Self::max_chunk) of `samples` (at most) as one piece
+    /// for [`compute_only`](Self::compute_only); returns how many.
+    pub fn stage_for_compute(&mut self, k: &KernelParams, samples: &[Sample]) -> Result<usize> {
+        let n = samples.len().min(self.max_chunk);
+        self.ensure_slots(n.max(1))?;
+        self.gpu.wait()?;
+        let slot = &mut self.slots[0];
+        self.gpu
+            .upload(&slot.samples, bytemuck::cast_slice(&samples[..n]), None)?;
+        let params = KernelParams {
+            count: n as u32,
+            ..*k
+        };
+        self.gpu
+            .queue
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+        self.gpu.wait()?;
+        self.staged = (n, k.has_pose != 0);
+        Ok(n)
+    }
+
+    /// Draws the samples [`stage_for_compute`](Self::stage_for_compute) left on the device
+    /// and waits: the compute-alone rate, for benchmarks. The image keeps its nearest depths.
+    pub fn compute_only(&mut self) -> Result<()> {
+        let (gpu, (n, pose)) = (&self.gpu, self.staged);
+        let mut encoder = gpu.device.create_command_encoder(&Default::default());
+        encode_dispatch(
+            gpu,
+            &mut encoder,
+            gpu.depth.pipeline.get(pose),
+            &self.slots[0].bind_group,
+            n,
+            self.max_groups_per_dim,
+        )?;
+        gpu.queue.submit([encoder.finish()]);
+        gpu.wait()
+    }
+
+    /// The most samples one dispatch takes (set by the storage binding limit).
+    pub fn max_chunk(&self) -> usize {
+        self.max_chunk
     }
 
     /// The depth buffer as f32 bits per pixel ([`EMPTY`] where nothing was drawn).
@@ -156,6 +268,9 @@ impl GpuDepth {
         gpu.queue.submit([encoder.finish()]);
         let mut out = vec![0u32; self.pixels];
         gpu.read_back(&readback, bytemuck::cast_slice_mut(&mut out), None)?;
+        // Back from the inverted bits: 0 (empty) becomes EMPTY.
+        const _: () = assert!(!0u32 == EMPTY);
+        out.par_iter_mut().for_each(|b| *b = !*b);
         Ok(out)
     }
 }

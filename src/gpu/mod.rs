@@ -29,13 +29,61 @@ pub(crate) fn buffer_entry(
     }
 }
 
-/// A compute pipeline with entry point `main` and its one bind-group layout.
-pub(crate) fn compute_pipeline(
+/// A stage's compute pipelines (entry point `main`): the plain one, and the one that places
+/// points by the station's pose (the shader's `HAS_POSE`, a pipeline constant), made at its
+/// first use. A constant, not a branch on the uniform: the branch cost lavapipe a fifth of
+/// the transform's speed, pose or none.
+pub(crate) struct Pipelines {
+    label: &'static str,
+    device: wgpu::Device,
+    module: wgpu::ShaderModule,
+    layout: wgpu::PipelineLayout,
+    plain: wgpu::ComputePipeline,
+    posed: std::sync::OnceLock<wgpu::ComputePipeline>,
+}
+
+impl Pipelines {
+    /// The pipeline for samples placed by a pose (`KernelParams::has_pose`), or not.
+    pub fn get(&self, pose: bool) -> &wgpu::ComputePipeline {
+        if !pose {
+            return &self.plain;
+        }
+        self.posed.get_or_init(|| self.build(true))
+    }
+
+    fn build(&self, pose: bool) -> wgpu::ComputePipeline {
+        build(&self.device, self.label, &self.layout, &self.module, pose)
+    }
+}
+
+/// The pipeline of `module`'s `main`, with `HAS_POSE` set to `pose`.
+fn build(
     device: &wgpu::Device,
     label: &str,
+    layout: &wgpu::PipelineLayout,
+    module: &wgpu::ShaderModule,
+    pose: bool,
+) -> wgpu::ComputePipeline {
+    device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(label),
+        layout: Some(layout),
+        module,
+        entry_point: Some("main"),
+        compilation_options: wgpu::PipelineCompilationOptions {
+            constants: &[("HAS_POSE", if pose { 1.0 } else { 0.0 })],
+            ..Default::default()
+        },
+        cache: None,
+    })
+}
+
+/// A stage's pipelines and their one bind-group layout.
+pub(crate) fn compute_pipeline(
+    device: &wgpu::Device,
+    label: &'static str,
     source: String,
     entries: &[wgpu::BindGroupLayoutEntry],
-) -> (wgpu::BindGroupLayout, wgpu::ComputePipeline) {
+) -> (wgpu::BindGroupLayout, Pipelines) {
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(label),
         source: wgpu::ShaderSource::Wgsl(source.into()),
@@ -49,15 +97,15 @@ pub(crate) fn compute_pipeline(
         bind_group_layouts: &[Some(&layout)],
         immediate_size: 0,
     });
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some(label),
-        layout: Some(&pipeline_layout),
-        module: &module,
-        entry_point: Some("main"),
-        compilation_options: Default::default(),
-        cache: None,
-    });
-    (layout, pipeline)
+    let pipelines = Pipelines {
+        label,
+        device: device.clone(),
+        plain: build(device, label, &pipeline_layout, &module, false),
+        module,
+        layout: pipeline_layout,
+        posed: std::sync::OnceLock::new(),
+    };
+    (layout, pipelines)
 }
 
 /// The most samples one dispatch takes: whole workgroups of 12-byte records that fit one

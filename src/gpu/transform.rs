@@ -15,7 +15,7 @@ use crate::sample::{Point, Sample};
 /// The pipeline and its bind-group layout, built once per [`Gpu`].
 pub(crate) struct TransformPipeline {
     pub layout: wgpu::BindGroupLayout,
-    pub pipeline: wgpu::ComputePipeline,
+    pub pipeline: crate::gpu::Pipelines,
 }
 
 impl TransformPipeline {
@@ -102,6 +102,9 @@ const MIN_PIECE: usize = 1 << 16;
 pub struct GpuTransform {
     gpu: Arc<Gpu>,
     slots: Vec<Buffers>,
+    /// The samples [`GpuTransform::stage_for_compute`] left in the first slot, and
+    /// whether they have a pose.
+    staged: (usize, bool),
     max_chunk: usize,
     max_groups_per_dim: u32,
 }
@@ -114,6 +117,7 @@ impl GpuTransform {
             max_groups_per_dim: limits.max_compute_workgroups_per_dimension,
             gpu,
             slots: Vec::new(),
+            staged: (0, false),
             max_chunk: max_chunk(&limits),
         }
     }
@@ -298,11 +302,14 @@ impl GpuTransform {
         gpu.queue
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
         let (pipeline, bind_group) = match input {
-            Input::Samples(_) => (&gpu.transform.pipeline, &b.bind_group),
+            Input::Samples(_) => (gpu.transform.pipeline.get(k.has_pose != 0), &b.bind_group),
             Input::Packed { layout, .. } => {
                 gpu.queue
                     .write_buffer(&b.record_layout, 0, bytemuck::bytes_of(layout));
-                (&gpu.transform_packed.pipeline, &b.packed_bind_group)
+                (
+                    gpu.transform_packed.pipeline.get(k.has_pose != 0),
+                    &b.packed_bind_group,
+                )
             }
         };
         gpu.upload(&b.samples, input.bytes(from, n), last_use)?;
@@ -329,10 +336,10 @@ impl GpuTransform {
             .read_back(from, bytemuck::cast_slice_mut(out), Some(index))
     }
 
-    /// Dispatches the shader over the first `n` samples already on the device and waits:
-    /// the compute-alone rate, for benchmarks.
-    pub fn compute_only(&mut self, k: &KernelParams, n: usize) -> Result<()> {
-        let n = n.min(self.max_chunk);
+    /// Uploads the first [`max_chunk`](Self::max_chunk) of `samples` (at most) for
+    /// [`compute_only`](Self::compute_only); returns how many.
+    pub fn stage_for_compute(&mut self, k: &KernelParams, samples: &[Sample]) -> Result<usize> {
+        let n = samples.len().min(self.max_chunk);
         self.ensure_slots(n, 12);
         let (gpu, b) = (&self.gpu, &self.slots[0]);
         let params = KernelParams {
@@ -341,11 +348,22 @@ impl GpuTransform {
         };
         gpu.queue
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
+        gpu.upload(&b.samples, bytemuck::cast_slice(&samples[..n]), None)?;
+        gpu.wait()?;
+        self.staged = (n, k.has_pose != 0);
+        Ok(n)
+    }
+
+    /// Dispatches the shader over the samples [`stage_for_compute`](Self::stage_for_compute)
+    /// left on the device, and waits: the compute-alone rate, for benchmarks.
+    pub fn compute_only(&mut self) -> Result<()> {
+        let (gpu, b) = (&self.gpu, &self.slots[0]);
+        let (n, pose) = self.staged;
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encode_dispatch(
             gpu,
             &mut encoder,
-            &gpu.transform.pipeline,
+            gpu.transform.pipeline.get(pose),
             &b.bind_group,
             n,
             self.max_groups_per_dim,

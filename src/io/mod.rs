@@ -109,6 +109,37 @@ pub trait SampleSource {
     fn report(&self) -> ReadReport {
         ReadReport::default()
     }
+    /// The whole input's samples in place, mapped into memory, where it is a large raw file of
+    /// samples as stored (f32 distance, pan, tilt; no filters) and nothing was read yet: a job
+    /// that only reads the samples (a render) then copies none of them. `None` otherwise.
+    fn mapped(&mut self) -> Result<Option<MappedSamples>> {
+        Ok(None)
+    }
+}
+
+/// A raw file's samples mapped into memory ([`SampleSource::mapped`]).
+pub struct MappedSamples {
+    map: memmap2::Mmap,
+}
+
+impl MappedSamples {
+    /// Maps `file` (a whole number of 12-byte records, checked by the caller).
+    pub(crate) fn new(file: &File) -> std::io::Result<MappedSamples> {
+        // SAFETY: the map is read only. Were another process to shorten the file while it is
+        // mapped, reading the lost pages would stop this one (SIGBUS); a file that grows (a
+        // logger still appending) is safe, and only regular files named by the caller are
+        // mapped.
+        let map = unsafe { memmap2::Mmap::map(file)? };
+        // The pages are read once, in order: read ahead of them.
+        #[cfg(unix)]
+        let _ = map.advise(memmap2::Advice::Sequential);
+        Ok(MappedSamples { map })
+    }
+
+    /// The samples.
+    pub fn samples(&self) -> &[Sample] {
+        bytemuck::cast_slice(&self.map[..])
+    }
 }
 
 /// What an input holds, when the extension does not say.

@@ -8,7 +8,9 @@ use std::str::FromStr;
 
 use crate::error::{Error, Result};
 use crate::io::text::{normalize, Keys};
-use crate::io::{Chunk, Input, InputOptions, KeyColumn, Packed, ReadReport, SampleSource};
+use crate::io::{
+    Chunk, Input, InputOptions, KeyColumn, MappedSamples, Packed, ReadReport, SampleSource,
+};
 use crate::kernel::RecordLayout;
 use crate::sample::Sample;
 
@@ -475,4 +477,33 @@ impl SampleSource for RawSource {
     fn report(&self) -> ReadReport {
         self.report.clone()
     }
+    fn mapped(&mut self) -> Result<Option<MappedSamples>> {
+        let plain = self.filters.is_empty() && self.key.is_none();
+        if !self.layout.is_native() || !plain || self.records > 0 || self.path == Path::new("-") {
+            return Ok(None);
+        }
+        let Ok(file) = std::fs::File::open(&self.path) else {
+            return Ok(None);
+        };
+        let len = match file.metadata() {
+            Ok(m) if m.is_file() && m.len() >= MAP_MIN => m.len() as usize,
+            _ => return Ok(None),
+        };
+        let record = self.layout.record_len();
+        if len % record != 0 {
+            return Err(self.stray(len / record, len));
+        }
+        match MappedSamples::new(&file) {
+            Ok(map) if map.samples().len() == len / record => {
+                self.records = (len / record) as u64;
+                Ok(Some(map))
+            }
+            // A file that cannot be mapped, or that changed meanwhile: read it instead.
+            _ => Ok(None),
+        }
+    }
 }
+
+/// Files from this size are mapped rather than read, where a job allows it: below it, the
+/// copy costs less than setting up the map.
+const MAP_MIN: u64 = 16 << 20;

@@ -31,6 +31,8 @@ struct Consts {
     rad: __m256,
     p: [__m256; 3],
     t: [__m256; 3],
+    /// The rows of the station's pose, when the rig has one.
+    pose: Option<[[__m256; 4]; 3]>,
 }
 
 #[target_feature(enable = "avx2,fma")]
@@ -179,7 +181,7 @@ fn group<const OFFSET: bool, const SPLIT: bool>(
 /// of precedence), as 32-bit lanes.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn reason_codes(l: &RawLimits, (d, pan, tilt): (__m256, __m256, __m256)) -> __m256i {
+pub(crate) fn reason_codes(l: &RawLimits, (d, pan, tilt): (__m256, __m256, __m256)) -> __m256i {
     let finite = |x: __m256| {
         let abs = _mm256_and_si256(_mm256_castps_si256(x), _mm256_set1_epi32(0x7fff_ffff));
         _mm256_cmpgt_epi32(_mm256_set1_epi32(0x7f80_0000), abs)
@@ -235,22 +237,42 @@ pub fn transform(
     k: &KernelParams,
     samples: &[Sample],
     out: &mut [Point],
-    codes: Option<&mut [u8]>,
+    mut codes: Option<&mut [u8]>,
 ) -> (usize, bool) {
-    dispatch(k, samples, out, codes.map(|c| (&k.limits, c)))
+    assert_eq!(samples.len(), out.len(), "one output point per sample");
+    if let Some(codes) = &codes {
+        assert_eq!(codes.len(), samples.len(), "one code per sample");
+    }
+    let dst = out.as_mut_ptr() as *mut f32;
+    let mut any = _mm256_setzero_si256();
+    let n = for_each_group(k, samples, |i, raw, (x, y, z)| {
+        // SAFETY: `for_each_group` gives i + 8 <= samples.len(), the length of out and codes.
+        unsafe {
+            if let Some(codes) = codes.as_mut() {
+                let code = reason_codes(&k.limits, raw);
+                any = _mm256_or_si256(any, code);
+                store_codes(codes.as_mut_ptr().add(i), code);
+            }
+            store(dst.add(3 * i), x, y, z);
+        }
+    });
+    (n, _mm256_testz_si256(any, any) == 0)
 }
 
-/// The limits to classify against and the codes to write, when classifying.
-type Classify<'a> = Option<(&'a RawLimits, &'a mut [u8])>;
+/// Eight samples' raw values (distances, pans, tilts) or points (x, y, z).
+pub(crate) type Lanes = (__m256, __m256, __m256);
 
+/// Calls `f(i, raw, point)` for each group of eight samples from `i` in the first
+/// `samples.len() / STEP * STEP`, in order, with the point placed by the station's pose when
+/// the rig has one; returns how many samples that is. The one loop of the AVX2 kernel: the
+/// conversion stores what it gives, the render projects it.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn dispatch(
+pub(crate) fn for_each_group(
     k: &KernelParams,
     samples: &[Sample],
-    out: &mut [Point],
-    classify: Classify,
-) -> (usize, bool) {
+    f: impl FnMut(usize, Lanes, Lanes),
+) -> usize {
     let [px, py, pz, _] = k.pan_translation;
     let [tx, ty, tz, _] = k.tilt_translation;
     let c = Consts {
@@ -267,50 +289,55 @@ fn dispatch(
         rad: splat(k.rad_per_unit),
         p: [splat(px), splat(py), splat(pz)],
         t: [splat(tx), splat(ty), splat(tz)],
+        pose: (k.has_pose != 0).then(|| {
+            let row = |r: &[f32; 4]| [splat(r[0]), splat(r[1]), splat(r[2]), splat(r[3])];
+            [row(&k.pose_x), row(&k.pose_y), row(&k.pose_z)]
+        }),
     };
-    let args = (&c, samples, out, classify);
     match (k.has_offsets(), k.has_split()) {
-        (false, false) => run::<false, false>(args),
-        (false, true) => run::<false, true>(args),
-        (true, false) => run::<true, false>(args),
-        (true, true) => run::<true, true>(args),
+        (false, false) => run::<false, false>(&c, samples, f),
+        (false, true) => run::<false, true>(&c, samples, f),
+        (true, false) => run::<true, false>(&c, samples, f),
+        (true, true) => run::<true, true>(&c, samples, f),
     }
 }
 
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 fn run<const OFFSET: bool, const SPLIT: bool>(
-    (c, samples, out, mut classify): (&Consts, &[Sample], &mut [Point], Classify),
-) -> (usize, bool) {
-    assert_eq!(samples.len(), out.len(), "one output point per sample");
-    if let Some((_, codes)) = &classify {
-        assert_eq!(codes.len(), samples.len(), "one code per sample");
-    }
+    c: &Consts,
+    samples: &[Sample],
+    mut f: impl FnMut(usize, Lanes, Lanes),
+) -> usize {
     let n = samples.len() / STEP * STEP;
     let src = samples.as_ptr() as *const f32;
-    let dst = out.as_mut_ptr() as *mut f32;
-    let mut any = _mm256_setzero_si256();
     let mut i = 0;
     while i < n {
-        // SAFETY: i + STEP <= n <= the length of samples, out and codes, so every load and
-        // store below stays inside them (16 samples of 12 bytes, 16 codes).
-        unsafe {
-            // Both groups' loads first, then both computations, so that their independent
-            // chains overlap.
-            let a = load(src.add(3 * i));
-            let b = load(src.add(3 * i + 24));
-            if let Some((limits, codes)) = classify.as_mut() {
-                let (ca, cb) = (reason_codes(limits, a), reason_codes(limits, b));
-                any = _mm256_or_si256(any, _mm256_or_si256(ca, cb));
-                store_codes(codes.as_mut_ptr().add(i), ca);
-                store_codes(codes.as_mut_ptr().add(i + 8), cb);
-            }
-            let (ax, ay, az) = group::<OFFSET, SPLIT>(c, a);
-            let (bx, by, bz) = group::<OFFSET, SPLIT>(c, b);
-            store(dst.add(3 * i), ax, ay, az);
-            store(dst.add(3 * i + 24), bx, by, bz);
-        }
+        // SAFETY: i + STEP <= n <= samples.len(): 16 samples of 12 bytes.
+        let (a, b) = unsafe { (load(src.add(3 * i)), load(src.add(3 * i + 24))) };
+        // Both groups' loads first, then both computations, so that their independent
+        // chains overlap.
+        let (pa, pb) = (group::<OFFSET, SPLIT>(c, a), group::<OFFSET, SPLIT>(c, b));
+        let (pa, pb) = match &c.pose {
+            Some(pose) => (place(pose, pa), place(pose, pb)),
+            None => (pa, pb),
+        };
+        f(i, a, pa);
+        f(i + 8, b, pb);
         i += STEP;
     }
-    (n, _mm256_testz_si256(any, any) == 0)
+    n
+}
+
+/// `place::<true>`: the points in the world frame of the station's pose.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn place(pose: &[[__m256; 4]; 3], (x, y, z): Lanes) -> Lanes {
+    let row = |r: &[__m256; 4]| {
+        _mm256_add_ps(
+            _mm256_fmadd_ps(r[2], z, _mm256_fmadd_ps(r[1], y, _mm256_mul_ps(r[0], x))),
+            r[3],
+        )
+    };
+    (row(&pose[0]), row(&pose[1]), row(&pose[2]))
 }
