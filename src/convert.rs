@@ -392,7 +392,7 @@ fn run(
     backend: &mut Backend,
     opts: &ConvertOptions,
 ) -> Result<Counts> {
-    let fields = sink.fields().to_vec();
+    let fields = sink.fills();
     let splitting = sink.splits();
     let (to_writer, free, writer) = spawn_writer(sink);
     let mut counts = Counts::default();

@@ -261,6 +261,25 @@ pub enum Error {
         source: las::Error,
     },
 
+    /// The MCAP writer failed.
+    #[error("'{}'", path.display())]
+    Mcap {
+        /// The output.
+        path: PathBuf,
+        /// The mcap crate's error.
+        #[source]
+        source: mcap::McapError,
+    },
+
+    /// An MCAP option that cannot be written.
+    #[error("'{}': {what}", path.display())]
+    McapOption {
+        /// The output.
+        path: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+
     /// An image could not be encoded.
     #[error("'{}': cannot encode the image", path.display())]
     Encode {
@@ -336,9 +355,10 @@ impl std::fmt::Display for Place {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RigError {
-    /// Not TOML, an unknown key, or a value of the wrong type.
+    /// Not TOML, an unknown key, or a value of the wrong type. Not a `source`: the message
+    /// is the parser's, and a chain of causes would print it twice.
     #[error("{}", .0.to_string().trim_end())]
-    Toml(#[from] toml::de::Error),
+    Toml(toml::de::Error),
     /// A value that parsed but cannot be used (a zero scale, a non-finite offset, ...).
     #[error("{key} = {value} is not allowed ({why})")]
     Value {
@@ -431,7 +451,7 @@ pub enum TextError {
     },
     /// The header (or the column names given) lacks a column the scan needs, or names one
     /// twice.
-    #[error("{0}")]
+    #[error(transparent)]
     Columns(#[from] ColumnsError),
     /// A header in the middle of the data that is not the scan's header.
     #[error("the line '{header}' is a header, but not the header '{first}' of line {first_line}")]

@@ -100,8 +100,8 @@ pub use glam::{self, DVec3};
 pub use gpu::{Gpu, GpuOptions};
 pub use info::{scan_info, ScanInfo, Span, MAX_RUNS};
 pub use io::{
-    open_sink, open_source, Columns, Field, InputFormat, InputOptions, Layout, OutputFormat,
-    OutputOptions, PointSink, SampleSource,
+    open_sink, open_source, Columns, Field, InputFormat, InputOptions, Layout, McapOptions,
+    OutputFormat, OutputOptions, PointSink, SampleSource,
 };
 pub use kernel::{Invalid, KernelParams};
 pub use range_image::{range_image, Grid, RangeImage, RangeImageOptions, RangeStats};

@@ -16,6 +16,10 @@ fn main() {
             "gpu_backend_without_an_adapter_is_a_clear_error",
             gpu_backend_without_an_adapter_is_a_clear_error,
         ),
+        common::cpu(
+            "a_bad_rig_file_is_named_and_explained_once",
+            a_bad_rig_file_is_named_and_explained_once,
+        ),
     ];
     trials.extend(common::both(
         "convert_csv_in_degrees_and_centimetres",
@@ -26,6 +30,29 @@ fn main() {
         convert_raw_in_radians,
     ));
     common::main(trials);
+}
+
+/// An unknown key in a rig file: the file, the key and the keys it could be, said once.
+fn a_bad_rig_file_is_named_and_explained_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("bad.toml"),
+        "pan_translation = [0, 0, 0.1]\ntilt_ofset = 3\n",
+    )
+    .unwrap();
+    std::fs::write(d.join("s.csv"), "100,0,0\n").unwrap();
+    let (ok, _, err) = pantilt(&["convert", "s.csv", "--rig", "bad.toml", "-o", "s.ply"], d);
+    assert!(!ok, "{err}");
+    assert!(err.contains("rig file 'bad.toml'"), "{err}");
+    assert!(err.contains("unknown field `tilt_ofset`"), "{err}");
+    assert!(err.contains("`tilt_offset`"), "{err}");
+    assert_eq!(
+        err.matches("unknown field").count(),
+        1,
+        "said more than once: {err}"
+    );
+    assert!(!d.join("s.ply").exists());
 }
 
 const P: [f64; 3] = [0.012, -0.034, 0.081];

@@ -33,6 +33,10 @@ fn main() {
             "xyz_text_reads_back_and_flu_negates_y",
             xyz_text_reads_back_and_flu_negates_y,
         ),
+        common::cpu(
+            "mcap_holds_pointcloud2_messages_in_the_ros_frame",
+            mcap_holds_pointcloud2_messages_in_the_ros_frame,
+        ),
     ]);
 }
 
@@ -264,4 +268,122 @@ fn xyz_text_reads_back_and_flu_negates_y() {
             "flu is seed with y negated"
         );
     }
+}
+
+/// Little-endian CDR, read by hand from the message definition (the Python suite reads the
+/// same files with rosbags and mcap-ros2-support).
+struct Cdr<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl Cdr<'_> {
+    fn align(&mut self, n: usize) {
+        // Alignment counts from the payload, after the 4-byte encapsulation header.
+        self.at = 4 + (self.at - 4).next_multiple_of(n);
+    }
+    fn u8(&mut self) -> u8 {
+        self.at += 1;
+        self.b[self.at - 1]
+    }
+    fn u32(&mut self) -> u32 {
+        self.align(4);
+        self.at += 4;
+        u32::from_le_bytes(self.b[self.at - 4..self.at].try_into().unwrap())
+    }
+    fn string(&mut self) -> String {
+        let n = self.u32() as usize;
+        self.at += n;
+        assert_eq!(self.b[self.at - 1], 0, "strings end in NUL");
+        String::from_utf8(self.b[self.at - n..self.at - 1].to_vec()).unwrap()
+    }
+}
+
+fn mcap_holds_pointcloud2_messages_in_the_ros_frame() {
+    let (mut rng, _) = rng("mcap_read_back");
+    let dir = tempfile::tempdir().unwrap();
+    let truth = scan(&mut rng, dir.path(), 1000);
+    convert(
+        dir.path(),
+        "s.mcap",
+        &[
+            "--fields",
+            "intensity,range,index",
+            "--message-samples",
+            "300",
+            "--rate",
+            "200",
+            "--topic",
+            "/rig/cloud",
+        ],
+    );
+    let bytes = std::fs::read(dir.path().join("s.mcap")).unwrap();
+    let mut seen = 0;
+    for (m, message) in mcap::MessageStream::new(&bytes).unwrap().enumerate() {
+        let message = message.unwrap();
+        let schema = message.channel.schema.as_ref().unwrap();
+        assert_eq!(
+            (
+                message.channel.topic.as_str(),
+                message.channel.message_encoding.as_str()
+            ),
+            ("/rig/cloud", "cdr")
+        );
+        assert_eq!(
+            (schema.name.as_str(), schema.encoding.as_str()),
+            ("sensor_msgs/msg/PointCloud2", "ros2msg")
+        );
+        // 300 points a message at 200 samples/s: 1.5 s apart.
+        assert_eq!(message.log_time, m as u64 * 1_500_000_000);
+        let mut c = Cdr {
+            b: &message.data,
+            at: 4,
+        };
+        assert_eq!(&message.data[..4], &[0, 1, 0, 0], "CDR little-endian");
+        let (sec, nsec) = (c.u32(), c.u32());
+        assert_eq!(sec as u64 * 1_000_000_000 + nsec as u64, message.log_time);
+        assert_eq!(c.string(), "pantilt");
+        let (height, width) = (c.u32(), c.u32());
+        assert_eq!((height, width), (1, [300, 300, 300, 100][m]));
+        let fields: Vec<(String, u32, u8, u32)> = (0..c.u32())
+            .map(|_| (c.string(), c.u32(), c.u8(), c.u32()))
+            .collect();
+        let want: Vec<(String, u32, u8, u32)> = [
+            ("x", 7),
+            ("y", 7),
+            ("z", 7),
+            ("intensity", 7),
+            ("range", 7),
+            ("index", 6),
+        ]
+        .iter()
+        .enumerate()
+        .map(|(i, (n, t))| (n.to_string(), 4 * i as u32, *t, 1))
+        .collect();
+        assert_eq!(fields, want);
+        assert_eq!(c.u8(), 0, "little-endian data");
+        let (step, row) = (c.u32(), c.u32());
+        assert_eq!((step, row), (24, 24 * width));
+        let data = &c.b[c.at + 4..c.at + 4 + c.u32() as usize];
+        let f32_at = |i: usize, k: usize| {
+            f32::from_le_bytes(data[24 * i + 4 * k..][..4].try_into().unwrap()) as f64
+        };
+        for i in 0..width as usize {
+            let t = &truth[seen + i];
+            // The ROS frame (REP-103, flu): y to the left, the seed frame's y negated.
+            check_xyz(
+                "mcap",
+                seen + i,
+                [f32_at(i, 0), -f32_at(i, 1), f32_at(i, 2)],
+                t,
+                2e-5,
+            );
+            close("intensity", i, f32_at(i, 3), t.intensity, 0.0);
+            close("range", i, f32_at(i, 4), t.d, 1e-5 * t.d);
+            let index = u32::from_le_bytes(data[24 * i + 20..][..4].try_into().unwrap());
+            assert_eq!(index as usize, seen + i);
+        }
+        seen += width as usize;
+    }
+    assert_eq!(seen, truth.len());
 }

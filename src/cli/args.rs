@@ -173,7 +173,7 @@ pub struct Convert {
     #[command(flatten)]
     pub read: Read,
 
-    /// The point cloud to write; its extension picks the format (.ply .pcd .las .xyz).
+    /// The point cloud to write; its extension picks the format (.ply .pcd .las .xyz .mcap).
     #[arg(short, long, value_name = "OUTPUT")]
     pub output: PathBuf,
 
@@ -191,9 +191,27 @@ pub struct Convert {
     pub fields: Option<Vec<Field>>,
 
     /// The output frame: seed (x forward, y right, z up) or flu (y left, as ROS, CloudCompare
-    /// and Open3D expect).
-    #[arg(long, value_parser = named::<Frame>(&Frame::NAMES), default_value = "seed")]
-    pub frame: Frame,
+    /// and Open3D expect). Default: flu for .mcap (what ROS 2 expects), else seed.
+    #[arg(long, value_parser = named::<Frame>(&Frame::NAMES))]
+    pub frame: Option<Frame>,
+
+    /// MCAP: the topic of the PointCloud2 messages.
+    #[arg(long, default_value = "/pantilt/points", help_heading = "MCAP output")]
+    pub topic: String,
+
+    /// MCAP: the frame_id of each message's header.
+    #[arg(long, default_value = "pantilt", help_heading = "MCAP output")]
+    pub frame_id: String,
+
+    /// MCAP: samples per message: message k of an input holds its samples k·N to (k+1)·N
+    /// (default: one message per input; a message is held in memory until written).
+    #[arg(long, value_name = "N", help_heading = "MCAP output")]
+    pub message_samples: Option<u64>,
+
+    /// MCAP: samples per second, for the timestamps: each message is stamped with its first
+    /// sample's index in its input over this rate (default: every message at time 0).
+    #[arg(long, value_name = "HZ", help_heading = "MCAP output")]
+    pub rate: Option<f64>,
 
     /// Write ASCII PLY or PCD instead of binary.
     #[arg(long)]

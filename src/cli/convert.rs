@@ -6,7 +6,8 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use pantilt::io::{BadLines, KeyColumn};
 use pantilt::{
-    Backend, Cancel, ConvertOptions, Counts, InputOptions, OutputOptions, Policy, Rig, Station,
+    Backend, Cancel, ConvertOptions, Counts, Frame, InputOptions, McapOptions, OutputOptions,
+    Policy, Rig, Station,
 };
 
 use super::args::{Convert, OnBadLine, Read, Where};
@@ -76,13 +77,24 @@ fn stations(c: &Convert) -> Result<Vec<Station>> {
 pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
     let stations = stations(&c)?;
     let bar = progress::bar(&c.inputs[0], c.quiet || c.inputs.len() > 1);
+    let mcap = pantilt::io::extension(&c.output).as_deref() == Some("mcap");
+    // ROS 2 expects REP-103's frame (x forward, y left, z up).
+    let frame = c
+        .frame
+        .unwrap_or(if mcap { Frame::Flu } else { Frame::Seed });
     let opts = ConvertOptions {
         input: input_options(&c.read),
         output: OutputOptions {
             ascii: c.ascii,
-            comment: c.frame.describe().into(),
+            comment: frame.describe().into(),
             las_version: c.las_version,
             grid: c.grid,
+            mcap: McapOptions {
+                topic: c.topic.clone(),
+                frame_id: c.frame_id.clone(),
+                message_samples: c.message_samples,
+                rate: c.rate,
+            },
         },
         fields: c.fields.clone(),
         split_by: c.split_by.clone(),
@@ -93,7 +105,7 @@ pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
         } else {
             Policy::Drop
         },
-        frame: c.frame,
+        frame,
         chunk: c.chunk,
         cancel: cancel.clone(),
         progress: bar.as_ref().map(|(_, report)| report.clone()),

@@ -7,6 +7,7 @@
 pub mod atomic;
 pub mod image;
 pub mod las;
+pub mod mcap;
 pub mod pcd;
 pub mod ply;
 pub mod raw;
@@ -24,6 +25,7 @@ use crate::kernel::{PackedRecords, RecordLayout};
 use crate::rig::HeaderUnits;
 use crate::sample::{Point, Sample};
 
+pub use mcap::McapOptions;
 pub use raw::Layout;
 pub use text::Columns;
 
@@ -485,6 +487,11 @@ impl Batch {
 pub trait PointSink: Send {
     /// The fields each point carries besides x, y, z: what the conversion fills in.
     fn fields(&self) -> &[Field];
+    /// The fields the conversion must fill in each batch: those written, and any the sink
+    /// needs for itself (an MCAP file starts a message at each input and sample window).
+    fn fills(&self) -> Vec<Field> {
+        self.fields().to_vec()
+    }
     /// Whether the sink splits points by their key (`Batch::keys` must be filled).
     fn splits(&self) -> bool {
         false
@@ -522,6 +529,8 @@ pub enum OutputFormat {
     Las,
     /// Text, one point a line.
     Xyz,
+    /// MCAP of ROS 2 PointCloud2 messages.
+    Mcap,
 }
 
 impl OutputFormat {
@@ -532,11 +541,12 @@ impl OutputFormat {
             Some("pcd") => Ok(OutputFormat::Pcd),
             Some("las") => Ok(OutputFormat::Las),
             Some("xyz" | "txt") => Ok(OutputFormat::Xyz),
+            Some("mcap") => Ok(OutputFormat::Mcap),
             other => Err(Error::UnknownExtension {
                 path: path.to_owned(),
                 ext: other.unwrap_or("").to_owned(),
                 what: "output",
-                expected: ".ply, .pcd, .las or .xyz",
+                expected: ".ply, .pcd, .las, .xyz or .mcap",
             }),
         }
     }
@@ -548,6 +558,7 @@ impl OutputFormat {
             OutputFormat::Pcd => "PCD",
             OutputFormat::Las => "LAS",
             OutputFormat::Xyz => "XYZ",
+            OutputFormat::Mcap => "MCAP",
         }
     }
 
@@ -569,6 +580,8 @@ pub struct OutputOptions {
     /// PCD: an organized grid, points per row and rows (their product must be the number of
     /// points); `None`: found from the scan when invalid samples are kept as NaN points.
     pub grid: Option<(u64, u64)>,
+    /// MCAP: the topic, frame id, points per message and timestamps.
+    pub mcap: McapOptions,
 }
 
 /// The LAS version written.
@@ -641,6 +654,7 @@ pub fn sink_into(
         OutputFormat::Pcd => Box::new(pcd::PcdSink::new(out, opts, fields)?),
         OutputFormat::Las => Box::new(las::LasSink::new(out, opts, fields)?),
         OutputFormat::Xyz => Box::new(xyz::XyzSink::new(out, opts, fields)?),
+        OutputFormat::Mcap => Box::new(mcap::McapSink::new(out, opts, fields)?),
     })
 }
 

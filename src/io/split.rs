@@ -18,6 +18,8 @@ pub struct SplitSink {
     template: PathBuf,
     opts: OutputOptions,
     fields: Vec<Field>,
+    /// The fields each output's batches need ([`PointSink::fills`]).
+    fills: Vec<Field>,
     column: String,
     /// The outputs in the order their values appeared.
     outputs: Vec<(Arc<str>, Box<dyn PointSink>)>,
@@ -36,11 +38,15 @@ impl SplitSink {
         column: &str,
     ) -> Result<SplitSink> {
         // The name's extension picks the format of every output: refuse a bad one now.
-        crate::io::OutputFormat::from_path(template)?;
+        let format = crate::io::OutputFormat::from_path(template)?;
         Ok(SplitSink {
             template: template.to_owned(),
             opts: opts.clone(),
             fields: fields.to_vec(),
+            fills: match format {
+                crate::io::OutputFormat::Mcap => crate::io::mcap::fills(fields),
+                _ => fields.to_vec(),
+            },
             column: column.to_owned(),
             outputs: Vec::new(),
             by_key: HashMap::new(),
@@ -102,6 +108,10 @@ impl PointSink for SplitSink {
         &self.fields
     }
 
+    fn fills(&self) -> Vec<Field> {
+        self.fills.clone()
+    }
+
     fn splits(&self) -> bool {
         true
     }
@@ -116,7 +126,7 @@ impl PointSink for SplitSink {
             let o = self.output(key)?;
             let part = &mut self.parts[o];
             part.points.push(batch.points[i]);
-            for f in &self.fields {
+            for f in &self.fills {
                 match f {
                     Field::Intensity => part.intensity.push(batch.intensity[i]),
                     Field::Range => part.range.push(batch.range[i]),

@@ -1,0 +1,165 @@
+"""Types of pantilt's native module (re-exported by `pantilt`)."""
+
+import os
+from pathlib import Path
+from typing import Literal, Mapping, Optional, Sequence, Tuple, Union, overload
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__version__: str
+
+_Path = Union[str, "os.PathLike[str]"]
+_Vec3 = Sequence[float]
+_Backend = Literal["auto", "cpu", "gpu"]
+_Where = Union[str, Sequence[str], Mapping[str, object]]
+_RigValue = Union[float, int, str, bool, Sequence[float], Mapping[str, object]]
+
+class Rig:
+    """A rig: the rig file's keys (`pan_translation`, `tilt_translation`, `angle_unit`,
+    `distance_unit`, `pan_offset`, `tilt_offset`, `pan_scale`, `tilt_scale`,
+    `distance_offset`, `min_range`, `max_range`, `pose`), checked as the rig file's are."""
+
+    def __init__(self, **keys: _RigValue) -> None: ...
+    @staticmethod
+    def load(path: _Path) -> "Rig":
+        """The rig of a rig file (TOML)."""
+    @staticmethod
+    def from_toml(text: str) -> "Rig":
+        """The rig of a rig file's text."""
+    def to_toml(self) -> str:
+        """The rig file's text."""
+
+class Counts:
+    """What a conversion did."""
+
+    read: int
+    written: int
+    kept_nan: int
+    dropped: list[Tuple[str, int]]
+    bad_lines: int
+    outputs: list[Tuple[Path, int]]
+    summary: str
+
+class RangeImage:
+    """A range image: `metres` (H, W) float32, NaN where no sample fell; `grid` (pan0,
+    tilt_top, pan_step, tilt_step, degrees); `stats` (samples, placed, invalid, shared,
+    saturated)."""
+
+    metres: NDArray[np.float32]
+    grid: dict[str, float]
+    stats: dict[str, int]
+
+class Calibration:
+    """A calibration: the fitted rig, its terms (key, value, sigma), the point-to-plane RMS
+    before and after (metres), the range noise (metres) and the number of planes."""
+
+    rig: Rig
+    terms: list[dict[str, Union[str, float]]]
+    rms_before: float
+    rms_after: float
+    noise: float
+    planes: int
+
+@overload
+def transform(
+    samples: Optional[ArrayLike] = None,
+    rig: Optional[Rig] = None,
+    backend: _Backend = "auto",
+    *,
+    distance: Optional[ArrayLike] = None,
+    pan: Optional[ArrayLike] = None,
+    tilt: Optional[ArrayLike] = None,
+    return_valid: Literal[False] = False,
+    out: Optional[NDArray[np.float32]] = None,
+) -> NDArray[np.float32]:
+    """Points of raw samples, (N, 3) float32 metres in the seed frame; NaN rows for
+    invalid samples. `out`, an (N, 3) float32 C-contiguous array, receives them instead of
+    a new array."""
+
+@overload
+def transform(
+    samples: Optional[ArrayLike] = None,
+    rig: Optional[Rig] = None,
+    backend: _Backend = "auto",
+    *,
+    distance: Optional[ArrayLike] = None,
+    pan: Optional[ArrayLike] = None,
+    tilt: Optional[ArrayLike] = None,
+    return_valid: Literal[True],
+    out: Optional[NDArray[np.float32]] = None,
+) -> Tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """Points of raw samples and the (N,) mask of the valid ones."""
+
+def read(
+    path: _Path,
+    *,
+    format: Optional[Literal["raw", "text"]] = None,
+    layout: Optional[str] = None,
+    columns: Optional[str] = None,
+    delimiter: Optional[str] = None,
+    decimal: Optional[str] = None,
+    on_bad_line: Literal["error", "warn", "skip"] = "error",
+    where: Optional[_Where] = None,
+) -> NDArray[np.float32]:
+    """A scan file's raw samples, (N, 3) float32 (distance, pan, tilt)."""
+
+def convert(
+    inputs: Union[_Path, Sequence[_Path]],
+    output: _Path,
+    *,
+    rig: Union[Rig, Sequence[Rig], None] = None,
+    backend: _Backend = "auto",
+    fields: Optional[Sequence[str]] = None,
+    frame: Optional[Literal["seed", "flu"]] = None,
+    keep_invalid: bool = False,
+    strict: bool = False,
+    split_by: Optional[str] = None,
+    ascii: bool = False,
+    las_version: Literal["1.2", "1.4"] = "1.4",
+    grid: Optional[Tuple[int, int]] = None,
+    topic: str = "/pantilt/points",
+    frame_id: str = "pantilt",
+    message_samples: Optional[int] = None,
+    rate: Optional[float] = None,
+    format: Optional[Literal["raw", "text"]] = None,
+    layout: Optional[str] = None,
+    columns: Optional[str] = None,
+    delimiter: Optional[str] = None,
+    decimal: Optional[str] = None,
+    on_bad_line: Literal["error", "warn", "skip"] = "error",
+    where: Optional[_Where] = None,
+) -> Counts:
+    """Scans to a point cloud file (.ply .pcd .las .xyz .mcap), as `pantilt convert`."""
+
+def render(
+    samples: ArrayLike,
+    rig: Optional[Rig],
+    eye: _Vec3,
+    look_at: _Vec3,
+    up: Optional[_Vec3] = None,
+    fov: float = 60.0,
+    size: Tuple[int, int] = (640, 480),
+    point_size: int = 1,
+    *,
+    far: float = 65.535,
+    backend: _Backend = "auto",
+) -> NDArray[np.float32]:
+    """A depth image, (H, W) float32 metres along the view axis, NaN where no point."""
+
+def range_image(
+    scan: Union[_Path, ArrayLike],
+    rig: Optional[Rig] = None,
+    *,
+    pan_step: Optional[float] = None,
+    tilt_step: Optional[float] = None,
+) -> RangeImage:
+    """The scan's own range image (pan by tilt)."""
+
+def calibrate(
+    scan: Union[_Path, ArrayLike],
+    rig: Optional[Rig] = None,
+    *,
+    fit: Optional[Sequence[str]] = None,
+) -> Calibration:
+    """The rig's offsets fitted from one scan of a room."""

@@ -1,0 +1,194 @@
+"""read and convert on files as DIY rigs write them, read back with readers no one here wrote
+(plyfile, laspy, Open3D), and convert mapped over an archive with Dask."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pantilt
+from conftest import bound, eq5
+
+# A serial capture as an Arduino sketch prints it: a BOM, a banner and a prompt as # lines,
+# blank lines, a header printed again at the second run, a line the link mangled, CRLF ends.
+LOG = (
+    "\ufeff# LIDAR-Lite v3 pan/tilt scanner\r\n"
+    "# Press any key to start...\r\n"
+    "\r\n"
+    "run,distance (cm),pan,tilt,strength\r\n"
+    "1,250,0,0,90\r\n"
+    "1,251.5,1,0,91\r\n"
+    "1,252,2,-1,92\r\n"
+    "1,2#@3,\r\n"
+    "run,distance (cm),pan,tilt,strength\r\n"
+    "2,300,0,10,80\r\n"
+    "2,0,1,10,0\r\n"
+    "2,310,2,10,81\r\n"
+)
+GOOD = np.array(
+    [[250, 0, 0], [251.5, 1, 0], [252, 2, -1], [300, 0, 10], [0, 1, 10], [310, 2, 10]], np.float32
+)
+P, T = [0.0, 0.0, 0.08], [0.03, 0.0, 0.02]
+RIG = pantilt.Rig(pan_translation=P, tilt_translation=T, angle_unit="deg")
+
+
+def reference(samples, flu=False):
+    """float64 eq. 5 of samples in cm and degrees; FLU negates y."""
+    s = np.asarray(samples, np.float64)
+    x = eq5(P, T, s[:, 0] / 100.0, np.radians(s[:, 1]), np.radians(s[:, 2]))
+    if flu:
+        x[:, 1] = -x[:, 1]
+    return x
+
+
+def assert_points(got, want, d_m):
+    err = np.abs(np.asarray(got, np.float64) - want).max(axis=1)
+    assert (err <= bound(P, T, d_m) + 1e-9).all(), err.max()
+
+
+@pytest.fixture
+def log(tmp_path) -> Path:
+    path = tmp_path / "scan.csv"
+    path.write_bytes(LOG.encode())
+    return path
+
+
+def test_read_a_serial_log(log):
+    with pytest.raises(ValueError, match=r"scan\.csv:8") as e:
+        pantilt.read(log)
+    assert "2 field(s), but column 'strength' is field 5" in str(e.value)
+    samples = pantilt.read(log, on_bad_line="skip")
+    assert samples.dtype == np.float32 and samples.shape == (6, 3)
+    np.testing.assert_array_equal(samples, GOOD)
+    np.testing.assert_array_equal(pantilt.read(str(log), on_bad_line="skip", where={"run": 2}), GOOD[3:])
+    np.testing.assert_array_equal(pantilt.read(log, on_bad_line="skip", where="run=1"), GOOD[:3])
+
+
+def test_read_text_and_raw_options(tmp_path):
+    (tmp_path / "semi.txt").write_text("1,5;10;20\n2,0;0;30\n")
+    s = pantilt.read(tmp_path / "semi.txt", format="text", delimiter=";", decimal=",", columns="distance,pan,tilt")
+    np.testing.assert_array_equal(s, [[1.5, 10, 20], [2.0, 0, 30]])
+    raw = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], np.float32)
+    raw.tofile(tmp_path / "scan.bin")
+    np.testing.assert_array_equal(pantilt.read(tmp_path / "scan.bin"), raw)
+    servo = np.zeros(2, dtype=[("d", "<u2"), ("p", "<i2"), ("t", "<i2")])
+    servo["d"], servo["p"], servo["t"] = [150, 300], [-10, 10], [5, 6]
+    servo.tofile(tmp_path / "servo.bin")
+    s = pantilt.read(tmp_path / "servo.bin", layout="distance:u16,pan:i16,tilt:i16")
+    np.testing.assert_array_equal(s, [[150, -10, 5], [300, 10, 6]])
+    with pytest.raises(ValueError, match="layout 'distance:u16,pan:i16': no tilt field"):
+        pantilt.read(tmp_path / "servo.bin", layout="distance:u16,pan:i16")
+
+
+def test_convert_to_ply_reads_back_in_plyfile(log, tmp_path, backend):
+    plyfile = pytest.importorskip("plyfile")
+    rig = pantilt.Rig(pan_translation=P, tilt_translation=T, angle_unit="deg")
+    counts = pantilt.convert(log, tmp_path / "scan.ply", rig=rig, backend=backend, on_bad_line="skip")
+    assert (counts.read, counts.written, counts.bad_lines) == (6, 5, 1)
+    assert counts.dropped == [("no return", 1)]
+    assert [(Path(p).name, n) for p, n in counts.outputs] == [("scan.ply", 5)]
+    assert str(counts) == "read 6, written 5, dropped 1 (no return 1), 1 bad line; 1 repeated header skipped"
+    v = plyfile.PlyData.read(str(tmp_path / "scan.ply"))["vertex"]
+    got = np.column_stack([v["x"], v["y"], v["z"]])
+    keep = GOOD[:, 0] > 0
+    assert_points(got, reference(GOOD[keep]), GOOD[keep, 0] / 100)
+    np.testing.assert_array_equal(v["intensity"], [90, 91, 92, 80, 81])
+
+
+def test_convert_to_las_reads_back_in_laspy(log, tmp_path):
+    laspy = pytest.importorskip("laspy")
+    pantilt.convert([log], tmp_path / "scan.las", rig=RIG, on_bad_line="skip", frame="flu")
+    las = laspy.read(str(tmp_path / "scan.las"))
+    got = np.column_stack([las.x, las.y, las.z])
+    keep = GOOD[:, 0] > 0
+    # LAS stores integers of 0.1 mm (scale 0.0001): 0.05 mm of rounding more.
+    err = np.abs(got - reference(GOOD[keep], flu=True)).max()
+    assert err <= 0.00005 + 1e-6, err
+
+
+def test_points_into_open3d_and_laspy(backend, tmp_path):
+    o3d = pytest.importorskip("open3d")
+    laspy = pytest.importorskip("laspy")
+    s = np.column_stack([np.full(100, 500.0), np.linspace(-90, 90, 100), np.zeros(100)])
+    s[::10, 0] = 0  # no return: NaN rows, dropped below
+    points = pantilt.transform(s, RIG, backend=backend)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[~np.isnan(points[:, 0])]))
+    assert len(cloud.points) == 90
+    np.testing.assert_allclose(np.asarray(cloud.points), points[~np.isnan(points[:, 0])])
+    # The README's laspy recipe.
+    header = laspy.LasHeader(point_format=3, version="1.2")
+    header.scales = [0.001] * 3
+    las = laspy.LasData(header)
+    valid = ~np.isnan(points[:, 0])
+    las.x, las.y, las.z = points[valid].T
+    las.write(str(tmp_path / "o.las"))
+    back = laspy.read(str(tmp_path / "o.las"))
+    np.testing.assert_allclose(np.column_stack([back.x, back.y, back.z]), points[valid], atol=0.0006)
+
+
+def test_open3d_reads_every_format(log, tmp_path):
+    o3d = pytest.importorskip("open3d")
+    for ext in ["ply", "pcd", "xyz"]:
+        out = tmp_path / f"scan.{ext}"
+        pantilt.convert(log, out, rig=RIG, on_bad_line="skip")
+        cloud = o3d.io.read_point_cloud(str(out))
+        keep = GOOD[:, 0] > 0
+        got = np.asarray(cloud.points)
+        if ext == "xyz":  # text with 6 decimals: half a micrometre of rounding more
+            assert np.abs(got - reference(GOOD[keep])).max() <= 5e-7 + 1e-6
+        else:
+            assert_points(got, reference(GOOD[keep]), GOOD[keep, 0] / 100)
+
+
+def test_split_by_and_stations(log, tmp_path):
+    counts = pantilt.convert(log, tmp_path / "run.ply", rig=RIG, on_bad_line="skip", split_by="run")
+    assert sorted((Path(p).name, n) for p, n in counts.outputs) == [("run-1.ply", 3), ("run-2.ply", 2)]
+    # Two stations, one rig each, merged into one cloud.
+    moved = pantilt.Rig(pan_translation=P, tilt_translation=T, angle_unit="deg", pose={"position": [10.0, 0.0, 0.0]})
+    counts = pantilt.convert([log, log], tmp_path / "both.xyz", rig=[RIG, moved], on_bad_line="skip")
+    xyz = np.loadtxt(tmp_path / "both.xyz")[:, :3]  # x y z intensity
+    assert counts.written == 10 and xyz.shape == (10, 3)
+    np.testing.assert_allclose(xyz[5:] - xyz[:5], [[10.0, 0, 0]] * 5, atol=2e-6)
+    with pytest.raises(ValueError, match="3 rigs for 2 inputs"):
+        pantilt.convert([log, log], tmp_path / "x.ply", rig=[RIG] * 3)
+
+
+def test_errors_name_the_file_and_leave_nothing(log, tmp_path):
+    with pytest.raises(ValueError, match=r"scan\.csv:8"):
+        pantilt.convert(log, tmp_path / "out.ply", rig=RIG)
+    assert not (tmp_path / "out.ply").exists()
+    with pytest.raises(FileNotFoundError, match="nothing.csv"):
+        pantilt.convert(tmp_path / "nothing.csv", tmp_path / "out.ply")
+    with pytest.raises(ValueError, match="not a frame"):
+        pantilt.convert(log, tmp_path / "out.ply", frame="enu")
+    with pytest.raises(ValueError, match="on_bad_line"):
+        pantilt.convert(log, tmp_path / "out.ply", on_bad_line="ignore")
+    with pytest.raises(ValueError, match="COLUMN=VALUE"):
+        pantilt.read(log, where="run")
+    with pytest.raises(TypeError):
+        pantilt.convert(log, tmp_path / "out.ply", bogus=1)  # type: ignore[call-arg]
+    assert not (tmp_path / "out.ply").exists()
+
+
+def test_dask_maps_convert_over_an_archive(tmp_path):
+    dask = pytest.importorskip("dask")
+    import dask.bag
+
+    archive = tmp_path / "archive"
+    archive.mkdir()
+    rng = np.random.default_rng(7)
+    for i in range(12):
+        s = np.column_stack([rng.uniform(1, 20, 5000), rng.uniform(-180, 180, 5000), rng.uniform(-60, 60, 5000)])
+        s.astype(np.float32).tofile(archive / f"scan{i:02}.bin")
+    files = sorted(archive.glob("*.bin"))
+    rig = pantilt.Rig(angle_unit="deg")
+    bag = dask.bag.from_sequence(files, npartitions=4).map(
+        lambda f: pantilt.convert(f, f.with_suffix(".las"), rig=rig).written
+    )
+    written = bag.compute(scheduler="threads")
+    assert written == [5000] * 12
+    for f in files:
+        las = pytest.importorskip("laspy").read(str(f.with_suffix(".las")))
+        s = np.fromfile(f, np.float32).reshape(-1, 3).astype(np.float64)
+        want = eq5([0, 0, 0], [0, 0, 0], s[:, 0], np.radians(s[:, 1]), np.radians(s[:, 2]))
+        assert np.abs(np.column_stack([las.x, las.y, las.z]) - want).max() <= 0.00005 + 2e-5
