@@ -148,6 +148,8 @@ pub struct Counts {
     pub bad_line_examples: Vec<BadLine>,
     /// Lines equal to the header, skipped.
     pub repeated_headers: u64,
+    /// Lines of text before the header, skipped (banners and prompts).
+    pub banner_lines: u64,
     /// Rows (records) the filters left out.
     pub unselected: u64,
     /// LAS intensities outside 0..65535 or with a fraction, clamped and rounded.
@@ -188,6 +190,7 @@ impl Counts {
         self.bad_line_examples
             .extend(r.bad_line_examples.into_iter().take(room));
         self.repeated_headers += r.repeated_headers;
+        self.banner_lines += r.banner_lines;
         self.unselected += r.unselected;
     }
 }
@@ -211,6 +214,10 @@ impl fmt::Display for Counts {
         if self.repeated_headers > 0 {
             let n = self.repeated_headers;
             write!(f, "; {n} repeated header{} skipped", s(n))?;
+        }
+        if self.banner_lines > 0 {
+            let n = self.banner_lines;
+            write!(f, "; {n} banner line{} before the header skipped", s(n))?;
         }
         if self.unselected > 0 {
             write!(
@@ -393,6 +400,7 @@ fn run(
     opts: &ConvertOptions,
 ) -> Result<Counts> {
     let fields = sink.fills();
+    let wants_time = sink.wants_time();
     let splitting = sink.splits();
     let (to_writer, free, writer) = spawn_writer(sink);
     let mut counts = Counts::default();
@@ -421,6 +429,7 @@ fn run(
                 k: KernelParams::new(&rig),
                 opts,
                 fields: &fields,
+                wants_time,
                 station: station as u32,
                 info: &info,
             };
@@ -469,6 +478,8 @@ struct Job<'a> {
     k: KernelParams,
     opts: &'a ConvertOptions,
     fields: &'a [Field],
+    /// Whether the sink takes each point's time.
+    wants_time: bool,
     station: u32,
     info: &'a SourceInfo,
 }
@@ -543,7 +554,7 @@ impl Job<'_> {
     ) {
         let flip = self.opts.frame == Frame::Flu;
         let keys = chunk.keys.as_ref();
-        if !flip && self.fields.is_empty() && why.is_none() && keys.is_none() {
+        if !flip && self.fields.is_empty() && why.is_none() && keys.is_none() && !self.wants_time {
             // The common case: every sample valid, points as computed.
             counts.written += batch.points.len() as u64;
             return;
@@ -567,6 +578,11 @@ impl Job<'_> {
             kept += 1;
             if let Some(k) = keys {
                 batch.keys.push(k[i].clone());
+            }
+            if self.wants_time {
+                batch
+                    .time
+                    .push(chunk.time.as_ref().map_or(f64::NAN, |t| t[i]));
             }
             let s = &chunk.samples[i];
             for f in self.fields {

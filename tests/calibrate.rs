@@ -121,8 +121,11 @@ fn survey_grade_scan_recovers_the_offsets() {
     // The tolerances: tx, ty within 1 mm, the tilt zero within 0.01°, the range bias
     // within 0.5 mm. For tx the best possible fit of this scan (the Cramér–Rao bound, computed
     // independently below) has a sigma of about 0.35 mm, so 1 mm is 2.9 sigma and by chance alone
-    // about one scan in 250 misses it: the test allows the larger of the tolerance and 3.5 of
-    // those best possible sigmas (0.05% of scans miss that by chance).
+    // about one scan in 250 misses it. The fit's errors run at 1.03-1.13 of those best
+    // possible sigmas (RMS over 30 runs; its own sigmas at 1.04), so 3.5 of them, the bound
+    // this test first had, failed about one CI run in 200 across the four terms (it did once).
+    // The test allows the larger of the tolerance and 4.5 best possible sigmas: at 1.13 that
+    // is 4.0 real sigmas, 0.03% of runs by chance, and a bias of a millimetre still fails it.
     let best = best_possible(&truth, &samples, &planes, 0.002);
     for (k, (t, tol)) in [
         (Term::TiltX, 0.001),
@@ -139,7 +142,7 @@ fn survey_grade_scan_recovers_the_offsets() {
             "survey {t:?}: error {err:.2e}, sigma {s:.2e}, best possible {:.2e}",
             best[k]
         ));
-        let bound = f64::max(tol, 3.5 * best[k]);
+        let bound = f64::max(tol, 4.5 * best[k]);
         assert!(
             err.abs() <= bound,
             "{what}: {t:?} {v} off by {err:e} (bound {bound:e}, sigma {s:e})"
@@ -174,9 +177,11 @@ fn hobby_scan_reports_honest_sigmas() {
             "hobby {t:?}: error {err:.2e}, sigma {s:.2e}, best possible {:.2e}",
             best[k]
         ));
+        // Within 4 of its own sigmas: an honest sigma misses that in 0.006% of fits, so the
+        // four terms fail a run by chance once in 4000 (3.5 sigmas: once in 500).
         assert!(
-            err.abs() <= 3.5 * s,
-            "PANTILT_SEED={seed}: {t:?} off by {err:e}, more than 3.5 × its sigma {s:e}"
+            err.abs() <= 4.0 * s,
+            "PANTILT_SEED={seed}: {t:?} off by {err:e}, more than 4 × its sigma {s:e}"
         );
         assert!(
             s <= 1.5 * best[k] && s >= best[k] / 1.5,

@@ -36,6 +36,10 @@ fn main() {
             "another_header_is_an_error_naming_both",
             another_header_is_an_error_naming_both,
         ),
+        common::cpu(
+            "banners_without_a_hash_are_skipped_and_counted",
+            banners_without_a_hash_are_skipped_and_counted,
+        ),
         common::cpu("european_csv", european_csv),
         common::cpu("units_in_header_names", units_in_header_names),
         common::cpu(
@@ -394,6 +398,56 @@ fn every_line_ending_and_a_bom_read_the_same() {
         clouds.windows(2).all(|w| w[0] == w[1]),
         "every ending gives the same cloud"
     );
+}
+
+/// A sketch that prints its banner and prompt without `#`: the lines before the header that
+/// name no column are skipped and counted; a misspelled header after them is still the error.
+fn banners_without_a_hash_are_skipped_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let body = "pan,tilt,distance\r\n0,0,1\r\n90,10,2\r\n";
+    let banner =
+        "\u{feff}LIDAR-Lite v3 pan/tilt scanner\r\nBaud 115200. Press any key to start...\r\n\r\n";
+    std::fs::write(d.join("plain.csv"), body).unwrap();
+    std::fs::write(d.join("banner.csv"), format!("{banner}{body}")).unwrap();
+    let (ok, _, err) = pantilt(&["convert", "banner.csv", "-o", "b.ply"], d);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains(
+            "read 2, written 2, dropped 0, 0 bad lines; 2 banner lines before the header skipped"
+        ),
+        "{err}"
+    );
+    let (ok, _, err) = pantilt(&["convert", "plain.csv", "-o", "p.ply"], d);
+    assert!(ok && !err.contains("banner"), "{err}");
+    assert_eq!(
+        std::fs::read(d.join("b.ply")).unwrap(),
+        std::fs::read(d.join("p.ply")).unwrap()
+    );
+    let (ok, out, _) = pantilt(&["info", "banner.csv"], d);
+    assert!(
+        ok && out.contains("2 banner lines before the header"),
+        "{out}"
+    );
+    // A header with a misspelled column is not a banner: its own line is the error.
+    std::fs::write(
+        d.join("typo.csv"),
+        format!("{banner}pan,tlt,distance\n0,0,1\n"),
+    )
+    .unwrap();
+    let (ok, _, err) = pantilt(&["convert", "typo.csv", "-o", "t.ply"], d);
+    assert!(
+        !ok && err.contains("typo.csv:4: no 'tilt' column (columns: pan, tlt, distance)"),
+        "{err}"
+    );
+    // Banners and then data with no header: the last banner line says what is missing.
+    std::fs::write(d.join("none.csv"), format!("{banner}0,0,1\n")).unwrap();
+    let (ok, _, err) = pantilt(&["convert", "none.csv", "-o", "n.ply"], d);
+    assert!(
+        !ok && err.contains("none.csv:2: no 'distance' column"),
+        "{err}"
+    );
+    assert!(!d.join("t.ply").exists() && !d.join("n.ply").exists());
 }
 
 fn another_header_is_an_error_naming_both() {

@@ -37,6 +37,10 @@ fn main() {
             "mcap_holds_pointcloud2_messages_in_the_ros_frame",
             mcap_holds_pointcloud2_messages_in_the_ros_frame,
         ),
+        common::cpu(
+            "mcap_stamps_come_from_a_time_column",
+            mcap_stamps_come_from_a_time_column,
+        ),
     ]);
 }
 
@@ -297,6 +301,136 @@ impl Cdr<'_> {
         assert_eq!(self.b[self.at - 1], 0, "strings end in NUL");
         String::from_utf8(self.b[self.at - n..self.at - 1].to_vec()).unwrap()
     }
+}
+
+/// The log times of an MCAP file's messages, in file order.
+fn mcap_log_times(path: &std::path::Path) -> Vec<u64> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap().log_time)
+        .collect()
+}
+
+/// A capture's own clock stamps the messages: milliseconds since boot, seconds, clock times;
+/// `--rate` only where there is none; a column of dates is no time, not bad lines.
+fn mcap_stamps_come_from_a_time_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let rows = |time: &dyn Fn(usize) -> String| -> String {
+        (0..7)
+            .map(|i| format!("{},{},{},0\n", time(i), if i == 2 { 0 } else { 1 + i }, i))
+            .collect()
+    };
+    // The millis() of an Arduino: 20 ms apart from 3 600 000 (an hour after boot).
+    std::fs::write(
+        d.join("ms.csv"),
+        format!(
+            "millis,distance,pan,tilt\n{}",
+            rows(&|i| format!("{}", 3_600_000 + 20 * i))
+        ),
+    )
+    .unwrap();
+    let args = ["--message-samples", "3", "--rate", "1000"];
+    let (ok, _, err) = pantilt(
+        &[&["convert", "ms.csv", "-o", "ms.mcap"][..], &args].concat(),
+        d,
+    );
+    assert!(ok, "{err}");
+    // Windows [0,3) [3,6) [6,7): the first *points* are samples 0, 3 and 6 (sample 2 has no
+    // return, and a window's stamp is its first point's time).
+    let ms = |m: u64| m * 1_000_000;
+    assert_eq!(
+        mcap_log_times(&d.join("ms.mcap")),
+        [ms(3_600_000), ms(3_600_060), ms(3_600_120)]
+    );
+    // The unit in the header, and a clock time.
+    std::fs::write(
+        d.join("s.csv"),
+        format!(
+            "Time (s),distance,pan,tilt\n{}",
+            rows(&|i| format!("{}.25", 10 + i))
+        ),
+    )
+    .unwrap();
+    let (ok, _, err) = pantilt(
+        &[&["convert", "s.csv", "-o", "s.mcap"][..], &args].concat(),
+        d,
+    );
+    assert!(ok, "{err}");
+    assert_eq!(
+        mcap_log_times(&d.join("s.mcap")),
+        [ms(10_250), ms(13_250), ms(16_250)]
+    );
+    std::fs::write(
+        d.join("clock.csv"),
+        format!(
+            "time,distance,pan,tilt\n{}",
+            rows(&|i| format!("13:05:0{i}.5"))
+        ),
+    )
+    .unwrap();
+    let (ok, _, err) = pantilt(
+        &[&["convert", "clock.csv", "-o", "c.mcap"][..], &args].concat(),
+        d,
+    );
+    assert!(ok, "{err}");
+    let clock = |s: u64| ms((13 * 3600 + 5 * 60 + s) * 1000 + 500);
+    assert_eq!(
+        mcap_log_times(&d.join("c.mcap")),
+        [clock(0), clock(3), clock(6)]
+    );
+    // Dates pantilt does not read: every sample converts, the stamps fall back to --rate.
+    std::fs::write(
+        d.join("dates.csv"),
+        format!("time,distance,pan,tilt\n{}", rows(&|_| "2026-12-14".into())),
+    )
+    .unwrap();
+    let (ok, _, err) = pantilt(
+        &[&["convert", "dates.csv", "-o", "dates.mcap"][..], &args].concat(),
+        d,
+    );
+    assert!(
+        ok && err.contains("written 6, dropped 1 (no return 1), 0 bad lines"),
+        "{err}"
+    );
+    assert_eq!(mcap_log_times(&d.join("dates.mcap")), [0, ms(3), ms(6)]);
+    // A unit pantilt does not know is an error that names the column.
+    std::fs::write(d.join("min.csv"), "time (min),distance,pan,tilt\n1,1,0,0\n").unwrap();
+    let (ok, _, err) = pantilt(&["convert", "min.csv", "-o", "min.mcap"], d);
+    assert!(
+        !ok && err.contains(
+            "column 'time (min)' names the unit 'min', which is not one of s, ms, us, ns"
+        ),
+        "{err}"
+    );
+    // Two time columns: the first stamps.
+    std::fs::write(
+        d.join("two.csv"),
+        format!(
+            "millis,micros,distance,pan,tilt\n{}",
+            (0..3)
+                .map(|i| format!("{},{},1,{i},0\n", 1000 + i, 7))
+                .collect::<String>()
+        ),
+    )
+    .unwrap();
+    let (ok, _, err) = pantilt(
+        &[
+            "convert",
+            "two.csv",
+            "-o",
+            "two.mcap",
+            "--message-samples",
+            "1",
+        ],
+        d,
+    );
+    assert!(ok, "{err}");
+    assert_eq!(
+        mcap_log_times(&d.join("two.mcap")),
+        [ms(1000), ms(1001), ms(1002)]
+    );
 }
 
 fn mcap_holds_pointcloud2_messages_in_the_ros_frame() {

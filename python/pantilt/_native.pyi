@@ -38,6 +38,8 @@ class Counts:
     kept_nan: int
     dropped: list[Tuple[str, int]]
     bad_lines: int
+    repeated_headers: int
+    banner_lines: int
     outputs: list[Tuple[Path, int]]
     summary: str
 

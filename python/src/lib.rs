@@ -600,6 +600,10 @@ struct PyCounts {
     dropped: Vec<(String, u64)>,
     /// Bad lines skipped.
     bad_lines: u64,
+    /// Headers printed again, skipped.
+    repeated_headers: u64,
+    /// Banner lines before the header, skipped.
+    banner_lines: u64,
     /// Each file written and its points.
     outputs: Vec<(PathBuf, u64)>,
     summary: String,
@@ -766,6 +770,8 @@ fn convert(
             .map(|(why, n)| (why.to_string(), n))
             .collect(),
         bad_lines: counts.bad_lines,
+        repeated_headers: counts.repeated_headers,
+        banner_lines: counts.banner_lines,
         outputs: counts.outputs.clone(),
         summary: counts.to_string(),
     })

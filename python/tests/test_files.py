@@ -9,10 +9,10 @@ import pytest
 import pantilt
 from conftest import bound, eq5
 
-# A serial capture as an Arduino sketch prints it: a BOM, a banner and a prompt as # lines,
+# A serial capture as an Arduino sketch prints it: a BOM, a banner, a prompt as a # line,
 # blank lines, a header printed again at the second run, a line the link mangled, CRLF ends.
 LOG = (
-    "\ufeff# LIDAR-Lite v3 pan/tilt scanner\r\n"
+    "\ufeffLIDAR-Lite v3 pan/tilt scanner\r\n"
     "# Press any key to start...\r\n"
     "\r\n"
     "run,distance (cm),pan,tilt,strength\r\n"
@@ -85,9 +85,13 @@ def test_convert_to_ply_reads_back_in_plyfile(log, tmp_path, backend):
     rig = pantilt.Rig(pan_translation=P, tilt_translation=T, angle_unit="deg")
     counts = pantilt.convert(log, tmp_path / "scan.ply", rig=rig, backend=backend, on_bad_line="skip")
     assert (counts.read, counts.written, counts.bad_lines) == (6, 5, 1)
+    assert (counts.repeated_headers, counts.banner_lines) == (1, 1)
     assert counts.dropped == [("no return", 1)]
     assert [(Path(p).name, n) for p, n in counts.outputs] == [("scan.ply", 5)]
-    assert str(counts) == "read 6, written 5, dropped 1 (no return 1), 1 bad line; 1 repeated header skipped"
+    assert str(counts) == (
+        "read 6, written 5, dropped 1 (no return 1), 1 bad line; 1 repeated header skipped; "
+        "1 banner line before the header skipped"
+    )
     v = plyfile.PlyData.read(str(tmp_path / "scan.ply"))["vertex"]
     got = np.column_stack([v["x"], v["y"], v["z"]])
     keep = GOOD[:, 0] > 0

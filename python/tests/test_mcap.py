@@ -147,3 +147,16 @@ def test_split_by_writes_an_mcap_per_run(tmp_path):
         want = eq5([0, 0, 0], [0, 0, 0], d, np.radians(np.arange(5.0)), np.zeros(5))
         want[:, 1] = -want[:, 1]
         assert np.abs(got - want).max() <= 1e-5
+
+
+def test_a_time_column_stamps_the_messages(tmp_path):
+    # An Arduino's millis(), 25 ms apart from 5 s after boot; message windows of 4 samples.
+    rows = "".join(f"{5000 + 25 * i},{2.0 + i / 10},{i},5\n" for i in range(10))
+    (tmp_path / "log.csv").write_text("millis,distance,pan,tilt\n" + rows)
+    pantilt.convert(tmp_path / "log.csv", tmp_path / "t.mcap", message_samples=4, rate=1.0)
+    with open(tmp_path / "t.mcap", "rb") as f:
+        msgs = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    # The time column wins over rate=: each message at its first sample's millis().
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, _, _, m in msgs]
+    assert stamps == [5_000_000_000, 5_100_000_000, 5_200_000_000]
+    assert [m.width for _, _, _, m in msgs] == [4, 4, 2]

@@ -147,7 +147,8 @@ def test_sixteen_mebisamples(backend, rng):
 
 
 def test_the_gil_is_released_while_it_works(rng):
-    samples = random_samples(rng, 8 << 20).astype(np.float32)
+    # Long enough (tens of milliseconds) that a scheduler's timeslice is a small part of it.
+    samples = random_samples(rng, 16 << 20).astype(np.float32)
     start = time.perf_counter()
     pantilt.transform(samples, backend="cpu")
     alone = time.perf_counter() - start

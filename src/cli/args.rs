@@ -208,8 +208,9 @@ pub struct Convert {
     #[arg(long, value_name = "N", help_heading = "MCAP output")]
     pub message_samples: Option<u64>,
 
-    /// MCAP: samples per second, for the timestamps: each message is stamped with its first
-    /// sample's index in its input over this rate (default: every message at time 0).
+    /// MCAP: samples per second, for the timestamps of inputs without a time column (`time`,
+    /// `millis`, `time (ms)`, which stamp each message with its first point's time): each
+    /// message is stamped with its first sample's index over this rate (default: time 0).
     #[arg(long, value_name = "HZ", help_heading = "MCAP output")]
     pub rate: Option<f64>,
 

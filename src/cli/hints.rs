@@ -48,6 +48,9 @@ impl Context {
                 TextError::ColumnsDisagree { .. } => {
                     "leave --columns out to use the header, or make them agree".into()
                 }
+                TextError::UnknownUnit { known, .. } if known.contains("ms") => {
+                    "a time column's unit is one of s, ms, us, ns (`time (ms)`, `millis`)".into()
+                }
                 TextError::UnknownUnit { .. } | TextError::UnitsDisagree { .. } => {
                     "rename the column's unit (m, cm, mm; deg, rad), or drop it and set the \
                      unit in the rig file"

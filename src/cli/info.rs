@@ -57,10 +57,10 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
             println!("  {column}={value}: {n} samples");
         }
     }
-    if c.bad_lines > 0 || c.repeated_headers > 0 {
+    if c.bad_lines > 0 || c.repeated_headers > 0 || c.banner_lines > 0 {
         println!(
-            "lines:    {} bad, {} repeated headers",
-            c.bad_lines, c.repeated_headers
+            "lines:    {} bad, {} repeated headers, {} banner lines before the header",
+            c.bad_lines, c.repeated_headers, c.banner_lines
         );
         for b in &c.bad_line_examples {
             println!("  bad: {b}");

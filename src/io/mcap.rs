@@ -1,8 +1,9 @@
 //! MCAP files of ROS 2 `sensor_msgs/msg/PointCloud2` messages, CDR-encoded with the `ros2msg`
 //! schema, as `ros2 bag play`, Foxglove and `rosbags` read them: x, y, z float32 and the
 //! chosen fields (float32, or uint32 for the index and the station), one message per input or
-//! one per `message_samples` samples of an input. A message is held in memory until it is
-//! written, so `message_samples` also bounds the memory a long scan takes.
+//! one per `message_samples` samples of an input, stamped with their first point's time (a
+//! text input's time column) or their first sample's index at `rate`. A message is held in
+//! memory until it is written, so `message_samples` also bounds the memory a long scan takes.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -23,8 +24,10 @@ pub struct McapOptions {
     /// Samples per message: message k of an input holds the points of its samples
     /// `k·N .. (k+1)·N` (fewer where samples were dropped); `None`: one message per input.
     pub message_samples: Option<u64>,
-    /// Samples per second, for the timestamps: a message is stamped with the index of its
-    /// first sample (`k·N`) in its input over this rate; `None`: every message at time 0.
+    /// Samples per second, for the timestamps of inputs without a time column: a message is
+    /// stamped with the index of its first sample (`k·N`) in its input over this rate;
+    /// `None`: at time 0. Where the input has a time column (`time`, `millis`, ...), a message
+    /// is stamped with its first point's time instead.
     pub rate: Option<f64>,
 }
 
@@ -130,6 +133,8 @@ pub struct McapSink {
     dense: bool,
     /// The message being filled: its input, and its window of samples (index / N).
     window: Option<(u32, u64)>,
+    /// Its first point's time, seconds (NaN: the input has no time column).
+    first_time: f64,
     /// Points written before the message being filled, and messages written.
     count: u64,
     messages: u32,
@@ -182,6 +187,7 @@ impl McapSink {
             in_message: 0,
             dense: true,
             window: None,
+            first_time: f64::NAN,
             count: 0,
             messages: 0,
             grid: None,
@@ -205,8 +211,14 @@ impl McapSink {
             (Some((_, k)), Some(per)) => k * per,
             _ => 0,
         };
-        let seconds = self.opts.rate.map_or(0.0, |r| first_sample as f64 / r);
-        let nanos = (seconds * 1e9).round() as u64;
+        let seconds = if self.first_time.is_finite() {
+            self.first_time
+        } else {
+            self.opts.rate.map_or(0.0, |r| first_sample as f64 / r)
+        };
+        // ROS time is unsigned from the epoch: a negative time (a clock that wrapped) is 0,
+        // and the cast saturates beyond 584 years.
+        let nanos = (seconds * 1e9).round().max(0.0) as u64;
         let mut m = Cdr::new();
         m.i32((nanos / 1_000_000_000) as i32);
         m.u32((nanos % 1_000_000_000) as u32);
@@ -284,6 +296,10 @@ impl PointSink for McapSink {
         fills(&self.fields)
     }
 
+    fn wants_time(&self) -> bool {
+        true
+    }
+
     fn write(&mut self, batch: &Batch) -> Result<()> {
         let per = self.opts.message_samples.unwrap_or(u64::MAX);
         for (i, p) in batch.points.iter().enumerate() {
@@ -293,6 +309,9 @@ impl PointSink for McapSink {
                     self.flush_message()?;
                 }
                 self.window = window;
+            }
+            if self.in_message == 0 {
+                self.first_time = batch.time[i];
             }
             push_binary(&mut self.data, batch, i, &self.fields)?;
             self.dense &= p.x.is_finite() && p.y.is_finite() && p.z.is_finite();

@@ -36,6 +36,8 @@ pub struct Chunk {
     pub samples: Vec<Sample>,
     /// One value per sample when the input has an intensity (or strength) field.
     pub intensity: Option<Vec<f32>>,
+    /// Each sample's time, seconds, when a text input has a time column (`time`, `millis`).
+    pub time: Option<Vec<f64>>,
     /// The records as read, when they are packed raw records the GPU can decode itself:
     /// uploading them costs the record's size per sample instead of 12 bytes.
     pub packed: Option<Packed>,
@@ -63,6 +65,9 @@ impl Chunk {
         self.samples.clear();
         if let Some(i) = &mut self.intensity {
             i.clear();
+        }
+        if let Some(t) = &mut self.time {
+            t.clear();
         }
         if let Some(l) = &mut self.lines {
             l.clear();
@@ -293,6 +298,9 @@ pub struct ReadReport {
     pub bad_line_examples: Vec<BadLine>,
     /// Lines equal to the header, skipped (the header printed again before a run).
     pub repeated_headers: u64,
+    /// Lines of text before the header that name no column of a scan (a sketch's banner or
+    /// prompt printed without `#`), skipped.
+    pub banner_lines: u64,
     /// Rows the filters left out.
     pub unselected: u64,
 }
@@ -452,6 +460,9 @@ pub struct Batch {
     pub index: Vec<u64>,
     /// Station (input) per point, when written.
     pub station: Vec<u32>,
+    /// Time per point, seconds (NaN where the input has no time column), when the sink asks
+    /// for it ([`PointSink::wants_time`]).
+    pub time: Vec<f64>,
     /// The key column's value per point, when the output is split by it.
     pub keys: Vec<std::sync::Arc<str>>,
 }
@@ -466,6 +477,7 @@ impl Batch {
         self.tilt.clear();
         self.index.clear();
         self.station.clear();
+        self.time.clear();
         self.keys.clear();
     }
 
@@ -491,6 +503,10 @@ pub trait PointSink: Send {
     /// needs for itself (an MCAP file starts a message at each input and sample window).
     fn fills(&self) -> Vec<Field> {
         self.fields().to_vec()
+    }
+    /// Whether the sink wants each point's time (`Batch::time`): MCAP stamps its messages.
+    fn wants_time(&self) -> bool {
+        false
     }
     /// Whether the sink splits points by their key (`Batch::keys` must be filled).
     fn splits(&self) -> bool {

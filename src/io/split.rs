@@ -20,6 +20,8 @@ pub struct SplitSink {
     fields: Vec<Field>,
     /// The fields each output's batches need ([`PointSink::fills`]).
     fills: Vec<Field>,
+    /// Whether the outputs take each point's time (MCAP).
+    wants_time: bool,
     column: String,
     /// The outputs in the order their values appeared.
     outputs: Vec<(Arc<str>, Box<dyn PointSink>)>,
@@ -47,6 +49,7 @@ impl SplitSink {
                 crate::io::OutputFormat::Mcap => crate::io::mcap::fills(fields),
                 _ => fields.to_vec(),
             },
+            wants_time: format == crate::io::OutputFormat::Mcap,
             column: column.to_owned(),
             outputs: Vec::new(),
             by_key: HashMap::new(),
@@ -112,6 +115,10 @@ impl PointSink for SplitSink {
         self.fills.clone()
     }
 
+    fn wants_time(&self) -> bool {
+        self.wants_time
+    }
+
     fn splits(&self) -> bool {
         true
     }
@@ -126,6 +133,9 @@ impl PointSink for SplitSink {
             let o = self.output(key)?;
             let part = &mut self.parts[o];
             part.points.push(batch.points[i]);
+            if self.wants_time {
+                part.time.push(batch.time[i]);
+            }
             for f in &self.fills {
                 match f {
                     Field::Intensity => part.intensity.push(batch.intensity[i]),

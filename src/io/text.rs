@@ -24,7 +24,8 @@ use crate::sample::Sample;
 
 /// Column names by position (`pan,tilt,distance,...`), for text without a header. Names other
 /// than the known ones (`distance`/`dist`/`range`/`d`, `pan`/`alpha`, `tilt`/`beta`,
-/// `intensity`/`strength`) are columns to ignore (or to select and split by).
+/// `intensity`/`strength`, `time`/`timestamp`/`millis`/`micros`) are columns to ignore (or to
+/// select and split by).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Columns(pub Vec<String>);
 
@@ -44,6 +45,7 @@ struct Mapping {
     pan: usize,
     tilt: usize,
     intensity: Option<usize>,
+    time: Option<usize>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -52,6 +54,7 @@ enum Known {
     Pan,
     Tilt,
     Intensity,
+    Time,
 }
 
 impl Known {
@@ -61,6 +64,7 @@ impl Known {
             Known::Pan => "pan",
             Known::Tilt => "tilt",
             Known::Intensity => "intensity",
+            Known::Time => "time",
         }
     }
 }
@@ -87,19 +91,55 @@ fn known(name: &str) -> Option<Known> {
         "pan" | "alpha" => Some(Known::Pan),
         "tilt" | "beta" => Some(Known::Tilt),
         "intensity" | "strength" => Some(Known::Intensity),
+        "time" | "timestamp" | "stamp" | "millis" | "micros" | "time_ms" | "time_us" => {
+            Some(Known::Time)
+        }
         _ => None,
+    }
+}
+
+/// Seconds per unit of a time column: the unit in its name (`time (ms)`), or the one its name
+/// implies (`millis`, `time_ms`: milliseconds; `micros`, `time_us`: microseconds), else
+/// seconds.
+fn time_scale(name: &str) -> std::result::Result<f64, TextError> {
+    let (bare, unit) = name_and_unit(name);
+    let implied = match bare.to_ascii_lowercase().as_str() {
+        "millis" | "time_ms" => "ms",
+        "micros" | "time_us" => "us",
+        _ => "s",
+    };
+    let unit = unit.filter(|u| !u.is_empty()).unwrap_or(implied.to_owned());
+    match unit.as_str() {
+        "s" => Ok(1.0),
+        "ms" => Ok(1e-3),
+        "us" | "µs" => Ok(1e-6),
+        "ns" => Ok(1e-9),
+        _ => Err(TextError::UnknownUnit {
+            column: name.trim().to_owned(),
+            unit,
+            known: "s, ms, us, ns",
+        }),
     }
 }
 
 impl Mapping {
     fn from_names<S: AsRef<str>>(names: &[S]) -> std::result::Result<Mapping, ColumnsError> {
-        let mut slots: [Option<usize>; 4] = [None; 4];
-        let roles = [Known::Distance, Known::Pan, Known::Tilt, Known::Intensity];
+        let mut slots: [Option<usize>; 5] = [None; 5];
+        let roles = [
+            Known::Distance,
+            Known::Pan,
+            Known::Tilt,
+            Known::Intensity,
+            Known::Time,
+        ];
         for (k, name) in names.iter().enumerate() {
             let Some(role) = known(name.as_ref()) else {
                 continue;
             };
             let slot = &mut slots[roles.iter().position(|&r| r == role).unwrap()];
+            if role == Known::Time && slot.is_some() {
+                continue; // `timestamp,millis`: the first one stamps, the other is kept aside
+            }
             if let Some(first) = *slot {
                 return Err(ColumnsError::Twice {
                     first: names[first].as_ref().to_owned(),
@@ -124,6 +164,7 @@ impl Mapping {
             pan: need(slots[1], "pan")?,
             tilt: need(slots[2], "tilt")?,
             intensity: slots[3],
+            time: slots[4],
         })
     }
 
@@ -164,6 +205,7 @@ impl Mapping {
         [self.distance, self.pan, self.tilt]
             .into_iter()
             .chain(self.intensity)
+            .chain(self.time)
             .max()
             .unwrap()
     }
@@ -240,6 +282,48 @@ fn unquote(t: &str) -> &str {
 
 /// A number as text: `.` or `,` (for semicolon, tab or space separated European exports) as
 /// the decimal mark. Finite values beyond f32 are reported, not turned into infinities.
+/// What one line of data holds.
+struct Row {
+    sample: Sample,
+    /// NaN without an intensity column.
+    intensity: f32,
+    /// Seconds; NaN without a time column.
+    time: f64,
+    key: Option<Arc<str>>,
+}
+
+/// A time cell in seconds, as f64 (seconds since boot in milliseconds outgrow f32's 24 bits
+/// within hours): a number in the column's unit (`scale` seconds each), or a clock time
+/// `HH:MM:SS(.fff)`, seconds since midnight. Anything else is no time (NaN), not a bad line:
+/// the time is not part of the sample, and a column named `time` may hold dates pantilt does
+/// not read.
+fn time_cell(tok: &str, comma: bool, scale: f64) -> f64 {
+    let num = |t: &str| {
+        if comma && t.contains(',') {
+            t.replace(',', ".").parse::<f64>().ok()
+        } else {
+            t.parse::<f64>().ok()
+        }
+    };
+    if let Some(v) = num(tok).filter(|v| v.is_finite()) {
+        return v * scale;
+    }
+    let parts: Vec<&str> = tok.trim().split(':').collect();
+    let clock = match parts[..] {
+        [h, m, s] => {
+            let (h, m) = (h.parse::<u32>().ok(), m.parse::<u32>().ok());
+            match (h, m, num(s)) {
+                (Some(h), Some(m), Some(s)) if h < 24 && m < 60 && (0.0..61.0).contains(&s) => {
+                    Some(h as f64 * 3600.0 + m as f64 * 60.0 + s)
+                }
+                _ => None,
+            }
+        }
+        _ => None,
+    };
+    clock.unwrap_or(f64::NAN)
+}
+
 fn number(tok: &str, comma: bool) -> std::result::Result<f32, NumberError> {
     let parsed = if comma && tok.contains(',') {
         tok.replace(',', ".").parse::<f64>()
@@ -300,6 +384,24 @@ struct Format {
     /// The key column's position and name.
     key: Option<(usize, String)>,
     units: HeaderUnits,
+    /// Seconds per unit of the time column, when there is one.
+    time_scale: f64,
+}
+
+/// The most banner lines skipped before a header: past them the file is not a scan.
+const MAX_BANNER_LINES: u64 = 64;
+
+/// Whether `start` refused a line as it refuses a banner: text (a number-only line is data)
+/// that lacks a column the scan needs. [`TextSource::names_no_column`] tells a banner from a
+/// header with a misspelled column.
+fn is_banner(e: &Error) -> bool {
+    matches!(
+        e,
+        Error::Text {
+            source: TextError::Columns(ColumnsError::Missing { .. }),
+            ..
+        }
+    )
 }
 
 /// Reads a text scan line by line.
@@ -337,16 +439,55 @@ impl TextSource {
             report: ReadReport::default(),
             keys: Keys::default(),
         };
+        // Lines of text before the header that name none of the scan's columns are a
+        // banner or a prompt (`LIDAR-Lite v3 scanner`, `Press any key`), skipped. If no
+        // header follows, the error is the last such line's: most likely a header with a
+        // misspelled column, and otherwise the banner the user must see.
+        let mut banner: Option<Error> = None;
         while s.next_line()? {
             let buf = std::mem::take(&mut s.buf);
             let content = s.content(&buf)?.map(str::to_owned);
             s.buf = buf;
-            if let Some(content) = content {
-                s.pending = !s.start(&content)?;
-                break;
+            let Some(content) = content else { continue };
+            match s.start(&content) {
+                Ok(header) => {
+                    s.pending = !header;
+                    return Ok(s);
+                }
+                Err(e)
+                    if is_banner(&e)
+                        && s.names_no_column(&content)
+                        && s.report.banner_lines < MAX_BANNER_LINES =>
+                {
+                    s.report.banner_lines += 1;
+                    banner = Some(e);
+                }
+                // Data after banners and no header: the last banner says what is missing.
+                Err(
+                    e @ Error::Text {
+                        source: TextError::NoHeader { .. },
+                        ..
+                    },
+                ) => return Err(banner.unwrap_or(e)),
+                Err(e) => return Err(e),
             }
         }
-        Ok(s)
+        match banner {
+            Some(e) => Err(e),
+            None => Ok(s),
+        }
+    }
+
+    /// Whether no field of the line names a column pantilt knows (distance, pan, tilt,
+    /// intensity and their other names): a banner, not a header.
+    fn names_no_column(&self, content: &str) -> bool {
+        let delimiter = self
+            .opts
+            .delimiter
+            .map_or_else(|| Delimiter::detect(content), Delimiter::from_option);
+        let mut tokens = Vec::new();
+        delimiter.split(content, &mut tokens);
+        !tokens.iter().any(|t| known(t).is_some())
     }
 
     /// The line's text without comment and surrounding blanks; `None` when nothing is left.
@@ -465,6 +606,10 @@ impl TextSource {
         };
         let mapping = Mapping::from_names(&names).map_err(|m| self.error(m.into()))?;
         let units = mapping.units(&names).map_err(|e| self.error(e))?;
+        let time_scale = match mapping.time {
+            Some(k) => time_scale(&names[k]).map_err(|e| self.error(e))?,
+            None => 1.0,
+        };
         let column = |name: &str| -> Result<usize> {
             let want = name.trim();
             names
@@ -500,6 +645,7 @@ impl TextSource {
             filters,
             key,
             units,
+            time_scale,
         });
         if is_header && !header_here {
             // With --columns, a first line that is text but no header is a bad line.
@@ -533,7 +679,13 @@ fn mapping_ok(tokens: &[String]) -> bool {
 /// The first column that looks like a run id (`run`, `runId`, `scan`, `pass`, `sweep`,
 /// `station`, `id`), other than the ones the transform uses.
 fn run_like(names: &[String], m: &Mapping) -> Option<usize> {
-    let used = [Some(m.distance), Some(m.pan), Some(m.tilt), m.intensity];
+    let used = [
+        Some(m.distance),
+        Some(m.pan),
+        Some(m.tilt),
+        m.intensity,
+        m.time,
+    ];
     names.iter().enumerate().position(|(k, n)| {
         let n = name_and_unit(n).0.to_ascii_lowercase();
         !used.contains(&Some(k))
@@ -548,11 +700,16 @@ fn run_like(names: &[String], m: &Mapping) -> Option<usize> {
 impl SampleSource for TextSource {
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<usize> {
         chunk.clear();
-        let (with_intensity, with_key) = match &self.format {
-            Some(f) => (f.mapping.intensity.is_some(), f.key.is_some()),
+        let (with_intensity, with_key, with_time) = match &self.format {
+            Some(f) => (
+                f.mapping.intensity.is_some(),
+                f.key.is_some(),
+                f.mapping.time.is_some(),
+            ),
             None => return Ok(0), // nothing but blank lines and comments
         };
         let mut intensity = chunk.intensity.take().unwrap_or_default();
+        let mut time = chunk.time.take().unwrap_or_default();
         let mut keys = chunk.keys.take().unwrap_or_default();
         let mut lines = chunk.lines.take().unwrap_or_default();
         while chunk.samples.len() < max
@@ -561,17 +718,29 @@ impl SampleSource for TextSource {
             let buf = std::mem::take(&mut self.buf);
             let parsed = self.parse(&buf)?;
             self.buf = buf;
-            let Some((s, i, key)) = parsed else { continue };
-            chunk.samples.push(s);
+            let Some(Row {
+                sample,
+                intensity: i,
+                time: t,
+                key,
+            }) = parsed
+            else {
+                continue;
+            };
+            chunk.samples.push(sample);
             lines.push(self.line);
             if with_intensity {
                 intensity.push(i);
+            }
+            if with_time {
+                time.push(t);
             }
             if let Some(k) = key {
                 keys.push(k);
             }
         }
         chunk.intensity = with_intensity.then_some(intensity);
+        chunk.time = with_time.then_some(time);
         chunk.keys = with_key.then_some(keys);
         chunk.lines = Some(lines);
         Ok(chunk.samples.len())
@@ -609,10 +778,9 @@ impl SampleSource for TextSource {
 }
 
 impl TextSource {
-    /// One line: its sample, intensity and key, or `None` for a line with no sample (blank,
-    /// a comment, the header again, a bad line skipped, a row the filters leave out).
-    #[allow(clippy::type_complexity)]
-    fn parse(&mut self, buf: &[u8]) -> Result<Option<(Sample, f32, Option<Arc<str>>)>> {
+    /// One line: its sample, intensity, time and key, or `None` for a line with no sample
+    /// (blank, a comment, the header again, a bad line skipped, a row the filters leave out).
+    fn parse(&mut self, buf: &[u8]) -> Result<Option<Row>> {
         let Some(content) = self.content(buf)? else {
             return Ok(None);
         };
@@ -709,7 +877,15 @@ impl TextSource {
         }
         let key = f.key.as_ref().map(|(k, _)| normalize(&tokens[*k]));
         let key = key.map(|k| self.keys.get(k));
-        Ok(Some((Sample::new(vals[0], vals[1], vals[2]), vals[3], key)))
+        let time = m
+            .time
+            .map_or(f64::NAN, |k| time_cell(&tokens[k], comma, f.time_scale));
+        Ok(Some(Row {
+            sample: Sample::new(vals[0], vals[1], vals[2]),
+            intensity: vals[3],
+            time,
+            key,
+        }))
     }
 
     /// The error for a line that is a header other than the scan's, if it is one.
