@@ -179,31 +179,50 @@ fn rig_of(rig: Option<&PyRig>) -> Rig {
 // ---------------------------------------------------------------------------------------
 // Samples in
 
+/// `obj` as a numpy array of numbers (any float or integer dtype), with its shape; `what`
+/// names it in the error for any other dtype.
+fn numeric_array<'py>(
+    py: Python<'py>,
+    what: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<(Bound<'py, PyAny>, Vec<usize>)> {
+    let a = py.import("numpy")?.call_method1("asarray", (obj,))?;
+    let kind: String = a.getattr("dtype")?.getattr("kind")?.extract()?;
+    if !matches!(kind.as_str(), "f" | "i" | "u") {
+        let dtype = a.getattr("dtype")?.str()?.to_string();
+        return Err(value_err(format!(
+            "{what} must hold numbers (float or integer), not dtype {dtype}"
+        )));
+    }
+    let shape = a.getattr("shape")?.extract()?;
+    Ok((a, shape))
+}
+
+/// `a` as a C-contiguous float32 array: itself when it is one already, else numpy's copy.
+fn contiguous_f32<'py, D: numpy::ndarray::Dimension>(
+    py: Python<'py>,
+    a: Bound<'py, PyAny>,
+) -> PyResult<numpy::PyReadonlyArray<'py, f32, D>> {
+    let np = py.import("numpy")?;
+    let kwargs = PyDict::new(py);
+    kwargs.set_item("dtype", np.getattr("float32")?)?;
+    np.call_method("ascontiguousarray", (a,), Some(&kwargs))?
+        .extract()
+}
+
 /// Samples as the library takes them: a C-contiguous (N, 3) float32 array, copied only when
 /// `obj` is not one already (another float or integer dtype, another order, a list).
 fn samples_array<'py>(
     py: Python<'py>,
     obj: &Bound<'py, PyAny>,
 ) -> PyResult<PyReadonlyArray2<'py, f32>> {
-    let np = py.import("numpy")?;
-    let a = np.call_method1("asarray", (obj,))?;
-    let kind: String = a.getattr("dtype")?.getattr("kind")?.extract()?;
-    let shape: Vec<usize> = a.getattr("shape")?.extract()?;
-    if !matches!(kind.as_str(), "f" | "i" | "u") {
-        let dtype = a.getattr("dtype")?.str()?.to_string();
-        return Err(value_err(format!(
-            "samples must hold numbers (float or integer), not dtype {dtype}"
-        )));
-    }
+    let (a, shape) = numeric_array(py, "samples", obj)?;
     if shape.len() != 2 || shape[1] != 3 {
         return Err(value_err(format!(
             "samples must be an (N, 3) array of (distance, pan, tilt), not shape {shape:?}"
         )));
     }
-    let kwargs = PyDict::new(py);
-    kwargs.set_item("dtype", np.getattr("float32")?)?;
-    np.call_method("ascontiguousarray", (a,), Some(&kwargs))?
-        .extract::<PyReadonlyArray2<'py, f32>>()
+    contiguous_f32(py, a)
 }
 
 /// One 1-D column of samples as float32.
@@ -212,20 +231,13 @@ fn column<'py>(
     name: &str,
     obj: &Bound<'py, PyAny>,
 ) -> PyResult<PyReadonlyArray1<'py, f32>> {
-    let np = py.import("numpy")?;
-    let a = np.call_method1("asarray", (obj,))?;
-    let kind: String = a.getattr("dtype")?.getattr("kind")?.extract()?;
-    let ndim: usize = a.getattr("ndim")?.extract()?;
-    if !matches!(kind.as_str(), "f" | "i" | "u") || ndim != 1 {
-        let dtype = a.getattr("dtype")?.str()?.to_string();
+    let (a, shape) = numeric_array(py, name, obj)?;
+    if shape.len() != 1 {
         return Err(value_err(format!(
-            "{name} must be a 1-D array of numbers, not a {ndim}-D array of dtype {dtype}"
+            "{name} must be a 1-D array of numbers, not shape {shape:?}"
         )));
     }
-    let kwargs = PyDict::new(py);
-    kwargs.set_item("dtype", np.getattr("float32")?)?;
-    np.call_method("ascontiguousarray", (a,), Some(&kwargs))?
-        .extract::<PyReadonlyArray1<'py, f32>>()
+    contiguous_f32(py, a)
 }
 
 /// The samples of a call: `samples` (N, 3), or the three columns.

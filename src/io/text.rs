@@ -481,13 +481,23 @@ impl TextSource {
     /// Whether no field of the line names a column pantilt knows (distance, pan, tilt,
     /// intensity and their other names): a banner, not a header.
     fn names_no_column(&self, content: &str) -> bool {
+        let (_, tokens) = self.first_fields(content);
+        !tokens.iter().any(|t| known(t).is_some())
+    }
+
+    /// A line before the format is known: the delimiter given or the one it shows, and its
+    /// fields.
+    fn first_fields(&self, content: &str) -> (Delimiter, Vec<String>) {
         let delimiter = self
             .opts
             .delimiter
             .map_or_else(|| Delimiter::detect(content), Delimiter::from_option);
         let mut tokens = Vec::new();
         delimiter.split(content, &mut tokens);
-        !tokens.iter().any(|t| known(t).is_some())
+        (
+            delimiter,
+            tokens.into_iter().map(|t| t.into_owned()).collect(),
+        )
     }
 
     /// The line's text without comment and surrounding blanks; `None` when nothing is left.
@@ -570,13 +580,7 @@ impl TextSource {
     /// Sets the delimiter and the columns from the first line with content. Returns whether
     /// that line was a header (and so holds no sample).
     fn start(&mut self, content: &str) -> Result<bool> {
-        let delimiter = self
-            .opts
-            .delimiter
-            .map_or_else(|| Delimiter::detect(content), Delimiter::from_option);
-        let mut tokens = Vec::new();
-        delimiter.split(content, &mut tokens);
-        let tokens: Vec<String> = tokens.into_iter().map(|t| t.into_owned()).collect();
+        let (delimiter, tokens) = self.first_fields(content);
         let numeric = |t: &String| number(t, delimiter != Delimiter::Char(',')).is_ok();
         let is_header = tokens.iter().any(|t| !numeric(t));
         let names = match &self.opts.columns {
