@@ -139,6 +139,13 @@ impl PyRig {
         toml::to_string(&self.rig).map_err(|e| value_err(e.to_string()))
     }
 
+    /// Pickles as its rig file's text, so that a rig travels to other processes (Dask's
+    /// process pool, a `dask.distributed` cluster, `multiprocessing`).
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        let from_toml = py.get_type::<PyRig>().getattr("from_toml")?;
+        Ok((from_toml, (self.to_toml()?,)))
+    }
+
     /// The keys that differ from the default rig.
     fn __repr__(&self) -> PyResult<String> {
         let table = |r: &Rig| toml::Table::try_from(r).map_err(|e| value_err(e.to_string()));
@@ -874,8 +881,9 @@ fn source_of(py: Python<'_>, scan: &Bound<'_, PyAny>) -> PyResult<Opener> {
         }
     }
     let a = samples_array(py, scan)?;
-    let bytes: Vec<u8> =
-        bytemuck::cast_slice(a.as_slice().map_err(|e| value_err(e.to_string()))?).to_vec();
+    // One copy, shared by every pass (a range image reads the scan twice).
+    let bytes: std::sync::Arc<[u8]> =
+        bytemuck::cast_slice(a.as_slice().map_err(|e| value_err(e.to_string()))?).into();
     Ok(Box::new(move || {
         let input = pantilt::io::input(Box::new(std::io::Cursor::new(bytes.clone())));
         pantilt::io::source_from(input, Path::new("<array>.bin"), &InputOptions::default())

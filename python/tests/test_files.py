@@ -191,6 +191,11 @@ def test_dask_maps_convert_over_an_archive(tmp_path):
     )
     written = bag.compute(scheduler="threads")
     assert written == [5000] * 12
+    # Processes, as on a cluster: the function and its rig are pickled to each worker.
+    again = dask.bag.from_sequence(files[:2], npartitions=2).map(
+        lambda f: pantilt.convert(f, f.with_suffix(".ply"), rig=rig).written
+    )
+    assert again.compute(scheduler="processes", num_workers=2) == [5000] * 2
     for f in files:
         las = pytest.importorskip("laspy").read(str(f.with_suffix(".las")))
         s = np.fromfile(f, np.float32).reshape(-1, 3).astype(np.float64)

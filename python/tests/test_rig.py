@@ -86,3 +86,16 @@ def test_the_module_docstring_example_runs():
 
     result = doctest.testmod(pantilt)
     assert result.attempted >= 3 and result.failed == 0
+
+
+def test_a_rig_pickles_as_itself(rng):
+    import pickle
+
+    rig = pantilt.Rig(
+        pan_translation=rng.uniform(-0.1, 0.1, 3).tolist(),
+        tilt_translation=rng.uniform(-0.1, 0.1, 3).tolist(),
+        tilt_offset=float(rng.uniform(-3, 3)),
+        distance_unit="mm",
+        pose={"position": [1.5, -2.0, 0.25], "yaw": float(rng.uniform(-180, 180))},
+    )
+    assert pickle.loads(pickle.dumps(rig)) == rig
