@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::DVec3;
-use pantilt::bench::synthetic;
+use pantilt::hooks::scene::synthetic;
 use pantilt::{Backend, Camera, Gpu, GpuOptions, Renderer, Rig};
 
 const W: u32 = 1920;
@@ -30,18 +30,18 @@ impl Hardware {
         let device = &gpu.device;
         let source = format!(
             "{}\n{}",
-            pantilt::gpu::shaders::render_library(),
+            pantilt::hooks::shaders::render_library(),
             include_str!("raster_hw.wgsl")
         );
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raster_hw"),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         });
-        let k = pantilt::KernelParams {
+        let k = pantilt::hooks::KernelParams {
             count: samples.len() as u32,
-            ..pantilt::KernelParams::new(rig)
+            ..pantilt::hooks::KernelParams::new(rig)
         };
-        let c = cam.params().unwrap();
+        let c = pantilt::hooks::camera_params(cam).unwrap();
         let init = |label, contents: &[u8], usage| {
             device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),

@@ -7,13 +7,13 @@ use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::DVec3;
-use pantilt::bench::synthetic;
 use pantilt::cpu::reference;
-use pantilt::cpu::transform::{self as fast, CpuKernel};
-use pantilt::gpu::GpuTransform;
-use pantilt::{
-    Backend, Camera, ConvertOptions, Gpu, GpuOptions, KernelParams, Point, Renderer, Rig,
-};
+use pantilt::hooks::cpu as fast;
+use pantilt::hooks::scene::synthetic;
+use pantilt::hooks::GpuTransform;
+use pantilt::hooks::KernelParams;
+use pantilt::CpuKernel;
+use pantilt::{Backend, Camera, ConvertOptions, Gpu, GpuOptions, Point, Renderer, Rig};
 
 fn sizes() -> Vec<usize> {
     if std::env::var("PANTILT_BENCH_QUICK").is_ok() {

@@ -140,7 +140,7 @@ fn within(x: f32, lo: f32, hi: f32) -> bool {
 }
 
 // The validity test of RawLimits::code: 0 for a point, else the first reason that applies
-// (1 non-finite, 2 no return, 3 angle out of range, 4 below min_range, 5 above max_range).
+// (the REASON_ codes of the prelude, in the order of the checks).
 // Every test is made and the code chosen from the last reason to the first, without
 // branches: lanes of a workgroup that disagree cost nothing extra.
 fn reason_code(d_raw: f32, pan: f32, tilt: f32, l: RawLimits) -> u32 {
@@ -149,12 +149,13 @@ fn reason_code(d_raw: f32, pan: f32, tilt: f32, l: RawLimits) -> u32 {
         & ((bitcast<u32>(pan) & exponent) != exponent)
         & ((bitcast<u32>(tilt) & exponent) != exponent);
     let d = order_key(d_raw);
-    var code = select(5u, 0u, d <= order_key(l.distance_hi));
-    code = select(4u, code, d >= order_key(l.distance_lo));
-    code = select(3u, code, within(pan, l.pan_lo, l.pan_hi) & within(tilt, l.tilt_lo, l.tilt_hi));
+    var code = select(REASON_ABOVE_MAX_RANGE, 0u, d <= order_key(l.distance_hi));
+    code = select(REASON_BELOW_MIN_RANGE, code, d >= order_key(l.distance_lo));
+    let angles = within(pan, l.pan_lo, l.pan_hi) & within(tilt, l.tilt_lo, l.tilt_hi);
+    code = select(REASON_ANGLE_OUT_OF_RANGE, code, angles);
     // A return is a positive distance, subnormals included: above +0 in key order.
-    code = select(2u, code, d > order_key(0.0));
-    return select(1u, code, finite);
+    code = select(REASON_NO_RETURN, code, d > order_key(0.0));
+    return select(REASON_NON_FINITE, code, finite);
 }
 
 // The flat sample index of this invocation: dispatches are 2-D past 65535 workgroups.

@@ -10,6 +10,8 @@ use crate::kernel::{KernelParams, PackedRecords};
 use crate::rig::Rig;
 use crate::sample::{Point, Sample};
 
+use rayon::prelude::*;
+
 /// Which backend to use.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum BackendKind {
@@ -61,11 +63,11 @@ enum Inner {
 /// Samples as the compute stages take them: decoded, and (for packed raw records) the records
 /// themselves, which a discrete GPU decodes to save upload bytes.
 #[derive(Clone, Copy, Debug)]
-pub struct Samples<'a> {
+pub(crate) struct Samples<'a> {
     /// The decoded samples.
-    pub samples: &'a [Sample],
+    pub(crate) samples: &'a [Sample],
     /// The same samples as packed records, when they came as such.
-    pub packed: Option<PackedRecords<'a>>,
+    pub(crate) packed: Option<PackedRecords<'a>>,
 }
 
 impl<'a> From<&'a [Sample]> for Samples<'a> {
@@ -167,31 +169,54 @@ impl Backend {
         }
     }
 
-    /// Transforms raw samples into points with the kernel constants `k`; `out` has one point
-    /// per sample. Invalid samples are not filtered here: a NaN sample gives a NaN point.
+    /// [`Backend::transform`] into `out` (one point per sample), and the reason code
+    /// of every sample into `codes` ([`crate::Invalid::code`], 0 for a point); whether any sample is
+    /// invalid. Invalid samples' points are NaN: the one rule of every path (Python's NaN
+    /// rows too).
     pub fn transform_into(
         &mut self,
-        k: &KernelParams,
+        rig: &Rig,
         samples: &[Sample],
         out: &mut [Point],
-    ) -> Result<()> {
-        match &mut self.inner {
-            Inner::Cpu(kernel) => {
-                cpu::transform(*kernel, k, samples, out);
-                Ok(())
-            }
-            Inner::Gpu(g) => g.transform(k, samples, out),
+        codes: &mut [u8],
+    ) -> Result<bool> {
+        assert_eq!(samples.len(), out.len(), "one point per sample");
+        let k = KernelParams::new(rig);
+        let any = self.transform_classify(&k, Samples::from(samples), out, codes)?;
+        if any {
+            // In parallel: on one core this pass over every sample would take as long as
+            // the transform.
+            const PIECE: usize = 1 << 16;
+            out.par_chunks_mut(PIECE)
+                .zip(codes.par_chunks(PIECE))
+                .for_each(|(points, codes)| {
+                    for (p, _) in points.iter_mut().zip(codes).filter(|(_, c)| **c != 0) {
+                        *p = Point::NAN;
+                    }
+                });
         }
+        Ok(any)
     }
 
-    /// [`Backend::transform_into`], and the reason code of every sample into `codes`
-    /// (`k.limits`); whether any sample is invalid. On the GPU the CPU classifies meanwhile,
-    /// and a GPU whose transfers are copies (a discrete GPU: no mapped buffers) decodes packed
-    /// records itself, so it is sent the records' bytes, not 12 a sample. Where buffers are
-    /// mapped (lavapipe, integrated GPUs) nothing crosses a bus and the shader's decoding
-    /// would only add work (lavapipe: 21.1 against 32.7 M samples/s with 6-byte records), so
-    /// the decoded samples are sent.
-    pub fn transform_classify(
+    /// Transforms raw samples into points (metres, the seed frame, the rig's pose applied),
+    /// one per sample, in order; an invalid sample (no return, out of range, non-finite: see
+    /// [`Rig::classify`]) gives a NaN point, as every path does.
+    pub fn transform(&mut self, rig: &Rig, samples: &[Sample]) -> Result<Vec<Point>> {
+        let mut out = vec![Point::default(); samples.len()];
+        let mut codes = vec![0; samples.len()];
+        self.transform_into(rig, samples, &mut out, &mut codes)?;
+        Ok(out)
+    }
+
+    /// The points of raw samples with the kernel constants `k`, and the reason code of every
+    /// sample into `codes` (`k.limits`); whether any sample is invalid. Invalid samples' points
+    /// are whatever the arithmetic gives: the caller drops them. On the GPU the CPU classifies
+    /// meanwhile, and a GPU whose transfers are copies (a discrete GPU: no mapped buffers)
+    /// decodes packed records itself, so it is sent the records' bytes, not 12 a sample. Where
+    /// buffers are mapped (lavapipe, integrated GPUs) nothing crosses a bus and the shader's
+    /// decoding would only add work (lavapipe: 21.1 against 32.7 M samples/s with 6-byte
+    /// records), so the decoded samples are sent.
+    pub(crate) fn transform_classify(
         &mut self,
         k: &KernelParams,
         input: Samples,
@@ -213,13 +238,5 @@ impl Backend {
                 done.map(|()| any)
             }
         }
-    }
-
-    /// Transforms raw samples into points, one per sample, in order. Invalid samples are not
-    /// filtered here: a NaN sample gives a NaN point (see [`Rig::classify`]).
-    pub fn transform(&mut self, rig: &Rig, samples: &[Sample]) -> Result<Vec<Point>> {
-        let mut out = vec![Point::default(); samples.len()];
-        self.transform_into(&KernelParams::new(rig), samples, &mut out)?;
-        Ok(out)
     }
 }

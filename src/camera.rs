@@ -3,8 +3,6 @@
 
 use glam::DVec3;
 
-use crate::error::CameraError;
-
 /// A pinhole camera: at `eye`, looking at `look_at`, `up` roughly up; `fov_deg` is the
 /// horizontal field of view; pixels are square and the principal point is the image centre.
 /// Positions are metres in the seed frame (x forward, y right, z up).
@@ -42,17 +40,27 @@ pub struct Basis {
 }
 
 impl Camera {
-    /// A camera with the defaults: up +z, 90° field of view, 1 mm to 65.535 m, 1-pixel points.
+    /// The default horizontal field of view, degrees.
+    pub const FOV_DEG: f64 = 90.0;
+    /// The default near plane, metres.
+    pub const NEAR: f64 = 1e-3;
+    /// The default far plane, metres: the farthest depth a 16-bit millimetre PNG holds.
+    pub const FAR: f64 = 65.535;
+    /// The default image size, pixels.
+    pub const SIZE: (u32, u32) = (640, 480);
+
+    /// A camera with the defaults: up +z, a [`Camera::FOV_DEG`] field of view, [`Camera::NEAR`]
+    /// to [`Camera::FAR`], 1-pixel points.
     pub fn looking(eye: DVec3, look_at: DVec3, width: u32, height: u32) -> Camera {
         Camera {
             eye,
             look_at,
             up: DVec3::Z,
-            fov_deg: 90.0,
+            fov_deg: Self::FOV_DEG,
             width,
             height,
-            near: 1e-3,
-            far: 65.535,
+            near: Self::NEAR,
+            far: Self::FAR,
             point_size: 1,
         }
     }
@@ -70,7 +78,10 @@ impl Camera {
         }
         let forward = view.normalize();
         let side = self.up.cross(forward);
-        if self.up.length() < 1e-12 || side.length() < 1e-9 * self.up.length() {
+        if self.up.length() < 1e-12 {
+            return Err(CameraError::NoUp { up: fmt(self.up) });
+        }
+        if side.length() < 1e-9 * self.up.length() {
             return Err(CameraError::UpParallel {
                 up: fmt(self.up),
                 forward: fmt(forward),
@@ -110,7 +121,7 @@ impl Camera {
     }
 
     /// The kernel form of the camera.
-    pub fn params(&self) -> Result<CameraParams, CameraError> {
+    pub(crate) fn params(&self) -> Result<CameraParams, CameraError> {
         let b = self.basis()?;
         let v4 = |v: DVec3| [v.x as f32, v.y as f32, v.z as f32, 0.0];
         Ok(CameraParams {
@@ -132,6 +143,77 @@ impl Camera {
 
 fn fmt(v: DVec3) -> String {
     format!("{},{},{}", v.x, v.y, v.z)
+}
+
+/// A camera that cannot render.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CameraError {
+    /// A position or direction is not finite.
+    #[error("the camera's eye, look-at point and up direction must be finite")]
+    NotFinite,
+    /// The eye is the point looked at.
+    #[error("the eye {eye} equals the look-at point: the camera has no view direction")]
+    NoViewDirection {
+        /// The eye, `x,y,z`.
+        eye: String,
+    },
+    /// Up has no length.
+    #[error("the up direction {up} has no length: give one such as 0,0,1")]
+    NoUp {
+        /// Up, `x,y,z`.
+        up: String,
+    },
+    /// Up is parallel to the view direction.
+    #[error(
+        "the up direction {up} is parallel to the view direction {forward}: choose another up"
+    )]
+    UpParallel {
+        /// Up, `x,y,z`.
+        up: String,
+        /// The view direction, `x,y,z`.
+        forward: String,
+    },
+    /// A field of view outside (0, 180) degrees.
+    #[error("the field of view {fov} degrees must be more than 0 and less than 180")]
+    FieldOfView {
+        /// Degrees.
+        fov: f64,
+    },
+    /// An image side outside 1..=16384 pixels.
+    #[error("the image size {width}x{height}: each side must be 1 to 16384 pixels")]
+    Size {
+        /// Pixels.
+        width: u32,
+        /// Pixels.
+        height: u32,
+    },
+    /// Near and far planes out of order.
+    #[error("near {near} and far {far} must satisfy 0 < near < far")]
+    NearFar {
+        /// Metres.
+        near: f64,
+        /// Metres.
+        far: f64,
+    },
+    /// A point size outside 1..=64 pixels.
+    #[error("the point size {size} must be 1 to 64 pixels")]
+    PointSize {
+        /// Pixels.
+        size: u32,
+    },
+    /// More pixels than the GPU's largest storage binding holds.
+    #[error(
+        "{width}x{height} pixels do not fit this GPU's largest storage binding ({limit} bytes)"
+    )]
+    TooLargeForGpu {
+        /// Pixels.
+        width: u32,
+        /// Pixels.
+        height: u32,
+        /// Bytes.
+        limit: u64,
+    },
 }
 
 /// The camera as the render kernels see it.

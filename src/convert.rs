@@ -14,14 +14,40 @@ use crate::cancel::Cancel;
 use crate::cpu::transform::CpuKernel;
 use crate::error::{Error, Result};
 use crate::gpu::GpuOptions;
-use crate::io::{
-    self, BadLine, Batch, Chunk, Field, InputOptions, KeyColumn, OutputFormat, OutputOptions,
-    PointSink, ReadReport, SinkReport, BAD_LINE_EXAMPLES,
+use crate::io::output::{commit_all, AtomicOutput, Files, Staged};
+use crate::io::sink::{self, Batch, Field, OutputOptions, PointSink, Sink, SinkReport, WriteError};
+use crate::io::source::{
+    BadLine, Chunk, InputOptions, KeyColumn, ReadReport, Source, BAD_LINE_EXAMPLES,
 };
-use crate::kernel::{Invalid, KernelParams};
-use crate::rig::{HeaderUnits, Rig};
-use crate::sample::Point;
+use crate::kernel::KernelParams;
+use crate::rig::{Rig, UnitsUsed};
+use crate::sample::{Invalid, Place, Point, Sample};
 use crate::stream::{Chunks, ProgressFn, SourceInfo, DEFAULT_CHUNK};
+
+/// Why a scan cannot be converted as asked.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScanError {
+    /// An invalid sample where the policy is to fail on the first one.
+    #[error(
+        "{place}: the sample is invalid ({reason}): distance {}, pan {}, tilt {}",
+        sample.distance, sample.pan, sample.tilt
+    )]
+    InvalidSample {
+        /// Where the sample is in the input.
+        place: Place,
+        /// Why it is invalid.
+        reason: Invalid,
+        /// The raw sample.
+        sample: Sample,
+    },
+    /// An intensity field asked of an input that has none.
+    #[error("the input has no intensity (or strength) column to write")]
+    NoIntensity,
+    /// An output split by a column, of an input that does not carry it.
+    #[error("the input has no column to split by")]
+    NoSplitColumn,
+}
 
 /// What happens to invalid samples (non-finite, no return, out of range).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -103,6 +129,9 @@ pub struct ConvertOptions {
     pub cancel: Cancel,
     /// Told after each chunk.
     pub progress: Option<ProgressFn>,
+    /// Files the run reads besides its scans (rig and site files), which no output may be
+    /// ([`convert_files`]).
+    pub also_reads: Vec<PathBuf>,
 }
 
 impl fmt::Debug for ConvertOptions {
@@ -142,7 +171,7 @@ pub struct Counts {
     pub kept_nan: u64,
     /// Dropped samples, by reason, in the order of [`Invalid::ALL`] (index: reason code − 1).
     pub dropped: [u64; 5],
-    /// Bad lines skipped ([`crate::io::BadLines::Skip`]).
+    /// Bad lines skipped ([`crate::BadLines`]).
     pub bad_lines: u64,
     /// The first of them.
     pub bad_line_examples: Vec<BadLine>,
@@ -154,8 +183,9 @@ pub struct Counts {
     pub unselected: u64,
     /// LAS intensities outside 0..65535 or with a fraction, clamped and rounded.
     pub clamped_intensity: u64,
-    /// The units a header named and the conversion used (`Distance (cm)`).
-    pub units_from_header: Vec<HeaderUnits>,
+    /// The units each input was read with, and where each came from (the rig, the header,
+    /// or assumed).
+    pub units: Vec<UnitsUsed>,
     /// Each file written and its points (one, or one per value with `split_by`).
     pub outputs: Vec<(PathBuf, u64)>,
     /// The organized grid a PCD was written with (points per row, rows), when it has one.
@@ -195,50 +225,52 @@ impl Counts {
     }
 }
 
-impl fmt::Display for Counts {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
+impl Counts {
+    /// The books in one line: `read 7, written 2, dropped 5 (non-finite 2, ...), 1 bad line;
+    /// ...`, with `filters` naming the caller's row filter (`--where` on the command line).
+    pub fn describe(&self, filters: &str) -> String {
+        let mut f = format!(
             "read {}, written {}, dropped {}",
             self.read,
             self.written,
             self.dropped()
-        )?;
+        );
         let why = self.dropped_by_reason();
         if !why.is_empty() {
             let parts: Vec<String> = why.iter().map(|(w, n)| format!("{w} {n}")).collect();
-            write!(f, " ({})", parts.join(", "))?;
+            f += &format!(" ({})", parts.join(", "));
         }
         let s = |n: u64| if n == 1 { "" } else { "s" };
-        write!(f, ", {} bad line{}", self.bad_lines, s(self.bad_lines))?;
+        f += &format!(", {} bad line{}", self.bad_lines, s(self.bad_lines));
         if self.repeated_headers > 0 {
             let n = self.repeated_headers;
-            write!(f, "; {n} repeated header{} skipped", s(n))?;
+            f += &format!("; {n} repeated header{} skipped", s(n));
         }
         if self.banner_lines > 0 {
             let n = self.banner_lines;
-            write!(f, "; {n} banner line{} before the header skipped", s(n))?;
+            f += &format!("; {n} banner line{} before the header skipped", s(n));
         }
         if self.unselected > 0 {
-            write!(
-                f,
-                "; {} row{} left out by --where",
-                self.unselected,
-                s(self.unselected)
-            )?;
+            let n = self.unselected;
+            f += &format!("; {n} row{} left out by {filters}", s(n));
         }
         if self.kept_nan > 0 {
-            write!(f, "; {} invalid kept as NaN points", self.kept_nan)?;
+            f += &format!("; {} invalid kept as NaN points", self.kept_nan);
         }
         if self.clamped_intensity > 0 {
             let n = self.clamped_intensity;
-            write!(
-                f,
+            f += &format!(
                 "; {n} intensit{} clamped to LAS's 0..65535",
                 if n == 1 { "y" } else { "ies" }
-            )?;
+            );
         }
-        Ok(())
+        f
+    }
+}
+
+impl fmt::Display for Counts {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.describe("the filters"))
     }
 }
 
@@ -282,25 +314,34 @@ pub fn convert_files(
     opts: &ConvertOptions,
 ) -> Result<Counts> {
     assert!(!stations.is_empty(), "at least one input");
-    // What the output can hold, and that it is not an input, is checked before any work.
-    let format = OutputFormat::from_path(output)?;
+    // What the output can hold, and that it is none of the inputs, is checked before any
+    // work.
+    let format = sink::check(output, &opts.output, opts.fields.as_deref().unwrap_or(&[]))?;
     if opts.policy == Policy::Keep && !format.holds_nan() {
-        return Err(Error::NanNotHeld {
-            path: output.to_owned(),
-            format: format.name(),
-        });
+        return Err(Error::write(
+            output,
+            WriteError::NanNotHeld {
+                format: format.name(),
+            },
+        ));
     }
-    for s in stations {
-        refuse_overwriting(&s.path, output)?;
+    let files = Files::new();
+    for path in stations.iter().map(|s| &s.path).chain(&opts.also_reads) {
+        files.input(path);
     }
     let mut input = opts.input.clone();
     if let Some(column) = &opts.split_by {
         input.key_column = KeyColumn::Named(column.clone());
     }
+    // A split's outputs are claimed as their names appear; a single output now.
+    let claimed = match &opts.split_by {
+        Some(_) => None,
+        None => Some(files.claim_target(output, format.writes(&opts.output), format.name())?),
+    };
     let open = |path: &Path| {
         let (path, input) = (path.to_owned(), input.clone());
         Chunks::open(
-            Box::new(move || io::open_source(&path, &input)),
+            Box::new(move || Source::open(&path, &input)),
             chunk_len(opts),
             &opts.cancel,
         )
@@ -314,14 +355,12 @@ pub fn convert_files(
             Vec::new()
         }
     });
-    let sink: Box<dyn PointSink> = match &opts.split_by {
-        Some(column) => Box::new(io::split::SplitSink::new(
-            output,
-            &opts.output,
-            &fields,
-            column,
-        )?),
-        None => io::open_sink(output, &opts.output, &fields)?,
+    let sink: Box<dyn PointSink> = match (&opts.split_by, claimed) {
+        (Some(column), _) => sink::open_split(&files, output, &opts.output, &fields, column)?,
+        (None, Some(target)) => {
+            sink::sink_into(AtomicOutput::create(target)?, format, &opts.output, &fields)?
+        }
+        (None, None) => unreachable!("claimed above"),
     };
     let mut first = Some(first);
     let inputs = stations.iter().enumerate().map(|(i, s)| {
@@ -334,44 +373,19 @@ pub fn convert_files(
     run(inputs, sink, backend, opts)
 }
 
-/// Refuses an output that is one of the inputs (the same file by device and inode, or by
-/// canonical path), which the conversion would overwrite while reading it.
-fn refuse_overwriting(input: &Path, output: &Path) -> Result<()> {
-    if input == Path::new("-") {
-        return Ok(());
-    }
-    let same = match (std::fs::metadata(input), std::fs::metadata(output)) {
-        #[cfg(unix)]
-        (Ok(a), Ok(b)) => {
-            use std::os::unix::fs::MetadataExt;
-            a.dev() == b.dev() && a.ino() == b.ino()
-        }
-        _ => matches!(
-            (input.canonicalize(), output.canonicalize()),
-            (Ok(a), Ok(b)) if a == b
-        ),
-    };
-    if same {
-        return Err(Error::OutputIsInput {
-            path: output.to_owned(),
-        });
-    }
-    Ok(())
-}
-
 /// Converts everything `source` yields into `sink`, writing the sink's fields. On any error,
 /// or when `opts.cancel` is cancelled, the sink is dropped unfinished, which removes its
 /// temporary file. Of `opts`, this uses the rig, policy, frame, chunk, cancel and progress.
 pub fn convert(
-    source: Box<dyn io::SampleSource + Send>,
-    sink: Box<dyn PointSink>,
+    source: Source,
+    sink: Sink,
     backend: &mut Backend,
     opts: &ConvertOptions,
 ) -> Result<Counts> {
     let chunks = Chunks::new(source, chunk_len(opts), &opts.cancel);
     run(
         std::iter::once((chunks, opts.rig.clone())),
-        sink,
+        sink.0,
         backend,
         opts,
     )
@@ -399,6 +413,7 @@ fn run(
     backend: &mut Backend,
     opts: &ConvertOptions,
 ) -> Result<Counts> {
+    let output = sink.path().to_owned();
     let fields = sink.fills();
     let wants_time = sink.wants_time();
     let splitting = sink.splits();
@@ -408,22 +423,18 @@ fn run(
     let result = (|| -> Result<()> {
         for (station, (mut chunks, rig)) in inputs.enumerate() {
             let info = chunks.info()?.clone();
+            let scan_error = |source| Error::Scan {
+                path: info.path.clone(),
+                source,
+            };
             if fields.contains(&Field::Intensity) && !info.has_intensity {
-                return Err(Error::NoIntensity { path: info.path });
+                return Err(scan_error(ScanError::NoIntensity));
             }
             if splitting && info.key_column.is_none() {
-                return Err(Error::NoSplitColumn { path: info.path });
+                return Err(scan_error(ScanError::NoSplitColumn));
             }
-            let rig = if info.header_units == HeaderUnits::default() {
-                rig
-            } else {
-                counts.units_from_header.push(info.header_units.clone());
-                rig.with_header_units(&info.header_units)
-                    .map_err(|source| Error::RigForInput {
-                        path: info.path.clone(),
-                        source,
-                    })?
-            };
+            let (rig, units) = chunks.rig_for(&rig)?;
+            counts.units.push(units);
             let job = Job {
                 rig: &rig,
                 k: KernelParams::new(&rig),
@@ -447,11 +458,14 @@ fn run(
     })();
     // A grid given must hold every point; one found is used where invalid samples were kept.
     let result = result.and_then(|()| match opts.output.grid {
-        Some((w, h)) if w * h != counts.written => Err(Error::GridMismatch {
-            width: w,
-            height: h,
-            points: counts.written,
-        }),
+        Some((w, h)) if w.checked_mul(h) != Some(counts.written) => Err(Error::write(
+            &output,
+            WriteError::GridMismatch {
+                width: w,
+                height: h,
+                points: counts.written,
+            },
+        )),
         Some(grid) => Ok(Some(grid)),
         None if opts.policy == Policy::Keep => Ok(raster.grid()),
         None => Ok(None),
@@ -464,7 +478,10 @@ fn run(
         .join()
         .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
     result?;
-    let report = written?;
+    let (report, staged) = written?;
+    // Every output is complete: they appear together, unless the run was stopped meanwhile.
+    opts.cancel.check()?;
+    commit_all(staged)?;
     counts.clamped_intensity = report.clamped_intensity;
     counts.outputs = report.files;
     counts.grid = report.grid;
@@ -514,11 +531,13 @@ impl Job<'_> {
                 backend.transform_classify(&self.k, input, &mut batch.points, &mut why)?;
             if any_invalid && self.opts.policy == Policy::Strict {
                 let i = why.iter().position(|&c| c != 0).unwrap();
-                return Err(Error::InvalidSample {
+                return Err(Error::Scan {
                     path: self.info.path.clone(),
-                    place: self.info.place(&chunk, i, first + i as u64),
-                    reason: Invalid::from_code(why[i]).unwrap(),
-                    sample: chunk.samples[i],
+                    source: ScanError::InvalidSample {
+                        place: self.info.place(&chunk, i, first + i as u64),
+                        reason: Invalid::from_code(why[i]).unwrap(),
+                        sample: chunk.samples[i],
+                    },
                 });
             }
             if self.opts.policy == Policy::Keep {
@@ -678,12 +697,15 @@ impl RasterShape {
 
 /// The writer thread: writes batches, finishes the file on [`ToWriter::Finish`], and drops
 /// the sink unfinished (removing its temporary file) if the channel closes without it.
+/// What the writer thread ends with: the sink's report and its complete outputs.
+type Finished = Result<(SinkReport, Vec<Staged>)>;
+
 fn spawn_writer(
     mut sink: Box<dyn PointSink>,
 ) -> (
     SyncSender<ToWriter>,
     Receiver<Batch>,
-    thread::JoinHandle<Result<SinkReport>>,
+    thread::JoinHandle<Finished>,
 ) {
     let (tx, rx) = sync_channel::<ToWriter>(2);
     let (free_tx, free_rx) = channel::<Batch>();
@@ -702,7 +724,7 @@ fn spawn_writer(
                 }
             }
         }
-        Ok(SinkReport::default())
+        Ok((SinkReport::default(), Vec::new()))
     });
     (tx, free_rx, handle)
 }

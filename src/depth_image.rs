@@ -8,7 +8,10 @@ use rayon::prelude::*;
 
 use crate::cpu::render::EMPTY;
 use crate::error::{Error, Result};
-use crate::io::{self, image};
+use crate::io::image;
+use crate::io::output::{Files, Outputs};
+use crate::io::sink::WriteError;
+use crate::io::source::extension;
 
 /// A depth image: metres per pixel, row 0 at the top, 0 where no point fell.
 #[derive(Clone, Debug, PartialEq)]
@@ -33,16 +36,41 @@ pub enum DepthFormat {
 impl DepthFormat {
     /// The format of `path`, by its extension; any other extension is an error.
     pub fn from_path(path: &Path) -> Result<DepthFormat> {
-        match io::extension(path).as_deref() {
+        match extension(path).as_deref() {
             Some("png") => Ok(DepthFormat::PngMillimetres),
             Some("tif" | "tiff") => Ok(DepthFormat::TiffMetres),
-            other => Err(Error::UnknownExtension {
-                path: path.to_owned(),
-                ext: other.unwrap_or("").to_owned(),
-                what: "depth image",
-                expected: ".png (16-bit mm) or .tif (float metres)",
-            }),
+            other => Err(Error::write(
+                path,
+                WriteError::UnknownExtension {
+                    ext: other.unwrap_or("").to_owned(),
+                    what: "depth image",
+                    expected: ".png (16-bit mm) or .tif (float metres)",
+                },
+            )),
         }
+    }
+
+    /// The format's name for messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            DepthFormat::PngMillimetres => "PNG",
+            DepthFormat::TiffMetres => "TIFF",
+        }
+    }
+
+    /// The format of a colour preview's path: `.png` only.
+    pub fn check_preview(path: &Path) -> Result<()> {
+        if extension(path).as_deref() != Some("png") {
+            return Err(Error::write(
+                path,
+                WriteError::UnknownExtension {
+                    ext: extension(path).unwrap_or_default(),
+                    what: "preview",
+                    expected: ".png",
+                },
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -80,6 +108,11 @@ impl DepthImage {
         self.metres.iter().filter(|&&m| m > 0.0).count()
     }
 
+    /// Pixels farther than a 16-bit millimetre PNG holds (65.535 m): written as 65535.
+    pub fn saturated(&self) -> usize {
+        self.metres.iter().filter(|&&m| m as f64 > 65.5355).count()
+    }
+
     /// Millimetres, rounded, for the 16-bit PNG (0: no point).
     pub fn millimetres(&self) -> Vec<u16> {
         // Half away from zero: m · 1000 is exact in f64 (24 + 10 bits), and so is adding 0.5
@@ -91,35 +124,19 @@ impl DepthImage {
             .collect()
     }
 
-    /// Writes the image in the format `path`'s extension names ([`DepthFormat`]).
-    pub fn write(&self, path: &Path) -> Result<()> {
-        match DepthFormat::from_path(path)? {
-            DepthFormat::PngMillimetres => self.write_png_mm(path),
-            DepthFormat::TiffMetres => self.write_tiff(path),
+    /// The file of the image in `format`.
+    pub fn encode(&self, format: DepthFormat) -> std::result::Result<Vec<u8>, WriteError> {
+        match format {
+            DepthFormat::PngMillimetres => {
+                image::png16(self.width, self.height, self.millimetres())
+            }
+            DepthFormat::TiffMetres => image::tiff_f32(self.width, self.height, &self.metres),
         }
     }
 
-    /// Writes the 16-bit grayscale PNG of millimetres.
-    pub fn write_png_mm(&self, path: &Path) -> Result<()> {
-        image::write_png16(path, self.width, self.height, self.millimetres())
-    }
-
-    /// Writes a 32-bit float grayscale TIFF of metres (0: no point).
-    pub fn write_tiff(&self, path: &Path) -> Result<()> {
-        image::write_tiff_f32(path, self.width, self.height, &self.metres)
-    }
-
-    /// Writes an 8-bit colour PNG of the depth: turbo from near (blue) to far (red), black
-    /// where there is no point.
-    pub fn write_preview(&self, path: &Path) -> Result<()> {
-        if io::extension(path).as_deref() != Some("png") {
-            return Err(Error::UnknownExtension {
-                path: path.to_owned(),
-                ext: io::extension(path).unwrap_or_default(),
-                what: "preview",
-                expected: ".png",
-            });
-        }
+    /// An 8-bit colour PNG of the depth: turbo from near (blue) to far (red), black where
+    /// there is no point.
+    pub fn encode_preview(&self) -> std::result::Result<Vec<u8>, WriteError> {
         let (lo, hi) = self
             .metres
             .iter()
@@ -128,16 +145,40 @@ impl DepthImage {
                 (lo.min(m), hi.max(m))
             });
         let span = (hi - lo).max(1e-6);
-        let mut rgb = Vec::with_capacity(self.metres.len() * 3);
-        for &m in &self.metres {
-            if m > 0.0 {
-                let c = colorous::TURBO.eval_continuous(((m - lo) / span) as f64);
-                rgb.extend_from_slice(&[c.r, c.g, c.b]);
-            } else {
-                rgb.extend_from_slice(&[0, 0, 0]);
-            }
+        let rgb: Vec<u8> = self
+            .metres
+            .par_iter()
+            .flat_map_iter(|&m| {
+                if m > 0.0 {
+                    let c = colorous::TURBO.eval_continuous(((m - lo) / span) as f64);
+                    [c.r, c.g, c.b]
+                } else {
+                    [0, 0, 0]
+                }
+            })
+            .collect();
+        image::rgb_png(self.width, self.height, rgb)
+    }
+
+    /// Writes the image in the format `path`'s extension names ([`DepthFormat`]), and a
+    /// colour preview when `preview` names one, together (both or neither appear).
+    pub fn write(&self, path: &Path, preview: Option<&Path>) -> Result<()> {
+        let format = DepthFormat::from_path(path)?;
+        if let Some(p) = preview {
+            DepthFormat::check_preview(p)?;
         }
-        image::write_rgb_png(path, self.width, self.height, rgb)
+        let mut outputs = Outputs::new(&Files::new());
+        outputs.claim(path, format.name())?;
+        if let Some(p) = preview {
+            outputs.claim(p, "PNG")?;
+        }
+        let encoded = self.encode(format).map_err(|e| Error::write(path, e))?;
+        outputs.put(path, encoded)?;
+        if let Some(p) = preview {
+            let encoded = self.encode_preview().map_err(|e| Error::write(p, e))?;
+            outputs.put(p, encoded)?;
+        }
+        outputs.commit()
     }
 }
 

@@ -6,7 +6,7 @@ use crate::backend::{Backend, Samples};
 use crate::cancel::Cancel;
 use crate::convert::Counts;
 use crate::error::Result;
-use crate::io::SampleSource;
+use crate::io::source::Source;
 use crate::kernel::KernelParams;
 use crate::rig::Rig;
 use crate::sample::Point;
@@ -70,7 +70,7 @@ pub const MAX_RUNS: usize = 100;
 
 /// Reads `source` to the end and describes it.
 pub fn scan_info(
-    source: Box<dyn SampleSource + Send>,
+    source: Source,
     rig: &Rig,
     backend: &mut Backend,
     cancel: &Cancel,
@@ -78,17 +78,9 @@ pub fn scan_info(
     let mut info = ScanInfo::default();
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
     let source_info = chunks.info()?.clone();
-    let rig = &rig
-        .with_header_units(&source_info.header_units)
-        .map_err(|source| crate::Error::RigForInput {
-            path: source_info.path.clone(),
-            source,
-        })?;
-    if source_info.header_units != Default::default() {
-        info.counts
-            .units_from_header
-            .push(source_info.header_units.clone());
-    }
+    let (rig, units) = chunks.rig_for(rig)?;
+    let rig = &rig;
+    info.counts.units.push(units);
     info.columns = source_info.columns.clone();
     let k = KernelParams::new(rig);
     let mut runs: Vec<(std::sync::Arc<str>, u64)> = Vec::new();

@@ -53,10 +53,16 @@
 //! # Ok::<(), pantilt::Error>(())
 //! ```
 //!
-//! Where things live: the geometry in [`Rig`] (`rig.rs`), what the CPU and GPU kernels share —
-//! constants, uniform, validity test — in [`kernel`], the CPU twins in [`cpu`], the GPU stages
-//! in [`gpu`] (shaders in `shaders/`), readers and writers in [`io`].
+//! Where things live: the geometry in [`Rig`] (`rig.rs`), the f64 oracle in
+//! [`cpu::reference`], what the CPU and GPU kernels share in `kernel/`, the CPU twins in
+//! `cpu/`, the GPU stages in `gpu/` (shaders in `shaders/`), readers and writers in `io/`.
+//! The API is what is re-exported here; the rest is private.
 #![warn(missing_docs)]
+// Every `pub` item is part of the API or of the hidden test hooks: checked where the hooks
+// are built (they are the only other way out of the crate).
+#![cfg_attr(feature = "test-util", warn(unreachable_pub))]
+// What only the hooks use is dead in a build without them; the lint runs in the build with them.
+#![cfg_attr(not(feature = "bench"), allow(dead_code))]
 
 mod backend;
 mod calibrate;
@@ -66,46 +72,147 @@ mod convert;
 pub mod cpu;
 mod depth_image;
 mod error;
-pub mod gpu;
+mod gpu;
 mod info;
-pub mod io;
-pub mod kernel;
+mod io;
+mod kernel;
 mod range_image;
 mod render;
 mod rig;
 mod sample;
-pub mod scene;
+#[cfg(feature = "bench")]
+mod scene;
 mod stream;
+mod values;
 
-#[doc(hidden)]
-pub mod bench;
-
-pub use backend::{Backend, BackendKind, Samples};
+pub use backend::{Backend, BackendKind};
 pub use calibrate::{
     calibrate, calibrate_source, CalibrateOptions, Calibration, CalibrationError, FittedTerm,
     PlaneFit, Term,
 };
-pub use camera::{Basis, Camera, CameraParams};
-pub use cancel::Cancel;
+pub use camera::{Basis, Camera, CameraError};
+pub use cancel::{Cancel, Poll};
 pub use convert::{
     convert, convert_file, convert_file_on, convert_files, ConvertOptions, Counts, Frame, Policy,
-    Station,
+    ScanError, Station,
 };
 pub use cpu::transform::CpuKernel;
 pub use depth_image::{DepthFormat, DepthImage};
-pub use error::{
-    CameraError, ColumnsError, Error, Place, RangeImageError, Result, RigError, TextError,
-};
+pub use error::{Error, Result};
 pub use glam::{self, DVec3};
-pub use gpu::{Gpu, GpuOptions};
+pub use gpu::{adapter_list, Gpu, GpuError, GpuOptions};
 pub use info::{scan_info, ScanInfo, Span, MAX_RUNS};
-pub use io::{
-    open_sink, open_source, Columns, Field, InputFormat, InputOptions, Layout, McapOptions,
-    OutputFormat, OutputOptions, PointSink, SampleSource,
+pub use io::mcap::McapOptions;
+pub use io::output::{remove_unfinished_outputs, Files, Outputs, Writes};
+pub use io::raw::{Layout, LayoutError, RawError};
+pub use io::sink::{
+    open_sink, Field, LasVersion, OutputFormat, OutputOption, OutputOptions, Sink, WriteError,
 };
-pub use kernel::{Invalid, KernelParams};
-pub use range_image::{range_image, Grid, RangeImage, RangeImageOptions, RangeStats};
+pub use io::small_file::{SmallFileError, SMALL_FILE_LIMIT};
+pub use io::source::{
+    input_size, open_source, BadLine, BadLines, Chunk, Filter, InputFormat, InputOptions,
+    KeyColumn, ReadReport, Source, BAD_LINE_EXAMPLES,
+};
+pub use io::text::{Columns, ColumnsError, NamedBy, Quantity, TextError, MAX_LINE};
+pub use kernel::MAX_ANGLE_RAD;
+pub use range_image::{
+    range_image, Grid, RangeImage, RangeImageError, RangeImageOptions, RangeStats,
+};
 pub use render::{render, Renderer};
-pub use rig::{AngleUnit, DistanceUnit, HeaderUnits, Pose, Rig};
-pub use sample::{Point, Sample};
-pub use stream::{Progress, ProgressFn, SourceInfo, DEFAULT_CHUNK};
+pub use rig::{AngleUnit, DistanceUnit, HeaderUnits, Pose, Rig, RigError, UnitSource, UnitsUsed};
+pub use sample::{Invalid, Place, Point, Sample};
+pub use stream::{read_samples, InputSummary, Progress, ProgressFn, DEFAULT_CHUNK};
+pub use values::{parse_size, parse_text_char, parse_vec3};
+
+/// What the binary's `bench` and `demo`, the criterion benches, the tests and the fuzz
+/// targets reach inside the crate: not an API (hidden, behind the `bench` feature, which the
+/// command line turns on, and `test-util`), free to change with any release.
+#[cfg(feature = "bench")]
+#[doc(hidden)]
+pub mod hooks {
+    pub use crate::camera::CameraParams;
+
+    /// The CPU kernels, one by one.
+    pub mod cpu {
+        pub use crate::cpu::render::{CpuDepth, EMPTY};
+        pub use crate::cpu::transform::{
+            classify, transform, transform_classify, transform_classify_serial, transform_sample,
+            transform_sample_fused, transform_scalar, transform_serial,
+        };
+    }
+    pub use crate::gpu::{dispatch_grid, GpuDepth, GpuTransform};
+    pub use crate::io::raw::Scalar;
+    pub use crate::kernel::{
+        host_layouts, wgsl_prelude, HostLayout, KernelParams, PackedRecords, RawLimits,
+        RecordLayout, COS, SIN, SPLIT_BITS, WORKGROUP_SIZE,
+    };
+    /// The synthetic rooms and scans of the demo, the tests and the benches.
+    pub mod scene {
+        pub use crate::scene::*;
+    }
+
+    /// The kernel form of a camera.
+    pub fn camera_params(camera: &crate::Camera) -> Result<CameraParams, crate::CameraError> {
+        camera.params()
+    }
+
+    /// A chunk's packed records, when it has them (raw records the GPU decodes).
+    pub fn packed_records(chunk: &crate::Chunk) -> Option<PackedRecords<'_>> {
+        chunk.packed_records()
+    }
+
+    /// The whole input's samples, mapped, where the source allows it (a large raw file).
+    pub fn mapped_samples(source: &mut crate::Source) -> crate::Result<Option<Vec<crate::Sample>>> {
+        Ok(source.0.mapped()?.map(|m| m.samples().to_vec()))
+    }
+
+    /// The type of each field of a record layout, in order.
+    pub fn layout_types(layout: &crate::Layout) -> Vec<Scalar> {
+        layout.fields.iter().map(|(_, t)| *t).collect()
+    }
+
+    /// What a chunk carries per sample: each column's length, where it has one.
+    pub fn chunk_columns(chunk: &crate::Chunk) -> [(&'static str, Option<usize>); 4] {
+        [
+            ("intensity", chunk.intensity.as_ref().map(Vec::len)),
+            ("key", chunk.keys.as_ref().map(Vec::len)),
+            ("line", chunk.lines.as_ref().map(Vec::len)),
+            ("record", chunk.records.as_ref().map(Vec::len)),
+        ]
+    }
+
+    /// A rig file read from any reader through the bounded reader every rig file goes
+    /// through.
+    pub fn rig_from_reader(
+        reader: impl std::io::Read,
+        name: &std::path::Path,
+    ) -> crate::Result<crate::Rig> {
+        let text = crate::io::small_file::read_small_from(
+            reader,
+            crate::SMALL_FILE_LIMIT,
+            "rig file",
+            &crate::Cancel::default(),
+        );
+        crate::Rig::from_read(text, name)
+    }
+
+    /// The WGSL of every stage.
+    #[cfg(feature = "test-util")]
+    pub mod shaders {
+        pub use crate::gpu::shaders::*;
+    }
+
+    #[cfg(feature = "test-util")]
+    pub use crate::io::output::{AtomicOutput, FailAfter, OutputFile};
+
+    /// A sink writing into an output made beforehand (a failing disk).
+    #[cfg(feature = "test-util")]
+    pub fn sink_into(
+        out: AtomicOutput,
+        opts: &crate::OutputOptions,
+        fields: &[crate::Field],
+    ) -> crate::Result<crate::Sink> {
+        let format = crate::io::sink::check(out.shown(), opts, fields)?;
+        crate::io::sink::sink_into(out, format, opts, fields).map(crate::Sink)
+    }
+}

@@ -8,11 +8,11 @@ use std::collections::BTreeSet;
 use crate::cancel::Cancel;
 use crate::cpu::transform::classify;
 use crate::depth_image::DepthImage;
-use crate::error::{RangeImageError, Result};
-use crate::io::SampleSource;
+use crate::error::Result;
+use crate::io::source::Source;
 use crate::kernel::RawLimits;
 use crate::rig::Rig;
-use crate::stream::{Chunks, DEFAULT_CHUNK};
+use crate::stream::{Chunks, InputSummary, DEFAULT_CHUNK};
 
 /// Angles are binned in degrees; distinct values are told apart at this resolution.
 const QUANTUM_DEG: f64 = 1e-4;
@@ -20,6 +20,51 @@ const QUANTUM_DEG: f64 = 1e-4;
 const MAX_DISTINCT: usize = 200_000;
 /// The largest image side.
 const MAX_SIDE: f64 = 16384.0;
+
+/// A range image that cannot be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RangeImageError {
+    /// No sample is valid.
+    #[error("the scan has no valid sample to place")]
+    NoValidSample,
+    /// Too many distinct angles to find a grid step.
+    #[error(
+        "the scan has more than {max} distinct {axis} angles, so it is not a raster scan: \
+         give the {axis} step"
+    )]
+    NotARaster {
+        /// "pan" or "tilt".
+        axis: &'static str,
+        /// The most distinct angles looked at.
+        max: usize,
+    },
+    /// A step that is not a positive number.
+    #[error("the {axis} step {step} must be a positive number of degrees")]
+    BadStep {
+        /// "pan" or "tilt".
+        axis: &'static str,
+        /// Degrees.
+        step: f64,
+    },
+    /// A step that makes the image too large.
+    #[error(
+        "a {axis} step of {step} degrees over {span:.3} degrees makes {pixels} pixels (at most \
+         {max}): give a larger {axis} step"
+    )]
+    TooLarge {
+        /// "pan" or "tilt".
+        axis: &'static str,
+        /// Degrees.
+        step: f64,
+        /// Degrees.
+        span: f64,
+        /// Pixels that would be needed.
+        pixels: f64,
+        /// The largest side.
+        max: f64,
+    },
+}
 
 /// The grid: bin centres at `pan0 + col · pan_step` and `tilt_top − row · tilt_step`, degrees.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -106,6 +151,8 @@ pub struct RangeImage {
     pub millimetres: Vec<u16>,
     /// What was placed.
     pub stats: RangeStats,
+    /// What was read (bad lines skipped, the units).
+    pub input: InputSummary,
 }
 
 impl RangeImage {
@@ -131,7 +178,7 @@ pub struct RangeImageOptions {
 /// passes (`open` opens it afresh each time): the first finds the angle ranges and steps, the
 /// second fills the pixels.
 pub fn range_image(
-    open: &dyn Fn() -> Result<Box<dyn SampleSource + Send>>,
+    open: &dyn Fn() -> Result<Source>,
     rig: &Rig,
     opts: &RangeImageOptions,
 ) -> Result<RangeImage> {
@@ -140,19 +187,15 @@ pub fn range_image(
             return Err(RangeImageError::BadStep { axis, step }.into());
         }
     }
-    let first = open()?;
-    let rig = &rig
-        .with_header_units(&first.header_units())
-        .map_err(|source| crate::Error::RigForInput {
-            path: first.path().to_owned(),
-            source,
-        })?;
+    let mut first = Chunks::new(open()?, DEFAULT_CHUNK, &opts.cancel);
+    let (rig, _) = first.rig_for(rig)?;
+    let rig = &rig;
     let limits = RawLimits::new(rig);
     if let (Some(pan_step), Some(tilt_step)) = (opts.pan_step, opts.tilt_step) {
-        return one_pass(first, rig, &limits, pan_step, tilt_step, &opts.cancel);
+        return one_pass(first, rig, &limits, pan_step, tilt_step);
     }
     let (mut pan, mut tilt) = (Survey::new(), Survey::new());
-    for_valid(first, rig, &limits, &opts.cancel, &mut |_, a, b| {
+    for_valid(&mut first, rig, &limits, &mut |_, a, b| {
         pan.add(a);
         tilt.add(b);
         Ok(())
@@ -183,7 +226,9 @@ pub fn range_image(
     };
     let mut pixels = vec![0u16; grid.width as usize * grid.height as usize];
     let mut stats = RangeStats::default();
-    let invalid = for_valid(open()?, rig, &limits, &opts.cancel, &mut |d, a, b| {
+    let mut second = Chunks::new(open()?, DEFAULT_CHUNK, &opts.cancel);
+    second.rig_for(rig)?;
+    let invalid = for_valid(&mut second, rig, &limits, &mut |d, a, b| {
         let col = ((a - grid.pan0) / grid.pan_step).round() as usize;
         let row = ((grid.tilt_top - b) / grid.tilt_step).round() as usize;
         let px = &mut pixels[row.min(grid.height as usize - 1) * grid.width as usize
@@ -197,6 +242,10 @@ pub fn range_image(
         grid,
         millimetres: pixels,
         stats,
+        input: InputSummary {
+            units: first.summary().units,
+            ..second.summary()
+        },
     })
 }
 
@@ -236,17 +285,16 @@ fn keep_nearest(px: &mut u16, d: f64, stats: &mut RangeStats) {
 /// angles (so that samples sit at bin centres, as in the two-pass image, whose bins start at
 /// the least angles), on a canvas grown as samples fall outside it.
 fn one_pass(
-    source: Box<dyn SampleSource + Send>,
+    mut chunks: Chunks,
     rig: &Rig,
     limits: &RawLimits,
     pan_step: f64,
     tilt_step: f64,
-    cancel: &Cancel,
 ) -> Result<RangeImage> {
     let mut anchor: Option<(f64, f64)> = None;
     let mut canvas: Option<Canvas> = None;
     let mut stats = RangeStats::default();
-    let invalid = for_valid(source, rig, limits, cancel, &mut |d, a, b| {
+    let invalid = for_valid(&mut chunks, rig, limits, &mut |d, a, b| {
         let (a0, b0) = *anchor.get_or_insert((a, b));
         // Columns from the left (pan grows), rows from the top (tilt falls).
         let col = ((a - a0) / pan_step).round() as i64;
@@ -273,6 +321,7 @@ fn one_pass(
         grid,
         millimetres: pixels,
         stats,
+        input: chunks.summary(),
     })
 }
 
@@ -389,13 +438,11 @@ impl Canvas {
 /// Calls `f(d metres, pan degrees, tilt degrees)` for each valid sample (the shared validity
 /// test); returns how many were invalid.
 fn for_valid(
-    source: Box<dyn SampleSource + Send>,
+    chunks: &mut Chunks,
     rig: &Rig,
     limits: &RawLimits,
-    cancel: &Cancel,
     f: &mut dyn FnMut(f64, f64, f64) -> Result<()>,
 ) -> Result<u64> {
-    let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
     let mut codes = Vec::new();
     let mut invalid = 0;
     while let Some((chunk, _)) = chunks.next_chunk()? {

@@ -10,11 +10,11 @@ use crate::cpu::render::CpuDepth;
 use crate::depth_image::DepthImage;
 use crate::error::Result;
 use crate::gpu::GpuDepth;
-use crate::io::SampleSource;
+use crate::io::source::Source;
 use crate::kernel::KernelParams;
 use crate::rig::Rig;
 use crate::sample::Sample;
-use crate::stream::{Chunks, DEFAULT_CHUNK};
+use crate::stream::{Chunks, InputSummary, DEFAULT_CHUNK};
 
 /// Draws samples into a depth image, where a backend runs: on its GPU, or on the CPU.
 pub struct Renderer {
@@ -70,6 +70,14 @@ impl Renderer {
         }
     }
 
+    /// The finished image, unless `cancel` was cancelled meanwhile.
+    fn finish_cancellable(self, cancel: &Cancel) -> Result<DepthImage> {
+        cancel.check()?;
+        let image = self.finish()?;
+        cancel.check()?;
+        Ok(image)
+    }
+
     /// The finished image.
     pub fn finish(self) -> Result<DepthImage> {
         let (w, h) = (self.cam.width, self.cam.height);
@@ -80,35 +88,38 @@ impl Renderer {
     }
 }
 
-/// Renders everything `source` yields through `camera`, where `backend` runs.
+/// Renders everything `source` yields through `camera`, where `backend` runs; also says what
+/// was read (bad lines skipped, the units).
 pub fn render(
-    mut source: Box<dyn SampleSource + Send>,
+    mut source: Source,
     rig: &Rig,
     camera: &Camera,
     backend: &Backend,
     cancel: &Cancel,
-) -> Result<DepthImage> {
-    if let Some(map) = source.mapped()? {
+) -> Result<(DepthImage, InputSummary)> {
+    if let Some(map) = source.0.mapped()? {
         // A large file of samples as stored: drawn in place, without a copy.
-        let mut renderer = Renderer::new(backend, camera, rig)?;
+        let (rig, units) = rig
+            .units_for(&Default::default(), source.path())
+            .map_err(crate::Error::Rig)?;
+        let mut renderer = Renderer::new(backend, camera, &rig)?;
         for part in map.samples().chunks(4 * DEFAULT_CHUNK) {
             cancel.check()?;
             renderer.draw(part)?;
         }
-        return renderer.finish();
+        let summary = InputSummary {
+            samples: map.samples().len() as u64,
+            units: Some(units),
+            ..InputSummary::default()
+        };
+        return Ok((renderer.finish_cancellable(cancel)?, summary));
     }
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
-    let info = chunks.info()?;
-    let rig = rig
-        .with_header_units(&info.header_units)
-        .map_err(|source| crate::Error::RigForInput {
-            path: info.path.clone(),
-            source,
-        })?;
+    let (rig, _) = chunks.rig_for(rig)?;
     let mut renderer = Renderer::new(backend, camera, &rig)?;
     while let Some((chunk, _)) = chunks.next_chunk()? {
         renderer.draw(&chunk.samples)?;
         chunks.recycle(chunk);
     }
-    renderer.finish()
+    Ok((renderer.finish_cancellable(cancel)?, chunks.summary()))
 }

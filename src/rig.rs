@@ -7,17 +7,21 @@
 //! shared by several stations: the world point is `pose · X'`.
 
 use std::f64::consts::{FRAC_PI_2, PI};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DMat4, DVec3, DVec4};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result, RigError};
+use crate::cancel::Cancel;
+use crate::error::{Error, Result};
+use crate::io::small_file::{read_small, SmallFileError, SMALL_FILE_LIMIT};
 use crate::sample::Sample;
 
-/// The unit of the raw pan and tilt values (and of `pan_offset`, `tilt_offset`).
+/// The unit of the raw pan and tilt values (and of `pan_offset`, `tilt_offset`). Read the
+/// same way from a rig file and a header, in any case: `deg` (`degree`, `degrees`, `°`) or
+/// `rad` (`radian`, `radians`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "lowercase", try_from = "String")]
 pub enum AngleUnit {
     /// Degrees.
     #[default]
@@ -56,9 +60,10 @@ impl AngleUnit {
     }
 }
 
-/// The unit of the raw distance values.
+/// The unit of the raw distance values. Read the same way from a rig file and a header, in
+/// any case: `m`, `cm`, `mm` (or `metres`, `meters`, ...).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "lowercase", try_from = "String")]
 pub enum DistanceUnit {
     /// Metres.
     #[default]
@@ -101,6 +106,21 @@ impl DistanceUnit {
     }
 }
 
+impl TryFrom<String> for AngleUnit {
+    type Error = String;
+    fn try_from(s: String) -> std::result::Result<AngleUnit, String> {
+        AngleUnit::from_header(&s).ok_or_else(|| format!("'{s}' is not an angle unit (deg, rad)"))
+    }
+}
+
+impl TryFrom<String> for DistanceUnit {
+    type Error = String;
+    fn try_from(s: String) -> std::result::Result<DistanceUnit, String> {
+        DistanceUnit::from_header(&s)
+            .ok_or_else(|| format!("'{s}' is not a distance unit (m, cm, mm)"))
+    }
+}
+
 /// The units a text input's header names, with the column that names each.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct HeaderUnits {
@@ -108,6 +128,43 @@ pub struct HeaderUnits {
     pub distance: Option<(String, DistanceUnit)>,
     /// An angle column's name and unit (pan and tilt must agree).
     pub angle: Option<(String, AngleUnit)>,
+}
+
+/// Where a unit an input was read with came from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum UnitSource {
+    /// The rig sets it.
+    Rig,
+    /// The input's header names it, in this column (`Distance (cm)`).
+    Header(String),
+    /// Nobody names it: the default (metres, degrees) was assumed.
+    Assumed,
+}
+
+/// The units an input was read with, and where each came from: what every job reports, so
+/// that a log in centimetres read as metres (a cloud 100 times too large) does not go by
+/// without a word.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct UnitsUsed {
+    /// The input.
+    pub path: PathBuf,
+    /// The raw distance's unit.
+    pub distance: (DistanceUnit, UnitSource),
+    /// The raw angles' unit.
+    pub angle: (AngleUnit, UnitSource),
+}
+
+impl UnitsUsed {
+    /// Whether a unit came from the header.
+    pub fn from_header(&self) -> bool {
+        matches!(self.distance.1, UnitSource::Header(_))
+            || matches!(self.angle.1, UnitSource::Header(_))
+    }
+
+    /// Whether a unit was assumed.
+    pub fn assumed(&self) -> bool {
+        self.distance.1 == UnitSource::Assumed || self.angle.1 == UnitSource::Assumed
+    }
 }
 
 /// Where a scanner stands in a world frame shared by several stations: rotated by `yaw`,
@@ -227,6 +284,65 @@ impl Default for Rig {
     }
 }
 
+/// What is wrong with a rig.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RigError {
+    /// The file cannot be read (missing, not text, endless, interrupted).
+    #[error("cannot read it")]
+    Read(#[source] SmallFileError),
+    /// Not TOML, an unknown key, or a value of the wrong type. Not a `source`: the message
+    /// is the parser's, and a chain of causes would print it twice.
+    #[error("{}", .0.to_string().trim_end())]
+    Toml(toml::de::Error),
+    /// A value that parsed but cannot be used (a zero scale, a non-finite offset, ...).
+    /// Values print in the shortest form that reads back (`-1e-300`, not 300 digits).
+    #[error("{key} = {} is not allowed ({why})", short(*value))]
+    Value {
+        /// The key.
+        key: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is allowed.
+        why: &'static str,
+    },
+    /// The rig sets a unit and the input's header names another.
+    #[error("the rig sets {key} = \"{rig}\" but the header's column '{column}' says {header}")]
+    UnitConflict {
+        /// `distance_unit` or `angle_unit`.
+        key: &'static str,
+        /// The rig's unit.
+        rig: &'static str,
+        /// The header's column.
+        column: String,
+        /// The header's unit.
+        header: &'static str,
+    },
+    /// `max_range` below `min_range`.
+    #[error("max_range = {} is below min_range = {}", short(*max), short(*min))]
+    Range {
+        /// `min_range`.
+        min: f64,
+        /// `max_range`.
+        max: f64,
+    },
+}
+
+/// A number as a person reads it: `1`, `0.05`, and `-1e-300` rather than 300 digits.
+pub(crate) fn short(v: f64) -> String {
+    let plain = format!("{v}");
+    if plain.len() <= 16 {
+        plain
+    } else {
+        format!("{v:e}")
+    }
+}
+
+/// Whether `v` is finite and stays finite as the f32 the kernels compute with.
+fn finite_in_f32(v: f64) -> bool {
+    v.is_finite() && (v as f32).is_finite()
+}
+
 impl Rig {
     /// Parses a rig from TOML text; `path` names it in errors.
     pub fn from_toml(text: &str, path: &Path) -> Result<Rig> {
@@ -239,14 +355,41 @@ impl Rig {
         Ok(rig)
     }
 
-    /// Reads and parses a rig file.
+    /// The rig file's text (TOML) of this rig.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a rig is plain data TOML holds")
+    }
+
+    /// Reads and parses a rig file (at most [`SMALL_FILE_LIMIT`] bytes).
     pub fn load(path: &Path) -> Result<Rig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Rig::load_with(path, &Cancel::default())
+    }
+
+    /// [`Rig::load`], giving up when `cancel` is cancelled while the file is read (a FIFO
+    /// that sends nothing).
+    pub fn load_with(path: &Path, cancel: &Cancel) -> Result<Rig> {
+        let text = read_small(path, SMALL_FILE_LIMIT, "rig file", cancel);
+        Rig::from_read(text, path)
+    }
+
+    /// A rig file's text as the bounded reader gave it, parsed.
+    pub(crate) fn from_read(
+        text: std::result::Result<String, SmallFileError>,
+        path: &Path,
+    ) -> Result<Rig> {
+        let text = text.map_err(|e| match e {
+            SmallFileError::Interrupted => Error::Interrupted,
+            e => Error::RigFile {
+                path: path.to_owned(),
+                source: RigError::Read(e),
+            },
+        })?;
         Rig::from_toml(&text, path)
     }
 
-    /// Checks that every value can be used: finite translations, non-zero finite scales,
-    /// finite offsets, `0 ≤ min_range ≤ max_range`.
+    /// Checks that every value can be used: translations, offsets, scales (not zero), the
+    /// pose and `min_range` finite, in f64 and in the f32 the kernels compute with, and
+    /// `0 ≤ min_range ≤ max_range` (`max_range` may be infinite, its default).
     pub fn validate(&self) -> Result<()> {
         Ok(self.check()?)
     }
@@ -256,10 +399,11 @@ impl Rig {
         for (key, t) in [
             ("pan_translation", self.pan_translation),
             ("tilt_translation", self.tilt_translation),
+            ("pose.position", self.pose.position),
         ] {
             for v in t {
-                if !v.is_finite() {
-                    return bad(key, v, "metres must be finite");
+                if !finite_in_f32(v) {
+                    return bad(key, v, "metres must be finite, within ±3.4e38 (f32)");
                 }
             }
         }
@@ -267,13 +411,12 @@ impl Rig {
             ("pan_scale", self.pan_scale),
             ("tilt_scale", self.tilt_scale),
         ] {
-            if !v.is_finite() || v == 0.0 {
-                return bad(key, v, "a scale must be finite and not zero");
-            }
-        }
-        for v in self.pose.position {
-            if !v.is_finite() {
-                return bad("pose.position", v, "metres must be finite");
+            if !finite_in_f32(v) || v as f32 == 0.0 {
+                return bad(
+                    key,
+                    v,
+                    "a scale must be finite and not zero, within the range of f32",
+                );
             }
         }
         for (key, v) in [
@@ -284,14 +427,21 @@ impl Rig {
             ("pose.pitch", self.pose.pitch),
             ("pose.roll", self.pose.roll),
         ] {
-            if !v.is_finite() {
-                return bad(key, v, "an offset must be finite");
+            if !finite_in_f32(v) {
+                return bad(key, v, "an offset must be finite, within ±3.4e38 (f32)");
             }
         }
-        if self.min_range.is_nan() || self.min_range < 0.0 {
-            return bad("min_range", self.min_range, "metres, at least 0");
+        if !finite_in_f32(self.min_range) || self.min_range < 0.0 {
+            return bad("min_range", self.min_range, "metres, finite and at least 0");
         }
-        if self.max_range.is_nan() || self.max_range < self.min_range {
+        if self.max_range.is_nan() {
+            return bad(
+                "max_range",
+                self.max_range,
+                "metres, at least min_range, or inf for no limit",
+            );
+        }
+        if self.max_range < self.min_range {
             return Err(RigError::Range {
                 min: self.min_range,
                 max: self.max_range,
@@ -341,6 +491,39 @@ impl Rig {
             }
         }
         Ok(rig)
+    }
+
+    /// [`Rig::with_header_units`], and which units the input at `path` is then read with,
+    /// and where each came from.
+    pub fn units_for(
+        &self,
+        header: &HeaderUnits,
+        path: &Path,
+    ) -> std::result::Result<(Rig, UnitsUsed), RigError> {
+        let rig = self.with_header_units(header)?;
+        let source = |set: bool, column: &Option<String>| match (set, column) {
+            (true, _) => UnitSource::Rig,
+            (false, Some(c)) => UnitSource::Header(c.clone()),
+            (false, None) => UnitSource::Assumed,
+        };
+        let used = UnitsUsed {
+            path: path.to_owned(),
+            distance: (
+                rig.distance_unit(),
+                source(
+                    self.distance_unit.is_some(),
+                    &header.distance.as_ref().map(|d| d.0.clone()),
+                ),
+            ),
+            angle: (
+                rig.angle_unit(),
+                source(
+                    self.angle_unit.is_some(),
+                    &header.angle.as_ref().map(|a| a.0.clone()),
+                ),
+            ),
+        };
+        Ok((rig, used))
     }
 
     /// `p` as a vector.

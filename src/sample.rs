@@ -51,5 +51,95 @@ impl Point {
     pub const NAN: Point = Point::new(f32::NAN, f32::NAN, f32::NAN);
 }
 
+/// Why a sample is not turned into a point. The order is the order of the checks: a sample
+/// gets the first reason that applies. Each reason's code (its discriminant) is what every
+/// kernel writes per sample, 0 meaning a point; the WGSL gets them from the generated prelude.
+#[repr(u8)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Invalid {
+    /// A field is NaN or infinite.
+    NonFinite = 1,
+    /// The raw distance is zero or negative: the sensor saw no return.
+    NoReturn = 2,
+    /// An angle's magnitude exceeds [`crate::MAX_ANGLE_RAD`].
+    AngleOutOfRange = 3,
+    /// Nearer than `min_range`.
+    BelowMinRange = 4,
+    /// Farther than `max_range`.
+    AboveMaxRange = 5,
+}
+
+impl Invalid {
+    /// Every reason, in the order of the checks (reason code − 1).
+    pub const ALL: [Invalid; 5] = [
+        Invalid::NonFinite,
+        Invalid::NoReturn,
+        Invalid::AngleOutOfRange,
+        Invalid::BelowMinRange,
+        Invalid::AboveMaxRange,
+    ];
+
+    /// The reason for a reason code (0, a valid sample, and unknown codes: `None`).
+    pub fn from_code(code: u8) -> Option<Invalid> {
+        code.checked_sub(1)
+            .and_then(|i| Invalid::ALL.get(i as usize))
+            .copied()
+    }
+
+    /// The reason's code: one more than its place in [`Invalid::ALL`].
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The name of the reason's constant in the WGSL prelude (`REASON_NO_RETURN`).
+    pub(crate) fn wgsl_name(self) -> &'static str {
+        match self {
+            Invalid::NonFinite => "REASON_NON_FINITE",
+            Invalid::NoReturn => "REASON_NO_RETURN",
+            Invalid::AngleOutOfRange => "REASON_ANGLE_OUT_OF_RANGE",
+            Invalid::BelowMinRange => "REASON_BELOW_MIN_RANGE",
+            Invalid::AboveMaxRange => "REASON_ABOVE_MAX_RANGE",
+        }
+    }
+
+    /// A short name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Invalid::NonFinite => "non-finite",
+            Invalid::NoReturn => "no return",
+            Invalid::AngleOutOfRange => "angle out of range",
+            Invalid::BelowMinRange => "below min_range",
+            Invalid::AboveMaxRange => "above max_range",
+        }
+    }
+}
+
+impl std::fmt::Display for Invalid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Where a sample is in its input, for messages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Place {
+    /// A text line, 1-based.
+    Line(u64),
+    /// A raw record's first byte.
+    Byte(u64),
+    /// The sample's 0-based position, where nothing better is known.
+    Index(u64),
+}
+
+impl std::fmt::Display for Place {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Place::Line(l) => write!(f, "line {l}"),
+            Place::Byte(b) => write!(f, "byte {b}"),
+            Place::Index(i) => write!(f, "sample {i}"),
+        }
+    }
+}
+
 const _: () = assert!(std::mem::size_of::<Sample>() == 12);
 const _: () = assert!(std::mem::size_of::<Point>() == 12);

@@ -1,10 +1,13 @@
 //! A synthetic scene with known geometry — a room with a box in it — and a scanner to scan
-//! it. The demo converts its scan, and the tests hold points and depth images to its exact
-//! geometry.
+//! it. The demo converts its scan, the tests hold points and depth images to its exact
+//! geometry, and the benches (the criterion ones and `pantilt bench`) measure its scans.
 
 use glam::DVec3;
+use rayon::prelude::*;
 
-use crate::rig::Rig;
+use crate::error::Result;
+use crate::io::source::{Chunk, InputOptions, Source};
+use crate::rig::{DistanceUnit, Rig};
 use crate::sample::Sample;
 
 /// An axis-aligned box, metres.
@@ -245,4 +248,70 @@ pub fn demo_rig() -> Rig {
         tilt_translation: [0.03, 0.01, 0.04],
         ..Rig::default()
     }
+}
+
+/// Deterministic samples that look like a scan: 1–31 m, a full turn of pan, ±60° of tilt.
+pub fn synthetic(n: usize) -> Vec<Sample> {
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let f = i as f32;
+            Sample::new(
+                1.0 + (f * 0.37) % 30.0,
+                (f * 0.13) % 360.0 - 180.0,
+                (f * 0.071) % 120.0 - 60.0,
+            )
+        })
+        .collect()
+}
+
+/// `samples` as a hobby rig's packed records — u16 millimetres, i16 hundredths of a degree
+/// for pan and tilt, 6 bytes — read back by the raw reader, and the rig that reads them: the
+/// chunk holds both the records (for the GPU to decode) and the reader's samples.
+pub fn packed(samples: &[Sample]) -> Result<(Rig, Chunk)> {
+    let rig = Rig {
+        distance_unit: Some(DistanceUnit::Mm),
+        pan_scale: 0.01,
+        tilt_scale: 0.01,
+        ..Rig::default()
+    };
+    let mut bytes = Vec::with_capacity(samples.len() * 6);
+    for s in samples {
+        bytes.extend(((s.distance * 1000.0) as u16).to_le_bytes());
+        bytes.extend(((s.pan * 100.0) as i16).to_le_bytes());
+        bytes.extend(((s.tilt * 100.0) as i16).to_le_bytes());
+    }
+    let opts = InputOptions {
+        layout: Some("distance:u16,pan:i16,tilt:i16".parse()?),
+        ..InputOptions::default()
+    };
+    let mut source = Source::from_reader(std::io::Cursor::new(bytes), "bench.bin".as_ref(), &opts)?;
+    let mut chunk = Chunk::default();
+    source.read_chunk(&mut chunk, samples.len())?;
+    Ok((rig, chunk))
+}
+
+/// A room scanned with LIDAR-Lite-class noise (1 cm) by a rig whose tilt bracket, tilt zero
+/// and range bias are off, about `n` samples over pan ±90° and tilt −40..60°; and the start
+/// rig a calibration begins from (those forgotten).
+pub fn room_scan(n: usize) -> (Vec<Sample>, Rig) {
+    let truth = Rig {
+        tilt_translation: [-0.03, 0.012, 0.04],
+        tilt_offset: 2.0,
+        distance_offset: -0.02,
+        ..Rig::default()
+    };
+    // (180 / step + 1) · (100 / step + 1) ≈ n.
+    let step = (18_000.0 / n as f64).sqrt();
+    let scan = RasterScan {
+        pan: (-90.0, 90.0),
+        tilt: (-40.0, 60.0),
+        step,
+    };
+    let (samples, _) = scan.scan_with_noise(&truth, &Scene::default(), 0.01, 7);
+    let start = Rig {
+        tilt_translation: [0.0, 0.0, 0.04],
+        ..Rig::default()
+    };
+    (samples, start)
 }

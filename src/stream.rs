@@ -11,9 +11,10 @@ use std::thread;
 use std::time::Duration;
 
 use crate::cancel::Cancel;
-use crate::error::{Error, Place, Result};
-use crate::io::{Chunk, ReadReport, SampleSource};
-use crate::rig::HeaderUnits;
+use crate::error::{Error, Result};
+use crate::io::source::{Chunk, ReadReport, SampleSource, Source};
+use crate::rig::{HeaderUnits, Rig, UnitsUsed};
+use crate::sample::{Place, Sample};
 
 /// Samples per chunk by default: 256 Ki samples is 3 MiB in and 3 MiB out, and a run holds
 /// about eight chunks in flight.
@@ -31,31 +32,43 @@ pub struct Progress {
     pub bytes: u64,
 }
 
+/// What a job read from its input besides the samples it used: how many, what the reader saw
+/// besides them (bad lines, banners, repeated headers, rows left out), and the units.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct InputSummary {
+    /// Samples read.
+    pub samples: u64,
+    /// What the reader saw besides samples.
+    pub report: ReadReport,
+    /// The units the input was read with, and where each came from.
+    pub units: Option<UnitsUsed>,
+}
+
 /// Told of progress after each chunk (a progress bar, a log line). Shared, so options holding
 /// one can be cloned.
 pub type ProgressFn = Arc<dyn Fn(Progress) + Send + Sync>;
 
 /// What the reader knows of its source once it is open.
 #[derive(Clone, Debug)]
-pub struct SourceInfo {
+pub(crate) struct SourceInfo {
     /// The input's name for messages.
-    pub path: PathBuf,
+    pub(crate) path: PathBuf,
     /// Whether chunks carry intensity.
-    pub has_intensity: bool,
+    pub(crate) has_intensity: bool,
     /// Bytes per record, for raw records.
-    pub record_len: Option<usize>,
+    pub(crate) record_len: Option<usize>,
     /// The units a text header names.
-    pub header_units: HeaderUnits,
+    pub(crate) header_units: HeaderUnits,
     /// The input's columns.
-    pub columns: Vec<String>,
+    pub(crate) columns: Vec<String>,
     /// The column whose values chunks carry as keys.
-    pub key_column: Option<String>,
+    pub(crate) key_column: Option<String>,
 }
 
 impl SourceInfo {
     /// Where sample `i` of `chunk`, the `index`-th of the input (0-based), is in the input:
     /// its line for text, its first byte for raw records.
-    pub fn place(&self, chunk: &Chunk, i: usize, index: u64) -> Place {
+    pub(crate) fn place(&self, chunk: &Chunk, i: usize, index: u64) -> Place {
         if let Some(&line) = chunk.lines.as_ref().and_then(|l| l.get(i)) {
             return Place::Line(line);
         }
@@ -80,37 +93,38 @@ enum Msg {
 }
 
 /// A function that opens a source, run on the reader thread.
-pub type Opener = Box<dyn FnOnce() -> Result<Box<dyn SampleSource + Send>> + Send>;
+pub(crate) type Opener = Box<dyn FnOnce() -> Result<Source> + Send>;
 
 /// Chunks from a source, read on their own thread.
-pub struct Chunks {
+pub(crate) struct Chunks {
     rx: Receiver<Msg>,
     recycle: Sender<Chunk>,
     cancel: Cancel,
     info: Option<SourceInfo>,
     report: Option<ReadReport>,
+    units: Option<UnitsUsed>,
     /// Samples handed out so far.
     read: u64,
 }
 
 impl Chunks {
     /// Reads `source` in chunks of up to `max` samples.
-    pub fn new(source: Box<dyn SampleSource + Send>, max: usize, cancel: &Cancel) -> Chunks {
+    pub(crate) fn new(source: Source, max: usize, cancel: &Cancel) -> Chunks {
         Chunks::open(Box::new(move || Ok(source)), max, cancel)
     }
 
     /// Opens the source with `open` on the reader thread (so that a source that blocks while
     /// opening, such as a text scan waiting for its header on a pipe, can still be cancelled),
     /// then reads it in chunks of up to `max` samples.
-    pub fn open(open: Opener, max: usize, cancel: &Cancel) -> Chunks {
+    pub(crate) fn open(open: Opener, max: usize, cancel: &Cancel) -> Chunks {
         let (tx, rx) = sync_channel::<Msg>(2);
         let (recycle_tx, recycle_rx) = channel::<Chunk>();
         let max = max.max(1);
         // Detached, not joined: when the run ends early it may be blocked on a pipe, and it
         // stops by itself at its next send.
         thread::spawn(move || {
-            let mut source = match open() {
-                Ok(s) => s,
+            let mut source: Box<dyn SampleSource + Send> = match open() {
+                Ok(s) => s.0,
                 Err(e) => {
                     let _ = tx.send(Msg::Failed(e));
                     return;
@@ -152,6 +166,7 @@ impl Chunks {
             cancel: cancel.clone(),
             info: None,
             report: None,
+            units: None,
             read: 0,
         }
     }
@@ -173,7 +188,7 @@ impl Chunks {
     }
 
     /// The source, once open (waits for the reader to open it).
-    pub fn info(&mut self) -> Result<&SourceInfo> {
+    pub(crate) fn info(&mut self) -> Result<&SourceInfo> {
         if self.info.is_none() {
             match self.recv()? {
                 Some(Msg::Open(info)) => self.info = Some(info),
@@ -183,8 +198,32 @@ impl Chunks {
         Ok(self.info.as_ref().unwrap())
     }
 
+    /// The rig to read this input with: `rig` with the units its header names (an error
+    /// naming the input where they contradict the rig's), and the units used, with where
+    /// each came from. The one prologue of every job.
+    pub(crate) fn rig_for(&mut self, rig: &Rig) -> Result<(Rig, UnitsUsed)> {
+        let info = self.info()?;
+        let (rig, units) = rig
+            .units_for(&info.header_units, &info.path)
+            .map_err(|source| Error::RigForInput {
+                path: info.path.clone(),
+                source,
+            })?;
+        self.units = Some(units.clone());
+        Ok((rig, units))
+    }
+
+    /// What was read: known once [`Chunks::next_chunk`] has said the input is done.
+    pub(crate) fn summary(&self) -> InputSummary {
+        InputSummary {
+            samples: self.read,
+            report: self.report(),
+            units: self.units.clone(),
+        }
+    }
+
     /// The next chunk and the progress after it; `None` at the end of the input.
-    pub fn next_chunk(&mut self) -> Result<Option<(Chunk, Progress)>> {
+    pub(crate) fn next_chunk(&mut self) -> Result<Option<(Chunk, Progress)>> {
         self.info()?;
         match self.recv()? {
             Some(Msg::Chunk(chunk, bytes)) => {
@@ -206,12 +245,48 @@ impl Chunks {
 
     /// What the source saw besides samples: bad lines, repeated headers, rows left out. Known
     /// once [`Chunks::next_chunk`] has said the input is done.
-    pub fn report(&self) -> ReadReport {
+    pub(crate) fn report(&self) -> ReadReport {
         self.report.clone().unwrap_or_default()
     }
 
     /// Hands a chunk back for the reader to fill again.
-    pub fn recycle(&self, chunk: Chunk) {
+    pub(crate) fn recycle(&self, chunk: Chunk) {
         let _ = self.recycle.send(chunk);
     }
+}
+
+/// Every sample `chunks` yields, in memory, and what was read. Memory is reserved fallibly,
+/// chunk by chunk: an input too large for it (`/dev/zero` as f32 records) fails with
+/// [`Error::OutOfMemory`] instead of aborting the process.
+pub(crate) fn collect(chunks: &mut Chunks) -> Result<(Vec<Sample>, InputSummary)> {
+    let mut all: Vec<Sample> = Vec::new();
+    while let Some((chunk, _)) = chunks.next_chunk()? {
+        if all.try_reserve(chunk.samples.len()).is_err() {
+            let samples = all.len() + chunk.samples.len();
+            return Err(Error::OutOfMemory {
+                path: chunks.info()?.path.clone(),
+                samples: samples as u64,
+                bytes: (samples * std::mem::size_of::<Sample>()) as u64,
+            });
+        }
+        all.extend_from_slice(&chunk.samples);
+        chunks.recycle(chunk);
+    }
+    Ok((all, chunks.summary()))
+}
+
+/// Reads the scan at `path` (`-`: standard input) into its raw samples, in the units they
+/// were recorded in (a header's units are not applied: they are in the summary's `units`, to
+/// give a rig with [`Rig::with_header_units`]), with what was read besides them; `cancel`
+/// stops it.
+pub fn read_samples(
+    path: &std::path::Path,
+    opts: &crate::io::source::InputOptions,
+    cancel: &Cancel,
+) -> Result<(Vec<Sample>, InputSummary)> {
+    let (path, opts) = (path.to_owned(), opts.clone());
+    let open = Box::new(move || Source::open(&path, &opts));
+    let mut chunks = Chunks::open(open, DEFAULT_CHUNK, cancel);
+    chunks.rig_for(&Rig::default())?;
+    collect(&mut chunks)
 }

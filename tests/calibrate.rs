@@ -9,7 +9,7 @@ mod common;
 use common::{pantilt, rng};
 use glam::DVec3;
 use nalgebra::{DMatrix, Matrix3, Vector3};
-use pantilt::scene::{Plane, RasterScan, Scene};
+use pantilt::hooks::scene::{Plane, RasterScan, Scene};
 use pantilt::{CalibrateOptions, Rig, Sample, Term};
 use rand::rngs::StdRng;
 use rand::Rng;
@@ -52,7 +52,7 @@ fn truth(rng: &mut StdRng) -> Rig {
 /// A room of six walls with a box on its floor, of random size around the scanner: one it has
 /// never seen.
 fn random_room(rng: &mut StdRng) -> Scene {
-    use pantilt::scene::Aabb;
+    use pantilt::hooks::scene::Aabb;
     let floor = -rng.random_range(0.8..1.3);
     let ahead = rng.random_range(1.3..2.2);
     let (half_w, half_d) = (rng.random_range(0.25..0.5), rng.random_range(0.25..0.5));

@@ -249,7 +249,7 @@ fn a_log_with_bad_lines_fails_by_default() {
     assert!(!ok);
     assert!(
         err.contains(&format!(
-            "log.csv:{}: 3 field(s), but column 'strength' is field 5",
+            "log.csv:{}: the line holds 3 field(s), but column 'strength' is field 5",
             bad[0]
         )),
         "{err}"
@@ -774,7 +774,10 @@ fn outputs_refused_before_any_work() {
         "{err}"
     );
     let (ok, _, err) = pantilt(&["convert", "same.xyz", "--ascii", "-o", "x.las"], d);
-    assert!(!ok && err.contains("LAS has no text form"), "{err}");
+    assert!(
+        !ok && err.contains("the option 'ascii' does not apply to LAS"),
+        "{err}"
+    );
     for ext in ["tif", "jpg"] {
         std::fs::write(
             d.join("wall.bin"),

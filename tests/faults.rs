@@ -80,7 +80,7 @@ fn csv_errors_name_line_field_and_value() {
     std::fs::write(dir.path().join("short.csv"), b"pan,tilt,distance\n1,2\n").unwrap();
     let err = fails(dir.path(), &["short.csv"]);
     assert!(
-        err.contains("short.csv:2: 2 field(s), but column 'distance' is field 3"),
+        err.contains("short.csv:2: the line holds 2 field(s), but column 'distance' is field 3"),
         "{err}"
     );
 

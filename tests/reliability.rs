@@ -11,11 +11,13 @@ use std::sync::Arc;
 
 use common::{gpu, pantilt, random_samples, read_ply, rng, tolerance};
 use pantilt::cpu::reference;
-use pantilt::cpu::transform::{self as fast, CpuKernel};
-use pantilt::gpu::GpuTransform;
-use pantilt::io::atomic::{AtomicOutput, FailAfter};
-use pantilt::io::{self, InputOptions, OutputOptions};
-use pantilt::{Backend, ConvertOptions, Gpu, GpuOptions, KernelParams, Point, Rig, Sample};
+use pantilt::hooks::cpu as fast;
+use pantilt::hooks::GpuTransform;
+use pantilt::hooks::KernelParams;
+use pantilt::hooks::{AtomicOutput, FailAfter};
+use pantilt::CpuKernel;
+use pantilt::{Backend, ConvertOptions, Gpu, GpuOptions, Point, Rig, Sample};
+use pantilt::{InputOptions, OutputOptions, Source};
 use rand::Rng;
 
 fn main() {
@@ -107,13 +109,13 @@ fn convert_bytes(
         max_range: 60.0,
         ..Rig::default()
     };
-    let input = io::input(Box::new(Trickle {
+    let input = Trickle {
         bytes,
         at: 0,
         step: 0,
-    }));
-    let source = io::source_from(input, Path::new(name), &InputOptions::default()).unwrap();
-    let sink = io::open_sink(out, &OutputOptions::default(), &[]).unwrap();
+    };
+    let source = Source::from_reader(input, Path::new(name), &InputOptions::default()).unwrap();
+    let sink = pantilt::open_sink(out, &OutputOptions::default(), &[]).unwrap();
     let opts = ConvertOptions {
         rig,
         chunk,
@@ -192,17 +194,19 @@ fn a_write_that_fails_part_way_leaves_the_old_output() {
                 })
             })
             .unwrap();
-            let result = io::sink_into(out, &OutputOptions::default(), &[]).and_then(|sink| {
-                let bytes = bytemuck::cast_slice(&samples).to_vec();
-                let input = io::input(Box::new(std::io::Cursor::new(bytes)));
-                let source = io::source_from(input, Path::new("s.bin"), &InputOptions::default())?;
-                pantilt::convert(
-                    source,
-                    sink,
-                    &mut Backend::cpu(),
-                    &ConvertOptions::default(),
-                )
-            });
+            let result =
+                pantilt::hooks::sink_into(out, &OutputOptions::default(), &[]).and_then(|sink| {
+                    let bytes = bytemuck::cast_slice(&samples).to_vec();
+                    let input = std::io::Cursor::new(bytes);
+                    let source =
+                        Source::from_reader(input, Path::new("s.bin"), &InputOptions::default())?;
+                    pantilt::convert(
+                        source,
+                        sink,
+                        &mut Backend::cpu(),
+                        &ConvertOptions::default(),
+                    )
+                });
             let err = common::chain(&result.expect_err("the disk is full"));
             assert!(err.contains(&format!("out.{ext}")), "{ext}/{limit}: {err}");
             assert!(

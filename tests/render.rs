@@ -5,11 +5,10 @@ mod common;
 
 use common::{gpu, rng};
 use glam::DVec3;
-use pantilt::gpu::GpuDepth;
-use pantilt::scene::{demo_rig, RasterScan, Scene};
-use pantilt::{
-    Backend, Camera, DepthImage, KernelParams, RangeImageOptions, Renderer, Rig, Sample,
-};
+use pantilt::hooks::scene::{demo_rig, RasterScan, Scene};
+use pantilt::hooks::GpuDepth;
+use pantilt::hooks::KernelParams;
+use pantilt::{Backend, Camera, DepthImage, RangeImageOptions, Renderer, Rig, Sample};
 use rand::Rng;
 
 fn main() {
@@ -54,7 +53,7 @@ fn save(name: &str, images: &[(&str, &DepthImage)]) -> String {
     let mut paths = Vec::new();
     for (tag, img) in images {
         let p = dir.join(format!("{name}-{tag}.png"));
-        img.write_preview(&p).unwrap();
+        std::fs::write(&p, img.encode_preview().unwrap()).unwrap();
         paths.push(p.display().to_string());
     }
     paths.join(", ")
@@ -212,7 +211,7 @@ fn gpu_matches_cpu_on_random_clouds_and_cameras() {
             )
         };
         let cpu = cpu_image(&rig, &cam, &samples);
-        let params = cam.params().unwrap();
+        let params = pantilt::hooks::camera_params(&cam).unwrap();
         let mut stage = GpuDepth::new(gpu.clone(), &params).unwrap();
         stage.draw(&KernelParams::new(&rig), &samples).unwrap();
         let g = DepthImage::from_bits(params.width, params.height, stage.finish().unwrap());
@@ -260,8 +259,8 @@ fn projected_image(
     let k = KernelParams::new(rig);
     let mut points = vec![pantilt::Point::default(); samples.len()];
     let mut codes = vec![0u8; samples.len()];
-    pantilt::cpu::transform::transform_classify(kernel, &k, samples, &mut points, &mut codes);
-    let c = cam.params().unwrap();
+    pantilt::hooks::cpu::transform_classify(kernel, &k, samples, &mut points, &mut codes);
+    let c = pantilt::hooks::camera_params(cam).unwrap();
     let (w, h) = (c.width as i64, c.height as i64);
     let mut bits = vec![u32::MAX; (w * h) as usize];
     let dot = |v: [f32; 3], b: [f32; 4]| v[0] * b[0] + v[1] * b[1] + v[2] * b[2];
@@ -346,8 +345,10 @@ fn cpu_render_is_the_transform_then_the_projection() {
             if kernel == pantilt::CpuKernel::Fastest {
                 // The shared buffer of atomics that images too large for a buffer per worker
                 // are drawn into: the same image.
-                let mut shared =
-                    pantilt::cpu::render::CpuDepth::new_shared(kernel, &cam.params().unwrap());
+                let mut shared = pantilt::hooks::cpu::CpuDepth::new_shared(
+                    kernel,
+                    &pantilt::hooks::camera_params(&cam).unwrap(),
+                );
                 shared.draw(&KernelParams::new(&rig), &samples);
                 let shared = DepthImage::from_bits(cam.width, cam.height, shared.finish());
                 assert_eq!(
@@ -364,7 +365,7 @@ fn cpu_render_is_the_transform_then_the_projection() {
     );
 }
 
-/// A raw file large enough to be mapped ([`pantilt::io::SampleSource::mapped`]) renders to
+/// A raw file large enough to be mapped (`SampleSource::mapped`) renders to
 /// the image of the same samples drawn from memory, and a partial last record is the same
 /// error as when the file is read.
 fn a_large_raw_file_renders_in_place_as_read() {
@@ -382,6 +383,7 @@ fn a_large_raw_file_renders_in_place_as_read() {
     let render = |path: &std::path::Path| {
         let source = pantilt::open_source(path, &Default::default())?;
         pantilt::render(source, &rig, &cam, &Backend::cpu(), &pantilt::Cancel::new())
+            .map(|(image, _)| image)
     };
     let mapped = render(&path).unwrap();
     let drawn = cpu_image(&rig, &cam, &samples);
@@ -397,7 +399,13 @@ fn a_large_raw_file_renders_in_place_as_read() {
     std::fs::write(&path, &bytes).unwrap();
     let err = render(&path).unwrap_err();
     assert!(
-        matches!(err, pantilt::Error::StrayBytes { offset, stray: 5, .. } if offset == 12 * n as u64),
+        matches!(
+            err,
+            pantilt::Error::Raw {
+                source: pantilt::RawError::StrayBytes { offset, stray: 5, .. },
+                ..
+            } if offset == 12 * n as u64
+        ),
         "{err}"
     );
 }

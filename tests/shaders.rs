@@ -27,12 +27,12 @@ fn main() {
 /// Every module, with the hardware-pipeline rasterizer of the raster_choice bench (which CI
 /// only builds).
 fn modules() -> Vec<(&'static str, String)> {
-    let mut modules = pantilt::gpu::shaders::all();
+    let mut modules = pantilt::hooks::shaders::all();
     modules.push((
         "raster_hw (bench)",
         format!(
             "{}\n{}",
-            pantilt::gpu::shaders::render_library(),
+            pantilt::hooks::shaders::render_library(),
             include_str!("../benches/raster_hw.wgsl")
         ),
     ));
@@ -65,15 +65,15 @@ fn every_shader_parses_and_validates() {
 fn wgsl_structs_have_the_host_layout() {
     // The render module holds every shared struct but the packed-record layout.
     let sources = [
-        pantilt::gpu::shaders::depth(),
-        pantilt::gpu::shaders::transform_packed(),
+        pantilt::hooks::shaders::depth(),
+        pantilt::hooks::shaders::transform_packed(),
     ];
     let mut checked = Vec::new();
     for source in &sources {
         let module = naga::front::wgsl::parse_str(source).unwrap();
         let mut layouter = naga::proc::Layouter::default();
         layouter.update(module.to_ctx()).unwrap();
-        for host in pantilt::kernel::host_layouts() {
+        for host in pantilt::hooks::host_layouts() {
             let Some((handle, ty)) = module
                 .types
                 .iter()
@@ -103,14 +103,14 @@ fn wgsl_structs_have_the_host_layout() {
             checked.push(host.name);
         }
     }
-    for host in pantilt::kernel::host_layouts() {
+    for host in pantilt::hooks::host_layouts() {
         assert!(checked.contains(&host.name), "no WGSL struct {}", host.name);
     }
 }
 
 fn the_prelude_holds_the_kernel_constants() {
     use naga::{Expression, Literal};
-    let module = naga::front::wgsl::parse_str(&pantilt::gpu::shaders::library()).unwrap();
+    let module = naga::front::wgsl::parse_str(&pantilt::hooks::shaders::library()).unwrap();
     let value = |name: &str| {
         let (_, c) = module
             .constants
@@ -123,7 +123,7 @@ fn the_prelude_holds_the_kernel_constants() {
         Expression::Literal(Literal::F32(v)) => v,
         other => panic!("{name} is {other:?}"),
     };
-    for (prefix, coeffs) in [("SIN", pantilt::kernel::SIN), ("COS", pantilt::kernel::COS)] {
+    for (prefix, coeffs) in [("SIN", pantilt::hooks::SIN), ("COS", pantilt::hooks::COS)] {
         for (i, c) in coeffs.iter().enumerate() {
             let name = format!("{prefix}{i}");
             assert_eq!(f32_of(&name).to_bits(), c.to_bits(), "{name}");
@@ -131,7 +131,7 @@ fn the_prelude_holds_the_kernel_constants() {
     }
     assert!(matches!(
         value("WORKGROUP_SIZE"),
-        Expression::Literal(Literal::U32(pantilt::kernel::WORKGROUP_SIZE))
+        Expression::Literal(Literal::U32(pantilt::hooks::WORKGROUP_SIZE))
     ));
     // No shader file writes a number the prelude owns.
     for (name, source) in modules() {
@@ -139,7 +139,7 @@ fn the_prelude_holds_the_kernel_constants() {
             .split_once("\n// The pan/tilt transform")
             .map_or("", |(_, b)| b);
         assert!(!body.contains("256"), "{name} writes 256 itself");
-        for c in pantilt::kernel::SIN.iter().chain(&pantilt::kernel::COS) {
+        for c in pantilt::hooks::SIN.iter().chain(&pantilt::hooks::COS) {
             assert!(!body.contains(&format!("{c}")), "{name} writes {c} itself");
         }
     }

@@ -4,9 +4,11 @@ mod common;
 
 use common::{cpu, gpu, gpu_test, random_pose, random_rig, random_samples, rng, tolerance};
 use pantilt::cpu::reference;
-use pantilt::cpu::transform::{self as fast, CpuKernel};
-use pantilt::gpu::GpuTransform;
-use pantilt::{AngleUnit, KernelParams, Point, Rig, Sample};
+use pantilt::hooks::cpu as fast;
+use pantilt::hooks::GpuTransform;
+use pantilt::hooks::KernelParams;
+use pantilt::CpuKernel;
+use pantilt::{AngleUnit, Point, Rig, Sample};
 
 fn main() {
     common::main(vec![
@@ -223,8 +225,8 @@ fn every_cpu_kernel_is_bit_identical_to_one_sample_at_a_time() {
 /// offset, records whose total length is not a whole number of words, several pieces in
 /// flight, mapped and staging buffers.
 fn gpu_decodes_packed_records_as_the_cpu_does() {
-    use pantilt::io::raw::Scalar;
-    use pantilt::io::{self, Chunk, InputOptions, Layout};
+    use pantilt::hooks::Scalar;
+    use pantilt::{Chunk, InputOptions, Layout, Source};
     use rand::seq::SliceRandom;
     use rand::Rng;
     let (gpu, staging) = (gpu(), common::gpu_staging());
@@ -264,7 +266,7 @@ fn gpu_decodes_packed_records_as_the_cpu_does() {
         // them to f32 exactly, and f32 fields kept finite and moderate.
         let mut bytes = Vec::new();
         for _ in 0..n {
-            for &(_, ty) in &layout.fields {
+            for ty in pantilt::hooks::layout_types(&layout) {
                 match ty {
                     Scalar::F32 => bytes.extend(rng.random_range(-1e4f32..1e4).to_le_bytes()),
                     Scalar::U32 | Scalar::I32 => {
@@ -278,15 +280,15 @@ fn gpu_decodes_packed_records_as_the_cpu_does() {
             layout: Some(layout.clone()),
             ..InputOptions::default()
         };
-        let input = io::input(Box::new(std::io::Cursor::new(bytes)));
-        let mut source = io::source_from(input, "t.bin".as_ref(), &opts).unwrap();
+        let input = std::io::Cursor::new(bytes);
+        let mut source = Source::from_reader(input, "t.bin".as_ref(), &opts).unwrap();
         let mut chunk = Chunk::default();
         assert_eq!(source.read_chunk(&mut chunk, n).unwrap(), n);
         let what = format!(
             "PANTILT_SEED={seed} layout {spec}, {n} records, mapped buffers {}",
             stage.gpu().mapped
         );
-        let Some(packed) = chunk.packed_records() else {
+        let Some(packed) = pantilt::hooks::packed_records(&chunk) else {
             // Only the native layout has no packed records: the shader decodes every other
             // (distance, pan and tilt are never f64 here).
             assert_eq!(spec, "distance:f32,pan:f32,tilt:f32", "{what}");

@@ -10,8 +10,10 @@ use std::path::Path;
 
 use common::{gpu, pantilt, random_rig, random_samples, rng};
 use pantilt::cpu::reference;
-use pantilt::cpu::transform::{self as fast, CpuKernel};
-use pantilt::{AngleUnit, Backend, Camera, DVec3, KernelParams, Point, Renderer, Rig, Sample};
+use pantilt::hooks::cpu as fast;
+use pantilt::hooks::KernelParams;
+use pantilt::CpuKernel;
+use pantilt::{AngleUnit, Backend, Camera, DVec3, Point, Renderer, Rig, Sample};
 use rand::rngs::StdRng;
 use rand::Rng;
 
@@ -154,7 +156,7 @@ fn shader_codes(rig: &Rig, samples: &[Sample]) -> Vec<u8> {
     let device = &gpu.device;
     let source = format!(
         "{}\n{}",
-        pantilt::gpu::shaders::library(),
+        pantilt::hooks::shaders::library(),
         r#"
 @group(0) @binding(0) var<uniform> params: KernelParams;
 @group(0) @binding(1) var<storage, read> samples: array<f32>;
@@ -261,10 +263,12 @@ fn the_shader_classifies_exactly_as_the_f64_definition() {
 }
 
 /// Whether rendering `s` alone, with a camera half a metre in front of its point looking at
-/// it, draws anything. The point is the f32 kernel's (at angles of 1e5 rad with a large
-/// scale, f32 puts it metres from the f64 point, within the stated bound).
+/// it, draws anything. The point is the f32 kernel's, invalid or not (at angles of 1e5 rad
+/// with a large scale, f32 puts it metres from the f64 point, within the stated bound).
 fn draws(backend: &Backend, rig: &Rig, s: &Sample) -> Option<bool> {
-    let q = Backend::cpu().transform(rig, &[*s]).unwrap()[0];
+    let mut q = [Point::default()];
+    fast::transform(CpuKernel::Fastest, &KernelParams::new(rig), &[*s], &mut q);
+    let q = q[0];
     let p = DVec3::new(q.x as f64, q.y as f64, q.z as f64);
     if !p.is_finite() || p.length() > 1e4 {
         return None; // no camera can be put in front of it

@@ -15,6 +15,7 @@ for a file, with the message the command line prints.
 """
 
 from ._native import (
+    BadLineWarning,
     Calibration,
     Counts,
     RangeImage,
@@ -29,6 +30,7 @@ from ._native import (
 )
 
 __all__ = [
+    "BadLineWarning",
     "Calibration",
     "Counts",
     "RangeImage",

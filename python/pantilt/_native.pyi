@@ -15,10 +15,27 @@ _Backend = Literal["auto", "cpu", "gpu"]
 _Where = Union[str, Sequence[str], Mapping[str, object]]
 _RigValue = Union[float, int, str, bool, Sequence[float], Mapping[str, object]]
 
+class BadLineWarning(UserWarning):
+    """A line of a scan skipped with on_bad_line="warn" (a line the serial link mangled)."""
+
 class Rig:
     """A rig: the rig file's keys (`pan_translation`, `tilt_translation`, `angle_unit`,
     `distance_unit`, `pan_offset`, `tilt_offset`, `pan_scale`, `tilt_scale`,
-    `distance_offset`, `min_range`, `max_range`, `pose`), checked as the rig file's are."""
+    `distance_offset`, `min_range`, `max_range`, `pose`), checked as the rig file's are, and
+    read back as attributes."""
+
+    pan_translation: list[float]
+    tilt_translation: list[float]
+    angle_unit: Optional[str]
+    distance_unit: Optional[str]
+    pan_offset: float
+    tilt_offset: float
+    pan_scale: float
+    tilt_scale: float
+    distance_offset: float
+    min_range: float
+    max_range: float
+    pose: dict[str, object]
 
     def __init__(self, **keys: _RigValue) -> None: ...
     @staticmethod
@@ -29,9 +46,13 @@ class Rig:
         """The rig of a rig file's text."""
     def to_toml(self) -> str:
         """The rig file's text."""
+    def to_dict(self) -> dict[str, object]:
+        """The rig's keys and values."""
+    def with_units(self, counts: "Counts") -> "Rig":
+        """The rig with the units the scan's header names (from `read(..., return_counts=True)`)."""
 
 class Counts:
-    """What a conversion did."""
+    """What a read or a conversion did."""
 
     read: int
     written: int
@@ -40,7 +61,10 @@ class Counts:
     bad_lines: int
     repeated_headers: int
     banner_lines: int
+    unselected: int
     outputs: list[Tuple[Path, int]]
+    units: list[dict[str, Tuple[str, str]]]
+    path: Path
     summary: str
 
 class RangeImage:
@@ -93,6 +117,7 @@ def transform(
 ) -> Tuple[NDArray[np.float32], NDArray[np.bool_]]:
     """Points of raw samples and the (N,) mask of the valid ones."""
 
+@overload
 def read(
     path: _Path,
     *,
@@ -103,8 +128,25 @@ def read(
     decimal: Optional[str] = None,
     on_bad_line: Literal["error", "warn", "skip"] = "error",
     where: Optional[_Where] = None,
+    return_counts: Literal[False] = False,
 ) -> NDArray[np.float32]:
-    """A scan file's raw samples, (N, 3) float32 (distance, pan, tilt)."""
+    """A scan file's raw samples, (N, 3) float32 (distance, pan, tilt), in the units the
+    scan was recorded in (a header's units are not applied: see `return_counts`)."""
+
+@overload
+def read(
+    path: _Path,
+    *,
+    format: Optional[Literal["raw", "text"]] = None,
+    layout: Optional[str] = None,
+    columns: Optional[str] = None,
+    delimiter: Optional[str] = None,
+    decimal: Optional[str] = None,
+    on_bad_line: Literal["error", "warn", "skip"] = "error",
+    where: Optional[_Where] = None,
+    return_counts: Literal[True],
+) -> Tuple[NDArray[np.float32], Counts]:
+    """The samples and what was read: bad lines, banners, the units the header names."""
 
 def convert(
     inputs: Union[_Path, Sequence[_Path]],
@@ -112,16 +154,16 @@ def convert(
     *,
     rig: Union[Rig, Sequence[Rig], None] = None,
     backend: _Backend = "auto",
-    fields: Optional[Sequence[str]] = None,
+    fields: Union[str, Sequence[str], None] = None,
     frame: Optional[Literal["seed", "flu"]] = None,
     keep_invalid: bool = False,
     strict: bool = False,
     split_by: Optional[str] = None,
     ascii: bool = False,
-    las_version: Literal["1.2", "1.4"] = "1.4",
+    las_version: Optional[Literal["1.2", "1.4"]] = None,
     grid: Optional[Tuple[int, int]] = None,
-    topic: str = "/pantilt/points",
-    frame_id: str = "pantilt",
+    topic: Optional[str] = None,
+    frame_id: Optional[str] = None,
     message_samples: Optional[int] = None,
     rate: Optional[float] = None,
     format: Optional[Literal["raw", "text"]] = None,
@@ -140,8 +182,8 @@ def render(
     eye: _Vec3,
     look_at: _Vec3,
     up: Optional[_Vec3] = None,
-    fov: float = 60.0,
-    size: Tuple[int, int] = (640, 480),
+    fov: float = 90.0,
+    size: Optional[Sequence[int]] = None,
     point_size: int = 1,
     *,
     far: float = 65.535,

@@ -174,15 +174,16 @@ def test_out_receives_the_points(backend, rng):
     np.testing.assert_array_equal(out, pantilt.transform(samples, rig, backend=backend))
     assert (~valid).sum() == 100 and np.isnan(out[~valid]).all()
     for bad, says in [
-        (np.empty((4_999, 3), np.float32), r"shape \(5000, 3\), not shape \[4999, 3\]"),
+        (np.empty((4_999, 3), np.float32), r"shape \(5000, 3\), one row per sample, not \(4999, 3\)"),
         (np.empty((5_000, 3), np.float64), "float32 numpy array"),
-        (np.empty((3, 5_000), np.float32).T, "not C-contiguous"),
+        # The right shape in Fortran order is said as such, not as a shape it has.
+        (np.empty((3, 5_000), np.float32).T, r"C-contiguous \(row after row\), not Fortran-ordered"),
         ([[0.0] * 3] * 5_000, "float32 numpy array"),
     ]:
         with pytest.raises(ValueError, match=says):
             pantilt.transform(samples, rig, backend=backend, out=bad)
-    # The samples' own memory cannot be the output: numpy's borrow check says so.
-    with pytest.raises(ValueError, match="out"):
+    # The samples' own memory cannot be the output, said in words (not "already borrowed").
+    with pytest.raises(ValueError, match="out must not share memory with the samples"):
         pantilt.transform(samples, rig, backend=backend, out=samples)
     readonly = np.empty((5_000, 3), np.float32)
     readonly.flags.writeable = False

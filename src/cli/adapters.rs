@@ -6,7 +6,7 @@ use pantilt::{Backend, BackendKind};
 use super::env::Env;
 
 pub fn run(env: &Env) -> Result<()> {
-    let list = pantilt::gpu::adapter_list(&env.gpu);
+    let list = pantilt::adapter_list(&env.gpu);
     if list.is_empty() {
         println!("no GPU adapters found");
     }

@@ -7,10 +7,10 @@ use std::str::FromStr;
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
 
-use pantilt::io::{Filter, LasVersion};
-use pantilt::{BackendKind, Columns, DVec3, Field, Frame, InputFormat, Layout};
-
-use super::values::{parse_size, parse_vec3};
+use pantilt::{
+    parse_size, parse_text_char, parse_vec3, BackendKind, BadLines, CalibrateOptions, Camera,
+    Columns, DVec3, Field, Filter, Frame, InputFormat, LasVersion, Layout,
+};
 
 /// Pan/tilt lidar samples to point clouds and depth images, on the GPU or the CPU.
 #[derive(Parser, Debug)]
@@ -61,35 +61,9 @@ fn parse_filter(s: &str) -> Result<Filter, String> {
     s.parse::<Filter>()
 }
 
-fn parse_char(s: &str) -> Result<char, String> {
-    match s {
-        "tab" | "\\t" => Ok('\t'),
-        "space" | " " => Ok(' '),
-        _ => {
-            let mut c = s.chars();
-            match (c.next(), c.next()) {
-                (Some(ch), None) => Ok(ch),
-                _ => Err(format!("'{s}' is not one character (or tab, space)")),
-            }
-        }
-    }
-}
-
 fn parse_grid(s: &str) -> Result<(u64, u64), String> {
     let (w, h) = parse_size(s)?;
     Ok((w as u64, h as u64))
-}
-
-/// What a bad line does: a text line whose field count differs from the header's, or whose
-/// used fields are not numbers (a line the serial link mangled).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum OnBadLine {
-    /// Stop with an error that names the file, line, field and value; write nothing.
-    Error,
-    /// Skip it, and list it (the first 20) on stderr.
-    Warn,
-    /// Skip it; the summary counts it.
-    Skip,
 }
 
 /// The scan: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
@@ -126,17 +100,19 @@ pub struct Read {
     pub columns: Option<Columns>,
 
     /// Text: the field separator (a character, `tab` or `space`); default: detected.
-    #[arg(long, value_parser = parse_char)]
+    #[arg(long, value_parser = parse_text_char)]
     pub delimiter: Option<char>,
 
     /// Text: the decimal mark (`.` or `,`); default: `,` where the data shows one and commas
     /// do not separate fields.
-    #[arg(long, value_parser = parse_char)]
+    #[arg(long, value_parser = parse_text_char)]
     pub decimal: Option<char>,
 
-    /// What a bad line does (a line the serial link mangled).
-    #[arg(long, value_enum, default_value_t = OnBadLine::Error)]
-    pub on_bad_line: OnBadLine,
+    /// What a bad line does (a line the serial link mangled, a number beyond a 32-bit float):
+    /// error stops at the first, naming its file, line, field and value; warn skips and
+    /// lists them (the first 20); skip only counts them.
+    #[arg(long, value_parser = named::<BadLines>(&BadLines::NAMES), default_value = "error")]
+    pub on_bad_line: BadLines,
 
     /// Keep only rows where COLUMN holds VALUE (repeatable; all must hold; numbers compare as
     /// numbers, so `runId=21` matches 21 and 21.0). Text columns, or named raw fields.
@@ -195,13 +171,13 @@ pub struct Convert {
     #[arg(long, value_parser = named::<Frame>(&Frame::NAMES))]
     pub frame: Option<Frame>,
 
-    /// MCAP: the topic of the PointCloud2 messages.
-    #[arg(long, default_value = "/pantilt/points", help_heading = "MCAP output")]
-    pub topic: String,
+    /// MCAP: the topic of the PointCloud2 messages (default /pantilt/points).
+    #[arg(long, help_heading = "MCAP output")]
+    pub topic: Option<String>,
 
-    /// MCAP: the frame_id of each message's header.
-    #[arg(long, default_value = "pantilt", help_heading = "MCAP output")]
-    pub frame_id: String,
+    /// MCAP: the frame_id of each message's header (default pantilt).
+    #[arg(long, help_heading = "MCAP output")]
+    pub frame_id: Option<String>,
 
     /// MCAP: samples per message: message k of an input holds its samples k·N to (k+1)·N
     /// (default: one message per input; a message is held in memory until written).
@@ -218,10 +194,10 @@ pub struct Convert {
     #[arg(long)]
     pub ascii: bool,
 
-    /// The LAS version: 1.4 (point format 6), or 1.2 (point format 1) for viewers that read
-    /// only 1.2.
-    #[arg(long, value_parser = named::<LasVersion>(&LasVersion::NAMES), default_value = "1.4")]
-    pub las_version: LasVersion,
+    /// The LAS version: 1.4 (point format 6, the default), or 1.2 (point format 1) for
+    /// viewers that read only 1.2.
+    #[arg(long, value_parser = named::<LasVersion>(&LasVersion::NAMES))]
+    pub las_version: Option<LasVersion>,
 
     /// PCD: write an organized cloud of this many points a row and rows (their product must
     /// be the points written). With --keep-invalid, a raster scan's grid is found by itself.
@@ -250,6 +226,10 @@ pub struct Convert {
 pub struct Info {
     #[command(flatten)]
     pub input: Input,
+
+    /// No warnings (the report itself is printed).
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -285,20 +265,20 @@ pub struct Render {
     pub up: DVec3,
 
     /// Horizontal field of view, degrees.
-    #[arg(long, default_value_t = 90.0)]
+    #[arg(long, default_value_t = Camera::FOV_DEG)]
     pub fov: f64,
 
-    /// Image size in pixels.
-    #[arg(long, value_parser = parse_size, default_value = "640x480")]
-    pub size: (u32, u32),
+    /// Image size in pixels (default 640x480).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
 
     /// Each point covers a square of this many pixels a side, closing holes in sparse scans.
     #[arg(long, default_value_t = 1)]
     pub point_size: u32,
 
     /// Points farther than this (metres along the view axis) are not drawn. 16-bit PNG holds
-    /// at most 65.535 m.
-    #[arg(long, default_value_t = 65.535)]
+    /// at most 65.535 m (farther pixels are written as 65535, and counted).
+    #[arg(long, default_value_t = Camera::FAR)]
     pub far: f64,
 
     /// Also write an 8-bit colour picture of the depth (turbo, near blue to far red; black:
@@ -333,9 +313,14 @@ pub struct RangeImage {
     #[arg(long)]
     pub tilt_step: Option<f64>,
 
-    /// Also write an 8-bit colour picture of it.
+    /// Also write an 8-bit colour picture of it (a 16-bit millimetre PNG looks black in most
+    /// viewers).
     #[arg(long, value_name = "COLOR.png")]
     pub preview: Option<PathBuf>,
+
+    /// No summary.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -357,8 +342,12 @@ pub struct Calibrate {
 
     /// The first plane search's inlier distance, metres (wide enough for the start rig's
     /// errors).
-    #[arg(long, default_value_t = 0.08, hide = true)]
+    #[arg(long, default_value_t = CalibrateOptions::default().threshold, hide = true)]
     pub threshold: f64,
+
+    /// No progress bar and no summary.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug)]

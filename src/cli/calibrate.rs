@@ -1,85 +1,56 @@
 //! `pantilt calibrate`: the rig's unknown offsets from one scan of a room, as a rig file.
 
-use std::fmt::Write as _;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use pantilt::io::atomic::write_whole;
-use pantilt::{CalibrateOptions, Calibration, Cancel, Rig, Term};
+use pantilt::{CalibrateOptions, Calibration, Cancel, Outputs, Rig, Term};
 
 use super::args::Calibrate;
-use super::convert::{input_options, load_rig};
+use super::inputs::{files, input_options, load_rig};
+use super::summary;
 
 pub fn run(c: Calibrate, cancel: &Cancel) -> Result<()> {
-    let start = load_rig(c.input.rig.as_deref())?;
-    let source = pantilt::open_source(&c.input.input, &input_options(&c.input.read))?;
+    // Every output is checked before the fit: against the scan, the start rig (which `-o`
+    // may replace: updating a rig file in place is asked for on purpose), and each other.
+    let same_as_output = |p: &std::path::Path| {
+        let id = |p: &std::path::Path| p.canonicalize().ok();
+        id(p).is_some() && id(p) == id(&c.output)
+    };
+    let rig_input = c.input.rig.iter().filter(|r| !same_as_output(r));
+    let files = files([&c.input.input], rig_input);
+    let mut outputs = Outputs::new(&files);
+    outputs.claim(&c.output, "TOML")?;
+    if let Some(report) = &c.report {
+        outputs.claim(report, "JSON")?;
+    }
+    let start = load_rig(c.input.rig.as_deref(), cancel)?;
+    let source = pantilt::Source::open(&c.input.input, &input_options(&c.input.read))?;
     let opts = CalibrateOptions {
         fit: c.fit.clone().unwrap_or_else(|| Term::ALL.to_vec()),
         threshold: c.threshold,
         cancel: cancel.clone(),
     };
     let t = Instant::now();
-    let cal = pantilt::calibrate_source(source, &start, &opts)
+    let (cal, read) = pantilt::calibrate_source(source, &start, &opts)
         .with_context(|| format!("calibrating from '{}'", c.input.input.display()))?;
     let seconds = t.elapsed().as_secs_f64();
-    let summary = summary(&cal, &start);
-    eprint!("{summary}");
-    eprintln!("pantilt: calibrated in {seconds:.2} s");
-    let toml = fitted_toml(&cal, &summary)?;
-    write_whole(&c.output, toml.as_bytes())?;
-    eprintln!("pantilt: wrote the fitted rig to '{}'", c.output.display());
+    outputs.put(&c.output, cal.rig_file(&start).into_bytes())?;
     if let Some(report) = &c.report {
         let json = serde_json::to_string_pretty(&report_json(&cal, &start))?;
-        write_whole(report, json.as_bytes())?;
-        eprintln!("pantilt: wrote the report to '{}'", report.display());
+        outputs.put(report, json.into_bytes())?;
+    }
+    cancel.check()?;
+    outputs.commit()?;
+    if !c.quiet {
+        summary::input(c.input.read.on_bad_line, &read);
+        eprint!("{}", cal.summary(&start));
+        eprintln!("pantilt: calibrated in {seconds:.2} s");
+        eprintln!("pantilt: wrote the fitted rig to '{}'", c.output.display());
+        if let Some(report) = &c.report {
+            eprintln!("pantilt: wrote the report to '{}'", report.display());
+        }
     }
     Ok(())
-}
-
-/// The report in words: each term, the residuals, the planes, what was not fitted.
-pub fn summary(cal: &Calibration, start: &Rig) -> String {
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "pantilt: {} planes, {} of {} points used; RMS point-to-plane {:.2} mm before, {:.2} mm \
-         after (noise {:.2} mm)",
-        cal.planes.len(),
-        cal.points,
-        cal.samples,
-        cal.rms_before * 1e3,
-        cal.rms_after * 1e3,
-        cal.noise * 1e3
-    );
-    for t in &cal.terms {
-        let unit = t.term.unit(start);
-        let _ = writeln!(
-            s,
-            "  {:<20} {:>12.6} {unit} ± {:.6} (1 sigma; start {})",
-            t.term.key(),
-            t.value,
-            t.sigma,
-            t.start
-        );
-    }
-    let _ = writeln!(
-        s,
-        "  not observable from a static scan, kept from the start rig:"
-    );
-    for (keys, why) in &cal.not_observable {
-        let _ = writeln!(s, "    {keys}: {why}");
-    }
-    s
-}
-
-/// The start rig with the fitted values, and the report's figures as comments.
-fn fitted_toml(cal: &Calibration, summary: &str) -> Result<String> {
-    let mut s = String::from("# Fitted by `pantilt calibrate`.\n");
-    for line in summary.lines() {
-        let line = line.trim_start_matches("pantilt: ");
-        let _ = writeln!(s, "# {line}");
-    }
-    s += &toml::to_string(&cal.rig).context("writing the fitted rig")?;
-    Ok(s)
 }
 
 /// The JSON report: each fitted term as `{"value": v, "sigma": s}` under its key.

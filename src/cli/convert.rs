@@ -1,43 +1,17 @@
 //! `pantilt convert`.
 
-use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use pantilt::io::{BadLines, KeyColumn};
 use pantilt::{
-    Backend, Cancel, ConvertOptions, Counts, Frame, InputOptions, McapOptions, OutputOptions,
-    Policy, Rig, Station,
+    Backend, Cancel, ConvertOptions, Frame, McapOptions, OutputFormat, OutputOptions, Policy,
+    Station,
 };
 
-use super::args::{Convert, OnBadLine, Read, Where};
+use super::args::{Convert, Where};
 use super::env::Env;
-use super::progress;
-
-/// The rig file's rig, or the default rig.
-pub fn load_rig(path: Option<&Path>) -> Result<Rig> {
-    Ok(match path {
-        Some(p) => Rig::load(p)?,
-        None => Rig::default(),
-    })
-}
-
-/// How to read the input.
-pub fn input_options(r: &Read) -> InputOptions {
-    InputOptions {
-        format: r.format,
-        layout: r.layout.clone(),
-        columns: r.columns.clone(),
-        delimiter: r.delimiter,
-        decimal: r.decimal,
-        bad_lines: match r.on_bad_line {
-            OnBadLine::Error => BadLines::Fail,
-            OnBadLine::Warn | OnBadLine::Skip => BadLines::Skip,
-        },
-        filters: r.filters.clone(),
-        key_column: KeyColumn::None,
-    }
-}
+use super::inputs::{input_options, rigs};
+use super::{progress, summary};
 
 /// Opens the backend the flags ask for, saying why with `--verbose`.
 pub fn open_backend(run: &Where, env: &Env) -> Result<Backend> {
@@ -49,39 +23,25 @@ pub fn open_backend(run: &Where, env: &Env) -> Result<Backend> {
     Ok(backend)
 }
 
-/// One rig per input: the one `--rig` for all, or one `--rig` each.
-fn stations(c: &Convert) -> Result<Vec<Station>> {
-    let rigs: Vec<Rig> = match c.rig.len() {
-        0 => vec![Rig::default(); c.inputs.len()],
-        1 => vec![load_rig(Some(&c.rig[0]))?; c.inputs.len()],
-        n if n == c.inputs.len() => c
-            .rig
-            .iter()
-            .map(|p| load_rig(Some(p)))
-            .collect::<Result<_>>()?,
-        n => anyhow::bail!(
-            "{n} --rig files for {} inputs: give one for all, or one per input",
-            c.inputs.len()
-        ),
-    };
-    Ok(c.inputs
+/// The frame the flags ask for: `flu` for MCAP unless `--frame` says otherwise (ROS 2
+/// expects REP-103's x forward, y left, z up).
+pub fn frame_for(asked: Option<Frame>, output: &std::path::Path) -> Frame {
+    let mcap = OutputFormat::from_path(output).ok() == Some(OutputFormat::Mcap);
+    asked.unwrap_or(if mcap { Frame::Flu } else { Frame::Seed })
+}
+
+pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
+    let stations: Vec<Station> = c
+        .inputs
         .iter()
-        .zip(rigs)
+        .zip(rigs(&c.rig, c.inputs.len(), cancel)?)
         .map(|(path, rig)| Station {
             path: path.clone(),
             rig,
         })
-        .collect())
-}
-
-pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
-    let stations = stations(&c)?;
+        .collect();
     let bar = progress::bar(&c.inputs[0], c.quiet || c.inputs.len() > 1);
-    let mcap = pantilt::io::extension(&c.output).as_deref() == Some("mcap");
-    // ROS 2 expects REP-103's frame (x forward, y left, z up).
-    let frame = c
-        .frame
-        .unwrap_or(if mcap { Frame::Flu } else { Frame::Seed });
+    let frame = frame_for(c.frame, &c.output);
     let opts = ConvertOptions {
         input: input_options(&c.read),
         output: OutputOptions {
@@ -109,6 +69,7 @@ pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
         chunk: c.chunk,
         cancel: cancel.clone(),
         progress: bar.as_ref().map(|(_, report)| report.clone()),
+        also_reads: c.rig.clone(),
         ..ConvertOptions::default()
     };
     let mut backend = open_backend(&c.run, env)?;
@@ -129,44 +90,32 @@ pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
             c.output.display()
         )
     })?;
-    if c.read.on_bad_line == OnBadLine::Warn {
-        warn_bad_lines(&counts);
+    if !c.quiet {
+        summary::bad_lines(
+            c.read.on_bad_line,
+            counts.bad_lines,
+            &counts.bad_line_examples,
+        );
     }
     if counts.written == 0 {
-        let why = if counts.read == 0 {
-            "the input holds no sample"
-        } else {
-            "every sample was dropped"
-        };
+        let why = summary::why_empty(counts.read, counts.unselected, counts.bad_lines);
         if c.strict {
             anyhow::bail!("no points written: {why}");
         }
         eprintln!("pantilt: warning: no points written: {why}");
     }
     if !c.quiet {
-        for units in &counts.units_from_header {
-            if let Some((column, unit)) = &units.distance {
-                eprintln!(
-                    "pantilt: distances in {}, as the header's '{column}' says",
-                    unit.name()
-                );
-            }
-            if let Some((column, unit)) = &units.angle {
-                eprintln!(
-                    "pantilt: angles in {}, as the header's '{column}' says",
-                    unit.name()
-                );
-            }
-        }
+        summary::units(&counts.units);
         let files = match counts.outputs.len() {
             1 => format!("'{}'", counts.outputs[0].0.display()),
             n => format!("{n} files"),
         };
         eprintln!(
-            "pantilt: wrote {} points to {files} in {:.2} s on {}\npantilt: {counts}",
+            "pantilt: wrote {} points to {files} in {:.2} s on {}\npantilt: {}",
             counts.written,
             t.elapsed().as_secs_f64(),
-            backend.describe()
+            backend.describe(),
+            counts.describe("--where")
         );
         if counts.outputs.len() > 1 {
             for (path, n) in &counts.outputs {
@@ -178,15 +127,4 @@ pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// `--on-bad-line warn`: each bad line skipped (the first ones), then how many more.
-fn warn_bad_lines(counts: &Counts) {
-    for b in &counts.bad_line_examples {
-        eprintln!("pantilt: warning: skipped a bad line: {b}");
-    }
-    let more = counts.bad_lines - counts.bad_line_examples.len() as u64;
-    if more > 0 {
-        eprintln!("pantilt: warning: ... and {more} more bad lines");
-    }
 }

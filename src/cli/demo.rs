@@ -3,13 +3,37 @@
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use pantilt::io::atomic::write_whole;
-use pantilt::scene::{demo_rig, RasterScan, Scene};
-use pantilt::{Camera, Cancel, ConvertOptions, DVec3, OutputOptions, RangeImageOptions, Rig};
+use pantilt::hooks::scene::{demo_rig, RasterScan, Scene};
+use pantilt::{
+    Camera, Cancel, ConvertOptions, DVec3, Files, OutputOptions, Outputs, RangeImageOptions, Rig,
+};
 
 use super::args::Demo;
 use super::convert::open_backend;
 use super::env::Env;
+use super::render::put_images;
+
+/// Writes a whole file, atomically, as every output is written.
+fn write_whole(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    let mut outputs = Outputs::new(&Files::new());
+    outputs.claim(path, "demo file")?;
+    outputs.put(path, bytes.to_vec())?;
+    Ok(outputs.commit()?)
+}
+
+/// Writes a depth image and its preview together.
+fn write_images(
+    image: &pantilt::DepthImage,
+    path: &std::path::Path,
+    preview: &std::path::Path,
+    cancel: &Cancel,
+) -> Result<()> {
+    let mut outputs = Outputs::new(&Files::new());
+    outputs.claim(path, "PNG")?;
+    outputs.claim(preview, "PNG")?;
+    put_images(&mut outputs, image, path, Some(preview), cancel)?;
+    Ok(outputs.commit()?)
+}
 
 /// The demo's camera: from behind and above the scanner, looking at the box.
 fn demo_camera() -> Camera {
@@ -82,14 +106,13 @@ pub fn run(d: Demo, env: &Env, cancel: &Cancel) -> Result<()> {
     );
     let camera = demo_camera();
     let t = Instant::now();
-    let open = || pantilt::open_source(&raw, &Default::default());
-    let depth = pantilt::render(open()?, &rig, &camera, &backend, cancel)?;
+    let open = || pantilt::Source::open(&raw, &Default::default());
+    let (depth, _) = pantilt::render(open()?, &rig, &camera, &backend, cancel)?;
     let (depth_png, preview) = (
         d.out_dir.join("depth.png"),
         d.out_dir.join("depth-preview.png"),
     );
-    depth.write_png_mm(&depth_png)?;
-    depth.write_preview(&preview)?;
+    write_images(&depth, &depth_png, &preview, cancel)?;
     println!(
         "  depth image: {}  ({}x{}, 16-bit mm, from {:?} looking at {:?}; {:.2} s)",
         depth_png.display(),
@@ -107,8 +130,12 @@ pub fn run(d: Demo, env: &Env, cancel: &Cancel) -> Result<()> {
     let range = pantilt::range_image(&open, &rig, &range_opts)?;
     let range_png = d.out_dir.join("range.png");
     let image = range.depth_image();
-    image.write_png_mm(&range_png)?;
-    image.write_preview(&d.out_dir.join("range-preview.png"))?;
+    write_images(
+        &image,
+        &range_png,
+        &d.out_dir.join("range-preview.png"),
+        cancel,
+    )?;
     println!(
         "  range image: {}  ({}x{}, one pixel per pan/tilt step) and range-preview.png",
         range_png.display(),
@@ -147,7 +174,7 @@ fn calibration(d: &Demo, cancel: &Cancel) -> Result<()> {
         ..demo_rig()
     };
     let start_file = d.out_dir.join("start.toml");
-    write_whole(&start_file, toml::to_string(&start)?.as_bytes())?;
+    write_whole(&start_file, start.to_toml().as_bytes())?;
     let t = Instant::now();
     let opts = pantilt::CalibrateOptions {
         cancel: cancel.clone(),
@@ -182,7 +209,7 @@ fn calibration(d: &Demo, cancel: &Cancel) -> Result<()> {
         cal.rms_after * 1e3
     );
     let fitted = d.out_dir.join("fitted.toml");
-    write_whole(&fitted, toml::to_string(&cal.rig)?.as_bytes())?;
+    write_whole(&fitted, cal.rig_file(&start).as_bytes())?;
     println!(
         "    fitted rig:  {}  (again by hand: pantilt calibrate {} --rig {} -o fitted.toml)",
         fitted.display(),

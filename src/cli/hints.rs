@@ -1,7 +1,10 @@
 //! What to change on the command line when the library reports an error: the library's
 //! errors say what is wrong in its own terms; this names the flag.
 
-use pantilt::{CameraError, ColumnsError, Error, RangeImageError, TextError};
+use pantilt::{
+    CameraError, ColumnsError, Error, GpuError, NamedBy, OutputOption, Quantity, RangeImageError,
+    ScanError, TextError, WriteError,
+};
 
 use super::args::Command;
 
@@ -34,10 +37,26 @@ impl Context {
                 TextError::NoHeader { .. } => "add a header row naming the columns, or give \
                      --columns (e.g. --columns pan,tilt,distance)"
                     .into(),
+                // A line that --columns does not describe: every line will be alike, and
+                // skipping them would write nothing.
+                TextError::FieldCount {
+                    count,
+                    named_by: NamedBy::Given,
+                    ..
+                }
+                | TextError::TooFewFields {
+                    count,
+                    named_by: NamedBy::Given,
+                    ..
+                } => format!(
+                    "--columns names the fields of a line by position: give {count} names, \
+                     one per field (a name the transform does not use is kept aside)"
+                ),
                 TextError::NotANumber { .. }
                 | TextError::BeyondF32 { .. }
                 | TextError::TooFewFields { .. }
-                | TextError::FieldCount { .. } => {
+                | TextError::FieldCount { .. }
+                | TextError::LineTooLong { .. } => {
                     "a line the serial link mangled? --on-bad-line skip (or warn) skips such \
                      lines and counts them"
                         .into()
@@ -48,9 +67,10 @@ impl Context {
                 TextError::ColumnsDisagree { .. } => {
                     "leave --columns out to use the header, or make them agree".into()
                 }
-                TextError::UnknownUnit { known, .. } if known.contains("ms") => {
-                    "a time column's unit is one of s, ms, us, ns (`time (ms)`, `millis`)".into()
-                }
+                TextError::UnknownUnit {
+                    quantity: Quantity::Time,
+                    ..
+                } => "a time column's unit is one of s, ms, us, ns (`time (ms)`, `millis`)".into(),
                 TextError::UnknownUnit { .. } | TextError::UnitsDisagree { .. } => {
                     "rename the column's unit (m, cm, mm; deg, rad), or drop it and set the \
                      unit in the rig file"
@@ -64,12 +84,19 @@ impl Context {
                 }
                 _ => return None,
             },
-            Error::InvalidSample { .. } => {
-                "--strict stops at any invalid sample; without it invalid samples are dropped \
-                 and counted"
-                    .into()
-            }
-            Error::NoAdapter { .. } | Error::OpenDevice { .. } => {
+            Error::Raw {
+                source: pantilt::RawError::BeyondF32 { .. },
+                ..
+            } => "--on-bad-line skip (or warn) skips such records and counts them".into(),
+            Error::Scan { source, .. } => match source {
+                ScanError::InvalidSample { .. } => "--strict stops at any invalid sample; \
+                     without it invalid samples are dropped and counted"
+                    .into(),
+                ScanError::NoIntensity => "leave intensity out of --fields".into(),
+                ScanError::NoSplitColumn => "--split-by takes a column the input has".into(),
+                _ => return None,
+            },
+            Error::Gpu(GpuError::NoAdapter { .. } | GpuError::OpenDevice { .. }) => {
                 let unset = if std::env::var_os("WGPU_ADAPTER_NAME").is_some() {
                     "unset WGPU_ADAPTER_NAME, or "
                 } else {
@@ -84,8 +111,11 @@ impl Context {
             Error::Camera(c) => match c {
                 CameraError::NotFinite => "--eye, --look-at and --up take finite numbers",
                 CameraError::NoViewDirection { .. } => "--eye equals --look-at: look elsewhere",
+                CameraError::NoUp { .. } => "give --up a direction, such as 0,0,1",
                 CameraError::UpParallel { .. } => "choose another --up",
-                CameraError::FieldOfView { .. } => "--fov takes 0 to 180 degrees",
+                CameraError::FieldOfView { .. } => {
+                    "--fov takes more than 0 and less than 180 degrees"
+                }
                 CameraError::Size { .. } => "--size takes 1 to 16384 pixels a side",
                 CameraError::NearFar { .. } => "--far must be above 1 mm",
                 CameraError::PointSize { .. } => "--point-size takes 1 to 64 pixels",
@@ -94,20 +124,33 @@ impl Context {
             }
             .into(),
             Error::RangeImage(r) => match r {
-                RangeImageError::NotARaster { axis, .. }
-                | RangeImageError::TooLarge { axis, .. } => {
-                    format!("give --{axis}-step")
-                }
+                RangeImageError::NotARaster { axis, .. } => format!("give --{axis}-step"),
+                RangeImageError::TooLarge { axis, .. } => format!("give a larger --{axis}-step"),
                 RangeImageError::BadStep { axis, .. } => {
                     format!("--{axis}-step takes degrees above 0")
                 }
                 _ => return None,
             },
-            Error::NanNotHeld { .. } => {
-                "--keep-invalid needs a format that holds NaN points".into()
+            Error::Write { source, .. } => {
+                match source {
+                    WriteError::NanNotHeld { .. } => {
+                        "--keep-invalid needs a format that holds NaN points".into()
+                    }
+                    WriteError::FieldNotHeld { .. } => "leave it out of --fields".into(),
+                    WriteError::NotFor { option, .. } => {
+                        let flag = option.replace('_', "-");
+                        let pair = match *option {
+                            o if o == OutputOption::Ascii.name() => "",
+                            _ => " VALUE",
+                        };
+                        format!("leave --{flag}{pair} out for this output, or write a format it applies to")
+                    }
+                    WriteError::SpecialFile { .. } => {
+                        "write a regular file (and copy it where it goes)".into()
+                    }
+                    _ => return None,
+                }
             }
-            Error::NoIntensity { .. } => "leave intensity out of --fields".into(),
-            Error::FieldNotHeld { .. } => "leave it out of --fields".into(),
             _ => return None,
         })
     }

@@ -1,12 +1,12 @@
 //! `pantilt info`: what a scan (or a serial log) holds, and what `convert` would write.
 
 use anyhow::Result;
-use pantilt::io::{BadLines, KeyColumn};
-use pantilt::{Cancel, Span};
+use pantilt::{BadLines, Cancel, KeyColumn, Span, UnitSource};
 
 use super::args::Info;
-use super::convert::{input_options, load_rig};
 use super::env::Env;
+use super::inputs::{input_options, load_rig};
+use super::summary;
 
 fn show(span: &Span, unit: &str) -> String {
     if span.is_empty() {
@@ -17,14 +17,14 @@ fn show(span: &Span, unit: &str) -> String {
 }
 
 pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
-    let rig = load_rig(i.input.rig.as_deref())?;
+    let rig = load_rig(i.input.rig.as_deref(), cancel)?;
     // A report: bad lines are counted and shown, not fatal; a run-id column is tallied.
     let opts = pantilt::InputOptions {
         bad_lines: BadLines::Skip,
         key_column: KeyColumn::RunLike,
         ..input_options(&i.input.read)
     };
-    let source = pantilt::open_source(&i.input.input, &opts)?;
+    let source = pantilt::Source::open(&i.input.input, &opts)?;
     // The CPU, as a conversion on a machine without a GPU: the same counts on any backend.
     let mut backend = pantilt::Backend::cpu_with(env.cpu_kernel);
     let info = pantilt::scan_info(source, &rig, &mut backend, cancel)?;
@@ -33,13 +33,19 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
     if !info.columns.is_empty() {
         println!("columns:  {}", info.columns.join(", "));
     }
-    for units in &c.units_from_header {
-        if let Some((column, unit)) = &units.distance {
-            println!("units:    distance in {} (from '{column}')", unit.name());
-        }
-        if let Some((column, unit)) = &units.angle {
-            println!("units:    angles in {} (from '{column}')", unit.name());
-        }
+    let from = |s: &UnitSource| match s {
+        UnitSource::Rig => "the rig file".to_owned(),
+        UnitSource::Header(column) => format!("'{column}'"),
+        UnitSource::Assumed => "assumed: neither the rig file nor the header names it".into(),
+    };
+    for u in &c.units {
+        println!(
+            "units:    distance in {} ({}), angles in {} ({})",
+            u.distance.0.name(),
+            from(&u.distance.1),
+            u.angle.0.name(),
+            from(&u.angle.1)
+        );
     }
     println!(
         "samples:  {} ({} valid, {} invalid)",
@@ -82,18 +88,26 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
         show(&info.bbox[1], "m"),
         show(&info.bbox[2], "m")
     );
-    let bad = if c.bad_lines > 0 {
-        format!(
-            " (it fails at the first of the {} bad lines unless --on-bad-line skip)",
+    let bad = match i.input.read.on_bad_line {
+        BadLines::Fail if c.bad_lines > 0 => format!(
+            " (it fails at the first of the {} bad lines unless --on-bad-line skip or warn)",
             c.bad_lines
-        )
-    } else {
-        String::new()
+        ),
+        policy if c.bad_lines > 0 => format!(
+            ", skipping {} bad line{} (--on-bad-line {})",
+            c.bad_lines,
+            summary::plural(c.bad_lines),
+            policy.name()
+        ),
+        _ => String::new(),
     };
     println!(
         "convert:  would write {} points, dropping {} invalid samples{bad}",
         c.written,
         c.dropped()
     );
+    if !i.quiet && c.units.iter().any(|u| u.assumed()) {
+        summary::units(&c.units);
+    }
     Ok(())
 }

@@ -9,26 +9,35 @@ mod demo;
 mod env;
 mod hints;
 mod info;
+mod inputs;
 mod progress;
 mod range_image;
 mod render;
-pub mod values;
+mod summary;
 
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use clap::Parser;
 
 use args::{Cli, Command};
 use env::Env;
 
+/// How long a run may take to stop after SIGINT or SIGTERM before the process exits by
+/// itself (a read blocked on a silent FIFO, an encoder that cannot be interrupted): well
+/// inside the second the user is promised.
+const STOP_WITHIN: Duration = Duration::from_millis(800);
+
+/// The exit status of a run stopped by a signal (128 + SIGINT, as shells report it).
+const INTERRUPTED: u8 = 130;
+
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     env::quiet_mesa();
     let env = Env::read();
-    // SIGINT/SIGTERM cancel the run at the next chunk; its unfinished output is removed.
     let cancel = pantilt::Cancel::new();
-    let on_signal = cancel.clone();
-    let _ = ctrlc::set_handler(move || on_signal.cancel());
+    watch_signals(&cancel);
     let hints = hints::Context::of(&cli.command);
     let result = match cli.command {
         Command::Convert(c) => convert::run(c, &env, &cancel),
@@ -47,7 +56,35 @@ pub fn main() -> ExitCode {
             if let Some(hint) = hints.hint(&e) {
                 eprintln!("pantilt: hint: {hint}");
             }
-            ExitCode::FAILURE
+            let interrupted = e
+                .chain()
+                .any(|c| matches!(c.downcast_ref(), Some(pantilt::Error::Interrupted)));
+            ExitCode::from(if interrupted { INTERRUPTED } else { 1 })
         }
     }
+}
+
+/// SIGINT and SIGTERM cancel the run at its next chunk, and its unfinished outputs are
+/// removed as it unwinds. Should it not have stopped within [`STOP_WITHIN`] (a read blocked
+/// on a pipe that sends nothing, a PNG encoder), or on a second signal, the process removes
+/// every unfinished output itself and exits.
+fn watch_signals(cancel: &pantilt::Cancel) {
+    static SIGNALLED: AtomicBool = AtomicBool::new(false);
+    let on_signal = cancel.clone();
+    let _ = ctrlc::set_handler(move || {
+        on_signal.cancel();
+        if SIGNALLED.swap(true, Ordering::SeqCst) {
+            stop_now();
+        }
+        std::thread::spawn(|| {
+            std::thread::sleep(STOP_WITHIN);
+            stop_now();
+        });
+    });
+}
+
+fn stop_now() -> ! {
+    pantilt::remove_unfinished_outputs();
+    eprintln!("pantilt: error: interrupted: the output was not written");
+    std::process::exit(INTERRUPTED.into())
 }

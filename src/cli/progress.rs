@@ -13,7 +13,7 @@ pub fn bar(input: &Path, quiet: bool) -> Option<(ProgressBar, ProgressFn)> {
     if quiet || !std::io::stderr().is_terminal() {
         return None;
     }
-    let bar = match pantilt::io::input_size(input) {
+    let bar = match pantilt::input_size(input) {
         Some(size) => ProgressBar::new(size).with_style(
             ProgressStyle::with_template(
                 "{bar:40} {bytes}/{total_bytes} {msg} ({elapsed}, {eta} left)",

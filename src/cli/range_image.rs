@@ -3,10 +3,12 @@
 use std::path::Path;
 
 use anyhow::Result;
-use pantilt::{Cancel, DepthFormat, RangeImageOptions};
+use pantilt::{Cancel, RangeImageOptions};
 
 use super::args::RangeImage;
-use super::convert::{input_options, load_rig};
+use super::inputs::{input_options, load_rig};
+use super::render::{image_outputs, put_images};
+use super::summary;
 
 pub fn run(r: RangeImage, cancel: &Cancel) -> Result<()> {
     let one_pass = r.pan_step.is_some() && r.tilt_step.is_some();
@@ -16,10 +18,15 @@ pub fn run(r: RangeImage, cancel: &Cancel) -> Result<()> {
              second: give --pan-step and --tilt-step to read standard input once, or a file"
         );
     }
-    DepthFormat::from_path(&r.output)?;
-    let rig = load_rig(r.input.rig.as_deref())?;
+    let mut outputs = image_outputs(
+        &r.input.input,
+        r.input.rig.as_ref(),
+        &r.output,
+        r.preview.as_deref(),
+    )?;
+    let rig = load_rig(r.input.rig.as_deref(), cancel)?;
     let opts = input_options(&r.input.read);
-    let open = || pantilt::open_source(&r.input.input, &opts);
+    let open = || pantilt::Source::open(&r.input.input, &opts);
     let range = pantilt::range_image(
         &open,
         &rig,
@@ -30,15 +37,22 @@ pub fn run(r: RangeImage, cancel: &Cancel) -> Result<()> {
         },
     )?;
     let image = range.depth_image();
-    image.write(&r.output)?;
-    if let Some(p) = &r.preview {
-        image.write_preview(p)?;
+    put_images(
+        &mut outputs,
+        &image,
+        &r.output,
+        r.preview.as_deref(),
+        cancel,
+    )?;
+    outputs.commit()?;
+    if r.quiet {
+        return Ok(());
     }
+    summary::input(r.input.read.on_bad_line, &range.input);
     let (g, s) = (&range.grid, &range.stats);
     eprintln!(
         "pantilt: wrote a {}x{} range image to '{}' (pan {:.4}..{:.4} deg step {}, tilt \
-         {:.4}..{:.4} deg step {}): {} samples, {} pixels, {} shared a pixel, {} invalid, {} \
-         beyond 65.535 m",
+         {:.4}..{:.4} deg step {}): {} samples, {} pixels, {} shared a pixel, {} invalid",
         g.width,
         g.height,
         r.output.display(),
@@ -52,7 +66,20 @@ pub fn run(r: RangeImage, cancel: &Cancel) -> Result<()> {
         s.placed,
         s.shared,
         s.invalid,
-        s.saturated
     );
+    if s.saturated > 0 {
+        eprintln!(
+            "pantilt: warning: {} sample{} beyond 65.535 m stored as 65535 mm, the most the \
+             range image holds",
+            s.saturated,
+            summary::plural(s.saturated)
+        );
+    }
+    if r.preview.is_none() {
+        eprintln!(
+            "pantilt: the image is 16-bit millimetres, which most viewers show as black: \
+             --preview range-preview.png writes a colour picture"
+        );
+    }
     Ok(())
 }

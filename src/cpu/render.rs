@@ -481,7 +481,7 @@ mod avx2 {
     /// Draws the first `samples.len() / STEP * STEP` samples (whole groups of the kernel);
     /// returns how many.
     #[target_feature(enable = "avx2,fma")]
-    pub fn draw<D: DepthMin + ?Sized>(
+    pub(super) fn draw<D: DepthMin + ?Sized>(
         k: &KernelParams,
         cam: &CameraParams,
         samples: &[Sample],

@@ -8,6 +8,37 @@ use crate::error::{Error, Result};
 use crate::gpu::depth::DepthPipeline;
 use crate::gpu::transform::TransformPipeline;
 
+/// No GPU, or a GPU that failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum GpuError {
+    /// No GPU adapter was found, or none that was asked for.
+    #[error("no GPU adapter {wanted} (adapters seen: {seen})")]
+    NoAdapter {
+        /// What was looked for.
+        wanted: String,
+        /// The adapters there are, or "none".
+        seen: String,
+    },
+    /// The GPU device could not be opened.
+    #[error("{adapter}: cannot open the device")]
+    OpenDevice {
+        /// The adapter.
+        adapter: String,
+        /// wgpu's reason.
+        #[source]
+        source: wgpu::RequestDeviceError,
+    },
+    /// The GPU failed while working (device lost, out of memory, validation, a hang).
+    #[error("GPU error on {adapter}: {message}")]
+    Failed {
+        /// The adapter.
+        adapter: String,
+        /// What the driver or wgpu reported.
+        message: String,
+    },
+}
+
 /// How long one GPU wait may take before pantilt calls the device hung. A chunk takes well
 /// under a second even on lavapipe.
 const WAIT_LIMIT: Duration = Duration::from_secs(120);
@@ -157,7 +188,7 @@ impl Gpu {
             required_limits: adapter.limits(),
             ..Default::default()
         }))
-        .map_err(|source| Error::OpenDevice {
+        .map_err(|source| GpuError::OpenDevice {
             adapter: info.name.clone(),
             source,
         })?;
@@ -199,11 +230,12 @@ impl Gpu {
         Gpu::is_hardware_adapter(&self.info)
     }
 
-    fn error(&self, message: String) -> Error {
-        Error::Gpu {
+    pub(crate) fn error(&self, message: String) -> Error {
+        GpuError::Failed {
             adapter: self.info.name.clone(),
             message,
         }
+        .into()
     }
 
     /// Waits for all submitted work; a device error, a lost device or a hang is an error.
@@ -338,9 +370,12 @@ async fn pick_adapter(opts: &GpuOptions) -> Result<wgpu::Adapter> {
             .iter()
             .find(|a| a.get_info().name.to_lowercase().contains(&lower))
             .cloned()
-            .ok_or_else(|| Error::NoAdapter {
-                wanted: format!("whose name contains '{want}'"),
-                seen: seen(),
+            .ok_or_else(|| {
+                GpuError::NoAdapter {
+                    wanted: format!("whose name contains '{want}'"),
+                    seen: seen(),
+                }
+                .into()
             });
     }
     instance
@@ -351,11 +386,14 @@ async fn pick_adapter(opts: &GpuOptions) -> Result<wgpu::Adapter> {
             ..Default::default()
         })
         .await
-        .map_err(|e| Error::NoAdapter {
-            wanted: match opts.backends {
-                Some(b) => format!("for the backends {b:?} ({e})"),
-                None => format!("for any backend ({e})"),
-            },
-            seen: seen(),
+        .map_err(|e| {
+            GpuError::NoAdapter {
+                wanted: match opts.backends {
+                    Some(b) => format!("for the backends {b:?} ({e})"),
+                    None => format!("for any backend ({e})"),
+                },
+                seen: seen(),
+            }
+            .into()
         })
 }

@@ -12,9 +12,10 @@ fn size_of<T>() -> u64 {
     std::mem::size_of::<T>() as u64
 }
 
+use crate::camera::CameraError;
 use crate::camera::CameraParams;
 use crate::cpu::render::EMPTY;
-use crate::error::{CameraError, Result};
+use crate::error::Result;
 use crate::gpu::{
     bind_buffers, buffer, buffer_entry, compute_pipeline, encode_dispatch, max_chunk, Gpu,
 };
@@ -28,7 +29,7 @@ pub(crate) struct DepthPipeline {
 }
 
 impl DepthPipeline {
-    pub fn new(device: &wgpu::Device) -> Self {
+    pub(crate) fn new(device: &wgpu::Device) -> Self {
         use wgpu::BufferBindingType as B;
         let (layout, pipeline) = compute_pipeline(
             device,

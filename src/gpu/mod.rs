@@ -3,10 +3,10 @@
 
 mod context;
 mod depth;
-pub mod shaders;
+pub(crate) mod shaders;
 mod transform;
 
-pub use context::{adapter_list, Gpu, GpuOptions};
+pub use context::{adapter_list, Gpu, GpuError, GpuOptions};
 pub use depth::GpuDepth;
 pub use transform::GpuTransform;
 
@@ -44,7 +44,7 @@ pub(crate) struct Pipelines {
 
 impl Pipelines {
     /// The pipeline for samples placed by a pose (`KernelParams::has_pose`), or not.
-    pub fn get(&self, pose: bool) -> &wgpu::ComputePipeline {
+    pub(crate) fn get(&self, pose: bool) -> &wgpu::ComputePipeline {
         if !pose {
             return &self.plain;
         }
@@ -170,10 +170,7 @@ pub(crate) fn encode_dispatch(
     n: usize,
     max_per_dim: u32,
 ) -> crate::Result<()> {
-    let too_many = || crate::Error::Gpu {
-        adapter: gpu.info.name.clone(),
-        message: format!("{n} samples are too many for one dispatch"),
-    };
+    let too_many = || gpu.error(format!("{n} samples are too many for one dispatch"));
     let groups = u32::try_from(n.div_ceil(WORKGROUP as usize)).map_err(|_| too_many())?;
     let (gx, gy) = dispatch_grid(groups, max_per_dim);
     if gx > max_per_dim || gy > max_per_dim {

@@ -20,7 +20,7 @@ pub(crate) struct TransformPipeline {
 
 impl TransformPipeline {
     /// The stage on decoded samples (`packed` false) or on packed records.
-    pub fn new(device: &wgpu::Device, packed: bool) -> Self {
+    pub(crate) fn new(device: &wgpu::Device, packed: bool) -> Self {
         use wgpu::BufferBindingType as B;
         let mut entries = vec![
             buffer_entry(0, B::Uniform),

@@ -9,14 +9,12 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use tempfile::TempPath;
-
 use crate::error::{Error, Result};
-use crate::io::atomic::{commit_parts, AtomicOutput, OutputWriter};
-use crate::io::{Batch, Field, LasVersion, OutputOptions, PointSink, SinkReport};
+use crate::io::output::{AtomicOutput, OutputWriter, Pending, Staged};
+use crate::io::sink::{Batch, Field, LasVersion, OutputOptions, PointSink, SinkReport, WriteError};
 
 /// The LAS coordinate scale, metres per integer step.
-pub const SCALE: f64 = 1.0e-4;
+pub(crate) const SCALE: f64 = 1.0e-4;
 
 /// A writer that goes quiet after the first failure or an abort. `las::Writer` closes itself
 /// on drop and panics if that fails; after an error we drop it, so its closing writes must
@@ -57,10 +55,10 @@ impl Seek for Quiet {
 }
 
 /// Writes a LAS file.
-pub struct LasSink {
+pub(crate) struct LasSink {
     writer: Option<las::Writer<Quiet>>,
     dead: Arc<AtomicBool>,
-    temp: Option<TempPath>,
+    pending: Option<Pending>,
     dest: PathBuf,
     fields: Vec<Field>,
     count: u64,
@@ -69,21 +67,28 @@ pub struct LasSink {
 
 impl LasSink {
     /// A sink writing x, y, z and `fields` (intensity, index and station only) into `out`.
-    pub fn new(out: AtomicOutput, opts: &OutputOptions, fields: Vec<Field>) -> Result<LasSink> {
+    pub(crate) fn new(
+        out: AtomicOutput,
+        opts: &OutputOptions,
+        fields: Vec<Field>,
+    ) -> Result<LasSink> {
         if let Some(f) = fields
             .iter()
             .find(|f| !matches!(f, Field::Intensity | Field::Index | Field::Station))
         {
-            return Err(Error::FieldNotHeld {
-                path: out.dest().to_owned(),
-                format: "LAS",
-                field: f.name(),
-                holds: "intensity, index and station",
-            });
+            return Err(Error::write(
+                out.shown(),
+                WriteError::FieldNotHeld {
+                    format: "LAS",
+                    field: f.name(),
+                    holds: "intensity, index and station",
+                },
+            ));
         }
-        let (file, temp, dest) = out.into_parts();
+        let (file, pending) = out.into_parts();
+        let dest = pending.shown().to_owned();
         // Both formats hold intensity, GPS time and the point source id.
-        let (version, format) = match opts.las_version {
+        let (version, format) = match opts.las_version.unwrap_or_default() {
             LasVersion::V1_2 => ((1, 2), 1),
             LasVersion::V1_4 => ((1, 4), 6),
         };
@@ -105,7 +110,7 @@ impl LasSink {
         Ok(LasSink {
             writer: Some(writer),
             dead,
-            temp: Some(temp),
+            pending: Some(pending),
             dest,
             fields,
             count: 0,
@@ -115,13 +120,14 @@ impl LasSink {
 }
 
 fn las_err(dest: &std::path::Path, source: las::Error) -> Error {
-    Error::Las {
-        path: dest.to_owned(),
-        source,
-    }
+    Error::write(dest, WriteError::Las(source))
 }
 
 impl PointSink for LasSink {
+    fn path(&self) -> &std::path::Path {
+        &self.dest
+    }
+
     fn fields(&self) -> &[Field] {
         &self.fields
     }
@@ -132,11 +138,13 @@ impl PointSink for LasSink {
         for (i, p) in batch.points.iter().enumerate() {
             let (x, y, z) = (p.x as f64, p.y as f64, p.z as f64);
             if !(x.abs() < limit && y.abs() < limit && z.abs() < limit) {
-                return Err(Error::LasPoint {
-                    path: self.dest.clone(),
-                    point: [x, y, z],
-                    limit,
-                });
+                return Err(Error::write(
+                    &self.dest,
+                    WriteError::LasPoint {
+                        point: [x, y, z],
+                        limit,
+                    },
+                ));
             }
             let mut pt = las::Point {
                 x,
@@ -158,10 +166,14 @@ impl PointSink for LasSink {
                     Field::Index => pt.gps_time = Some(batch.index[i] as f64),
                     Field::Station => {
                         let station = batch.station[i];
-                        pt.point_source_id =
-                            u16::try_from(station).map_err(|_| Error::IndexOverflow {
-                                index: station as u64,
-                            })?
+                        pt.point_source_id = u16::try_from(station).map_err(|_| {
+                            let e = WriteError::Overflow {
+                                what: "station",
+                                value: station as u64,
+                                bits: 16,
+                            };
+                            Error::write(&self.dest, e)
+                        })?
                     }
                     _ => unreachable!("checked in new"),
                 }
@@ -172,7 +184,7 @@ impl PointSink for LasSink {
         Ok(())
     }
 
-    fn finish(mut self: Box<Self>) -> Result<SinkReport> {
+    fn finish(mut self: Box<Self>) -> Result<(SinkReport, Vec<Staged>)> {
         let w = self.writer.take().expect("not finished");
         let quiet = w.into_inner().map_err(|e| las_err(&self.dest, e))?;
         if self.dead.load(Ordering::Relaxed) {
@@ -181,17 +193,13 @@ impl PointSink for LasSink {
                 std::io::Error::other("a write failed"),
             ));
         }
-        let mut file = quiet
-            .inner
-            .into_inner()
-            .map_err(|e| Error::io(&self.dest, e.into_error()))?;
-        file.flush().map_err(|e| Error::io(&self.dest, e))?;
-        commit_parts(self.temp.take().unwrap(), &self.dest)?;
-        Ok(SinkReport {
+        let staged = self.pending.take().unwrap().finish(quiet.inner)?;
+        let report = SinkReport {
             clamped_intensity: self.clamped,
             files: vec![(self.dest.clone(), self.count)],
             grid: None,
-        })
+        };
+        Ok((report, vec![staged]))
     }
 }
 

@@ -8,19 +8,18 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use tempfile::TempPath;
-
 use crate::error::{Error, Result};
-use crate::io::atomic::{commit_parts, AtomicOutput, OutputWriter};
-use crate::io::{push_binary, Batch, Field, OutputOptions, PointSink, SinkReport};
+use crate::io::encode::push_binary;
+use crate::io::output::{AtomicOutput, OutputWriter, Pending, Staged};
+use crate::io::sink::{Batch, Field, OutputOptions, PointSink, SinkReport, WriteError};
 
-/// What an MCAP output holds besides the points.
-#[derive(Clone, Debug, PartialEq)]
+/// What an MCAP output holds besides the points; `None` takes the default.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct McapOptions {
-    /// The topic of the messages.
-    pub topic: String,
-    /// The `frame_id` of each message's header.
-    pub frame_id: String,
+    /// The topic of the messages (a ROS 2 topic name; default `/pantilt/points`).
+    pub topic: Option<String>,
+    /// The `frame_id` of each message's header (a tf2 frame id; default `pantilt`).
+    pub frame_id: Option<String>,
     /// Samples per message: message k of an input holds the points of its samples
     /// `k·N .. (k+1)·N` (fewer where samples were dropped); `None`: one message per input.
     pub message_samples: Option<u64>,
@@ -31,15 +30,64 @@ pub struct McapOptions {
     pub rate: Option<f64>,
 }
 
-impl Default for McapOptions {
-    fn default() -> Self {
-        McapOptions {
-            topic: "/pantilt/points".into(),
-            frame_id: "pantilt".into(),
-            message_samples: None,
-            rate: None,
+impl McapOptions {
+    /// The default topic.
+    pub const TOPIC: &'static str = "/pantilt/points";
+    /// The default frame id.
+    pub const FRAME_ID: &'static str = "pantilt";
+
+    /// The topic written.
+    pub fn topic(&self) -> &str {
+        self.topic.as_deref().unwrap_or(Self::TOPIC)
+    }
+
+    /// The frame id written.
+    pub fn frame_id(&self) -> &str {
+        self.frame_id.as_deref().unwrap_or(Self::FRAME_ID)
+    }
+}
+
+/// Why `topic` is not a fully qualified ROS 2 topic name, if it is not one: it starts with
+/// `/`, does not end with one, and its tokens between slashes are non-empty, of letters,
+/// digits and underscores, do not start with a digit, and hold no `__` (ROS 2's rules; a file
+/// has no namespace to expand `~` or `{}` in).
+fn topic_fault(topic: &str) -> Option<&'static str> {
+    let Some(rest) = topic.strip_prefix('/') else {
+        return Some("it must start with /");
+    };
+    if rest.is_empty() {
+        return Some("it names nothing after the /");
+    }
+    for token in rest.split('/') {
+        if token.is_empty() {
+            return Some("it has an empty part (// or a / at the end)");
+        }
+        if !token.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return Some("its parts may hold only letters, digits and _");
+        }
+        if token.starts_with(|c: char| c.is_ascii_digit()) {
+            return Some("a part may not start with a digit");
+        }
+        if token.contains("__") {
+            return Some("it may not hold __");
         }
     }
+    None
+}
+
+/// Why `id` is not a tf2 frame id, if it is not one: not empty, no leading `/`, no blanks or
+/// control characters.
+fn frame_id_fault(id: &str) -> Option<&'static str> {
+    if id.is_empty() {
+        return Some("it is empty");
+    }
+    if id.starts_with('/') {
+        return Some("tf2 frame ids do not start with /");
+    }
+    if id.chars().any(|c| c.is_whitespace() || c.is_control()) {
+        return Some("it holds a blank or a control character");
+    }
+    None
 }
 
 /// The message definition, as ROS 2's `ros2msg` schema encoding wants it: the message, then
@@ -99,9 +147,12 @@ impl Cdr {
     fn u8(&mut self, v: u8) {
         self.0.push(v);
     }
-    fn u32(&mut self, v: u32) {
+    /// Appends `v`, aligned; returns where it is (to patch it later).
+    fn u32(&mut self, v: u32) -> usize {
         self.align(4);
+        let at = self.0.len();
         self.0.extend_from_slice(&v.to_le_bytes());
+        at
     }
     fn i32(&mut self, v: i32) {
         self.align(4);
@@ -112,48 +163,69 @@ impl Cdr {
         self.0.extend_from_slice(s.as_bytes());
         self.0.push(0);
     }
-    fn bytes(&mut self, b: &[u8]) {
-        self.u32(b.len() as u32);
-        self.0.extend_from_slice(b);
-    }
 }
 
-/// Writes an MCAP file.
-pub struct McapSink {
+/// Writes an MCAP file. The message being filled is one CDR buffer: its header is written
+/// when its first point comes (the stamp is that point's), the points are appended to it, and
+/// the sizes are patched in when it is written, so a message is held once.
+pub(crate) struct McapSink {
     writer: Option<mcap::Writer<OutputWriter>>,
-    temp: Option<TempPath>,
+    pending: Option<Pending>,
     dest: PathBuf,
     opts: McapOptions,
     fields: Vec<Field>,
     channel: u16,
-    /// The points of the message being filled, as PointCloud2 data.
-    data: Vec<u8>,
-    /// Points in `data`, and whether any is NaN.
+    /// The message being filled, as CDR; empty when none is.
+    message: Vec<u8>,
+    /// Where its width, row step and data length are, to patch at the end.
+    at: MessageOffsets,
+    /// Its stamp, nanoseconds.
+    nanos: u64,
+    /// Points in it, and whether any is NaN.
     in_message: u64,
     dense: bool,
     /// The message being filled: its input, and its window of samples (index / N).
     window: Option<(u32, u64)>,
-    /// Its first point's time, seconds (NaN: the input has no time column).
-    first_time: f64,
     /// Points written before the message being filled, and messages written.
     count: u64,
     messages: u32,
     grid: Option<(u64, u64)>,
 }
 
+/// Byte offsets in a message of the values known only at its end.
+#[derive(Clone, Copy, Debug, Default)]
+struct MessageOffsets {
+    height: usize,
+    width: usize,
+    row_step: usize,
+    data_len: usize,
+    data: usize,
+}
+
+/// The largest time `builtin_interfaces/Time` holds: int32 seconds.
+const MAX_SECONDS: f64 = i32::MAX as f64;
+
 impl McapSink {
     /// A sink writing x, y, z and `fields` into `out`.
-    pub fn new(out: AtomicOutput, opts: &OutputOptions, fields: Vec<Field>) -> Result<McapSink> {
+    pub(crate) fn new(
+        out: AtomicOutput,
+        opts: &OutputOptions,
+        fields: Vec<Field>,
+    ) -> Result<McapSink> {
         let m = opts.mcap.clone();
-        let dest = out.dest().to_owned();
-        let bad = |what: String| Error::McapOption {
-            path: dest.clone(),
-            what,
-        };
-        if !m.topic.starts_with('/') || m.topic.len() < 2 || m.topic.contains(char::is_whitespace) {
+        let bad = |what: String| Error::write(out.shown(), WriteError::McapOption(what));
+        if let Some(why) = topic_fault(m.topic()) {
             return Err(bad(format!(
-                "the topic '{}' is not a ROS 2 topic name (one like /pantilt/points)",
-                m.topic
+                "the topic '{}' is not a ROS 2 topic name ({why}; one like {})",
+                m.topic().escape_debug(),
+                McapOptions::TOPIC
+            )));
+        }
+        if let Some(why) = frame_id_fault(m.frame_id()) {
+            return Err(bad(format!(
+                "the frame id '{}' is not a tf2 frame id ({why}; one like {})",
+                m.frame_id().escape_debug(),
+                McapOptions::FRAME_ID
             )));
         }
         if m.message_samples == Some(0) {
@@ -164,7 +236,8 @@ impl McapSink {
         if let Some(rate) = m.rate.filter(|r| !(r.is_finite() && *r > 0.0)) {
             return Err(bad(format!("the rate {rate} Hz is not a positive number")));
         }
-        let (file, temp, dest) = out.into_parts();
+        let (file, pending) = out.into_parts();
+        let dest = pending.shown().to_owned();
         let err = |e: mcap::McapError| mcap_err(&dest, e);
         let options = mcap::WriteOptions::new()
             .profile("ros2")
@@ -174,20 +247,21 @@ impl McapSink {
             .add_schema("sensor_msgs/msg/PointCloud2", "ros2msg", SCHEMA.as_bytes())
             .map_err(err)?;
         let channel = writer
-            .add_channel(schema, &m.topic, "cdr", &BTreeMap::new())
+            .add_channel(schema, m.topic(), "cdr", &BTreeMap::new())
             .map_err(err)?;
         Ok(McapSink {
             writer: Some(writer),
-            temp: Some(temp),
+            pending: Some(pending),
             dest,
             opts: m,
             fields,
             channel,
-            data: Vec::new(),
+            message: Vec::new(),
+            at: MessageOffsets::default(),
+            nanos: 0,
             in_message: 0,
             dense: true,
             window: None,
-            first_time: f64::NAN,
             count: 0,
             messages: 0,
             grid: None,
@@ -199,32 +273,34 @@ impl McapSink {
         4 * (3 + self.fields.len() as u32)
     }
 
-    /// Writes the points gathered as one message.
-    fn flush_message(&mut self) -> Result<()> {
-        let n = self.in_message;
-        let (height, width) = match self.grid {
-            // The whole cloud in one message: organized as the scan was.
-            Some((w, h)) if w * h == n && self.messages == 0 => (h as u32, w as u32),
-            _ => (1, n as u32),
-        };
+    /// Starts a message whose first point is `time` seconds (NaN: none), the `index`-th
+    /// sample of input `station`: its stamp (the time, or the window's first sample over the
+    /// rate) and its header, up to the data.
+    fn begin(&mut self, time: f64, station: u32, index: u64) -> Result<()> {
         let first_sample = match (self.window, self.opts.message_samples) {
             (Some((_, k)), Some(per)) => k * per,
             _ => 0,
         };
-        let seconds = if self.first_time.is_finite() {
-            self.first_time
+        let seconds = if time.is_finite() {
+            time
         } else {
             self.opts.rate.map_or(0.0, |r| first_sample as f64 / r)
         };
-        // ROS time is unsigned from the epoch: a negative time (a clock that wrapped) is 0,
-        // and the cast saturates beyond 584 years.
-        let nanos = (seconds * 1e9).round().max(0.0) as u64;
+        if !(0.0..=MAX_SECONDS).contains(&seconds) {
+            return Err(Error::write(
+                &self.dest,
+                WriteError::McapOption(format!(
+                    "the message of sample {index} of input {station} would be stamped {seconds}                      s, which a ROS 2 time (int32 seconds from 0) cannot hold"
+                )),
+            ));
+        }
+        self.nanos = (seconds * 1e9).round() as u64;
         let mut m = Cdr::new();
-        m.i32((nanos / 1_000_000_000) as i32);
-        m.u32((nanos % 1_000_000_000) as u32);
-        m.string(&self.opts.frame_id);
-        m.u32(height);
-        m.u32(width);
+        m.i32((self.nanos / 1_000_000_000) as i32);
+        m.u32((self.nanos % 1_000_000_000) as u32);
+        m.string(self.opts.frame_id());
+        let height = m.u32(0);
+        let width = m.u32(0);
         let names = ["x", "y", "z"]
             .into_iter()
             .chain(self.fields.iter().map(|f| f.name()));
@@ -244,22 +320,52 @@ impl McapSink {
         }
         m.u8(0); // little-endian
         m.u32(self.point_step());
-        m.u32(self.point_step() * width);
-        m.bytes(&self.data);
-        m.u8(u8::from(self.dense));
+        let row_step = m.u32(0);
+        let data_len = m.u32(0);
+        self.at = MessageOffsets {
+            height,
+            width,
+            row_step,
+            data_len,
+            data: m.0.len(),
+        };
+        self.message = m.0;
+        Ok(())
+    }
+
+    /// Writes the message filled so far (or an empty one when none was begun).
+    fn flush_message(&mut self) -> Result<()> {
+        if self.message.is_empty() {
+            self.begin(f64::NAN, 0, 0)?;
+        }
+        let n = self.in_message;
+        let (height, width) = match self.grid {
+            // The whole cloud in one message: organized as the scan was.
+            Some((w, h)) if w * h == n && self.messages == 0 => (h as u32, w as u32),
+            _ => (1, n as u32),
+        };
+        let data = (self.message.len() - self.at.data) as u32;
+        let put =
+            |m: &mut Vec<u8>, at: usize, v: u32| m[at..at + 4].copy_from_slice(&v.to_le_bytes());
+        put(&mut self.message, self.at.height, height);
+        put(&mut self.message, self.at.width, width);
+        let row_step = self.point_step() * width;
+        put(&mut self.message, self.at.row_step, row_step);
+        put(&mut self.message, self.at.data_len, data);
+        self.message.push(u8::from(self.dense));
         let header = mcap::records::MessageHeader {
             channel_id: self.channel,
             sequence: self.messages,
-            log_time: nanos,
-            publish_time: nanos,
+            log_time: self.nanos,
+            publish_time: self.nanos,
         };
         let w = self.writer.as_mut().expect("not finished");
-        w.write_to_known_channel(&header, &m.0)
+        w.write_to_known_channel(&header, &self.message)
             .map_err(|e| mcap_err(&self.dest, e))?;
         self.messages += 1;
         self.count += n;
         (self.in_message, self.dense) = (0, true);
-        self.data.clear();
+        self.message = Vec::new();
         Ok(())
     }
 }
@@ -277,13 +383,14 @@ pub(crate) fn fills(fields: &[Field]) -> Vec<Field> {
 }
 
 fn mcap_err(dest: &std::path::Path, source: mcap::McapError) -> Error {
-    Error::Mcap {
-        path: dest.to_owned(),
-        source,
-    }
+    Error::write(dest, WriteError::Mcap(source))
 }
 
 impl PointSink for McapSink {
+    fn path(&self) -> &std::path::Path {
+        &self.dest
+    }
+
     fn fields(&self) -> &[Field] {
         &self.fields
     }
@@ -302,6 +409,8 @@ impl PointSink for McapSink {
 
     fn write(&mut self, batch: &Batch) -> Result<()> {
         let per = self.opts.message_samples.unwrap_or(u64::MAX);
+        // A PointCloud2's data length and row step are uint32.
+        let limit = u32::MAX as u64 / self.point_step() as u64;
         for (i, p) in batch.points.iter().enumerate() {
             let window = Some((batch.station[i], batch.index[i] / per));
             if window != self.window {
@@ -311,30 +420,37 @@ impl PointSink for McapSink {
                 self.window = window;
             }
             if self.in_message == 0 {
-                self.first_time = batch.time[i];
+                self.begin(batch.time[i], batch.station[i], batch.index[i])?;
             }
-            push_binary(&mut self.data, batch, i, &self.fields)?;
+            if self.in_message == limit {
+                return Err(Error::write(
+                    &self.dest,
+                    WriteError::McapOption(format!(
+                        "a message of more than {limit} points is more than the 4 GiB a                          PointCloud2 holds: give fewer samples per message"
+                    )),
+                ));
+            }
+            push_binary(&mut self.message, batch, i, &self.fields)
+                .map_err(|e| Error::write(&self.dest, e))?;
             self.dense &= p.x.is_finite() && p.y.is_finite() && p.z.is_finite();
             self.in_message += 1;
         }
         Ok(())
     }
 
-    fn finish(mut self: Box<Self>) -> Result<SinkReport> {
+    fn finish(mut self: Box<Self>) -> Result<(SinkReport, Vec<Staged>)> {
         // The last points, or one empty message for an empty cloud: a reader finds the topic.
         if self.in_message > 0 || self.messages == 0 {
             self.flush_message()?;
         }
         let mut w = self.writer.take().expect("not finished");
         w.finish().map_err(|e| mcap_err(&self.dest, e))?;
-        let mut file = w.into_inner();
-        std::io::Write::flush(&mut file).map_err(|e| Error::io(&self.dest, e))?;
-        drop(file);
-        commit_parts(self.temp.take().unwrap(), &self.dest)?;
-        Ok(SinkReport {
+        let staged = self.pending.take().unwrap().finish(w.into_inner())?;
+        let report = SinkReport {
             files: vec![(self.dest.clone(), self.count)],
             grid: self.grid.filter(|_| self.messages == 1),
             ..SinkReport::default()
-        })
+        };
+        Ok((report, vec![staged]))
     }
 }

@@ -5,13 +5,14 @@
 use std::io::Write;
 
 use crate::error::Result;
-use crate::io::atomic::AtomicOutput;
-use crate::io::{write_binary, write_text, Batch, Field, OutputOptions, PointSink, SinkReport};
+use crate::io::encode::{write_binary, write_text};
+use crate::io::output::{AtomicOutput, Staged};
+use crate::io::sink::{Batch, Field, OutputOptions, PointSink, SinkReport};
 
 const COUNT_WIDTH: usize = 20;
 
 /// Writes a PCD file.
-pub struct PcdSink {
+pub(crate) struct PcdSink {
     out: AtomicOutput,
     opts: OutputOptions,
     fields: Vec<Field>,
@@ -52,7 +53,11 @@ fn header(n: u64, grid: Option<(u64, u64)>, opts: &OutputOptions, fields: &[Fiel
 
 impl PcdSink {
     /// A sink writing x, y, z and `fields` into `out`.
-    pub fn new(mut out: AtomicOutput, opts: &OutputOptions, fields: Vec<Field>) -> Result<PcdSink> {
+    pub(crate) fn new(
+        mut out: AtomicOutput,
+        opts: &OutputOptions,
+        fields: Vec<Field>,
+    ) -> Result<PcdSink> {
         let h = header(0, None, opts, &fields);
         out.file.write_all(h.as_bytes()).map_err(|e| out.err(e))?;
         Ok(PcdSink {
@@ -67,6 +72,10 @@ impl PcdSink {
 }
 
 impl PointSink for PcdSink {
+    fn path(&self) -> &std::path::Path {
+        self.out.shown()
+    }
+
     fn fields(&self) -> &[Field] {
         &self.fields
     }
@@ -85,16 +94,17 @@ impl PointSink for PcdSink {
         self.grid = Some((width, height));
     }
 
-    fn finish(mut self: Box<Self>) -> Result<SinkReport> {
+    fn finish(mut self: Box<Self>) -> Result<(SinkReport, Vec<Staged>)> {
         let grid = self.grid.filter(|(w, h)| w * h == self.count);
         let h = header(self.count, grid, &self.opts, &self.fields);
         self.out.patch(0, h.as_bytes())?;
-        let dest = self.out.dest().to_owned();
-        self.out.commit()?;
-        Ok(SinkReport {
+        let dest = self.out.shown().to_owned();
+        let staged = self.out.finish()?;
+        let report = SinkReport {
             files: vec![(dest, self.count)],
             grid,
             ..SinkReport::default()
-        })
+        };
+        Ok((report, vec![staged]))
     }
 }

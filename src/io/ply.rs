@@ -4,14 +4,15 @@
 use std::io::Write;
 
 use crate::error::Result;
-use crate::io::atomic::AtomicOutput;
-use crate::io::{write_binary, write_text, Batch, Field, OutputOptions, PointSink, SinkReport};
+use crate::io::encode::{write_binary, write_text};
+use crate::io::output::{AtomicOutput, Staged};
+use crate::io::sink::{Batch, Field, OutputOptions, PointSink, SinkReport};
 
 /// Digits reserved for the vertex count (u64::MAX has 20).
 const COUNT_WIDTH: usize = 20;
 
 /// Writes a PLY file.
-pub struct PlySink {
+pub(crate) struct PlySink {
     out: AtomicOutput,
     opts: OutputOptions,
     fields: Vec<Field>,
@@ -48,7 +49,11 @@ fn header(n: u64, opts: &OutputOptions, fields: &[Field]) -> String {
 
 impl PlySink {
     /// A sink writing x, y, z and `fields` into `out`.
-    pub fn new(mut out: AtomicOutput, opts: &OutputOptions, fields: Vec<Field>) -> Result<PlySink> {
+    pub(crate) fn new(
+        mut out: AtomicOutput,
+        opts: &OutputOptions,
+        fields: Vec<Field>,
+    ) -> Result<PlySink> {
         let h = header(0, opts, &fields);
         out.file.write_all(h.as_bytes()).map_err(|e| out.err(e))?;
         Ok(PlySink {
@@ -62,6 +67,10 @@ impl PlySink {
 }
 
 impl PointSink for PlySink {
+    fn path(&self) -> &std::path::Path {
+        self.out.shown()
+    }
+
     fn fields(&self) -> &[Field] {
         &self.fields
     }
@@ -77,14 +86,15 @@ impl PointSink for PlySink {
         Ok(())
     }
 
-    fn finish(mut self: Box<Self>) -> Result<SinkReport> {
+    fn finish(mut self: Box<Self>) -> Result<(SinkReport, Vec<Staged>)> {
         let h = header(self.count, &self.opts, &self.fields);
         self.out.patch(0, h.as_bytes())?;
-        let dest = self.out.dest().to_owned();
-        self.out.commit()?;
-        Ok(SinkReport {
+        let dest = self.out.shown().to_owned();
+        let staged = self.out.finish()?;
+        let report = SinkReport {
             files: vec![(dest, self.count)],
             ..SinkReport::default()
-        })
+        };
+        Ok((report, vec![staged]))
     }
 }

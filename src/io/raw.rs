@@ -7,16 +7,59 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use crate::error::{Error, Result};
-use crate::io::text::{normalize, Keys};
-use crate::io::{
-    Chunk, Input, InputOptions, KeyColumn, MappedSamples, Packed, ReadReport, SampleSource,
+use crate::io::source::{
+    BadLine, BadLines, Chunk, Input, InputOptions, KeyColumn, MappedSamples, Packed, ReadReport,
+    SampleSource, BAD_LINE_EXAMPLES,
 };
+use crate::io::text::{normalize, Keys};
 use crate::kernel::RecordLayout;
-use crate::sample::Sample;
+use crate::sample::{Place, Sample};
+
+/// What is wrong with raw records.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RawError {
+    /// A file whose length is not a whole number of records.
+    #[error(
+        "{stray} stray byte(s) at byte {offset}: the file is not a whole number of \
+         {record_len}-byte records ({records} whole records before them)"
+    )]
+    StrayBytes {
+        /// Where the partial record starts.
+        offset: u64,
+        /// Its length.
+        stray: usize,
+        /// Bytes per record.
+        record_len: usize,
+        /// Whole records before it.
+        records: u64,
+    },
+    /// A finite value (an f64 field) beyond f32's range, which pantilt cannot use: the record
+    /// is bad, as a text line with such a number is.
+    #[error("byte {offset}: field '{field}' is {value:e}, beyond the range of a 32-bit float")]
+    BeyondF32 {
+        /// The record's first byte.
+        offset: u64,
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+}
+
+/// A raw record layout that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("layout '{spec}': {message}")]
+pub struct LayoutError {
+    /// The layout as written.
+    pub spec: String,
+    /// What is wrong with it.
+    pub message: String,
+}
 
 /// What a field of a record is.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Role {
+pub(crate) enum Role {
     /// The distance.
     Distance,
     /// The pan angle.
@@ -104,9 +147,9 @@ impl Scalar {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layout {
     /// The fields, in record order.
-    pub fields: Vec<(Role, Scalar)>,
+    pub(crate) fields: Vec<(Role, Scalar)>,
     /// The layout as written.
-    pub spec: String,
+    pub(crate) spec: String,
 }
 
 impl Default for Layout {
@@ -133,6 +176,11 @@ impl Layout {
 
     fn has_intensity(&self) -> bool {
         self.fields.iter().any(|(r, _)| *r == Role::Intensity)
+    }
+
+    /// Whether a field is f64 (whose values may lie beyond f32).
+    fn has_f64(&self) -> bool {
+        self.fields.iter().any(|(_, t)| *t == Scalar::F64)
     }
 
     /// The byte offset and type of the field named `name`.
@@ -173,10 +221,15 @@ impl Layout {
             .collect()
     }
 
+    /// The layout as written.
+    pub fn as_str(&self) -> &str {
+        &self.spec
+    }
+
     /// Where the distance, pan and tilt lie, for the GPU to decode the records itself; `None`
     /// for the native f32 layout (its records are the samples already) and where one of the
     /// three is f64 (WGSL has no f64).
-    pub fn record_layout(&self) -> Option<RecordLayout> {
+    pub(crate) fn record_layout(&self) -> Option<RecordLayout> {
         if self.is_native() {
             return None;
         }
@@ -211,10 +264,10 @@ impl Layout {
 }
 
 impl FromStr for Layout {
-    type Err = Error;
+    type Err = LayoutError;
 
-    fn from_str(spec: &str) -> Result<Layout> {
-        let err = |message: String| Error::Layout {
+    fn from_str(spec: &str) -> std::result::Result<Layout, LayoutError> {
+        let err = |message: String| LayoutError {
             spec: spec.to_owned(),
             message,
         };
@@ -273,8 +326,21 @@ impl FromStr for Layout {
     }
 }
 
+impl Role {
+    /// The name of a field the transform uses (the distance, the angles, the intensity).
+    fn name(&self) -> Option<&'static str> {
+        match self {
+            Role::Distance => Some("distance"),
+            Role::Pan => Some("pan"),
+            Role::Tilt => Some("tilt"),
+            Role::Intensity => Some("intensity"),
+            Role::Skip | Role::Named(_) => None,
+        }
+    }
+}
+
 /// Reads raw records chunk by chunk.
-pub struct RawSource {
+pub(crate) struct RawSource {
     input: Input,
     path: PathBuf,
     layout: Layout,
@@ -286,20 +352,23 @@ pub struct RawSource {
     key: Option<(usize, Scalar, String)>,
     keys: Keys,
     report: ReadReport,
+    bad_lines: BadLines,
 }
 
 impl RawSource {
     /// A reader of the records `opts.layout` describes (the default layout when it names
     /// none) from `input`, named `path` in messages.
-    pub fn new(input: Input, path: PathBuf, opts: &InputOptions) -> Result<Self> {
+    pub(crate) fn new(input: Input, path: PathBuf, opts: &InputOptions) -> Result<Self> {
         let layout = opts.layout.clone().unwrap_or_default();
         let field = |name: &str| {
-            layout.named(name).ok_or_else(|| Error::Layout {
-                spec: layout.spec.clone(),
-                message: format!(
-                    "no field '{name}' to select or split by (fields: {})",
-                    layout.names().join(",")
-                ),
+            layout.named(name).ok_or_else(|| {
+                Error::Layout(LayoutError {
+                    spec: layout.spec.clone(),
+                    message: format!(
+                        "no field '{name}' to select or split by (fields: {})",
+                        layout.names().join(",")
+                    ),
+                })
             })
         };
         let filters = opts
@@ -334,6 +403,7 @@ impl RawSource {
             key,
             keys: Keys::default(),
             report: ReadReport::default(),
+            bad_lines: opts.bad_lines,
         })
     }
 
@@ -353,13 +423,39 @@ impl RawSource {
 
     fn stray(&self, whole: usize, got: usize) -> Error {
         let len = self.layout.record_len();
-        Error::StrayBytes {
+        Error::Raw {
             path: self.path.clone(),
-            offset: (self.records + whole as u64) * len as u64,
-            stray: got % len,
-            record_len: len,
-            records: self.records + whole as u64,
+            source: RawError::StrayBytes {
+                offset: (self.records + whole as u64) * len as u64,
+                stray: got % len,
+                record_len: len,
+                records: self.records + whole as u64,
+            },
         }
+    }
+
+    /// A record with a value beyond f32: an error, or counted and skipped (as the bad-line
+    /// policy says).
+    fn bad_record(&mut self, source: RawError) -> Result<()> {
+        if self.bad_lines == BadLines::Fail {
+            return Err(Error::Raw {
+                path: self.path.clone(),
+                source,
+            });
+        }
+        self.report.bad_lines += 1;
+        if self.report.bad_line_examples.len() < BAD_LINE_EXAMPLES {
+            let RawError::BeyondF32 { offset, .. } = source else {
+                unreachable!("only values are bad records")
+            };
+            self.report.bad_line_examples.push(BadLine {
+                path: self.path.clone(),
+                place: Place::Byte(offset),
+                content: String::new(),
+                reason: source.to_string(),
+            });
+        }
+        Ok(())
     }
 
     /// Up to `max` records into `chunk`: the samples kept, and the records read.
@@ -400,7 +496,8 @@ impl RawSource {
         }
         let mut intensity = self.layout.has_intensity().then(Vec::new);
         let mut keys = self.key.is_some().then(Vec::new);
-        let mut records = (!self.filters.is_empty()).then(Vec::new);
+        // Each sample's record, where some records may give no sample (filters, bad records).
+        let mut records = (!self.filters.is_empty() || self.layout.has_f64()).then(Vec::new);
         chunk.samples.reserve(whole);
         for (r, rec) in bytes[..whole * len].chunks_exact(len).enumerate() {
             let value = |at: usize, ty: Scalar| normalize(&ty.read(&rec[at..]).to_string());
@@ -414,16 +511,34 @@ impl RawSource {
             }
             let mut s = Sample::default();
             let mut at = 0;
+            let mut beyond = None;
+            let mut i = f32::NAN;
             for &(ref role, ty) in &self.layout.fields {
-                let v = ty.read(&rec[at..]) as f32;
+                let wide = ty.read(&rec[at..]);
+                if wide.is_finite() && wide.abs() > f32::MAX as f64 && beyond.is_none() {
+                    beyond = role.name().map(|field| (field, wide));
+                }
+                let v = wide as f32;
                 at += ty.size();
                 match role {
                     Role::Distance => s.distance = v,
                     Role::Pan => s.pan = v,
                     Role::Tilt => s.tilt = v,
-                    Role::Intensity => intensity.as_mut().unwrap().push(v),
+                    Role::Intensity => i = v,
                     Role::Skip | Role::Named(_) => {}
                 }
+            }
+            if let Some((field, value)) = beyond {
+                let offset = (self.records + r as u64) * len as u64;
+                self.bad_record(RawError::BeyondF32 {
+                    offset,
+                    field,
+                    value,
+                })?;
+                continue;
+            }
+            if let Some(intensity) = &mut intensity {
+                intensity.push(i);
             }
             chunk.samples.push(s);
             if let (Some(keys), Some((at, ty, _))) = (&mut keys, &self.key) {

@@ -16,11 +16,201 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::Arc;
 
-use crate::error::{ColumnsError, Error, Result, TextError};
-use crate::io::{BadLine, BadLines, Chunk, Input, InputOptions, KeyColumn, ReadReport};
-use crate::io::{SampleSource, BAD_LINE_EXAMPLES};
+use crate::error::{Error, Result};
+use crate::io::source::{BadLine, BadLines, Chunk, Input, InputOptions, KeyColumn, ReadReport};
+use crate::io::source::{SampleSource, BAD_LINE_EXAMPLES};
 use crate::rig::{AngleUnit, DistanceUnit, HeaderUnits};
+use crate::sample::Place;
 use crate::sample::Sample;
+
+/// What is wrong with a line of a text scan.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum TextError {
+    /// A field the scan uses is not a number.
+    #[error("field {field} ('{name}') is '{value}', not a number")]
+    NotANumber {
+        /// The field's 1-based position.
+        field: usize,
+        /// Its column's name.
+        name: String,
+        /// What the field holds.
+        value: String,
+    },
+    /// A field the scan uses holds a number beyond f32's range (±3.4e38; `1e309` and beyond
+    /// are beyond f64's too, and count the same).
+    #[error("field {field} ('{name}') is {value}, beyond the range of a 32-bit float")]
+    BeyondF32 {
+        /// The field's 1-based position.
+        field: usize,
+        /// Its column's name.
+        name: String,
+        /// The number as written.
+        value: String,
+    },
+    /// More fields than there are columns.
+    #[error("the line holds {count} fields, but {} {expected} columns", named_by.names())]
+    FieldCount {
+        /// Fields on the line.
+        count: usize,
+        /// Columns named.
+        expected: usize,
+        /// What named them.
+        named_by: NamedBy,
+    },
+    /// Too few fields to reach a column the scan uses.
+    #[error("the line holds {count} field(s), but column '{name}' is field {field} ({} {expected} columns)", named_by.names())]
+    TooFewFields {
+        /// Fields on the line.
+        count: usize,
+        /// The last used column's name.
+        name: String,
+        /// Its 1-based position.
+        field: usize,
+        /// Columns named.
+        expected: usize,
+        /// What named them.
+        named_by: NamedBy,
+    },
+    /// A line longer than [`MAX_LINE`] bytes (a serial log's lines are under 100): read no
+    /// further, so that memory stays bounded.
+    #[error("the line is longer than {limit} bytes: not a line of a scan")]
+    LineTooLong {
+        /// The limit, bytes.
+        limit: usize,
+    },
+    /// Bytes that are not UTF-8 text.
+    #[error("byte 0x{byte:02x} at column {column} is not text (UTF-8)")]
+    NotText {
+        /// The byte.
+        byte: u8,
+        /// Its 1-based column.
+        column: usize,
+    },
+    /// The first line with content holds numbers and no columns were named.
+    #[error(
+        "the first line '{line}' is data, not a header naming the columns pan, tilt, distance"
+    )]
+    NoHeader {
+        /// The line.
+        line: String,
+    },
+    /// The header (or the column names given) lacks a column the scan needs, or names one
+    /// twice.
+    #[error(transparent)]
+    Columns(#[from] ColumnsError),
+    /// A header in the middle of the data that is not the scan's header.
+    #[error("the line '{header}' is a header, but not the header '{first}' of line {first_line}")]
+    OtherHeader {
+        /// This line's columns.
+        header: String,
+        /// The scan's header.
+        first: String,
+        /// Its line.
+        first_line: u64,
+    },
+    /// The column names given disagree with the header the input has.
+    #[error("the header '{header}' disagrees with the columns given, '{columns}'")]
+    ColumnsDisagree {
+        /// The input's header.
+        header: String,
+        /// The names given.
+        columns: String,
+    },
+    /// A column to select or split by that the header does not name.
+    #[error("no column '{column}' (columns: {columns})")]
+    NoSuchColumn {
+        /// The column asked for.
+        column: String,
+        /// The columns there are.
+        columns: String,
+    },
+    /// A unit in a header name that pantilt does not know.
+    #[error("column '{column}' names the unit '{unit}', which is not one of {}", quantity.units())]
+    UnknownUnit {
+        /// The column.
+        column: String,
+        /// Its unit.
+        unit: String,
+        /// What the column measures.
+        quantity: Quantity,
+    },
+    /// The pan and tilt columns name different angle units.
+    #[error("columns '{first}' and '{second}' name different angle units")]
+    UnitsDisagree {
+        /// One column.
+        first: String,
+        /// The other.
+        second: String,
+    },
+}
+
+/// What is wrong with a list of column names.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ColumnsError {
+    /// A needed column is missing.
+    #[error("no '{missing}' column (columns: {columns})")]
+    Missing {
+        /// The column missing.
+        missing: &'static str,
+        /// The columns there are, joined with ", ".
+        columns: String,
+    },
+    /// Two columns name the same role (`d` and `range` are both the distance).
+    #[error("columns '{first}' and '{name}' both name the {role}")]
+    Twice {
+        /// The first column.
+        first: String,
+        /// The second.
+        name: String,
+        /// What both name.
+        role: &'static str,
+    },
+}
+
+/// What a text column measures, for its unit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Quantity {
+    /// The distance: m, cm, mm.
+    Distance,
+    /// Pan and tilt: deg, rad.
+    Angle,
+    /// Time: s, ms, us, ns.
+    Time,
+}
+
+impl Quantity {
+    /// The units pantilt knows for it.
+    pub fn units(self) -> &'static str {
+        match self {
+            Quantity::Distance => "m, cm, mm",
+            Quantity::Angle => "deg, rad",
+            Quantity::Time => "s, ms, us, ns",
+        }
+    }
+}
+
+/// What named a text scan's columns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NamedBy {
+    /// Its header.
+    Header,
+    /// The names given ([`crate::InputOptions::columns`]).
+    Given,
+}
+
+impl NamedBy {
+    fn names(self) -> &'static str {
+        match self {
+            NamedBy::Header => "the header names",
+            NamedBy::Given => "the column names given name",
+        }
+    }
+}
+
+/// The longest line read, bytes (a serial log's lines are under 100).
+pub const MAX_LINE: usize = 1 << 20;
 
 /// Column names by position (`pan,tilt,distance,...`), for text without a header. Names other
 /// than the known ones (`distance`/`dist`/`range`/`d`, `pan`/`alpha`, `tilt`/`beta`,
@@ -117,7 +307,7 @@ fn time_scale(name: &str) -> std::result::Result<f64, TextError> {
         _ => Err(TextError::UnknownUnit {
             column: name.trim().to_owned(),
             unit,
-            known: "s, ms, us, ns",
+            quantity: Quantity::Time,
         }),
     }
 }
@@ -176,7 +366,7 @@ impl Mapping {
             let d = DistanceUnit::from_header(&u).ok_or_else(|| TextError::UnknownUnit {
                 column: names[self.distance].clone(),
                 unit: u.clone(),
-                known: "m, cm, mm",
+                quantity: Quantity::Distance,
             })?;
             units.distance = Some((names[self.distance].clone(), d));
         }
@@ -185,7 +375,7 @@ impl Mapping {
             let a = AngleUnit::from_header(&u).ok_or_else(|| TextError::UnknownUnit {
                 column: names[k].clone(),
                 unit: u.clone(),
-                known: "deg, rad",
+                quantity: Quantity::Angle,
             })?;
             match &units.angle {
                 Some((first, b)) if *b != a => {
@@ -324,6 +514,10 @@ fn time_cell(tok: &str, comma: bool, scale: f64) -> f64 {
     clock.unwrap_or(f64::NAN)
 }
 
+/// A used cell's value. One rule for numbers beyond f32: a number too large for a 32-bit float
+/// (`1e308`, and `1e309`, which is beyond f64 too) is no value pantilt can use, and makes the
+/// line bad; `inf` and `nan` written as such are values, and make the sample invalid
+/// (non-finite), as they do in raw records.
 fn number(tok: &str, comma: bool) -> std::result::Result<f32, NumberError> {
     let parsed = if comma && tok.contains(',') {
         tok.replace(',', ".").parse::<f64>()
@@ -331,15 +525,19 @@ fn number(tok: &str, comma: bool) -> std::result::Result<f32, NumberError> {
         tok.parse::<f64>()
     };
     let v = parsed.map_err(|_| NumberError::NotANumber)?;
-    if v.is_finite() && v.abs() > f32::MAX as f64 {
-        return Err(NumberError::BeyondF32(v));
+    let written_infinite = || {
+        let t = tok.trim_start_matches(['+', '-']).to_ascii_lowercase();
+        t == "inf" || t == "infinity"
+    };
+    if v.abs() > f32::MAX as f64 && !(v.is_infinite() && written_infinite()) {
+        return Err(NumberError::BeyondF32);
     }
     Ok(v as f32)
 }
 
 enum NumberError {
     NotANumber,
-    BeyondF32(f64),
+    BeyondF32,
 }
 
 /// A cell's value for comparing and grouping: numbers as numbers (`21`, `21.0` and `2.1e1`
@@ -373,6 +571,8 @@ struct Format {
     delimiter_known: bool,
     mapping: Mapping,
     names: Vec<String>,
+    /// Whether the names are the header's or the ones given.
+    named_by: NamedBy,
     /// The header's fields (unquoted, trimmed), to recognize it when it is printed again.
     header: Option<Vec<String>>,
     /// The header's line.
@@ -391,21 +591,39 @@ struct Format {
 /// The most banner lines skipped before a header: past them the file is not a scan.
 const MAX_BANNER_LINES: u64 = 64;
 
+/// How much of a bad line a report quotes.
+const QUOTED: usize = 200;
+
+/// What stops the reader: the input's own failure, or a line's (wrapped with the file and
+/// the line at the boundary, [`TextSource::wrap`]).
+enum Fault {
+    Io(std::io::Error),
+    Line(TextError),
+}
+
+impl From<TextError> for Fault {
+    fn from(e: TextError) -> Fault {
+        Fault::Line(e)
+    }
+}
+
+impl From<ColumnsError> for Fault {
+    fn from(e: ColumnsError) -> Fault {
+        Fault::Line(e.into())
+    }
+}
+
+type Step<T> = std::result::Result<T, Fault>;
+
 /// Whether `start` refused a line as it refuses a banner: text (a number-only line is data)
 /// that lacks a column the scan needs. [`TextSource::names_no_column`] tells a banner from a
 /// header with a misspelled column.
-fn is_banner(e: &Error) -> bool {
-    matches!(
-        e,
-        Error::Text {
-            source: TextError::Columns(ColumnsError::Missing { .. }),
-            ..
-        }
-    )
+fn is_banner(e: &TextError) -> bool {
+    matches!(e, TextError::Columns(ColumnsError::Missing { .. }))
 }
 
 /// Reads a text scan line by line.
-pub struct TextSource {
+pub(crate) struct TextSource {
     input: Input,
     path: PathBuf,
     opts: InputOptions,
@@ -414,6 +632,8 @@ pub struct TextSource {
     comma: Option<bool>,
     line: u64,
     buf: Vec<u8>,
+    /// The line in `buf` was longer than [`MAX_LINE`]; `buf` holds its start.
+    overlong: bool,
     /// A data line read while looking for the header, still to be parsed.
     pending: bool,
     /// A CR ended the last line; an LF right after it ends nothing more.
@@ -425,7 +645,7 @@ pub struct TextSource {
 impl TextSource {
     /// Opens the scan and reads up to its header (or, with `opts.columns`, its first line with
     /// content), which sets the delimiter and the columns.
-    pub fn new(input: Input, path: PathBuf, opts: &InputOptions) -> Result<Self> {
+    pub(crate) fn new(input: Input, path: PathBuf, opts: &InputOptions) -> Result<Self> {
         let mut s = TextSource {
             input,
             path,
@@ -434,47 +654,79 @@ impl TextSource {
             comma: opts.decimal.map(|c| c == ','),
             line: 0,
             buf: Vec::new(),
+            overlong: false,
             pending: false,
             after_cr: false,
             report: ReadReport::default(),
             keys: Keys::default(),
         };
+        s.find_header().map_err(|f| s.wrap(f))?;
+        Ok(s)
+    }
+
+    fn find_header(&mut self) -> Step<()> {
         // Lines of text before the header that name none of the scan's columns are a
         // banner or a prompt (`LIDAR-Lite v3 scanner`, `Press any key`), skipped. If no
         // header follows, the error is the last such line's: most likely a header with a
         // misspelled column, and otherwise the banner the user must see.
-        let mut banner: Option<Error> = None;
-        while s.next_line()? {
-            let buf = std::mem::take(&mut s.buf);
-            let content = s.content(&buf)?.map(str::to_owned);
-            s.buf = buf;
-            let Some(content) = content else { continue };
-            match s.start(&content) {
+        let mut banner: Option<(u64, TextError)> = None;
+        while self.next_line()? {
+            if self.overlong {
+                return Err(TextError::LineTooLong { limit: MAX_LINE }.into());
+            }
+            let buf = std::mem::take(&mut self.buf);
+            let content = self.content(&buf).map(|c| c.map(str::to_owned));
+            self.buf = buf;
+            let Some(content) = content? else { continue };
+            match self.start(&content) {
                 Ok(header) => {
-                    s.pending = !header;
-                    return Ok(s);
+                    self.pending = !header;
+                    return Ok(());
                 }
-                Err(e)
+                Err(Fault::Line(e))
                     if is_banner(&e)
-                        && s.names_no_column(&content)
-                        && s.report.banner_lines < MAX_BANNER_LINES =>
+                        && self.names_no_column(&content)
+                        && self.report.banner_lines < MAX_BANNER_LINES =>
                 {
-                    s.report.banner_lines += 1;
-                    banner = Some(e);
+                    self.report.banner_lines += 1;
+                    banner = Some((self.line, e));
                 }
                 // Data after banners and no header: the last banner says what is missing.
-                Err(
-                    e @ Error::Text {
-                        source: TextError::NoHeader { .. },
-                        ..
-                    },
-                ) => return Err(banner.unwrap_or(e)),
+                Err(Fault::Line(e @ TextError::NoHeader { .. })) => {
+                    return Err(self.banner_or(banner, e));
+                }
                 Err(e) => return Err(e),
             }
         }
         match banner {
-            Some(e) => Err(e),
-            None => Ok(s),
+            Some((line, e)) => {
+                self.line = line;
+                Err(e.into())
+            }
+            None => Ok(()),
+        }
+    }
+
+    /// The last banner's error (at its line), or `e` where there was none.
+    fn banner_or(&mut self, banner: Option<(u64, TextError)>, e: TextError) -> Fault {
+        match banner {
+            Some((line, b)) => {
+                self.line = line;
+                b.into()
+            }
+            None => e.into(),
+        }
+    }
+
+    /// The error of a fault, with the file and the line it happened at.
+    fn wrap(&self, fault: Fault) -> Error {
+        match fault {
+            Fault::Io(e) => Error::io(&self.path, e),
+            Fault::Line(source) => Error::Text {
+                path: self.path.clone(),
+                line: self.line,
+                source,
+            },
         }
     }
 
@@ -501,13 +753,13 @@ impl TextSource {
     }
 
     /// The line's text without comment and surrounding blanks; `None` when nothing is left.
-    fn content<'a>(&self, buf: &'a [u8]) -> Result<Option<&'a str>> {
+    fn content<'a>(&self, buf: &'a [u8]) -> Step<Option<&'a str>> {
         let text = std::str::from_utf8(buf).map_err(|e| {
             let at = e.valid_up_to();
-            self.error(TextError::NotText {
+            TextError::NotText {
                 byte: buf[at],
                 column: at + 1,
-            })
+            }
         })?;
         let text = if self.line == 1 {
             text.trim_start_matches('\u{feff}')
@@ -518,24 +770,18 @@ impl TextSource {
         Ok((!content.is_empty()).then_some(content))
     }
 
-    fn error(&self, source: TextError) -> Error {
-        Error::Text {
-            path: self.path.clone(),
-            line: self.line,
-            source,
-        }
-    }
-
-    /// Reads the next line, ended by LF, CRLF or CR, into `self.buf`; false at the end of the
-    /// input.
-    fn next_line(&mut self) -> Result<bool> {
+    /// Reads the next line, ended by LF, CRLF or CR, into `self.buf` (its first
+    /// [`MAX_LINE`] bytes, and `self.overlong` set if there were more); false at the end of
+    /// the input.
+    fn next_line(&mut self) -> Step<bool> {
         self.buf.clear();
+        self.overlong = false;
         let mut any = false;
         loop {
             let available = match self.input.fill_buf() {
                 Ok(b) => b,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                Err(e) => return Err(Error::io(&self.path, e)),
+                Err(e) => return Err(Fault::Io(e)),
             };
             if available.is_empty() {
                 break;
@@ -544,13 +790,20 @@ impl TextSource {
             if std::mem::take(&mut self.after_cr) && available[0] == b'\n' {
                 start = 1; // the LF of a CRLF split across two reads
             }
+            let keep = |buf: &mut Vec<u8>, overlong: &mut bool, bytes: &[u8]| {
+                let room = MAX_LINE.saturating_sub(buf.len());
+                if bytes.len() > room {
+                    *overlong = true;
+                }
+                buf.extend_from_slice(&bytes[..bytes.len().min(room)]);
+            };
             match available[start..]
                 .iter()
                 .position(|&b| b == b'\n' || b == b'\r')
             {
                 Some(at) => {
                     let end = start + at;
-                    self.buf.extend_from_slice(&available[start..end]);
+                    keep(&mut self.buf, &mut self.overlong, &available[start..end]);
                     let cr = available[end] == b'\r';
                     let consumed = if cr && available.get(end + 1) == Some(&b'\n') {
                         end + 2
@@ -563,7 +816,7 @@ impl TextSource {
                     return Ok(true);
                 }
                 None => {
-                    self.buf.extend_from_slice(&available[start..]);
+                    keep(&mut self.buf, &mut self.overlong, &available[start..]);
                     let n = available.len();
                     self.input.consume(n);
                     any = true;
@@ -579,7 +832,7 @@ impl TextSource {
 
     /// Sets the delimiter and the columns from the first line with content. Returns whether
     /// that line was a header (and so holds no sample).
-    fn start(&mut self, content: &str) -> Result<bool> {
+    fn start(&mut self, content: &str) -> Step<bool> {
         let (delimiter, tokens) = self.first_fields(content);
         let numeric = |t: &String| number(t, delimiter != Delimiter::Char(',')).is_ok();
         let is_header = tokens.iter().any(|t| !numeric(t));
@@ -593,37 +846,37 @@ impl TextSource {
                             .zip(&c.0)
                             .all(|(a, b)| a.trim().eq_ignore_ascii_case(b.trim()));
                     if !same {
-                        return Err(self.error(TextError::ColumnsDisagree {
+                        return Err(TextError::ColumnsDisagree {
                             header: tokens.join(","),
                             columns: c.0.join(","),
-                        }));
+                        }
+                        .into());
                     }
                 }
                 c.0.clone()
             }
             None if is_header => tokens.clone(),
             None => {
-                return Err(self.error(TextError::NoHeader {
+                return Err(TextError::NoHeader {
                     line: content.to_owned(),
-                }))
+                }
+                .into())
             }
         };
-        let mapping = Mapping::from_names(&names).map_err(|m| self.error(m.into()))?;
-        let units = mapping.units(&names).map_err(|e| self.error(e))?;
+        let mapping = Mapping::from_names(&names)?;
+        let units = mapping.units(&names)?;
         let time_scale = match mapping.time {
-            Some(k) => time_scale(&names[k]).map_err(|e| self.error(e))?,
+            Some(k) => time_scale(&names[k])?,
             None => 1.0,
         };
-        let column = |name: &str| -> Result<usize> {
+        let column = |name: &str| -> std::result::Result<usize, TextError> {
             let want = name.trim();
             names
                 .iter()
                 .position(|n| name_and_unit(n).0.eq_ignore_ascii_case(want) || n.trim() == want)
-                .ok_or_else(|| {
-                    self.error(TextError::NoSuchColumn {
-                        column: want.to_owned(),
-                        columns: names.join(", "),
-                    })
+                .ok_or_else(|| TextError::NoSuchColumn {
+                    column: want.to_owned(),
+                    columns: names.join(", "),
                 })
         };
         let filters = self
@@ -631,7 +884,7 @@ impl TextSource {
             .filters
             .iter()
             .map(|f| Ok((column(&f.column)?, normalize(&f.value))))
-            .collect::<Result<Vec<_>>>()?;
+            .collect::<std::result::Result<Vec<_>, TextError>>()?;
         let key = match &self.opts.key_column {
             KeyColumn::None => None,
             KeyColumn::Named(name) => Some((column(name)?, name.trim().to_owned())),
@@ -642,6 +895,11 @@ impl TextSource {
             delimiter,
             delimiter_known: self.opts.delimiter.is_some() || !is_header || header_here,
             mapping,
+            named_by: if self.opts.columns.is_some() {
+                NamedBy::Given
+            } else {
+                NamedBy::Header
+            },
             header: header_here.then(|| tokens.clone()),
             header_line: if header_here { self.line } else { 0 },
             first_line: self.line,
@@ -659,16 +917,20 @@ impl TextSource {
     }
 
     /// Counts a bad line, or fails on it (as the options say).
-    fn bad_line(&mut self, reason: TextError, content: &str) -> Result<()> {
+    fn bad_line(&mut self, reason: TextError, content: &str) -> Step<()> {
         if self.opts.bad_lines == BadLines::Fail {
-            return Err(self.error(reason));
+            return Err(reason.into());
         }
         self.report.bad_lines += 1;
         if self.report.bad_line_examples.len() < BAD_LINE_EXAMPLES {
+            let mut quoted: String = content.chars().take(QUOTED).collect();
+            if quoted.len() < content.len() {
+                quoted += "...";
+            }
             self.report.bad_line_examples.push(BadLine {
                 path: self.path.clone(),
-                line: self.line,
-                content: content.to_owned(),
+                place: Place::Line(self.line),
+                content: quoted,
                 reason: reason.to_string(),
             });
         }
@@ -717,11 +979,12 @@ impl SampleSource for TextSource {
         let mut keys = chunk.keys.take().unwrap_or_default();
         let mut lines = chunk.lines.take().unwrap_or_default();
         while chunk.samples.len() < max
-            && (std::mem::take(&mut self.pending) || self.next_line()?)
+            && (std::mem::take(&mut self.pending) || self.next_line().map_err(|f| self.wrap(f))?)
         {
             let buf = std::mem::take(&mut self.buf);
-            let parsed = self.parse(&buf)?;
+            let parsed = self.parse(&buf);
             self.buf = buf;
+            let parsed = parsed.map_err(|f| self.wrap(f))?;
             let Some(Row {
                 sample,
                 intensity: i,
@@ -784,7 +1047,12 @@ impl SampleSource for TextSource {
 impl TextSource {
     /// One line: its sample, intensity, time and key, or `None` for a line with no sample
     /// (blank, a comment, the header again, a bad line skipped, a row the filters leave out).
-    fn parse(&mut self, buf: &[u8]) -> Result<Option<Row>> {
+    fn parse(&mut self, buf: &[u8]) -> Step<Option<Row>> {
+        if self.overlong {
+            let start = String::from_utf8_lossy(&buf[..buf.len().min(QUOTED)]).into_owned();
+            self.bad_line(TextError::LineTooLong { limit: MAX_LINE }, &start)?;
+            return Ok(None);
+        }
         let Some(content) = self.content(buf)? else {
             return Ok(None);
         };
@@ -813,11 +1081,14 @@ impl TextSource {
                     count: tokens.len(),
                     name: f.names[m.last()].clone(),
                     field: m.last() + 1,
+                    expected,
+                    named_by: f.named_by,
                 }
             } else {
                 TextError::FieldCount {
                     count: tokens.len(),
                     expected,
+                    named_by: f.named_by,
                 }
             };
             let other_header = self.other_header(&tokens);
@@ -859,10 +1130,10 @@ impl TextSource {
                             name,
                             value,
                         },
-                        NumberError::BeyondF32(v) => TextError::BeyondF32 {
+                        NumberError::BeyondF32 => TextError::BeyondF32 {
                             field: k + 1,
                             name,
-                            value: v,
+                            value,
                         },
                     };
                     self.bad_line(reason, content)?;
@@ -893,16 +1164,17 @@ impl TextSource {
     }
 
     /// The error for a line that is a header other than the scan's, if it is one.
-    fn other_header(&self, tokens: &[std::borrow::Cow<'_, str>]) -> Option<Error> {
+    fn other_header(&self, tokens: &[std::borrow::Cow<'_, str>]) -> Option<Fault> {
         let names: Vec<String> = tokens.iter().map(|t| t.to_string()).collect();
         let f = self.format.as_ref()?;
         let text = names.iter().all(|t| number(t, false).is_err());
         (text && mapping_ok(&names)).then(|| {
-            self.error(TextError::OtherHeader {
+            TextError::OtherHeader {
                 header: names.join(","),
                 first: f.names.join(","),
                 first_line: f.header_line,
-            })
+            }
+            .into()
         })
     }
 }

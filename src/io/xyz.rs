@@ -1,11 +1,12 @@
 //! Plain text, one point a line: `x y z` and any fields, space separated.
 
 use crate::error::Result;
-use crate::io::atomic::AtomicOutput;
-use crate::io::{write_text, Batch, Field, OutputOptions, PointSink, SinkReport};
+use crate::io::encode::write_text;
+use crate::io::output::{AtomicOutput, Staged};
+use crate::io::sink::{Batch, Field, OutputOptions, PointSink, SinkReport};
 
 /// Writes a XYZ file.
-pub struct XyzSink {
+pub(crate) struct XyzSink {
     out: AtomicOutput,
     fields: Vec<Field>,
     buf: Vec<u8>,
@@ -14,7 +15,11 @@ pub struct XyzSink {
 
 impl XyzSink {
     /// A sink writing x, y, z and `fields` into `out`.
-    pub fn new(out: AtomicOutput, _opts: &OutputOptions, fields: Vec<Field>) -> Result<XyzSink> {
+    pub(crate) fn new(
+        out: AtomicOutput,
+        _opts: &OutputOptions,
+        fields: Vec<Field>,
+    ) -> Result<XyzSink> {
         Ok(XyzSink {
             out,
             fields,
@@ -25,6 +30,10 @@ impl XyzSink {
 }
 
 impl PointSink for XyzSink {
+    fn path(&self) -> &std::path::Path {
+        self.out.shown()
+    }
+
     fn fields(&self) -> &[Field] {
         &self.fields
     }
@@ -34,12 +43,13 @@ impl PointSink for XyzSink {
         write_text(&mut self.out, &mut self.buf, batch, &self.fields)
     }
 
-    fn finish(self: Box<Self>) -> Result<SinkReport> {
-        let dest = self.out.dest().to_owned();
-        self.out.commit()?;
-        Ok(SinkReport {
+    fn finish(self: Box<Self>) -> Result<(SinkReport, Vec<Staged>)> {
+        let dest = self.out.shown().to_owned();
+        let staged = self.out.finish()?;
+        let report = SinkReport {
             files: vec![(dest, self.count)],
             ..SinkReport::default()
-        })
+        };
+        Ok((report, vec![staged]))
     }
 }

@@ -7,12 +7,14 @@
 //!
 //! The CPU twins of the shaders live in [`crate::cpu`], the shaders in `shaders/`.
 
-pub mod validity;
+pub(crate) mod validity;
 
 use bytemuck::{Pod, Zeroable};
 
 use crate::rig::Rig;
-pub use validity::{Invalid, RawLimits, MAX_ANGLE_RAD};
+pub use validity::{RawLimits, MAX_ANGLE_RAD};
+
+use crate::sample::Invalid;
 
 /// Invocations per workgroup of every compute stage (`@workgroup_size(WORKGROUP_SIZE)`).
 pub const WORKGROUP_SIZE: u32 = 256;
@@ -208,6 +210,9 @@ pub fn wgsl_prelude() -> String {
     }
     for (i, kind) in RecordLayout::KINDS.iter().enumerate() {
         s += &format!("const KIND_{}: u32 = {i}u;\n", kind.to_uppercase());
+    }
+    for why in Invalid::ALL {
+        s += &format!("const {}: u32 = {}u;\n", why.wgsl_name(), why.code());
     }
     s
 }

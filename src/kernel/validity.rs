@@ -9,67 +9,13 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::rig::Rig;
-use crate::sample::Sample;
+use crate::sample::{Invalid, Sample};
 
 /// Angles with a larger magnitude than this (in radians, after scale and offset) are invalid:
 /// the f32 kernels reduce angles by quarter turns with a 16-bit quarter count (see
 /// [`super::SPLIT_BITS`]), and the accuracy bound holds only within it. 1e5 rad is about
 /// 16 000 turns.
 pub const MAX_ANGLE_RAD: f64 = 1.0e5;
-
-/// Why a sample is not turned into a point. The order is the order of the checks: a sample
-/// gets the first reason that applies.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Invalid {
-    /// A field is NaN or infinite.
-    NonFinite,
-    /// The raw distance is zero or negative: the sensor saw no return.
-    NoReturn,
-    /// An angle's magnitude exceeds [`MAX_ANGLE_RAD`].
-    AngleOutOfRange,
-    /// Nearer than `min_range`.
-    BelowMinRange,
-    /// Farther than `max_range`.
-    AboveMaxRange,
-}
-
-impl Invalid {
-    /// Every reason, in the order of the checks (reason code − 1).
-    pub const ALL: [Invalid; 5] = [
-        Invalid::NonFinite,
-        Invalid::NoReturn,
-        Invalid::AngleOutOfRange,
-        Invalid::BelowMinRange,
-        Invalid::AboveMaxRange,
-    ];
-
-    /// The reason for a code of [`Rig::reason_code`] (0, a valid sample: `None`).
-    pub fn from_code(code: u8) -> Option<Invalid> {
-        code.checked_sub(1).map(|i| Invalid::ALL[i as usize])
-    }
-
-    /// The reason's code: one more than its place in [`Invalid::ALL`].
-    pub fn code(self) -> u8 {
-        Invalid::ALL.iter().position(|&w| w == self).unwrap() as u8 + 1
-    }
-
-    /// A short name for reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Invalid::NonFinite => "non-finite",
-            Invalid::NoReturn => "no return",
-            Invalid::AngleOutOfRange => "angle out of range",
-            Invalid::BelowMinRange => "below min_range",
-            Invalid::AboveMaxRange => "above max_range",
-        }
-    }
-}
-
-impl std::fmt::Display for Invalid {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
 
 impl Rig {
     /// Whether a raw sample becomes a point, and if not, why (the first reason of
@@ -85,19 +31,20 @@ impl Rig {
         let finite = s.distance.is_finite() & s.pan.is_finite() & s.tilt.is_finite();
         let (d, a, b) = self.physical(s);
         let angles = (a.abs() <= MAX_ANGLE_RAD) & (b.abs() <= MAX_ANGLE_RAD);
-        if !finite {
-            1
+        let why = if !finite {
+            Invalid::NonFinite
         } else if s.distance <= 0.0 {
-            2
+            Invalid::NoReturn
         } else if !angles {
-            3
+            Invalid::AngleOutOfRange
         } else if d < self.min_range {
-            4
+            Invalid::BelowMinRange
         } else if d > self.max_range {
-            5
+            Invalid::AboveMaxRange
         } else {
-            0
-        }
+            return 0;
+        };
+        why.code()
     }
 }
 
@@ -165,19 +112,27 @@ impl RawLimits {
         code = if s.distance <= self.distance_hi {
             code
         } else {
-            5
+            Invalid::AboveMaxRange.code()
         };
         code = if s.distance >= self.distance_lo {
             code
         } else {
-            4
+            Invalid::BelowMinRange.code()
         };
-        code = if angles { code } else { 3 };
-        code = if s.distance > 0.0 { code } else { 2 };
+        code = if angles {
+            code
+        } else {
+            Invalid::AngleOutOfRange.code()
+        };
+        code = if s.distance > 0.0 {
+            code
+        } else {
+            Invalid::NoReturn.code()
+        };
         if finite {
             code
         } else {
-            1
+            Invalid::NonFinite.code()
         }
     }
 

@@ -6,14 +6,11 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use pantilt::io::Layout;
-use pantilt::io::{self, BadLines, Chunk, Columns, Filter, InputFormat, InputOptions, KeyColumn};
-use pantilt::{KernelParams, Rig};
-
-/// The command line's own value parsers (`--eye`, `--size`), from the binary's source.
-#[path = "../../src/cli/values.rs"]
-#[allow(dead_code)]
-mod values;
+use pantilt::hooks::{chunk_columns, rig_from_reader, KernelParams};
+use pantilt::{
+    parse_size, parse_text_char, parse_vec3, BadLines, Chunk, Columns, Filter, InputFormat,
+    InputOptions, KeyColumn, Layout, Source,
+};
 
 /// A fuzz target.
 pub type Target = fn(&[u8]);
@@ -36,6 +33,7 @@ fn options(bytes: &[u8]) -> (InputOptions, &[u8]) {
         let (name, value) = word.split_once('=').unwrap_or((word, ""));
         match name {
             "@skip" => opts.bad_lines = BadLines::Skip,
+            "@warn" => opts.bad_lines = BadLines::Warn,
             "@runlike" => opts.key_column = KeyColumn::RunLike,
             "@key" => opts.key_column = KeyColumn::Named(value.to_owned()),
             "@where" => opts.filters.extend(value.parse::<Filter>()),
@@ -51,19 +49,14 @@ fn options(bytes: &[u8]) -> (InputOptions, &[u8]) {
 
 /// Reads a source to the end in chunks of 3; checks what every chunk must hold. Returns the
 /// samples read.
-fn read_all(source: &mut dyn io::SampleSource) -> pantilt::Result<usize> {
+fn read_all(source: &mut Source) -> pantilt::Result<usize> {
     let mut chunk = Chunk::default();
     let mut n = 0;
     let mut last_line = 0;
     while source.read_chunk(&mut chunk, 3)? > 0 {
         let len = chunk.samples.len();
         n += len;
-        for (what, got) in [
-            ("intensity", chunk.intensity.as_ref().map(Vec::len)),
-            ("key", chunk.keys.as_ref().map(Vec::len)),
-            ("line", chunk.lines.as_ref().map(Vec::len)),
-            ("record", chunk.records.as_ref().map(Vec::len)),
-        ] {
+        for (what, got) in chunk_columns(&chunk) {
             assert!(got.is_none_or(|g| g == len), "one {what} per sample");
         }
         for &line in chunk.lines.iter().flatten() {
@@ -82,9 +75,9 @@ pub fn text(bytes: &[u8]) {
     opts.format = Some(InputFormat::Text);
     opts.layout = None;
     let lines = bytes.split(|&b| b == b'\n' || b == b'\r').count() as u64;
-    let input = io::input(Box::new(Cursor::new(bytes.to_vec())));
-    let result = io::source_from(input, Path::new("fuzz.csv"), &opts).and_then(|mut s| {
-        let n = read_all(&mut *s)?;
+    let input = Cursor::new(bytes.to_vec());
+    let result = Source::from_reader(input, Path::new("fuzz.csv"), &opts).and_then(|mut s| {
+        let n = read_all(&mut s)?;
         let r = s.report();
         assert!(
             n as u64 + r.bad_lines + r.repeated_headers + r.unselected <= lines,
@@ -123,35 +116,64 @@ pub fn raw(bytes: &[u8]) {
     let Some(layout) = &opts.layout else { return };
     let len = layout.record_len();
     opts.format = Some(InputFormat::Raw);
-    let input = io::input(Box::new(Cursor::new(data.to_vec())));
-    let mut source = match io::source_from(input, Path::new("fuzz.bin"), &opts) {
+    let input = Cursor::new(data.to_vec());
+    let mut source = match Source::from_reader(input, Path::new("fuzz.bin"), &opts) {
         Ok(s) => s,
         // A filter or key naming no field of the layout.
-        Err(pantilt::Error::Layout { .. }) => return,
+        Err(pantilt::Error::Layout(_)) => return,
         Err(e) => panic!("unexpected error {e}"),
     };
-    match read_all(&mut *source) {
+    match read_all(&mut source) {
         Ok(n) => {
             assert_eq!(data.len() % len, 0);
-            let left_out = source.report().unselected as usize;
-            assert_eq!(n + left_out, data.len() / len);
+            let r = source.report();
+            assert_eq!(
+                n as u64 + r.unselected + r.bad_lines,
+                (data.len() / len) as u64
+            );
         }
-        Err(pantilt::Error::StrayBytes { offset, stray, .. }) => {
+        Err(pantilt::Error::Raw {
+            source: pantilt::RawError::StrayBytes { offset, stray, .. },
+            ..
+        }) => {
             assert_eq!(stray, data.len() % len);
             assert_eq!(offset as usize, data.len() - stray);
+        }
+        Err(pantilt::Error::Raw {
+            source: pantilt::RawError::BeyondF32 { offset, .. },
+            ..
+        }) => {
+            assert!(opts.bad_lines == BadLines::Fail);
+            assert_eq!(offset as usize % len, 0);
+            assert!((offset as usize) < data.len());
         }
         Err(e) => panic!("unexpected error {e}"),
     }
 }
 
-/// A rig file: parses to a rig that validates, or an error naming the file.
+/// A rig file, read through the bounded reader every rig file goes through: parses to a rig
+/// that validates and whose kernel constants are all finite, or an error naming the file.
 pub fn rig(bytes: &[u8]) {
-    let text = String::from_utf8_lossy(bytes);
-    match Rig::from_toml(&text, Path::new("fuzz.toml")) {
+    match rig_from_reader(Cursor::new(bytes.to_vec()), Path::new("fuzz.toml")) {
         Ok(r) => {
             r.validate().unwrap();
             let k = KernelParams::new(&r);
-            assert!(k.pose_x.iter().all(|v| v.is_finite()));
+            let rows = [
+                k.pose_x,
+                k.pose_y,
+                k.pose_z,
+                k.pan_translation,
+                k.tilt_translation,
+            ];
+            assert!(rows.iter().flatten().all(|v| v.is_finite()), "{r:?}");
+            let scalars = [
+                k.pan_scale,
+                k.tilt_scale,
+                k.pan_offset,
+                k.tilt_offset,
+                k.distance_offset,
+            ];
+            assert!(scalars.iter().all(|v| v.is_finite()), "{r:?}");
         }
         Err(e) => assert!(e.to_string().starts_with("rig file 'fuzz.toml'"), "{e}"),
     }
@@ -163,12 +185,12 @@ pub fn cli(bytes: &[u8]) {
         let (name, value) = line.split_once(' ').unwrap_or((line, ""));
         match name {
             "size" => {
-                if let Ok((w, h)) = values::parse_size(value) {
+                if let Ok((w, h)) = parse_size(value) {
                     assert!(w > 0 && h > 0);
                 }
             }
             "eye" | "look" => {
-                if let Ok(v) = values::parse_vec3(value) {
+                if let Ok(v) = parse_vec3(value) {
                     assert!(v.is_finite());
                 }
             }
@@ -178,7 +200,14 @@ pub fn cli(bytes: &[u8]) {
             "where" => {
                 if let Ok(f) = value.parse::<Filter>() {
                     assert!(!f.column.is_empty());
-                    let _ = f.normalized();
+                }
+            }
+            "char" => {
+                let _ = parse_text_char(value);
+            }
+            "bad" => {
+                if let Ok(b) = value.parse::<BadLines>() {
+                    assert_eq!(b.name(), value);
                 }
             }
             _ => {

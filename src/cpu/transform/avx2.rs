@@ -11,10 +11,10 @@
 use std::arch::x86_64::*;
 
 use crate::kernel::{KernelParams, RawLimits, COS, SIN};
-use crate::sample::{Point, Sample};
+use crate::sample::{Invalid, Point, Sample};
 
 /// Samples per iteration: two groups of eight.
-pub const STEP: usize = 16;
+pub(crate) const STEP: usize = 16;
 
 /// The kernel constants, broadcast once per call.
 struct Consts {
@@ -199,23 +199,25 @@ pub(crate) fn reason_codes(l: &RawLimits, (d, pan, tilt): (__m256, __m256, __m25
     );
     // From the last reason to the first, as `RawLimits::code`: keep `code` where the test
     // passes, else take the reason's number.
-    let keep = |code: __m256i, pass: __m256, reason: i32| {
-        _mm256_blendv_epi8(_mm256_set1_epi32(reason), code, _mm256_castps_si256(pass))
+    let keep = |code: __m256i, pass: __m256, reason: Invalid| {
+        let reason = _mm256_set1_epi32(reason.code() as i32);
+        _mm256_blendv_epi8(reason, code, _mm256_castps_si256(pass))
     };
     let mut code = _mm256_setzero_si256();
     code = keep(
         code,
         _mm256_cmp_ps::<_CMP_LE_OQ>(d, splat(l.distance_hi)),
-        5,
+        Invalid::AboveMaxRange,
     );
     code = keep(
         code,
         _mm256_cmp_ps::<_CMP_GE_OQ>(d, splat(l.distance_lo)),
-        4,
+        Invalid::BelowMinRange,
     );
-    code = keep(code, angles, 3);
-    code = keep(code, _mm256_cmp_ps::<_CMP_GT_OQ>(d, splat(0.0)), 2);
-    keep(code, _mm256_castsi256_ps(all_finite), 1)
+    code = keep(code, angles, Invalid::AngleOutOfRange);
+    let positive = _mm256_cmp_ps::<_CMP_GT_OQ>(d, splat(0.0));
+    code = keep(code, positive, Invalid::NoReturn);
+    keep(code, _mm256_castsi256_ps(all_finite), Invalid::NonFinite)
 }
 
 /// Eight 32-bit codes as eight bytes at `p`.
@@ -233,7 +235,7 @@ unsafe fn store_codes(p: *mut u8, code: __m256i) {
 /// (`k.limits`) into `codes` when given, from the values already loaded; returns how many, and
 /// whether any of them is invalid.
 #[target_feature(enable = "avx2,fma")]
-pub fn transform(
+pub(crate) fn transform(
     k: &KernelParams,
     samples: &[Sample],
     out: &mut [Point],

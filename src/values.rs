@@ -1,9 +1,9 @@
-//! Parsers of the command line's values that the library has no type for (`--eye`, `--size`).
-//! Self-contained: `tests/fuzz.rs` includes this file to fuzz them.
+//! Values written as text — on a command line, in a binding's keyword, in a fuzz target —
+//! parsed one way for all of them: three numbers, a size, a delimiter character.
 
-use pantilt::DVec3;
+use glam::DVec3;
 
-/// Parses `X,Y,Z`: three comma-separated finite numbers (`--eye`, `--look-at`, `--up`).
+/// `X,Y,Z`: three comma-separated finite numbers (a camera's eye, look-at point, up).
 pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
     let v: Vec<f64> = s
         .split(',')
@@ -16,7 +16,7 @@ pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
     }
 }
 
-/// Parses `WIDTHxHEIGHT` (`--size`).
+/// `WIDTHxHEIGHT`: two whole numbers of at least 1 (an image size, a grid).
 pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let err = || format!("'{s}' is not WIDTHxHEIGHT (e.g. 640x480)");
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(err)?;
@@ -28,4 +28,19 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
         return Err(format!("'{s}': width and height must be at least 1"));
     }
     Ok((w, h))
+}
+
+/// A delimiter or decimal mark: one character, or `tab` or `space`.
+pub fn parse_text_char(s: &str) -> Result<char, String> {
+    match s {
+        "tab" | "\\t" => Ok('\t'),
+        "space" | " " => Ok(' '),
+        _ => {
+            let mut c = s.chars();
+            match (c.next(), c.next()) {
+                (Some(ch), None) => Ok(ch),
+                _ => Err(format!("'{s}' is not one character (or tab, space)")),
+            }
+        }
+    }
 }

@@ -1,0 +1,70 @@
+//! `pantilt.calibrate`: the rig's unknown offsets fitted from one scan of a room.
+
+use pantilt::CalibrateOptions;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use crate::errors::value_err;
+use crate::images::source_of;
+use crate::rig::{rig_of, PyRig};
+use crate::signals::Interruptible;
+
+/// A calibration: the fitted `rig`, each fitted term as a dict (`key`, `value`, `sigma`),
+/// the point-to-plane RMS before and after (metres), the range noise, the planes used.
+#[pyclass(name = "Calibration", module = "pantilt", frozen, get_all)]
+pub(crate) struct PyCalibration {
+    rig: PyRig,
+    terms: Py<PyList>,
+    rms_before: f64,
+    rms_after: f64,
+    noise: f64,
+    planes: usize,
+}
+
+/// Fits the rig's unknown offsets (tx, ty, the tilt zero, the range bias) from one scan of
+/// a room (a file or an (N, 3) array), starting from `rig`; `fit` names the terms
+/// (default all four).
+#[pyfunction]
+#[pyo3(signature = (scan, rig=None, *, fit=None))]
+pub(crate) fn calibrate(
+    py: Python<'_>,
+    scan: &Bound<'_, PyAny>,
+    rig: Option<&PyRig>,
+    fit: Option<Vec<String>>,
+) -> PyResult<PyCalibration> {
+    let open = source_of(py, scan)?;
+    let start = rig_of(rig);
+    let run = Interruptible::new();
+    let mut opts = CalibrateOptions {
+        cancel: run.cancel.clone(),
+        ..CalibrateOptions::default()
+    };
+    if let Some(fit) = fit {
+        opts.fit = fit
+            .iter()
+            .map(|t| t.parse())
+            .collect::<Result<_, _>>()
+            .map_err(|e: String| value_err(e))?;
+    }
+    let (cal, _) = py
+        .detach(|| open().and_then(|s| pantilt::calibrate_source(s, &start, &opts)))
+        .map_err(|e| run.err(e))?;
+    let terms = PyList::empty(py);
+    for t in &cal.terms {
+        let d = PyDict::new(py);
+        d.set_item("key", t.term.key())?;
+        d.set_item("value", t.value)?;
+        d.set_item("sigma", t.sigma)?;
+        terms.append(d)?;
+    }
+    Ok(PyCalibration {
+        rig: PyRig {
+            rig: cal.rig.clone(),
+        },
+        terms: terms.unbind(),
+        rms_before: cal.rms_before,
+        rms_after: cal.rms_after,
+        noise: cal.noise,
+        planes: cal.planes.len(),
+    })
+}

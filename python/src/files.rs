@@ -1,0 +1,473 @@
+//! `pantilt.read` and `pantilt.convert`: files in, a file or samples out, with every input
+//! option of the command line as a keyword, parsed by the library's own parsers.
+
+use std::path::{Path, PathBuf};
+
+use pantilt::{
+    parse_text_char, BadLine, BadLines, ConvertOptions, Counts, Field, Filter, Frame, HeaderUnits,
+    InputOptions, InputSummary, McapOptions, OutputFormat, OutputOptions, Policy, Rig, Station,
+    UnitSource, UnitsUsed,
+};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList, PyString, PyTuple};
+
+use crate::arrays::samples_into_array;
+use crate::backends::{backend_kind, with_backend};
+use crate::errors::value_err;
+use crate::rig::PyRig;
+use crate::signals::Interruptible;
+
+pyo3::create_exception!(
+    pantilt,
+    BadLineWarning,
+    pyo3::exceptions::PyUserWarning,
+    "A line of a scan skipped with on_bad_line=\"warn\" (a line the serial link mangled)."
+);
+
+/// The input options of the command line, as keyword arguments.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn input_options(
+    format: Option<&str>,
+    layout: Option<&str>,
+    columns: Option<&str>,
+    delimiter: Option<&str>,
+    decimal: Option<&str>,
+    on_bad_line: &str,
+    where_: Option<&Bound<'_, PyAny>>,
+) -> PyResult<InputOptions> {
+    let one_char = |name: &str, s: Option<&str>| -> PyResult<Option<char>> {
+        s.map(|s| parse_text_char(s).map_err(|e| value_err(format!("{name}: {e}"))))
+            .transpose()
+    };
+    Ok(InputOptions {
+        format: format.map(|f| f.parse()).transpose().map_err(value_err)?,
+        layout: layout
+            .map(|l| l.parse())
+            .transpose()
+            .map_err(|e: pantilt::LayoutError| value_err(e.to_string()))?,
+        columns: columns
+            .map(|c| c.parse())
+            .transpose()
+            .map_err(|e: pantilt::ColumnsError| {
+                value_err(format!("columns '{}': {e}", columns.unwrap_or("")))
+            })?,
+        delimiter: one_char("delimiter", delimiter)?,
+        decimal: one_char("decimal", decimal)?,
+        bad_lines: on_bad_line
+            .parse()
+            .map_err(|e| value_err(format!("on_bad_line: {e}")))?,
+        filters: filters(where_)?,
+        ..InputOptions::default()
+    })
+}
+
+/// `where=`: a dict of column to value, a `"COLUMN=VALUE"` string, or a list of them.
+fn filters(where_: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Filter>> {
+    let Some(w) = where_ else {
+        return Ok(Vec::new());
+    };
+    let mut filters = Vec::new();
+    if let Ok(d) = w.cast::<PyDict>() {
+        for (k, v) in d.iter() {
+            let column: String = k.extract().map_err(|_| {
+                value_err(format!(
+                    "where: the column {} is not a name",
+                    k.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?;
+            if v.is_none() {
+                return Err(value_err(format!(
+                    "where: the value for '{column}' is None: give the value its rows must hold"
+                )));
+            }
+            filters.push(Filter {
+                column,
+                value: v.str()?.to_string(),
+            });
+        }
+    } else if let Ok(s) = w.cast::<PyString>() {
+        filters.push(s.to_cow()?.parse::<Filter>().map_err(value_err)?);
+    } else {
+        for item in w.try_iter()? {
+            let s: String = item?.extract().map_err(|_| {
+                value_err("where must be a dict, a \"COLUMN=VALUE\" string, or a list of them")
+            })?;
+            filters.push(s.parse::<Filter>().map_err(value_err)?);
+        }
+    }
+    Ok(filters)
+}
+
+/// `fields=`: a comma-separated string (`"range,pan"`) or a list of names.
+fn fields(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<Field>>> {
+    let Some(obj) = obj else { return Ok(None) };
+    if let Ok(s) = obj.cast::<PyString>() {
+        return Field::parse_list(&s.to_cow()?)
+            .map(Some)
+            .map_err(|e| value_err(format!("fields: {e}")));
+    }
+    let mut all = Vec::new();
+    for item in obj
+        .try_iter()
+        .map_err(|_| value_err("fields must be a string or a list of names"))?
+    {
+        let name: String = item?
+            .extract()
+            .map_err(|_| value_err("fields must be a string or a list of names"))?;
+        all.push(
+            name.parse::<Field>()
+                .map_err(|e| value_err(format!("fields: {e}")))?,
+        );
+    }
+    Ok(Some(all))
+}
+
+/// What a read or a conversion did.
+#[pyclass(name = "Counts", module = "pantilt", frozen)]
+pub(crate) struct PyCounts {
+    /// Samples read.
+    #[pyo3(get)]
+    read: u64,
+    /// Points written (a read: 0).
+    #[pyo3(get)]
+    written: u64,
+    /// Of `written`, invalid samples kept as NaN points.
+    #[pyo3(get)]
+    kept_nan: u64,
+    /// Dropped samples by reason ("non-finite", "no return", ...).
+    #[pyo3(get)]
+    dropped: Vec<(String, u64)>,
+    /// Bad lines skipped.
+    #[pyo3(get)]
+    bad_lines: u64,
+    /// Headers printed again, skipped.
+    #[pyo3(get)]
+    repeated_headers: u64,
+    /// Banner lines before the header, skipped.
+    #[pyo3(get)]
+    banner_lines: u64,
+    /// Rows `where` left out.
+    #[pyo3(get)]
+    unselected: u64,
+    /// Each file written and its points.
+    #[pyo3(get)]
+    outputs: Vec<(PathBuf, u64)>,
+    /// The units each input was read with: `{"distance": ("cm", "header 'distance (cm)'"),
+    /// "angle": ("deg", "assumed")}` per input.
+    #[pyo3(get)]
+    units: Vec<Py<PyDict>>,
+    #[pyo3(get)]
+    summary: String,
+    /// The first input and the units its header names, for `Rig.with_units`.
+    #[pyo3(get)]
+    pub(crate) path: PathBuf,
+    pub(crate) header: HeaderUnits,
+}
+
+#[pymethods]
+impl PyCounts {
+    fn __repr__(&self) -> String {
+        format!("Counts({})", self.summary)
+    }
+    fn __str__(&self) -> String {
+        self.summary.clone()
+    }
+}
+
+/// One input's units as a dict of (unit, where it came from).
+fn units_dict<'py>(py: Python<'py>, u: &UnitsUsed) -> PyResult<Py<PyDict>> {
+    let from = |s: &UnitSource| match s {
+        UnitSource::Rig => "rig".to_owned(),
+        UnitSource::Header(c) => format!("header '{c}'"),
+        UnitSource::Assumed => "assumed".to_owned(),
+    };
+    let d = PyDict::new(py);
+    d.set_item("distance", (u.distance.0.name(), from(&u.distance.1)))?;
+    d.set_item("angle", (u.angle.0.name(), from(&u.angle.1)))?;
+    Ok(d.unbind())
+}
+
+/// The units a header named, back from what a run used.
+fn header_of(u: Option<&UnitsUsed>) -> HeaderUnits {
+    let Some(u) = u else {
+        return HeaderUnits::default();
+    };
+    HeaderUnits {
+        distance: match &u.distance.1 {
+            UnitSource::Header(c) => Some((c.clone(), u.distance.0)),
+            _ => None,
+        },
+        angle: match &u.angle.1 {
+            UnitSource::Header(c) => Some((c.clone(), u.angle.0)),
+            _ => None,
+        },
+    }
+}
+
+fn counts_of(py: Python<'_>, c: &Counts, path: &Path) -> PyResult<PyCounts> {
+    Ok(PyCounts {
+        read: c.read,
+        written: c.written,
+        kept_nan: c.kept_nan,
+        dropped: c
+            .dropped_by_reason()
+            .into_iter()
+            .map(|(why, n)| (why.to_string(), n))
+            .collect(),
+        bad_lines: c.bad_lines,
+        repeated_headers: c.repeated_headers,
+        banner_lines: c.banner_lines,
+        unselected: c.unselected,
+        outputs: c.outputs.clone(),
+        units: c
+            .units
+            .iter()
+            .map(|u| units_dict(py, u))
+            .collect::<PyResult<_>>()?,
+        summary: c.describe("where"),
+        path: path.to_owned(),
+        header: header_of(c.units.first()),
+    })
+}
+
+/// A read's summary as the counts of a conversion that writes nothing.
+fn read_counts(s: &InputSummary) -> Counts {
+    let r = &s.report;
+    Counts {
+        read: s.samples,
+        bad_lines: r.bad_lines,
+        bad_line_examples: r.bad_line_examples.clone(),
+        repeated_headers: r.repeated_headers,
+        banner_lines: r.banner_lines,
+        unselected: r.unselected,
+        units: s.units.iter().cloned().collect(),
+        ..Counts::default()
+    }
+}
+
+/// `on_bad_line="warn"`: each bad line skipped (the first ones) as a `BadLineWarning` naming
+/// its file, line, field and value, then how many more.
+fn warn_bad_lines(
+    py: Python<'_>,
+    policy: BadLines,
+    total: u64,
+    examples: &[BadLine],
+) -> PyResult<()> {
+    if policy != BadLines::Warn {
+        return Ok(());
+    }
+    let category = py.get_type::<BadLineWarning>();
+    for b in examples {
+        let msg = std::ffi::CString::new(format!("skipped a bad line: {b}")).unwrap_or_default();
+        PyErr::warn(py, &category, &msg, 2)?;
+    }
+    let more = total.saturating_sub(examples.len() as u64);
+    if more > 0 {
+        let msg = std::ffi::CString::new(format!(
+            "... and {more} more bad lines skipped ({total} in all)"
+        ))
+        .unwrap_or_default();
+        PyErr::warn(py, &category, &msg, 2)?;
+    }
+    Ok(())
+}
+
+/// Reads a scan file (raw records or text, as the command line does) into its raw samples:
+/// an (N, 3) float32 array of (distance, pan, tilt) in the units the scan was recorded in.
+/// A header's units (`distance (cm)`) are not applied to the samples: with
+/// `return_counts=True` the call returns `(samples, counts)`, whose `units` say what the header
+/// names, and `rig.with_units(counts)` is the rig that applies them (as `convert` does by
+/// itself). `on_bad_line="warn"` warns once per bad line (`BadLineWarning`, the first 20), then
+/// how many more; Ctrl-C stops the read with `KeyboardInterrupt`; an input larger than memory
+/// raises `MemoryError`.
+#[pyfunction]
+#[pyo3(signature = (path, *, format=None, layout=None, columns=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, return_counts=false))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn read<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    format: Option<&str>,
+    layout: Option<&str>,
+    columns: Option<&str>,
+    delimiter: Option<&str>,
+    decimal: Option<&str>,
+    on_bad_line: &str,
+    r#where: Option<&Bound<'py, PyAny>>,
+    return_counts: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let opts = input_options(
+        format,
+        layout,
+        columns,
+        delimiter,
+        decimal,
+        on_bad_line,
+        r#where,
+    )?;
+    let run = Interruptible::new();
+    let (samples, summary) = py
+        .detach(|| pantilt::read_samples(&path, &opts, &run.cancel))
+        .map_err(|e| run.err(e))?;
+    let counts = read_counts(&summary);
+    warn_bad_lines(
+        py,
+        opts.bad_lines,
+        counts.bad_lines,
+        &counts.bad_line_examples,
+    )?;
+    let array = samples_into_array(py, samples)?.into_any();
+    if !return_counts {
+        return Ok(array);
+    }
+    let counts = Bound::new(py, counts_of(py, &counts, &path)?)?.into_any();
+    Ok(PyTuple::new(py, [array, counts])?.into_any())
+}
+
+fn one_or_many<T: for<'a, 'py> FromPyObject<'a, 'py>>(obj: &Bound<'_, PyAny>) -> PyResult<Vec<T>> {
+    if obj.cast::<PyList>().is_ok() || obj.cast::<PyTuple>().is_ok() {
+        obj.try_iter()?
+            .map(|i| i?.extract::<T>().map_err(Into::into))
+            .collect()
+    } else {
+        Ok(vec![obj.extract::<T>().map_err(Into::into)?])
+    }
+}
+
+/// One rig, or a list or tuple of them.
+fn rigs_of(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Rig>> {
+    let one = |o: &Bound<'_, PyAny>| -> PyResult<Rig> {
+        o.cast::<PyRig>().map(|r| r.get().rig.clone()).map_err(|_| {
+            value_err(format!(
+                "rig must be a pantilt.Rig, not {}",
+                o.repr().map(|r| r.to_string()).unwrap_or_default()
+            ))
+        })
+    };
+    if obj.cast::<PyList>().is_ok() || obj.cast::<PyTuple>().is_ok() {
+        obj.try_iter()?.map(|i| one(&i?)).collect()
+    } else {
+        Ok(vec![one(obj)?])
+    }
+}
+
+/// Converts scans to a point cloud file, as `pantilt convert` does; the extension of
+/// `output` picks the format (.ply .pcd .las .xyz .mcap). An option given for a format it
+/// does not apply to (`las_version` for a PLY) is a `ValueError`; Ctrl-C stops the run with
+/// `KeyboardInterrupt` and leaves no output.
+#[pyfunction]
+#[pyo3(signature = (inputs, output, *, rig=None, backend="auto", fields=None, frame=None, keep_invalid=false, strict=false, split_by=None, ascii=false, las_version=None, grid=None, topic=None, frame_id=None, message_samples=None, rate=None, format=None, layout=None, columns=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn convert(
+    py: Python<'_>,
+    inputs: &Bound<'_, PyAny>,
+    output: PathBuf,
+    rig: Option<&Bound<'_, PyAny>>,
+    backend: &str,
+    fields: Option<&Bound<'_, PyAny>>,
+    frame: Option<&str>,
+    keep_invalid: bool,
+    strict: bool,
+    split_by: Option<String>,
+    ascii: bool,
+    las_version: Option<&str>,
+    grid: Option<(u64, u64)>,
+    topic: Option<String>,
+    frame_id: Option<String>,
+    message_samples: Option<u64>,
+    rate: Option<f64>,
+    format: Option<&str>,
+    layout: Option<&str>,
+    columns: Option<&str>,
+    delimiter: Option<&str>,
+    decimal: Option<&str>,
+    on_bad_line: &str,
+    r#where: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PyCounts> {
+    let paths: Vec<PathBuf> = one_or_many(inputs)?;
+    if paths.is_empty() {
+        return Err(value_err("no input to convert"));
+    }
+    let rigs: Vec<Rig> = match rig {
+        None => vec![Rig::default(); paths.len()],
+        Some(r) => {
+            let rigs = rigs_of(r)?;
+            match rigs.len() {
+                1 => vec![rigs[0].clone(); paths.len()],
+                n if n == paths.len() => rigs,
+                n => {
+                    return Err(value_err(format!(
+                        "{n} rigs for {} inputs: give one for all, or one per input",
+                        paths.len()
+                    )))
+                }
+            }
+        }
+    };
+    if strict && keep_invalid {
+        return Err(value_err("strict and keep_invalid exclude each other"));
+    }
+    let mcap = OutputFormat::from_path(&output).ok() == Some(OutputFormat::Mcap);
+    let frame = match frame {
+        Some(f) => f.parse::<Frame>().map_err(value_err)?,
+        // ROS 2 expects REP-103's frame (x forward, y left, z up).
+        None if mcap => Frame::Flu,
+        None => Frame::Seed,
+    };
+    let input = input_options(
+        format,
+        layout,
+        columns,
+        delimiter,
+        decimal,
+        on_bad_line,
+        r#where,
+    )?;
+    let bad_lines = input.bad_lines;
+    let run = Interruptible::new();
+    let opts = ConvertOptions {
+        input,
+        output: OutputOptions {
+            ascii,
+            comment: frame.describe().into(),
+            las_version: las_version
+                .map(|v| v.parse())
+                .transpose()
+                .map_err(value_err)?,
+            grid,
+            mcap: McapOptions {
+                topic,
+                frame_id,
+                message_samples,
+                rate,
+            },
+        },
+        fields: self::fields(fields)?,
+        split_by,
+        policy: if strict {
+            Policy::Strict
+        } else if keep_invalid {
+            Policy::Keep
+        } else {
+            Policy::Drop
+        },
+        frame,
+        cancel: run.cancel.clone(),
+        ..ConvertOptions::default()
+    };
+    let kind = backend_kind(backend)?;
+    let stations: Vec<Station> = paths
+        .iter()
+        .cloned()
+        .zip(rigs)
+        .map(|(path, rig)| Station { path, rig })
+        .collect();
+    let counts = py
+        .detach(|| {
+            with_backend(kind, |b| {
+                pantilt::convert_files(&stations, &output, b, &opts)
+            })
+        })?
+        .map_err(|e| run.err(e))?;
+    warn_bad_lines(py, bad_lines, counts.bad_lines, &counts.bad_line_examples)?;
+    counts_of(py, &counts, &paths[0])
+}

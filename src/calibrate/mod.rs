@@ -1,0 +1,339 @@
+//! Self-calibration of a rig from one scan of an ordinary room: the terms a ruler cannot
+//! reach — the tilt bracket's `tx` and `ty`, the tilt servo's true zero and the rangefinder's
+//! bias — fitted by making the room's planes (walls, floor, ceiling, table tops, boxes) as
+//! flat as they are.
+//!
+//! The planes are found in the cloud the start rig gives (sequential RANSAC from local
+//! samples, with a threshold wide enough for start offsets of several centimetres and a few
+//! degrees), then the terms are fitted by Gauss–Newton on the point-to-plane distances, each
+//! plane's three parameters eliminated as nuisance (a Schur complement), with Tukey's
+//! biweight so that clutter and mixed-pixel returns at edges do not pull the fit; the planes
+//! are found again in the improved cloud with a narrower threshold, twice. The points of each
+//! iteration are the CPU transform kernel's, from the samples, with the iteration's rig.
+//!
+//! What a static scan cannot tell (the design notes, section 7): the pan translation `p`, the
+//! tilt bracket's `tz` and `pan_offset` move or turn the whole cloud rigidly, and the scales
+//! keep planes planar; those are kept from the start rig. The sigmas come from the fit's
+//! covariance; a term the planes leave poorly conditioned is refused, not guessed.
+
+mod fit;
+mod planes;
+mod robust;
+
+use std::str::FromStr;
+
+use crate::cancel::Cancel;
+use crate::error::Result;
+use crate::io::source::Source;
+use crate::rig::Rig;
+use crate::sample::Sample;
+use crate::stream::{collect, Chunks, InputSummary, DEFAULT_CHUNK};
+
+/// A term the calibration can fit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+pub enum Term {
+    /// `tilt_translation[0]`, metres.
+    TiltX,
+    /// `tilt_translation[1]`, metres.
+    TiltY,
+    /// `tilt_offset`, in the rig's angle unit.
+    TiltOffset,
+    /// `distance_offset`, metres.
+    DistanceOffset,
+}
+
+impl Term {
+    /// The terms a static scan can fit, the default set.
+    pub const ALL: [Term; 4] = [
+        Term::TiltX,
+        Term::TiltY,
+        Term::TiltOffset,
+        Term::DistanceOffset,
+    ];
+
+    /// The names [`Term::from_str`] takes (and `--fit` lists).
+    pub const NAMES: [&'static str; 4] = ["tx", "ty", "tilt_offset", "distance_offset"];
+
+    /// Its short name.
+    pub fn name(self) -> &'static str {
+        Term::NAMES[self as usize]
+    }
+
+    /// Its key in a calibration report.
+    pub fn key(self) -> &'static str {
+        match self {
+            Term::TiltX => "tilt_translation_x",
+            Term::TiltY => "tilt_translation_y",
+            Term::TiltOffset => "tilt_offset",
+            Term::DistanceOffset => "distance_offset",
+        }
+    }
+
+    /// Its value in `rig`, in the rig file's units.
+    pub fn get(self, rig: &Rig) -> f64 {
+        match self {
+            Term::TiltX => rig.tilt_translation[0],
+            Term::TiltY => rig.tilt_translation[1],
+            Term::TiltOffset => rig.tilt_offset,
+            Term::DistanceOffset => rig.distance_offset,
+        }
+    }
+
+    pub(crate) fn set(self, rig: &mut Rig, v: f64) {
+        match self {
+            Term::TiltX => rig.tilt_translation[0] = v,
+            Term::TiltY => rig.tilt_translation[1] = v,
+            Term::TiltOffset => rig.tilt_offset = v,
+            Term::DistanceOffset => rig.distance_offset = v,
+        }
+    }
+
+    /// Its unit in `rig`'s file: metres, or the rig's angle unit.
+    pub fn unit(self, rig: &Rig) -> &'static str {
+        match self {
+            Term::TiltOffset => rig.angle_unit().name(),
+            _ => "m",
+        }
+    }
+
+    /// The largest sigma of a term the calibration reports rather than refuses (1 cm; 0.5°),
+    /// in the rig's units: beyond it the scan cannot tell the term from the noise.
+    pub(crate) fn limit(self, rig: &Rig) -> f64 {
+        match self {
+            Term::TiltOffset => 0.5f64.to_radians() / rig.angle_unit().to_rad(),
+            _ => 0.01,
+        }
+    }
+}
+
+impl FromStr for Term {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Term, String> {
+        match s.trim() {
+            "tx" | "tilt_translation_x" => Ok(Term::TiltX),
+            "ty" | "tilt_translation_y" => Ok(Term::TiltY),
+            "tilt_offset" => Ok(Term::TiltOffset),
+            "distance_offset" => Ok(Term::DistanceOffset),
+            other => Err(format!(
+                "'{other}' is not a term a static scan can fit ({}; the others are not \
+                 observable from a static scan)",
+                Term::NAMES.join(", ")
+            )),
+        }
+    }
+}
+
+/// How to calibrate.
+#[derive(Clone, Debug)]
+pub struct CalibrateOptions {
+    /// The terms to fit (by default all four).
+    pub fit: Vec<Term>,
+    /// The first plane search's inlier distance, metres: wide enough for the start rig's
+    /// errors (several centimetres of bending at room distances).
+    pub threshold: f64,
+    /// Stops the run.
+    pub cancel: Cancel,
+}
+
+impl Default for CalibrateOptions {
+    fn default() -> Self {
+        CalibrateOptions {
+            fit: Term::ALL.to_vec(),
+            threshold: 0.08,
+            cancel: Cancel::default(),
+        }
+    }
+}
+
+/// A fitted term.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct FittedTerm {
+    /// Which.
+    pub term: Term,
+    /// Its value in the start rig.
+    pub start: f64,
+    /// The fitted value, in the rig file's units.
+    pub value: f64,
+    /// Its one-sigma uncertainty, from the fit's covariance.
+    pub sigma: f64,
+}
+
+/// A plane the fit used.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PlaneFit {
+    /// Unit normal, in the scanner's frame.
+    pub normal: [f64; 3],
+    /// `normal · x + offset = 0`.
+    pub offset: f64,
+    /// Points on it that the fit weighed.
+    pub points: usize,
+    /// Their RMS distance from it with the fitted rig, metres.
+    pub rms: f64,
+}
+
+/// Terms a static scan cannot fix, and why.
+pub(crate) const NOT_OBSERVABLE: [(&str, &str); 3] = [
+    (
+        "pan_translation, tilt_translation[2] (tz)",
+        "they move the whole cloud rigidly (only tz + pz shifts z), which keeps every plane flat",
+    ),
+    ("pan_offset", "it turns the whole cloud about z"),
+    (
+        "pan_scale, tilt_scale and a range scale",
+        "they keep planes planar (to first order)",
+    ),
+];
+
+/// What a calibration found.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Calibration {
+    /// The start rig with the fitted values.
+    pub rig: Rig,
+    /// The fitted terms.
+    pub terms: Vec<FittedTerm>,
+    /// RMS point-to-plane distance of the points used, with the start rig's cloud, metres.
+    pub rms_before: f64,
+    /// The same with the fitted rig's cloud.
+    pub rms_after: f64,
+    /// The robust estimate of the range noise (1.4826 × the median absolute residual).
+    pub noise: f64,
+    /// The planes.
+    pub planes: Vec<PlaneFit>,
+    /// Points the fit used (on a plane, weighed).
+    pub points: usize,
+    /// Valid samples read.
+    pub samples: usize,
+    /// Terms kept from the start rig, and why.
+    pub not_observable: Vec<(&'static str, &'static str)>,
+}
+
+impl Calibration {
+    /// The report in words: each term, the residuals, the planes, what was not fitted.
+    pub fn summary(&self, start: &Rig) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "pantilt: {} planes, {} of {} points used; RMS point-to-plane {:.2} mm before, \
+             {:.2} mm after (noise {:.2} mm)",
+            self.planes.len(),
+            self.points,
+            self.samples,
+            self.rms_before * 1e3,
+            self.rms_after * 1e3,
+            self.noise * 1e3
+        );
+        for t in &self.terms {
+            let unit = t.term.unit(start);
+            let _ = writeln!(
+                s,
+                "  {:<20} {:>12.6} {unit} ± {:.6} (1 sigma; start {})",
+                t.term.key(),
+                t.value,
+                t.sigma,
+                t.start
+            );
+        }
+        let _ = writeln!(
+            s,
+            "  not observable from a static scan, kept from the start rig:"
+        );
+        for (keys, why) in &self.not_observable {
+            let _ = writeln!(s, "    {keys}: {why}");
+        }
+        s
+    }
+
+    /// The fitted rig as a rig file: the start rig with the fitted values, and the report's
+    /// figures as comments.
+    pub fn rig_file(&self, start: &Rig) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::from("# Fitted by `pantilt calibrate`.\n");
+        for line in self.summary(start).lines() {
+            let line = line.trim_start_matches("pantilt: ");
+            let _ = writeln!(s, "# {line}");
+        }
+        s += &self.rig.to_toml();
+        s
+    }
+}
+
+/// Why a calibration refuses.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CalibrationError {
+    /// Too few valid samples to find planes in.
+    #[error("the scan has {valid} valid samples: at least {need} are needed to find planes")]
+    TooFewSamples {
+        /// Valid samples.
+        valid: usize,
+        /// The least number.
+        need: usize,
+    },
+    /// Too few planes: the scene is not a room of flat surfaces.
+    #[error(
+        "found {found} plane(s) of at least {min_points} points in the scan: at least {need} \
+         are needed (walls, floor, ceiling, table tops): scan a room, not an open space or \
+         clutter"
+    )]
+    TooFewPlanes {
+        /// Planes found.
+        found: usize,
+        /// The least number.
+        need: usize,
+        /// Points a plane needs.
+        min_points: usize,
+    },
+    /// The planes found do not fit as planes.
+    #[error(
+        "the points lie {rms:.3} m from their planes after the fit: the surfaces are not flat \
+         enough to calibrate against"
+    )]
+    PoorFit {
+        /// RMS distance, metres.
+        rms: f64,
+    },
+    /// A term the planes cannot pin down.
+    #[error(
+        "{key} is poorly conditioned: sigma {sigma:.3e} {unit} (at most {limit:.1e} is \
+         trusted) from {planes} planes{why}"
+    )]
+    PoorlyConditioned {
+        /// The term's report key.
+        key: &'static str,
+        /// Its sigma.
+        sigma: f64,
+        /// The sigma trusted.
+        limit: f64,
+        /// Its unit.
+        unit: &'static str,
+        /// Planes used.
+        planes: usize,
+        /// What the planes lack.
+        why: String,
+    },
+    /// Nothing to fit.
+    #[error("no term to fit")]
+    NothingToFit,
+}
+
+/// [`calibrate`] with the samples `source` yields (held in memory: the fit goes over them
+/// many times; 12 bytes a sample).
+pub fn calibrate_source(
+    source: Source,
+    start: &Rig,
+    opts: &CalibrateOptions,
+) -> Result<(Calibration, InputSummary)> {
+    let mut chunks = Chunks::new(source, DEFAULT_CHUNK, &opts.cancel);
+    let (start, _) = chunks.rig_for(start)?;
+    let (samples, summary) = collect(&mut chunks)?;
+    Ok((calibrate(&samples, &start, opts)?, summary))
+}
+
+/// Calibrates `start` from `samples` (raw, in `start`'s units), fitting `opts.fit`.
+pub fn calibrate(samples: &[Sample], start: &Rig, opts: &CalibrateOptions) -> Result<Calibration> {
+    if opts.fit.is_empty() {
+        return Err(CalibrationError::NothingToFit.into());
+    }
+    fit::run(samples, start, opts)
+}

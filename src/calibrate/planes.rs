@@ -1,0 +1,173 @@
+//! The planes of a room: sequential RANSAC on a subsample, least-squares fits from moments,
+//! and each point's plane.
+
+use glam::DVec3;
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use rayon::prelude::*;
+
+use crate::sample::Point;
+
+/// The plane `n · x + c = 0` of the weighted points whose weight sum, weighted sum and
+/// weighted outer products are given: the normal is the eigenvector of the least eigenvalue
+/// of their covariance.
+pub(super) fn plane_from_moments(
+    w: f64,
+    sum: Vector3<f64>,
+    outer: Matrix3<f64>,
+) -> (Vector3<f64>, f64) {
+    if w <= 0.0 {
+        return (Vector3::z(), 0.0);
+    }
+    let mean = sum / w;
+    let cov = outer / w - mean * mean.transpose();
+    let eig = SymmetricEigen::new(cov);
+    let k = eig.eigenvalues.imin();
+    let n: Vector3<f64> = eig.eigenvectors.column(k).into();
+    (n, -n.dot(&mean))
+}
+
+/// Two unit vectors that complete `n` to an orthonormal basis.
+pub(super) fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let a = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let u = n.cross(&a).normalize();
+    (u, n.cross(&u))
+}
+
+/// Planes in the cloud, largest first: sequential RANSAC on a subsample, each hypothesis
+/// from three points near one another (so that small surfaces are found as well as walls),
+/// refined by a least-squares fit to its inliers.
+pub(super) fn find_planes(
+    points: &[Point],
+    tau: f64,
+    min_points: usize,
+) -> Vec<(Vector3<f64>, f64)> {
+    const SUBSAMPLE: usize = 40_000;
+    const MAX_PLANES: usize = 24;
+    const CELL: f64 = 0.3;
+    let stride = (points.len() / SUBSAMPLE).max(1);
+    let pts: Vec<DVec3> = points
+        .iter()
+        .step_by(stride)
+        .map(|p| DVec3::new(p.x as f64, p.y as f64, p.z as f64))
+        .filter(|p| p.is_finite())
+        .collect();
+    let need = (min_points / stride).max(30);
+    let mut active = vec![true; pts.len()];
+    let mut rng = SplitMix(0x5eed_1234_abcd);
+    let mut planes = Vec::new();
+    let cell = |p: DVec3| {
+        (
+            (p.x / CELL).floor() as i32,
+            (p.y / CELL).floor() as i32,
+            (p.z / CELL).floor() as i32,
+        )
+    };
+    while planes.len() < MAX_PLANES {
+        let idx: Vec<usize> = (0..pts.len()).filter(|&i| active[i]).collect();
+        if idx.len() < need {
+            break;
+        }
+        let mut grid: std::collections::HashMap<(i32, i32, i32), Vec<usize>> = Default::default();
+        for &i in &idx {
+            grid.entry(cell(pts[i])).or_default().push(i);
+        }
+        let mut best: Option<(usize, DVec3, f64)> = None;
+        let mut near = Vec::new();
+        for _ in 0..400 {
+            let i = idx[rng.below(idx.len())];
+            let (cx, cy, cz) = cell(pts[i]);
+            near.clear();
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        if let Some(v) = grid.get(&(cx + dx, cy + dy, cz + dz)) {
+                            near.extend_from_slice(v);
+                        }
+                    }
+                }
+            }
+            if near.len() < 3 {
+                continue;
+            }
+            let (j, k) = (near[rng.below(near.len())], near[rng.below(near.len())]);
+            let normal = (pts[j] - pts[i]).cross(pts[k] - pts[i]);
+            if normal.length() < 1e-4 {
+                continue;
+            }
+            let n = normal.normalize();
+            let c = -n.dot(pts[i]);
+            let count = idx
+                .iter()
+                .filter(|&&q| (n.dot(pts[q]) + c).abs() < tau)
+                .count();
+            if best.is_none_or(|b| count > b.0) {
+                best = Some((count, n, c));
+            }
+        }
+        let Some((count, n, c)) = best else { break };
+        if count < need {
+            break;
+        }
+        // Refine by least squares on the inliers, then take them out.
+        let inliers: Vec<usize> = idx
+            .iter()
+            .copied()
+            .filter(|&q| (n.dot(pts[q]) + c).abs() < tau)
+            .collect();
+        let (mut w, mut sum, mut outer) = (0.0, Vector3::zeros(), Matrix3::zeros());
+        for &q in &inliers {
+            let x = Vector3::new(pts[q].x, pts[q].y, pts[q].z);
+            w += 1.0;
+            sum += x;
+            outer += x * x.transpose();
+        }
+        let (n, c) = plane_from_moments(w, sum, outer);
+        let n3 = DVec3::new(n.x, n.y, n.z);
+        for &q in &idx {
+            if (n3.dot(pts[q]) + c).abs() < tau {
+                active[q] = false;
+            }
+        }
+        planes.push((n, c));
+    }
+    planes
+}
+
+/// Each point's plane: the nearest within `tau`, unless another is also within it (points
+/// at corners and edges are left out); `u32::MAX` for none.
+pub(super) fn assign(points: &[Point], planes: &[(Vector3<f64>, f64)], tau: f64) -> Vec<u32> {
+    points
+        .par_iter()
+        .map(|p| {
+            let x = Vector3::new(p.x as f64, p.y as f64, p.z as f64);
+            let mut within = planes
+                .iter()
+                .enumerate()
+                .map(|(j, (n, c))| (j, (n.dot(&x) + c).abs()))
+                .filter(|(_, d)| *d < tau);
+            match (within.next(), within.next()) {
+                (Some((j, _)), None) => j as u32,
+                _ => u32::MAX,
+            }
+        })
+        .collect()
+}
+
+/// A small deterministic generator for RANSAC's picks (splitmix64), so that a calibration
+/// gives the same answer every time.
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn below(&mut self, n: usize) -> usize {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z % n as u64) as usize
+    }
+}
