@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{pantilt, rng};
+use common::{rng, run_cli};
 use glam::DVec3;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use pantilt::hooks::scene::{Plane, RasterScan, Scene};
@@ -314,7 +314,7 @@ fn the_command_line_writes_a_rig_convert_accepts() {
         "# a ruler's guess\ntilt_translation = [0.0, 0.0, 0.0]\n",
     )
     .unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "calibrate",
             "room.bin",
@@ -348,7 +348,7 @@ fn the_command_line_writes_a_rig_convert_accepts() {
         );
     }
     assert!(report["rms_after"].as_f64().unwrap() < report["rms_before"].as_f64().unwrap());
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "room.bin",
@@ -366,7 +366,7 @@ fn the_command_line_writes_a_rig_convert_accepts() {
         .map(|s| Sample::new(rng.random_range(0.5..20.0), s.pan, s.tilt))
         .collect();
     std::fs::write(d.join("noise.bin"), bytemuck::cast_slice(&noise)).unwrap();
-    let (ok, _, err) = pantilt(&["calibrate", "noise.bin", "-o", "no.toml"], d);
+    let (ok, _, err) = run_cli(&["calibrate", "noise.bin", "-o", "no.toml"], d);
     assert!(!ok && !d.join("no.toml").exists(), "{err}");
     // A rangefinder with no bias: the other three terms alone.
     let unbiased = Rig {
@@ -375,7 +375,7 @@ fn the_command_line_writes_a_rig_convert_accepts() {
     };
     let (samples, _) = scan(1.0).scan_with_noise(&unbiased, &Scene::default(), 0.005, seed);
     std::fs::write(d.join("unbiased.bin"), bytemuck::cast_slice(&samples)).unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "calibrate",
             "unbiased.bin",

@@ -9,7 +9,7 @@ mod common;
 use std::collections::HashMap;
 use std::path::Path;
 
-use common::{eq5, pantilt, pantilt_env, posed, promise, read_ply, rng};
+use common::{eq5, posed, promise, read_ply, rng, run_cli, run_cli_env};
 use rand::rngs::StdRng;
 use rand::Rng;
 
@@ -189,7 +189,7 @@ fn log_dir(rng: &mut StdRng) -> (tempfile::TempDir, Vec<Row>, Vec<u64>) {
 fn a_serial_log_splits_into_runs_that_match_the_reference(backend: &'static str) {
     let (mut rng, _) = rng("serial-log");
     let (dir, rows, _) = log_dir(&mut rng);
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "log.csv",
@@ -233,7 +233,7 @@ fn a_serial_log_splits_into_runs_that_match_the_reference(backend: &'static str)
 fn a_log_with_bad_lines_fails_by_default() {
     let (mut rng, _) = rng("serial-log-default");
     let (dir, _, bad) = log_dir(&mut rng);
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "log.csv",
@@ -269,7 +269,7 @@ fn a_log_with_bad_lines_fails_by_default() {
 fn warn_lists_the_bad_lines() {
     let (mut rng, _) = rng("serial-log-warn");
     let (dir, rows, bad) = log_dir(&mut rng);
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "log.csv",
@@ -307,7 +307,7 @@ fn where_keeps_the_rows_of_one_run() {
     let (mut rng, _) = rng("serial-log-where");
     let (dir, rows, _) = log_dir(&mut rng);
     // Numbers compare as numbers: 21.0 selects the rows whose runId is 21.
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "log.csv",
@@ -331,7 +331,7 @@ fn where_keeps_the_rows_of_one_run() {
         "{err}"
     );
     // Two filters must both hold; a column the header lacks is an error that lists them.
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "log.csv",
@@ -353,7 +353,7 @@ fn where_keeps_the_rows_of_one_run() {
 fn info_shows_the_runs_and_the_bad_lines() {
     let (mut rng, _) = rng("serial-log-info");
     let (dir, rows, bad) = log_dir(&mut rng);
-    let (ok, out, err) = pantilt(&["info", "log.csv", "--rig", "rig.toml"], dir.path());
+    let (ok, out, err) = run_cli(&["info", "log.csv", "--rig", "rig.toml"], dir.path());
     assert!(ok, "{err}");
     assert!(
         out.contains("columns:  runId, pan, tilt, distance, strength"),
@@ -389,7 +389,7 @@ fn every_line_ending_and_a_bom_read_the_same() {
     ] {
         std::fs::write(dir.path().join(format!("{name}.csv")), text).unwrap();
         let out = format!("{name}.ply");
-        let (ok, _, err) = pantilt(&["convert", &format!("{name}.csv"), "-o", &out], dir.path());
+        let (ok, _, err) = run_cli(&["convert", &format!("{name}.csv"), "-o", &out], dir.path());
         assert!(ok, "{name}: {err}");
         assert!(err.contains("read 3, written 3"), "{name}: {err}");
         clouds.push(std::fs::read(dir.path().join(out)).unwrap());
@@ -410,7 +410,7 @@ fn banners_without_a_hash_are_skipped_and_counted() {
         "\u{feff}LIDAR-Lite v3 pan/tilt scanner\r\nBaud 115200. Press any key to start...\r\n\r\n";
     std::fs::write(d.join("plain.csv"), body).unwrap();
     std::fs::write(d.join("banner.csv"), format!("{banner}{body}")).unwrap();
-    let (ok, _, err) = pantilt(&["convert", "banner.csv", "-o", "b.ply"], d);
+    let (ok, _, err) = run_cli(&["convert", "banner.csv", "-o", "b.ply"], d);
     assert!(ok, "{err}");
     assert!(
         err.contains(
@@ -418,13 +418,13 @@ fn banners_without_a_hash_are_skipped_and_counted() {
         ),
         "{err}"
     );
-    let (ok, _, err) = pantilt(&["convert", "plain.csv", "-o", "p.ply"], d);
+    let (ok, _, err) = run_cli(&["convert", "plain.csv", "-o", "p.ply"], d);
     assert!(ok && !err.contains("banner"), "{err}");
     assert_eq!(
         std::fs::read(d.join("b.ply")).unwrap(),
         std::fs::read(d.join("p.ply")).unwrap()
     );
-    let (ok, out, _) = pantilt(&["info", "banner.csv"], d);
+    let (ok, out, _) = run_cli(&["info", "banner.csv"], d);
     assert!(
         ok && out.contains("2 banner lines before the header"),
         "{out}"
@@ -435,14 +435,14 @@ fn banners_without_a_hash_are_skipped_and_counted() {
         format!("{banner}pan,tlt,distance\n0,0,1\n"),
     )
     .unwrap();
-    let (ok, _, err) = pantilt(&["convert", "typo.csv", "-o", "t.ply"], d);
+    let (ok, _, err) = run_cli(&["convert", "typo.csv", "-o", "t.ply"], d);
     assert!(
         !ok && err.contains("typo.csv:4: no 'tilt' column (columns: pan, tlt, distance)"),
         "{err}"
     );
     // Banners and then data with no header: the last banner line says what is missing.
     std::fs::write(d.join("none.csv"), format!("{banner}0,0,1\n")).unwrap();
-    let (ok, _, err) = pantilt(&["convert", "none.csv", "-o", "n.ply"], d);
+    let (ok, _, err) = run_cli(&["convert", "none.csv", "-o", "n.ply"], d);
     assert!(
         !ok && err.contains("none.csv:2: no 'distance' column"),
         "{err}"
@@ -457,7 +457,7 @@ fn another_header_is_an_error_naming_both() {
         "pan,tilt,distance\n0,0,1\npan,tilt,distance\n1,1,2\npan,tilt,distance,strength\n2,2,3,9\n",
     )
     .unwrap();
-    let (ok, _, err) = pantilt(&["convert", "two.csv", "-o", "x.ply"], dir.path());
+    let (ok, _, err) = run_cli(&["convert", "two.csv", "-o", "x.ply"], dir.path());
     assert!(!ok);
     assert!(
         err.contains("two.csv:5: the line 'pan,tilt,distance,strength' is a header, but not the header 'pan,tilt,distance' of line 1"),
@@ -492,7 +492,7 @@ fn european_csv() {
         std::fs::write(dir.path().join(name), text).unwrap();
         let mut all = vec!["convert", name, "-o", "e.xyz"];
         all.extend(args);
-        let (ok, _, err) = pantilt(&all, dir.path());
+        let (ok, _, err) = run_cli(&all, dir.path());
         assert!(ok, "{name}: {err}");
         let xyz = std::fs::read_to_string(dir.path().join("e.xyz")).unwrap();
         let got: Vec<f64> = xyz.split_whitespace().map(|v| v.parse().unwrap()).collect();
@@ -513,7 +513,7 @@ fn units_in_header_names() {
         "Distance (cm),Pan (rad),tilt\n100,1.57,0\n",
     )
     .unwrap();
-    let (ok, _, err) = pantilt(&["convert", "units.csv", "-o", "u.xyz"], d);
+    let (ok, _, err) = run_cli(&["convert", "units.csv", "-o", "u.xyz"], d);
     assert!(ok, "{err}");
     assert!(
         err.contains("distances in cm, as the header's 'Distance (cm)' says"),
@@ -529,7 +529,7 @@ fn units_in_header_names() {
     );
     // A rig file that sets another unit is an error naming both; one that sets the same is not.
     std::fs::write(d.join("m.toml"), "distance_unit = \"m\"\n").unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &["convert", "units.csv", "--rig", "m.toml", "-o", "u.xyz"],
         d,
     );
@@ -540,7 +540,7 @@ fn units_in_header_names() {
         "{err}"
     );
     std::fs::write(d.join("cm.toml"), "distance_unit = \"cm\"\n").unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &["convert", "units.csv", "--rig", "cm.toml", "-o", "u.xyz"],
         d,
     );
@@ -550,7 +550,7 @@ fn units_in_header_names() {
         "Distance (furlongs),pan,tilt\n1,0,0\n",
     )
     .unwrap();
-    let (ok, _, err) = pantilt(&["convert", "furlongs.csv", "-o", "u.xyz"], d);
+    let (ok, _, err) = run_cli(&["convert", "furlongs.csv", "-o", "u.xyz"], d);
     assert!(
         !ok && err.contains("column 'Distance (furlongs)' names the unit 'furlongs'"),
         "{err}"
@@ -564,7 +564,7 @@ fn columns_are_checked_against_a_header() {
     std::fs::write(d.join("other.csv"), "tilt,pan,distance\n1,2,3\n").unwrap();
     let mut args = vec!["convert", "other.csv", "-o", "c.xyz"];
     args.extend(cols);
-    let (ok, _, err) = pantilt(&args, d);
+    let (ok, _, err) = run_cli(&args, d);
     assert!(
         !ok && err.contains(
             "the header 'tilt,pan,distance' disagrees with the columns given, 'pan,tilt,distance'"
@@ -575,16 +575,16 @@ fn columns_are_checked_against_a_header() {
     std::fs::write(d.join("same.csv"), "pan,tilt,distance\n1,2,3\n").unwrap();
     let mut args = vec!["convert", "same.csv", "-o", "c.xyz"];
     args.extend(cols);
-    let (ok, _, err) = pantilt(&args, d);
+    let (ok, _, err) = run_cli(&args, d);
     assert!(ok && err.contains("read 1, written 1"), "{err}");
     // Text that is no header is a bad line, not skipped unread.
     std::fs::write(d.join("banner.csv"), "Scanner ready\n1,2,3\n").unwrap();
     let mut args = vec!["convert", "banner.csv", "-o", "c.xyz"];
     args.extend(cols);
-    let (ok, _, err) = pantilt(&args, d);
+    let (ok, _, err) = run_cli(&args, d);
     assert!(!ok && err.contains("banner.csv:1:"), "{err}");
     args.extend(["--on-bad-line", "skip"]);
-    let (ok, _, err) = pantilt(&args, d);
+    let (ok, _, err) = run_cli(&args, d);
     assert!(
         ok && err.contains("read 1, written 1, dropped 0, 1 bad line"),
         "{err}"
@@ -599,12 +599,12 @@ fn quotes_cr_only_and_alias_clashes() {
         "\"pan\",\"tilt\",\"distance\"\r\"0\",\"0\",\"2\"\r",
     )
     .unwrap();
-    let (ok, _, err) = pantilt(&["convert", "q.csv", "-o", "q.xyz"], d);
+    let (ok, _, err) = run_cli(&["convert", "q.csv", "-o", "q.xyz"], d);
     assert!(ok && err.contains("read 1, written 1"), "{err}");
     let xyz = std::fs::read_to_string(d.join("q.xyz")).unwrap();
     assert_eq!(xyz.trim(), "2 0 0");
     std::fs::write(d.join("alias.csv"), "pan,tilt,d,range\n0,0,1,1\n").unwrap();
-    let (ok, _, err) = pantilt(&["convert", "alias.csv", "-o", "q.xyz"], d);
+    let (ok, _, err) = run_cli(&["convert", "alias.csv", "-o", "q.xyz"], d);
     assert!(
         !ok && err.contains("columns 'd' and 'range' both name the distance"),
         "{err}"
@@ -615,13 +615,13 @@ fn strict_names_the_line() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     std::fs::write(d.join("st.csv"), "pan,tilt,distance\n0,0,1\n\n0,0,0\n").unwrap();
-    let (ok, _, err) = pantilt(&["convert", "st.csv", "--strict", "-o", "s.xyz"], d);
+    let (ok, _, err) = run_cli(&["convert", "st.csv", "--strict", "-o", "s.xyz"], d);
     assert!(
         !ok && err.contains("st.csv: line 4: the sample is invalid (no return)"),
         "{err}"
     );
     std::fs::write(d.join("big.csv"), "pan,tilt,distance\n0,0,1e300\n").unwrap();
-    let (ok, _, err) = pantilt(&["convert", "big.csv", "-o", "s.xyz"], d);
+    let (ok, _, err) = run_cli(&["convert", "big.csv", "-o", "s.xyz"], d);
     assert!(
         !ok && err.contains(
             "big.csv:2: field 3 ('distance') is 1e300, beyond the range of a 32-bit float"
@@ -662,7 +662,7 @@ fn raw_layouts_select_and_split_by_a_named_field() {
     }
     std::fs::write(d.join("runs.bin"), bytes).unwrap();
     let layout = "run:u16,distance:u16,pan:i16,tilt:i16";
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "runs.bin",
@@ -686,7 +686,7 @@ fn raw_layouts_select_and_split_by_a_named_field() {
             assert!((g["x"] - w[0]).abs() < 1e-5 && (g["y"] - w[1]).abs() < 1e-5);
         }
     }
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert", "runs.bin", "--layout", layout, "--rig", "rig.toml", "--where", "run=2",
             "-o", "two.ply",
@@ -703,7 +703,7 @@ fn raw_layouts_select_and_split_by_a_named_field() {
         [1u8, 0, 0, 0, 0, 0, 0, 0, 2, 0, 0, 0, 0, 0, 0, 0],
     )
     .unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert", "zero.bin", "--layout", layout, "--where", "run=2", "--strict", "-o",
             "z.ply",
@@ -724,7 +724,7 @@ fn las_1_2_reads_back_as_1_2() {
         "pan,tilt,distance,strength\n0,0,2,100\n90,10,3,200\n",
     )
     .unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "s.csv",
@@ -753,12 +753,12 @@ fn outputs_refused_before_any_work() {
     let d = dir.path();
     std::fs::write(d.join("same.xyz"), "pan tilt distance\n0 0 1\n").unwrap();
     let before = std::fs::read(d.join("same.xyz")).unwrap();
-    let (ok, _, err) = pantilt(&["convert", "same.xyz", "-o", "same.xyz"], d);
+    let (ok, _, err) = run_cli(&["convert", "same.xyz", "-o", "same.xyz"], d);
     assert!(!ok && err.contains("is an input of this run"), "{err}");
     assert_eq!(std::fs::read(d.join("same.xyz")).unwrap(), before);
-    let (ok, _, err) = pantilt(&["convert", "same.xyz", "-o", "./same.xyz"], d);
+    let (ok, _, err) = run_cli(&["convert", "same.xyz", "-o", "./same.xyz"], d);
     assert!(!ok && err.contains("is an input of this run"), "{err}");
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "same.xyz",
@@ -773,7 +773,7 @@ fn outputs_refused_before_any_work() {
         !ok && err.contains("the field 'range' is asked for twice"),
         "{err}"
     );
-    let (ok, _, err) = pantilt(&["convert", "same.xyz", "--ascii", "-o", "x.las"], d);
+    let (ok, _, err) = run_cli(&["convert", "same.xyz", "--ascii", "-o", "x.las"], d);
     assert!(
         !ok && err.contains("the option 'ascii' does not apply to LAS"),
         "{err}"
@@ -784,7 +784,7 @@ fn outputs_refused_before_any_work() {
             bytemuck::cast_slice(&[2.0f32, 0.0, 0.0, 2.0, 1.0, 0.0]),
         )
         .unwrap();
-        let (ok, _, err) = pantilt(&["range-image", "wall.bin", "-o", &format!("r.{ext}")], d);
+        let (ok, _, err) = run_cli(&["range-image", "wall.bin", "-o", &format!("r.{ext}")], d);
         if ext == "tif" {
             assert!(ok, "{err}");
             let mut tif =
@@ -821,13 +821,13 @@ fn runs_that_write_nothing_say_so() {
     ] {
         let mut args = vec!["convert", input, "-o", "o.ply"];
         args.extend(extra.iter().copied());
-        let (ok, _, err) = pantilt(&args, d);
+        let (ok, _, err) = run_cli(&args, d);
         assert!(
             ok && err.contains(&format!("warning: no points written: {why}")),
             "{input}: {err}"
         );
         args.push("--strict");
-        let (ok, _, _) = pantilt(&args, d);
+        let (ok, _, _) = run_cli(&args, d);
         assert!(!ok, "{input} --strict fails");
     }
 }
@@ -844,7 +844,7 @@ fn ascii_and_organized_pcd() {
         }
     }
     std::fs::write(d.join("grid.csv"), text).unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "grid.csv",
@@ -866,12 +866,12 @@ fn ascii_and_organized_pcd() {
     let points: Vec<pcd_rs::DynRecord> = reader.collect::<Result<_, _>>().unwrap();
     assert_eq!(points.len(), 12);
     // --grid must hold every point.
-    let (ok, _, err) = pantilt(&["convert", "grid.csv", "--grid", "5x2", "-o", "g.pcd"], d);
+    let (ok, _, err) = run_cli(&["convert", "grid.csv", "--grid", "5x2", "-o", "g.pcd"], d);
     assert!(
         !ok && err.contains("a grid of 5x2 does not hold the 11 points written"),
         "{err}"
     );
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "grid.csv",
@@ -894,7 +894,7 @@ fn las_intensity_clamping_is_counted() {
         "pan,tilt,distance,intensity\n0,0,1,70000\n0,0,1,-3\n0,0,1,12.5\n0,0,1,9\n",
     )
     .unwrap();
-    let (ok, _, err) = pantilt(&["convert", "i.csv", "-o", "i.las"], d);
+    let (ok, _, err) = run_cli(&["convert", "i.csv", "-o", "i.las"], d);
     assert!(
         ok && err.contains("3 intensities clamped to LAS's 0..65535"),
         "{err}"
@@ -910,7 +910,7 @@ fn a_read_only_destination_is_named() {
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o555)).unwrap();
     // Root writes anyway; as root the check is that nothing goes wrong.
-    let (ok, _, err) = pantilt_env(&["convert", "s.csv", "-o", "ro/x.ply"], d, &[]);
+    let (ok, _, err) = run_cli_env(&["convert", "s.csv", "-o", "ro/x.ply"], d, &[]);
     if !ok {
         assert!(
             err.contains("ro/x.ply") && !err.contains(".partial"),
@@ -957,7 +957,7 @@ fn stations_with_poses_merge_into_one_cloud(backend: &'static str) {
         }
         std::fs::write(d.join(format!("s{station}.csv")), csv).unwrap();
     }
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "s0.csv",
@@ -994,7 +994,7 @@ fn stations_with_poses_merge_into_one_cloud(backend: &'static str) {
         "stations on {backend}: worst error {worst:.3} of the promise"
     ));
     // One rig for both inputs also works; a count that is neither is an error.
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert", "s0.csv", "s1.csv", "s0.csv", "--rig", "s0.toml", "--rig", "s1.toml", "-o",
             "x.ply",
@@ -1057,7 +1057,7 @@ fn a_corrupted_line_never_changes_another_lines_point() {
     std::fs::write(d.join("clean.csv"), clean).unwrap();
     std::fs::write(d.join("damaged.csv"), format!("{}\n", damaged.join("\n"))).unwrap();
     for name in ["clean", "damaged"] {
-        let (ok, _, err) = pantilt(
+        let (ok, _, err) = run_cli(
             &[
                 "convert",
                 &format!("{name}.csv"),

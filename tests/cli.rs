@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{eq5, pantilt, promise, read_ply, rng};
+use common::{eq5, promise, read_ply, rng, run_cli};
 use rand::Rng;
 
 fn main() {
@@ -21,6 +21,41 @@ fn main() {
             a_bad_rig_file_is_named_and_explained_once,
         ),
     ];
+    trials.extend([
+        common::cpu(
+            "columns_that_do_not_fit_the_line_say_so_without_a_skip_hint",
+            columns_that_do_not_fit_the_line_say_so_without_a_skip_hint,
+        ),
+        common::cpu(
+            "rows_where_left_out_are_counted_when_nothing_is_written",
+            rows_where_left_out_are_counted_when_nothing_is_written,
+        ),
+        common::cpu(
+            "every_reading_command_mentions_the_bad_lines_it_skipped",
+            every_reading_command_mentions_the_bad_lines_it_skipped,
+        ),
+        common::cpu(
+            "options_of_another_format_are_refused",
+            options_of_another_format_are_refused,
+        ),
+        common::cpu("quiet_silences_every_command", quiet_silences_every_command),
+        common::cpu(
+            "units_nobody_named_are_said_to_be_assumed",
+            units_nobody_named_are_said_to_be_assumed,
+        ),
+        common::cpu(
+            "a_missing_rig_file_is_named_as_the_rig_file",
+            a_missing_rig_file_is_named_as_the_rig_file,
+        ),
+        common::cpu(
+            "units_read_alike_from_a_header_and_a_rig_file",
+            units_read_alike_from_a_header_and_a_rig_file,
+        ),
+        common::cpu(
+            "the_library_transform_gives_nan_for_invalid_samples",
+            the_library_transform_gives_nan_for_invalid_samples,
+        ),
+    ]);
     trials.extend(common::both(
         "convert_csv_in_degrees_and_centimetres",
         convert_csv_in_degrees_and_centimetres,
@@ -42,7 +77,7 @@ fn a_bad_rig_file_is_named_and_explained_once() {
     )
     .unwrap();
     std::fs::write(d.join("s.csv"), "100,0,0\n").unwrap();
-    let (ok, _, err) = pantilt(&["convert", "s.csv", "--rig", "bad.toml", "-o", "s.ply"], d);
+    let (ok, _, err) = run_cli(&["convert", "s.csv", "--rig", "bad.toml", "-o", "s.ply"], d);
     assert!(!ok, "{err}");
     assert!(err.contains("rig file 'bad.toml'"), "{err}");
     assert!(err.contains("unknown field `tilt_ofset`"), "{err}");
@@ -79,7 +114,7 @@ fn convert_on(dir: &std::path::Path, input: &str, backend: &str) -> (std::path::
         "-o",
         &out,
     ];
-    let (ok, _, err) = pantilt(&args, dir);
+    let (ok, _, err) = run_cli(&args, dir);
     assert!(ok, "{backend}: {err}");
     (dir.join(out), err)
 }
@@ -160,7 +195,7 @@ fn convert_raw_in_radians(backend: &'static str) {
 
 fn demo_runs_and_says_what_it_wrote() {
     let dir = tempfile::tempdir().unwrap();
-    let (ok, out, err) = pantilt(&["demo", "--backend", "cpu"], dir.path());
+    let (ok, out, err) = run_cli(&["demo", "--backend", "cpu"], dir.path());
     assert!(ok, "{err}");
     let cloud = dir.path().join("pantilt-demo/scan.ply");
     assert!(out.contains("pantilt-demo/scan.ply"), "{out}");
@@ -169,6 +204,26 @@ fn demo_runs_and_says_what_it_wrote() {
     // Every point lies on the room's walls or the box: within the room, to f32 rounding.
     for p in &points {
         assert!(p["x"] >= -3.0001 && p["x"] <= 4.0001 && p["z"] >= -1.0001 && p["z"] <= 1.5001);
+    }
+    // The fitted rig is the rig file `calibrate` writes: its report as comments, and a rig
+    // file that reads back.
+    let fitted = std::fs::read_to_string(dir.path().join("pantilt-demo/fitted.toml")).unwrap();
+    assert!(
+        fitted.starts_with("# Fitted by `pantilt calibrate`."),
+        "{fitted}"
+    );
+    assert!(fitted.contains("#   tilt_offset"), "{fitted}");
+    pantilt::Rig::from_toml(&fitted, "fitted.toml".as_ref()).unwrap();
+    for image in [
+        "depth.png",
+        "depth-preview.png",
+        "range.png",
+        "range-preview.png",
+    ] {
+        assert!(
+            dir.path().join("pantilt-demo").join(image).is_file(),
+            "{image}"
+        );
     }
 }
 
@@ -194,4 +249,286 @@ fn gpu_backend_without_an_adapter_is_a_clear_error() {
         .unwrap();
     assert!(out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("using the CPU"));
+}
+
+/// A 4-field log read with `--columns distance,pan,tilt`: the message says what `--columns`
+/// names against what the line holds (not "the header"), and the hint does not lead to
+/// skipping every line.
+fn columns_that_do_not_fit_the_line_say_so_without_a_skip_hint() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("log.txt"), "120,10,5,90\n121,11,5,91\n").unwrap();
+    let (ok, _, err) = run_cli(
+        &[
+            "convert",
+            "log.txt",
+            "--columns",
+            "distance,pan,tilt",
+            "-o",
+            "s.ply",
+        ],
+        d,
+    );
+    assert!(!ok);
+    assert!(
+        err.contains(
+            "log.txt:1: the line holds 4 fields, but the column names given name 3 columns"
+        ),
+        "{err}"
+    );
+    assert!(!err.contains("header"), "{err}");
+    assert!(
+        !err.contains("--on-bad-line"),
+        "a hint that leads to an empty cloud: {err}"
+    );
+    assert!(err.contains("give 4 names, one per field"), "{err}");
+}
+
+/// `--where` that matches nothing: the warning says how many rows it left out.
+fn rows_where_left_out_are_counted_when_nothing_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("log.csv"),
+        "runId,distance,pan,tilt\n21,1,0,0\n21,1,1,0\n21,1,2,0\n",
+    )
+    .unwrap();
+    let (ok, _, err) = run_cli(
+        &["convert", "log.csv", "--where", "runId=22", "-o", "s.ply"],
+        d,
+    );
+    assert!(ok, "{err}");
+    assert!(
+        err.contains(
+            "no points written: the input holds no sample that --where keeps (3 rows left out)"
+        ),
+        "{err}"
+    );
+}
+
+/// `render`, `range-image` and `calibrate` with `--on-bad-line skip` say how many bad lines
+/// they skipped (`warn`: each of them), and `info --on-bad-line skip` does not say it
+/// "fails at the first bad line".
+fn every_reading_command_mentions_the_bad_lines_it_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut log = String::from("distance,pan,tilt\n");
+    for p in -10..=10 {
+        for t in -5..=5 {
+            log += &format!("2.0,{p},{t}\n");
+        }
+    }
+    log += "2.0,1x,3\n2.0\n";
+    std::fs::write(d.join("log.csv"), &log).unwrap();
+    let skip = ["--on-bad-line", "skip"];
+    let runs: [&[&str]; 2] = [
+        &[
+            "render",
+            "log.csv",
+            "--eye",
+            "0,0,0",
+            "--look-at",
+            "1,0,0",
+            "-o",
+            "d.png",
+        ],
+        &["range-image", "log.csv", "-o", "r.png"],
+    ];
+    for args in runs {
+        let (ok, _, err) = run_cli(&[args, &skip[..]].concat(), d);
+        assert!(ok, "{args:?}: {err}");
+        assert!(err.contains("skipped 2 bad lines"), "{args:?}: {err}");
+        let (ok, _, err) = run_cli(&[args, &["--on-bad-line", "warn"][..]].concat(), d);
+        assert!(ok, "{args:?}: {err}");
+        assert_eq!(
+            err.matches("warning: skipped a bad line: log.csv:").count(),
+            2,
+            "{err}"
+        );
+    }
+    let (ok, out, err) = run_cli(&[&["info", "log.csv"][..], &skip[..]].concat(), d);
+    assert!(ok, "{err}");
+    assert!(!out.contains("fails at the first"), "{out}");
+    assert!(
+        out.contains("skipping 2 bad lines (--on-bad-line skip)"),
+        "{out}"
+    );
+    let (ok, out, err) = run_cli(&["info", "log.csv"], d);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("fails at the first of the 2 bad lines"),
+        "{out}"
+    );
+}
+
+/// An option for one format given for another is refused, naming the option, the format and
+/// the formats it applies to: nothing is written.
+fn options_of_another_format_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("s.csv"), "distance,pan,tilt\n1,0,0\n1,1,0\n").unwrap();
+    for (args, option, format) in [
+        (&["--grid", "2x1"][..], "grid", "PLY"),
+        (&["--las-version", "1.2"][..], "las_version", "PLY"),
+        (&["--topic", "/scan"][..], "topic", "PLY"),
+        (&["--frame-id", "lidar"][..], "frame_id", "PLY"),
+        (&["--rate", "10"][..], "rate", "PLY"),
+        (&["--message-samples", "10"][..], "message_samples", "PLY"),
+        (&["--ascii"][..], "ascii", "MCAP"),
+        (&["--las-version", "1.2"][..], "las_version", "MCAP"),
+    ] {
+        let out = if format == "PLY" { "o.ply" } else { "o.mcap" };
+        let (ok, _, err) = run_cli(&[&["convert", "s.csv", "-o", out][..], args].concat(), d);
+        assert!(!ok, "{args:?}");
+        assert!(
+            err.contains(&format!("the option '{option}' does not apply to {format}")),
+            "{args:?}: {err}"
+        );
+        assert!(
+            err.contains(&format!("--{}", option.replace('_', "-"))),
+            "{err}"
+        );
+        assert!(!d.join(out).exists());
+    }
+    // Where they apply, they are taken.
+    let (ok, _, err) = run_cli(
+        &["convert", "s.csv", "--las-version", "1.2", "-o", "o.las"],
+        d,
+    );
+    assert!(ok, "{err}");
+}
+
+/// `-q` silences the summary of every command that has one.
+fn quiet_silences_every_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut csv = String::from("distance,pan,tilt\n");
+    for p in -5..=5 {
+        for t in -3..=3 {
+            csv += &format!("2.0,{p},{t}\n");
+        }
+    }
+    std::fs::write(d.join("s.csv"), csv).unwrap();
+    for args in [
+        &["convert", "s.csv", "-o", "o.ply", "-q"][..],
+        &["range-image", "s.csv", "-o", "r.png", "-q"][..],
+        &[
+            "render",
+            "s.csv",
+            "--eye",
+            "0,0,0",
+            "--look-at",
+            "1,0,0",
+            "-o",
+            "d.png",
+            "-q",
+        ][..],
+        &["info", "s.csv", "-q"][..],
+    ] {
+        let (ok, _, err) = run_cli(args, d);
+        assert!(ok, "{args:?}: {err}");
+        assert_eq!(err, "", "{args:?}");
+    }
+    let (ok, _, _) = run_cli(&["calibrate", "s.csv", "-o", "f.toml", "--quiet"], d);
+    assert!(!ok, "a tiny scan has no room to calibrate from");
+}
+
+/// No rig file and no unit in the header: the summary says distances were taken as metres.
+fn units_nobody_named_are_said_to_be_assumed() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("cm.csv"), "distance,pan,tilt\n51300,0,0\n").unwrap();
+    let (ok, _, err) = run_cli(&["convert", "cm.csv", "-o", "o.ply"], d);
+    assert!(ok, "{err}");
+    assert!(err.contains("distances in metres (distance_unit)"), "{err}");
+    assert!(err.contains("assumed for 'cm.csv'"), "{err}");
+    // Named by the header, or by the rig file: nothing assumed.
+    std::fs::write(d.join("h.csv"), "distance (cm),pan,tilt\n51300,0,0\n").unwrap();
+    let (_, _, err) = run_cli(&["convert", "h.csv", "-o", "o.ply"], d);
+    assert!(!err.contains("assumed"), "{err}");
+    assert!(
+        err.contains("distances in cm, as the header's 'distance (cm)' says"),
+        "{err}"
+    );
+    std::fs::write(d.join("rig.toml"), "distance_unit = \"cm\"\n").unwrap();
+    let (_, _, err) = run_cli(
+        &["convert", "cm.csv", "--rig", "rig.toml", "-o", "o.ply"],
+        d,
+    );
+    assert!(!err.contains("assumed"), "{err}");
+}
+
+/// `--rig nope.toml`: the message says it is the rig file that is missing.
+fn a_missing_rig_file_is_named_as_the_rig_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("s.csv"), "distance,pan,tilt\n1,0,0\n").unwrap();
+    for cmd in [
+        &["convert", "s.csv", "-o", "o.ply"][..],
+        &["info", "s.csv"][..],
+        &["range-image", "s.csv", "-o", "r.png"][..],
+    ] {
+        let (ok, _, err) = run_cli(&[cmd, &["--rig", "nope.toml"][..]].concat(), d);
+        assert!(!ok);
+        assert!(
+            err.contains("rig file 'nope.toml': cannot read it: No such file or directory"),
+            "{cmd:?}: {err}"
+        );
+    }
+}
+
+/// One case rule for units: `CM` in a header and `distance_unit = "CM"` in a rig file are
+/// both centimetres.
+fn units_read_alike_from_a_header_and_a_rig_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("s.csv"), "distance,pan,tilt\n250,0,0\n").unwrap();
+    std::fs::write(d.join("h.csv"), "distance (CM),pan,tilt\n250,0,0\n").unwrap();
+    std::fs::write(
+        d.join("rig.toml"),
+        "distance_unit = \"CM\"\nangle_unit = \"Deg\"\n",
+    )
+    .unwrap();
+    let (ok, _, err) = run_cli(&["convert", "s.csv", "--rig", "rig.toml", "-o", "a.xyz"], d);
+    assert!(ok, "{err}");
+    let (ok, _, err) = run_cli(&["convert", "h.csv", "-o", "b.xyz"], d);
+    assert!(ok, "{err}");
+    for f in ["a.xyz", "b.xyz"] {
+        let text = std::fs::read_to_string(d.join(f)).unwrap();
+        assert!(text.starts_with("2.5 0 0"), "{f}: {text}");
+    }
+    std::fs::write(d.join("bad.toml"), "distance_unit = \"km\"\n").unwrap();
+    let (ok, _, err) = run_cli(&["convert", "s.csv", "--rig", "bad.toml", "-o", "c.xyz"], d);
+    assert!(
+        !ok && err.contains("'km' is not a distance unit (m, cm, mm)"),
+        "{err}"
+    );
+}
+
+/// `Backend::transform` gives invalid samples NaN points, as Python's NaN rows and every
+/// conversion's dropped samples: one rule.
+fn the_library_transform_gives_nan_for_invalid_samples() {
+    use pantilt::{Backend, Rig, Sample};
+    let rig = Rig {
+        min_range: 0.5,
+        max_range: 10.0,
+        ..Rig::default()
+    };
+    let samples = [
+        Sample::new(2.0, 0.0, 0.0),
+        Sample::new(0.0, 0.0, 0.0),
+        Sample::new(-1.0, 0.0, 0.0),
+        Sample::new(0.2, 0.0, 0.0),
+        Sample::new(20.0, 0.0, 0.0),
+        Sample::new(f32::NAN, 0.0, 0.0),
+    ];
+    let points = Backend::cpu().transform(&rig, &samples).unwrap();
+    assert_eq!(points[0], pantilt::Point::new(2.0, 0.0, 0.0));
+    for (s, p) in samples.iter().zip(&points).skip(1) {
+        assert!(rig.classify(s).is_some());
+        assert!(
+            p.x.is_nan() && p.y.is_nan() && p.z.is_nan(),
+            "{s:?} gave {p:?}"
+        );
+    }
 }

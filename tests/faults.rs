@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{pantilt, read_ply};
+use common::{read_ply, run_cli};
 
 fn main() {
     common::main(vec![
@@ -52,7 +52,7 @@ fn fails(dir: &std::path::Path, args: &[&str]) -> String {
     std::fs::write(dir.join("old.ply"), b"previous output").unwrap();
     let mut all = vec!["convert", "-o", "old.ply"];
     all.extend_from_slice(args);
-    let (ok, _, err) = pantilt(&all, dir);
+    let (ok, _, err) = run_cli(&all, dir);
     assert!(!ok, "{args:?} should fail");
     assert_eq!(
         std::fs::read(dir.join("old.ply")).unwrap(),
@@ -113,7 +113,7 @@ fn missing_paths_are_named() {
     let dir = dir_with(&[("s.bin", &[0u8; 12])]);
     let err = fails(dir.path(), &["nope.bin"]);
     assert!(err.contains("nope.bin"), "{err}");
-    let (ok, _, err) = pantilt(&["convert", "s.bin", "-o", "no/such/dir/x.ply"], dir.path());
+    let (ok, _, err) = run_cli(&["convert", "s.bin", "-o", "no/such/dir/x.ply"], dir.path());
     assert!(!ok && err.contains("no/such/dir"), "{err}");
     let err = fails(dir.path(), &["s.bin", "--rig", "missing.toml"]);
     assert!(err.contains("missing.toml"), "{err}");
@@ -163,7 +163,7 @@ fn invalid_samples_are_dropped_and_counted_by_reason() {
         ("s.bin", &raw(&MIXED)),
         ("rig.toml", b"min_range = 0.1\nmax_range = 40.0\n"),
     ]);
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &["convert", "s.bin", "--rig", "rig.toml", "-o", "s.ply"],
         dir.path(),
     );
@@ -174,7 +174,7 @@ fn invalid_samples_are_dropped_and_counted_by_reason() {
     );
     assert_eq!(read_ply(&dir.path().join("s.ply")).len(), 2);
 
-    let (ok, out, _) = pantilt(&["info", "s.bin", "--rig", "rig.toml"], dir.path());
+    let (ok, out, _) = run_cli(&["info", "s.bin", "--rig", "rig.toml"], dir.path());
     assert!(
         ok && out.contains("7 (2 valid, 5 invalid)") && out.contains("no return: 1"),
         "{out}"
@@ -192,7 +192,7 @@ fn strict_fails_on_the_first_invalid_sample() {
 
 fn keep_invalid_keeps_the_grid_with_nan_points() {
     let dir = dir_with(&[("s.bin", &raw(&MIXED))]);
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &["convert", "s.bin", "--keep-invalid", "-o", "s.ply"],
         dir.path(),
     );
@@ -206,7 +206,7 @@ fn keep_invalid_keeps_the_grid_with_nan_points() {
     assert!(v[1]["x"].is_nan() && v[2]["x"].is_nan() && v[3]["x"].is_nan());
     assert!((v[6]["y"] - 3.0).abs() < 1e-6);
     // LAS cannot hold NaN: an error that says so, and no file.
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &["convert", "s.bin", "--keep-invalid", "-o", "s.las"],
         dir.path(),
     );
@@ -216,7 +216,7 @@ fn keep_invalid_keeps_the_grid_with_nan_points() {
 
 fn unknown_output_extension_is_an_error() {
     let dir = dir_with(&[("s.bin", &[0u8; 12])]);
-    let (ok, _, err) = pantilt(&["convert", "s.bin", "-o", "s.obj"], dir.path());
+    let (ok, _, err) = run_cli(&["convert", "s.bin", "-o", "s.obj"], dir.path());
     assert!(
         !ok && err.contains("unknown output extension 'obj'"),
         "{err}"

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{eq5, pantilt, read_ply, rng};
+use common::{eq5, read_ply, rng, run_cli};
 use rand::Rng;
 
 fn main() {
@@ -107,7 +107,7 @@ fn convert(dir: &std::path::Path, out: &str, extra: &[&str]) {
         out,
     ];
     args.extend_from_slice(extra);
-    let (ok, _, err) = pantilt(&args, dir);
+    let (ok, _, err) = run_cli(&args, dir);
     assert!(ok, "{out}: {err}");
 }
 
@@ -235,7 +235,7 @@ fn las_refuses_fields_it_cannot_hold() {
     let (mut rng, _) = rng("las_fields");
     let dir = tempfile::tempdir().unwrap();
     scan(&mut rng, dir.path(), 10);
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert", "scan.csv", "--rig", "rig.toml", "-o", "s.las", "--fields", "range",
         ],
@@ -332,7 +332,7 @@ fn mcap_stamps_come_from_a_time_column() {
     )
     .unwrap();
     let args = ["--message-samples", "3", "--rate", "1000"];
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[&["convert", "ms.csv", "-o", "ms.mcap"][..], &args].concat(),
         d,
     );
@@ -353,7 +353,7 @@ fn mcap_stamps_come_from_a_time_column() {
         ),
     )
     .unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[&["convert", "s.csv", "-o", "s.mcap"][..], &args].concat(),
         d,
     );
@@ -370,7 +370,7 @@ fn mcap_stamps_come_from_a_time_column() {
         ),
     )
     .unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[&["convert", "clock.csv", "-o", "c.mcap"][..], &args].concat(),
         d,
     );
@@ -386,7 +386,7 @@ fn mcap_stamps_come_from_a_time_column() {
         format!("time,distance,pan,tilt\n{}", rows(&|_| "2026-12-14".into())),
     )
     .unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[&["convert", "dates.csv", "-o", "dates.mcap"][..], &args].concat(),
         d,
     );
@@ -397,7 +397,7 @@ fn mcap_stamps_come_from_a_time_column() {
     assert_eq!(mcap_log_times(&d.join("dates.mcap")), [0, ms(3), ms(6)]);
     // A unit pantilt does not know is an error that names the column.
     std::fs::write(d.join("min.csv"), "time (min),distance,pan,tilt\n1,1,0,0\n").unwrap();
-    let (ok, _, err) = pantilt(&["convert", "min.csv", "-o", "min.mcap"], d);
+    let (ok, _, err) = run_cli(&["convert", "min.csv", "-o", "min.mcap"], d);
     assert!(
         !ok && err.contains(
             "column 'time (min)' names the unit 'min', which is not one of s, ms, us, ns"
@@ -415,7 +415,7 @@ fn mcap_stamps_come_from_a_time_column() {
         ),
     )
     .unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "two.csv",

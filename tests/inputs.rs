@@ -6,7 +6,7 @@ mod common;
 use std::io::Write;
 use std::process::{Command, Stdio};
 
-use common::{eq5, pantilt, read_ply};
+use common::{eq5, read_ply, run_cli};
 
 fn main() {
     let mut trials = vec![
@@ -49,7 +49,7 @@ fn points_on(
 ) -> Vec<[f64; 3]> {
     let mut all = vec!["convert", input, "-o", "out.ply", "--backend", backend];
     all.extend_from_slice(args);
-    let (ok, _, err) = common::pantilt_env(&all, dir, env);
+    let (ok, _, err) = common::run_cli_env(&all, dir, env);
     assert!(ok, "{input} {args:?}: {err}");
     read_ply(&dir.join("out.ply"))
         .iter()
@@ -117,7 +117,7 @@ fn text_without_a_header_takes_columns() {
     );
     near(&got, &want());
     // Without --columns, the error says what to do.
-    let (ok, _, err) = pantilt(&["convert", "serial.txt", "-o", "x.ply"], dir.path());
+    let (ok, _, err) = run_cli(&["convert", "serial.txt", "-o", "x.ply"], dir.path());
     assert!(
         !ok && err.contains("serial.txt:1") && err.contains("--columns"),
         "{err}"

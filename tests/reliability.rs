@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 
-use common::{gpu, pantilt, random_samples, read_ply, rng, tolerance};
+use common::{gpu, random_samples, read_ply, rng, run_cli, tolerance};
 use pantilt::cpu::reference;
 use pantilt::hooks::cpu as fast;
 use pantilt::hooks::GpuTransform;
@@ -243,7 +243,7 @@ fn a_full_tmpfs_gives_a_clear_error_and_no_partial_file() {
         .collect();
     std::fs::write(dir.path().join("s.bin"), bytemuck::cast_slice(&samples)).unwrap();
     std::fs::write(mnt.join("out.ply"), b"old").unwrap();
-    let (ok, _, err) = pantilt(
+    let (ok, _, err) = run_cli(
         &[
             "convert",
             "s.bin",
@@ -332,7 +332,7 @@ fn several_conversions_at_once() {
         for i in 0..4 {
             let d = dir.path();
             scope.spawn(move || {
-                let (ok, _, err) = pantilt(
+                let (ok, _, err) = run_cli(
                     &["convert", &format!("s{i}.bin"), "-o", &format!("s{i}.ply")],
                     d,
                 );

@@ -601,7 +601,7 @@ fn render_and_range_image_from_the_command_line() {
         })
         .collect();
     std::fs::write(dir.path().join("wall.bin"), bytemuck::cast_slice(&samples)).unwrap();
-    let run = |args: &[&str]| common::pantilt(args, dir.path());
+    let run = |args: &[&str]| common::run_cli(args, dir.path());
     let (ok, _, err) = run(&[
         "render",
         "wall.bin",

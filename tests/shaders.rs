@@ -133,14 +133,28 @@ fn the_prelude_holds_the_kernel_constants() {
         value("WORKGROUP_SIZE"),
         Expression::Literal(Literal::U32(pantilt::hooks::WORKGROUP_SIZE))
     ));
-    // No shader file writes a number the prelude owns.
+    // No shader file writes a number the prelude owns: everything after the prelude (which
+    // every module starts with) is checked; a module that does not start with it fails.
+    let prelude = pantilt::hooks::wgsl_prelude();
     for (name, source) in modules() {
         let body = source
-            .split_once("\n// The pan/tilt transform")
-            .map_or("", |(_, b)| b);
+            .strip_prefix(prelude.as_str())
+            .unwrap_or_else(|| panic!("{name} does not start with the generated prelude"));
+        assert!(
+            body.len() > 1000,
+            "{name}: {} bytes after the prelude",
+            body.len()
+        );
         assert!(!body.contains("256"), "{name} writes 256 itself");
         for c in pantilt::hooks::SIN.iter().chain(&pantilt::hooks::COS) {
             assert!(!body.contains(&format!("{c}")), "{name} writes {c} itself");
+        }
+        // Reason codes come from the prelude too: no `select(1u..5u, ...)` by hand.
+        for code in 1..=5 {
+            assert!(
+                !body.contains(&format!("select({code}u")),
+                "{name} writes the reason code {code} itself"
+            );
         }
     }
 }

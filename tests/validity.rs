@@ -8,7 +8,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{gpu, pantilt, random_rig, random_samples, rng};
+use common::{gpu, random_rig, random_samples, rng, run_cli};
 use pantilt::cpu::reference;
 use pantilt::hooks::cpu as fast;
 use pantilt::hooks::KernelParams;
@@ -312,7 +312,7 @@ fn render_draws_exactly_the_samples_the_definition_keeps(kind: &'static str) {
 
 /// Runs `pantilt` in `dir`, which must succeed; its stdout and stderr.
 fn ok(dir: &Path, args: &[&str]) -> (String, String) {
-    let (ok, out, err) = pantilt(args, dir);
+    let (ok, out, err) = run_cli(args, dir);
     assert!(ok, "{args:?}: {err}");
     (out, err)
 }
@@ -384,7 +384,7 @@ fn convert_info_render_and_range_image_agree_on_the_edge_cases(backend: &'static
                 "(0 pixels filled)"
             };
             assert!(err.contains(filled), "{name} {tag} on {backend}: {err}");
-            let (ok_range, _, err) = pantilt(
+            let (ok_range, _, err) = run_cli(
                 &["range-image", &scan, "--rig", &rig_file, "-o", "r.png"],
                 d,
             );

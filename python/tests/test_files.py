@@ -201,3 +201,62 @@ def test_dask_maps_convert_over_an_archive(tmp_path):
         s = np.fromfile(f, np.float32).reshape(-1, 3).astype(np.float64)
         want = eq5([0, 0, 0], [0, 0, 0], s[:, 0], np.radians(s[:, 1]), np.radians(s[:, 2]))
         assert np.abs(np.column_stack([las.x, las.y, las.z]) - want).max() <= 0.00005 + 2e-5
+
+
+def test_warn_warns_once_per_bad_line_then_sums_up(tmp_path):
+    lines = ["distance,pan,tilt"] + [f"{i},0,0" if i % 3 else f"{i},x{i},0" for i in range(1, 90)]
+    path = tmp_path / "log.csv"
+    path.write_text("\n".join(lines) + "\n")
+    for call in (
+        lambda: pantilt.read(path, on_bad_line="warn"),
+        lambda: pantilt.convert(path, tmp_path / "o.ply", on_bad_line="warn"),
+    ):
+        with pytest.warns(pantilt.BadLineWarning) as caught:
+            call()
+        messages = [str(w.message) for w in caught]
+        # The first 20 named (file, line, field and value), then how many more.
+        assert len(messages) == 21, messages
+        assert messages[0] == f"skipped a bad line: {path}:4: field 2 ('pan') is 'x3', not a number: 3,x3,0"
+        assert messages[-1] == "... and 9 more bad lines skipped (29 in all)"
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pantilt.read(path, on_bad_line="skip")  # skip says nothing
+
+
+def test_read_returns_the_header_units_a_rig_then_applies(tmp_path):
+    path = tmp_path / "log.csv"
+    path.write_text("distance (cm),pan,tilt\n250,0,0\n250,90,0\n")
+    samples = pantilt.read(path)
+    np.testing.assert_array_equal(samples, [[250, 0, 0], [250, 90, 0]])  # as recorded
+    samples, counts = pantilt.read(path, return_counts=True)
+    assert (counts.read, counts.bad_lines, counts.written) == (2, 0, 0)
+    assert counts.units == [{"distance": ("cm", "header 'distance (cm)'"), "angle": ("deg", "assumed")}]
+    rig = pantilt.Rig().with_units(counts)
+    assert rig.distance_unit == "cm"
+    np.testing.assert_allclose(pantilt.transform(samples, rig), [[2.5, 0, 0], [0, 2.5, 0]], atol=1e-6)
+    # The same points convert writes by itself.
+    pantilt.convert(path, tmp_path / "o.xyz")
+    np.testing.assert_allclose(np.loadtxt(tmp_path / "o.xyz"), [[2.5, 0, 0], [0, 2.5, 0]], atol=1e-6)
+    with pytest.raises(ValueError, match="the rig sets distance_unit = \"mm\""):
+        pantilt.Rig(distance_unit="mm").with_units(counts)
+
+
+def test_keywords_take_what_a_user_writes(tmp_path, log):
+    # fields as one string or a list; a where value of None is an error, not a silent nothing.
+    c = pantilt.convert(log, tmp_path / "a.ply", rig=RIG, on_bad_line="skip", fields="range")
+    assert c.written == 5
+    c = pantilt.convert(log, tmp_path / "b.ply", rig=RIG, on_bad_line="skip", fields="range,pan")
+    assert c.written == 5
+    with pytest.raises(ValueError, match="fields: 'rnge' is not a field"):
+        pantilt.convert(log, tmp_path / "c.ply", fields="rnge")
+    with pytest.raises(ValueError, match="where: the value for 'run' is None"):
+        pantilt.read(log, on_bad_line="skip", where={"run": None})
+    with pytest.raises(ValueError, match="the option 'las_version' does not apply to PLY"):
+        pantilt.convert(log, tmp_path / "d.ply", on_bad_line="skip", las_version="1.2")
+    with pytest.raises(ValueError, match="the option 'topic' does not apply to PLY"):
+        pantilt.convert(log, tmp_path / "d.ply", on_bad_line="skip", topic="/scan")
+    with pytest.raises(ValueError, match="the option 'grid' does not apply to PLY"):
+        pantilt.convert(log, tmp_path / "d.ply", on_bad_line="skip", grid=(5, 1))
+    assert not (tmp_path / "d.ply").exists()

@@ -121,3 +121,15 @@ def test_calibrate_finds_the_offsets_of_a_room_scan(rng):
     assert [t["key"] for t in only.terms] == ["tilt_translation_x", "tilt_translation_y"]
     with pytest.raises(ValueError, match="not a term"):
         pantilt.calibrate(s, start, fit=["pan_offset"])
+
+
+def test_render_defaults_are_the_command_lines():
+    import inspect
+
+    sig = str(inspect.signature(pantilt.render))
+    assert "fov=90.0" in sig and "size=(640, 480)" in sig, sig
+    s = np.column_stack([np.full(200, 3.0), np.linspace(-40, 40, 200), np.zeros(200)])
+    a = pantilt.render(s, None, eye=(0, 0, 0), look_at=(1, 0, 0), backend="cpu")
+    b = pantilt.render(s, None, eye=(0, 0, 0), look_at=(1, 0, 0), fov=90, size=[640, 480], backend="cpu")
+    assert a.shape == (480, 640)
+    np.testing.assert_array_equal(a, b)  # a list is a size, and 90 the default

@@ -99,3 +99,14 @@ def test_a_rig_pickles_as_itself(rng):
         pose={"position": [1.5, -2.0, 0.25], "yaw": float(rng.uniform(-180, 180))},
     )
     assert pickle.loads(pickle.dumps(rig)) == rig
+
+
+def test_keys_read_back_as_attributes():
+    rig = pantilt.Rig(tilt_translation=[0.02, 0.0, 0.03], angle_unit="rad", pose={"yaw": 30.0})
+    assert rig.tilt_translation == [0.02, 0.0, 0.03]
+    assert rig.angle_unit == "rad" and rig.distance_unit is None
+    assert rig.pan_scale == 1.0 and rig.max_range == float("inf")
+    assert rig.pose["yaw"] == 30.0
+    assert rig.to_dict()["tilt_translation"] == [0.02, 0.0, 0.03]
+    with pytest.raises(AttributeError, match="no key 'tilt_ofset'"):
+        rig.tilt_ofset  # noqa: B018

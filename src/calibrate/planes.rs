@@ -171,3 +171,70 @@ impl SplitMix {
         (z % n as u64) as usize
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points on the plane `n · x + c = 0`, spread over a square of `side` metres.
+    fn on_plane(n: Vector3<f64>, c: f64, side: f64, count: usize) -> Vec<Point> {
+        let (u, v) = tangent_basis(&n);
+        let origin = -c * n;
+        let mut s = SplitMix(7);
+        (0..count)
+            .map(|_| {
+                let a = (s.below(10_000) as f64 / 10_000.0 - 0.5) * side;
+                let b = (s.below(10_000) as f64 / 10_000.0 - 0.5) * side;
+                let x = origin + a * u + b * v;
+                Point::new(x.x as f32, x.y as f32, x.z as f32)
+            })
+            .collect()
+    }
+
+    fn same_plane(a: (Vector3<f64>, f64), b: (Vector3<f64>, f64), tol: f64) -> bool {
+        let sign = a.0.dot(&b.0).signum();
+        (a.0 - sign * b.0).norm() < tol && (a.1 - sign * b.1).abs() < tol
+    }
+
+    #[test]
+    fn moments_of_points_on_a_plane_give_the_plane() {
+        let n = Vector3::new(0.3, -0.5, 0.8).normalize();
+        let points = on_plane(n, -1.7, 4.0, 500);
+        let (mut w, mut sum, mut outer) = (0.0, Vector3::zeros(), Matrix3::zeros());
+        for p in &points {
+            let x = Vector3::new(p.x as f64, p.y as f64, p.z as f64);
+            w += 1.0;
+            sum += x;
+            outer += x * x.transpose();
+        }
+        let fit = plane_from_moments(w, sum, outer);
+        assert!(same_plane(fit, (n, -1.7), 1e-5), "{fit:?}");
+    }
+
+    #[test]
+    fn ransac_finds_the_walls_floor_and_ceiling_of_a_room() {
+        let walls = [
+            (Vector3::x(), -2.0),
+            (-Vector3::x(), -3.0),
+            (Vector3::y(), -2.5),
+            (Vector3::z(), 1.2),
+            (-Vector3::z(), -1.4),
+        ];
+        // Patches of each that stay clear of the others, so each plane's inliers are its own.
+        let mut points = Vec::new();
+        for (n, c) in walls {
+            points.extend(on_plane(n, c, 2.0, 3000));
+        }
+        let found = find_planes(&points, 0.02, 1000);
+        assert_eq!(found.len(), walls.len(), "{found:?}");
+        for w in walls {
+            assert!(
+                found.iter().any(|f| same_plane(*f, w, 1e-5)),
+                "{w:?} not among {found:?}"
+            );
+        }
+        // Each point is on exactly its wall.
+        let labels = assign(&points, &found, 0.02);
+        assert!(labels.iter().all(|&l| l != u32::MAX));
+    }
+}

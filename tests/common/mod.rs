@@ -285,12 +285,12 @@ pub fn promise(d: f64) -> f64 {
 }
 
 /// Runs the `pantilt` binary; returns (success, stdout, stderr).
-pub fn pantilt(args: &[&str], dir: &std::path::Path) -> (bool, String, String) {
-    pantilt_env(args, dir, &[])
+pub fn run_cli(args: &[&str], dir: &std::path::Path) -> (bool, String, String) {
+    run_cli_env(args, dir, &[])
 }
 
-/// [`pantilt`] with environment variables set.
-pub fn pantilt_env(
+/// [`run_cli`] with environment variables set.
+pub fn run_cli_env(
     args: &[&str],
     dir: &std::path::Path,
     env: &[(&str, &str)],
