@@ -87,8 +87,8 @@ mod values;
 
 pub use backend::{Backend, BackendKind};
 pub use calibrate::{
-    calibrate, calibrate_source, CalibrateOptions, Calibration, CalibrationError, FittedTerm,
-    PlaneFit, Term,
+    calibrate, calibrate_source, CalibrateOptions, Calibration, CalibrationError, FitProgress,
+    FittedTerm, PlaneFit, Term,
 };
 pub use camera::{Basis, Camera, CameraError};
 pub use cancel::{Cancel, Poll};

@@ -258,9 +258,15 @@ impl Chunks {
 /// Every sample `chunks` yields, in memory, and what was read. Memory is reserved fallibly,
 /// chunk by chunk: an input too large for it (`/dev/zero` as f32 records) fails with
 /// [`Error::OutOfMemory`] instead of aborting the process.
-pub(crate) fn collect(chunks: &mut Chunks) -> Result<(Vec<Sample>, InputSummary)> {
+pub(crate) fn collect(
+    chunks: &mut Chunks,
+    progress: Option<&ProgressFn>,
+) -> Result<(Vec<Sample>, InputSummary)> {
     let mut all: Vec<Sample> = Vec::new();
-    while let Some((chunk, _)) = chunks.next_chunk()? {
+    while let Some((chunk, done)) = chunks.next_chunk()? {
+        if let Some(p) = progress {
+            p(done);
+        }
         if all.try_reserve(chunk.samples.len()).is_err() {
             let samples = all.len() + chunk.samples.len();
             return Err(Error::OutOfMemory {
@@ -288,5 +294,5 @@ pub fn read_samples(
     let open = Box::new(move || Source::open(&path, &opts));
     let mut chunks = Chunks::open(open, DEFAULT_CHUNK, cancel);
     chunks.rig_for(&Rig::default())?;
-    collect(&mut chunks)
+    collect(&mut chunks, None)
 }

@@ -1,5 +1,11 @@
 //! The fit: Gauss–Newton on each point's range error from its plane, the planes eliminated by a
 //! Schur complement, with robust weights, and the covariance of the terms.
+//!
+//! Memory: per valid sample the fit holds the sample (12 bytes), the sines and cosines of its
+//! start angles (16), its plane (4), its weight (4) and its residual (4): 40 bytes. Points are
+//! never held for the whole scan: each pass transforms its block of samples with the CPU
+//! kernel (the points every conversion writes) into a small buffer of its own, and the plane
+//! search looks at a fixed subsample.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Matrix4x3, SymmetricEigen, Vector3, Vector4};
 use rayon::prelude::*;
@@ -11,11 +17,18 @@ use super::{
     CalibrateOptions, Calibration, CalibrationError, FittedTerm, PlaneFit, Term, NOT_OBSERVABLE,
 };
 use crate::cancel::Cancel;
-use crate::cpu::transform::{self as cpu, CpuKernel};
+use crate::cpu::transform::{transform_serial, CpuKernel};
 use crate::error::Result;
 use crate::kernel::KernelParams;
 use crate::rig::{Pose, Rig};
 use crate::sample::{Point, Sample};
+
+/// Samples per block of a pass (a block's points are 48 KiB, in a core's cache).
+const BLOCK: usize = 4096;
+
+/// The plane search looks at about this many points, spread over the whole scan: RANSAC's
+/// hypotheses need no more, and the fit itself weighs every sample.
+pub(super) const PLANE_SEARCH: usize = 40_000;
 
 /// Normal equations of the fit: the terms' (planes eliminated) and each plane's blocks.
 struct Equations {
@@ -30,71 +43,134 @@ struct Equations {
 /// The valid samples of a calibration and what does not change between iterations.
 struct Scan {
     samples: Vec<Sample>,
-    /// cos α, sin α, cos β₀, sin β₀, d₀ with the start rig.
-    angles: Vec<[f64; 5]>,
+    /// cos α, sin α, cos β₀, sin β₀ with the start rig (f32: the beam's direction to 1e-7,
+    /// a micrometre at 10 m).
+    trig: Vec<[f32; 4]>,
 }
 
 /// The least cosine of the incidence at which a point counts: at grazing angles a range error
 /// moves a point far along its plane and hardly off it, and mixed returns abound.
 const GRAZING: f64 = 0.15;
 
-/// Calibrates `start` from `samples` ([`super::calibrate`]).
-pub(super) fn run(samples: &[Sample], start: &Rig, opts: &CalibrateOptions) -> Result<Calibration> {
+/// How a pass weighs a sample.
+#[derive(Clone, Copy)]
+enum Weights {
+    /// Each sample on a plane alike.
+    OnPlane,
+    /// The fit's robust weights.
+    Robust,
+    /// Each sample the fit weighs (a weight above 0) alike.
+    Used,
+}
+
+/// Calibrates `start` from its valid `samples` ([`super::calibrate`]), which it takes and
+/// holds as they are.
+pub(super) fn run(
+    samples: Vec<Sample>,
+    start: &Rig,
+    opts: &CalibrateOptions,
+) -> Result<Calibration> {
     // The fit is in the scanner's frame: a pose moves planes rigidly.
     let start_frame = Rig {
         pose: Pose::default(),
         ..start.clone()
     };
-    let limits = KernelParams::new(start).limits;
-    let valid: Vec<Sample> = samples
-        .iter()
-        .filter(|s| limits.code(s) == 0)
-        .copied()
-        .collect();
-    const NEED: usize = 1000;
-    if valid.len() < NEED {
-        return Err(CalibrationError::TooFewSamples {
-            valid: valid.len(),
-            need: NEED,
-        }
-        .into());
-    }
-    let angles = valid
+    let mut trig = Vec::new();
+    trig.try_reserve_exact(samples.len())
+        .map_err(|_| out_of_memory(samples.len()))?;
+    samples
         .par_iter()
         .map(|s| {
-            let (d, a, b) = start_frame.physical(s);
+            let (_, a, b) = start_frame.physical(s);
             let ((sa, ca), (sb, cb)) = (a.sin_cos(), b.sin_cos());
-            [ca, sa, cb, sb, d]
+            [ca as f32, sa as f32, cb as f32, sb as f32]
         })
-        .collect();
-    let scan = Scan {
-        samples: valid,
-        angles,
-    };
-    let mut fit = Fit::new(&scan, &start_frame, &opts.fit);
+        .collect_into_vec(&mut trig);
+    let scan = Scan { samples, trig };
+    let mut fit = Fit::new(&scan, &start_frame, &opts.fit)?;
     let min_points = (scan.samples.len() / 50).max(200);
-    // Planes in the start cloud with the wide threshold, then twice in the fitted cloud with a
-    // narrower one.
-    let mut tau = opts.threshold;
-    for round in 0..3 {
-        opts.cancel.check()?;
-        let points = fit.points(&fit.theta);
-        let planes = find_planes(&points, tau, min_points);
-        if planes.len() < 3 {
-            return Err(CalibrationError::TooFewPlanes {
-                found: planes.len(),
-                need: 3,
-                min_points,
+    // A pass: planes in the cloud with the wide threshold, then in the fitted cloud with a
+    // narrower one. A start far off (a tilt zero tens of degrees away) can settle on pieces
+    // of the room's surfaces and a fit that cannot straighten them: the next pass, from the
+    // fitted cloud with the wide threshold again, must land within a sigma of each term of
+    // the one before, or the fit did not converge.
+    const PASSES: usize = 3;
+    let rounds = |pass: usize| if pass == 0 { 3 } else { 2 };
+    let total: usize = (0..2).map(rounds).sum();
+    let (mut done, mut previous) = (0, None::<Vec<f64>>);
+    for pass in 0..PASSES {
+        let mut tau = opts.threshold;
+        for round in 0..rounds(pass) {
+            opts.cancel.check()?;
+            if let Some(p) = &opts.progress {
+                p(done.min(total - 1), total);
             }
-            .into());
+            done += 1;
+            let planes = fit.find_planes(tau, min_points);
+            if planes.len() < 3 {
+                return Err(CalibrationError::TooFewPlanes {
+                    found: planes.len(),
+                    need: 3,
+                    min_points,
+                }
+                .into());
+            }
+            fit.nplanes = planes.len();
+            fit.assign(&planes, tau);
+            fit.solve(&opts.cancel, pass == 0 && round == 0)?;
+            tau = (6.0 * fit.noise).max(0.005).min(tau);
         }
-        let labels = assign(&points, &planes, tau);
-        fit.labels = labels;
-        fit.nplanes = planes.len();
-        fit.solve(&opts.cancel, round == 0)?;
-        tau = (6.0 * fit.noise).max(0.005).min(tau);
+        if let Some(before) = &previous {
+            let moved = fit.moved_since(before);
+            if moved <= 1.0 {
+                break;
+            }
+            if pass + 1 == PASSES {
+                return Err(fit.not_converged(format!(
+                    "two passes of plane search and fit still disagree by {moved:.1} sigma"
+                )));
+            }
+        }
+        previous = Some(fit.theta.clone());
     }
+    if let Some(p) = &opts.progress {
+        p(total, total);
+    }
+    fit.check_converged(local_noise(&scan, &start_frame))?;
     fit.report(start)
+}
+
+/// The range noise neighbouring samples show, independent of any plane: 1.4826 × the median
+/// absolute second difference of the ranges of consecutive samples (along the scan's fast
+/// axis; the median passes over edges and row turns), over √6. On a flat surface scanned in
+/// small steps the second difference of the true ranges is far below the noise's.
+fn local_noise(scan: &Scan, rig: &Rig) -> f64 {
+    let d: Vec<f64> = scan
+        .samples
+        .iter()
+        .map(|s| rig.distance_m(s.distance as f64))
+        .collect();
+    let dd: Vec<f32> = d
+        .windows(3)
+        .map(|w| (w[0] - 2.0 * w[1] + w[2]) as f32)
+        .collect();
+    robust_scale(&dd) / 6f64.sqrt()
+}
+
+fn out_of_memory(samples: usize) -> crate::Error {
+    crate::Error::OutOfMemory {
+        path: "<calibration>".into(),
+        samples: samples as u64,
+        bytes: (samples * 40) as u64,
+    }
+}
+
+/// A buffer of `n` values, or the error that memory cannot hold them.
+fn buffer<T: Clone>(n: usize, value: T) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| out_of_memory(n))?;
+    v.resize(n, value);
+    Ok(v)
 }
 
 /// The state of the fit.
@@ -104,11 +180,13 @@ struct Fit<'a> {
     terms: &'a [Term],
     /// The terms' current values.
     theta: Vec<f64>,
-    /// Each point's plane (`u32::MAX`: none).
+    /// Each sample's plane (`u32::MAX`: none).
     labels: Vec<u32>,
     nplanes: usize,
-    /// Each point's weight from the last iteration.
-    weights: Vec<f64>,
+    /// Each sample's weight from the last iteration.
+    weights: Vec<f32>,
+    /// Each sample's residual at the current values (NaN: on no plane, or grazing).
+    residuals: Vec<f32>,
     /// The robust noise estimate, metres.
     noise: f64,
     /// S⁻¹ · s², the covariance of the terms.
@@ -118,19 +196,21 @@ struct Fit<'a> {
 }
 
 impl<'a> Fit<'a> {
-    fn new(scan: &'a Scan, start: &'a Rig, terms: &'a [Term]) -> Fit<'a> {
-        Fit {
+    fn new(scan: &'a Scan, start: &'a Rig, terms: &'a [Term]) -> Result<Fit<'a>> {
+        let n = scan.samples.len();
+        Ok(Fit {
             scan,
             start,
             terms,
             theta: terms.iter().map(|t| t.get(start)).collect(),
-            labels: Vec::new(),
+            labels: buffer(n, u32::MAX)?,
             nplanes: 0,
-            weights: vec![1.0; scan.samples.len()],
+            weights: buffer(n, 1.0)?,
+            residuals: buffer(n, f32::NAN)?,
             noise: f64::INFINITY,
             covariance: None,
             planes: Vec::new(),
-        }
+        })
     }
 
     fn rig(&self, theta: &[f64]) -> Rig {
@@ -141,36 +221,93 @@ impl<'a> Fit<'a> {
         rig
     }
 
-    /// The points of every sample with the rig of `theta`: the CPU transform kernel.
-    fn points(&self, theta: &[f64]) -> Vec<Point> {
+    /// Runs `f(first sample, points)` on every block of samples, in parallel, with the points
+    /// of the rig of `theta` (the CPU transform kernel), and gathers what it returns.
+    fn blocks<T: Send>(&self, theta: &[f64], f: impl Fn(usize, &[Point]) -> T + Sync) -> Vec<T> {
         let k = KernelParams::new(&self.rig(theta));
-        let mut out = vec![Point::default(); self.scan.samples.len()];
-        cpu::transform(CpuKernel::Fastest, &k, &self.scan.samples, &mut out);
-        out
+        self.scan
+            .samples
+            .par_chunks(BLOCK)
+            .enumerate()
+            .map_init(
+                || vec![Point::default(); BLOCK],
+                |points, (b, samples)| {
+                    let points = &mut points[..samples.len()];
+                    transform_serial(CpuKernel::Fastest, &k, samples, points);
+                    f(b * BLOCK, points)
+                },
+            )
+            .collect()
     }
 
-    /// Each plane's weighted total-least-squares fit to its points.
-    fn fit_planes(&self, points: &[Point], weights: &[f64]) -> Vec<(Vector3<f64>, f64)> {
-        let mut acc = vec![(0.0f64, Vector3::zeros(), Matrix3::zeros()); self.nplanes];
-        for ((p, &l), &w) in points.iter().zip(&self.labels).zip(weights) {
-            if l == u32::MAX || w == 0.0 {
-                continue;
-            }
-            let x = Vector3::new(p.x as f64, p.y as f64, p.z as f64);
-            let a = &mut acc[l as usize];
-            a.0 += w;
-            a.1 += w * x;
-            a.2 += w * x * x.transpose();
+    /// The planes of the cloud at the current values, found in a subsample of it.
+    fn find_planes(&self, tau: f64, min_points: usize) -> Vec<(Vector3<f64>, f64)> {
+        let stride = (self.scan.samples.len() / PLANE_SEARCH).max(1);
+        let few: Vec<Sample> = self.scan.samples.iter().step_by(stride).copied().collect();
+        let k = KernelParams::new(&self.rig(&self.theta));
+        let mut points = vec![Point::default(); few.len()];
+        crate::cpu::transform::transform(CpuKernel::Fastest, &k, &few, &mut points);
+        find_planes(&points, tau, (min_points / stride).max(30))
+    }
+
+    /// Each sample's plane at the current values.
+    fn assign(&mut self, planes: &[(Vector3<f64>, f64)], tau: f64) {
+        let labels = self.blocks(&self.theta, |_, points| assign(points, planes, tau));
+        for (dst, src) in self.labels.chunks_mut(BLOCK).zip(labels) {
+            dst.copy_from_slice(&src);
         }
+    }
+
+    /// The weight of sample `i` as a pass weighs it.
+    fn weight_of(&self, i: usize, how: Weights) -> f64 {
+        if self.labels[i] == u32::MAX {
+            return 0.0;
+        }
+        match how {
+            Weights::OnPlane => 1.0,
+            Weights::Robust => self.weights[i] as f64,
+            Weights::Used => f64::from(u8::from(self.weights[i] > 0.0)),
+        }
+    }
+
+    /// Each plane's weighted total-least-squares fit to its points with the rig of `theta`.
+    fn fit_planes(&self, theta: &[f64], how: Weights) -> Vec<(Vector3<f64>, f64)> {
+        let np = self.nplanes;
+        let zero = || vec![(0.0f64, Vector3::zeros(), Matrix3::zeros()); np];
+        let acc = self
+            .blocks(theta, |first, points| {
+                let mut acc = zero();
+                for (j, p) in points.iter().enumerate() {
+                    let w = self.weight_of(first + j, how);
+                    if w == 0.0 {
+                        continue;
+                    }
+                    let x = Vector3::new(p.x as f64, p.y as f64, p.z as f64);
+                    let a = &mut acc[self.labels[first + j] as usize];
+                    a.0 += w;
+                    a.1 += w * x;
+                    a.2 += w * x * x.transpose();
+                }
+                acc
+            })
+            .into_iter()
+            .fold(zero(), |mut x, y| {
+                for (a, b) in x.iter_mut().zip(y) {
+                    a.0 += b.0;
+                    a.1 += b.1;
+                    a.2 += b.2;
+                }
+                x
+            });
         acc.into_iter()
             .map(|(w, sum, outer)| plane_from_moments(w, sum, outer))
             .collect()
     }
 
-    /// The beam's direction at each sample with the terms' current values, in the
-    /// scanner's frame.
+    /// The beam's direction at sample `i` with the tilt shifted by `shift` (its sine and
+    /// cosine) from the start rig's, in the scanner's frame.
     fn beam(&self, i: usize, shift: (f64, f64)) -> Vector3<f64> {
-        let [ca, sa, cb0, sb0, _] = self.scan.angles[i];
+        let [ca, sa, cb0, sb0] = self.scan.trig[i].map(f64::from);
         let (sd, cd) = shift;
         let (cb, sb) = (cb0 * cd - sb0 * sd, sb0 * cd + cb0 * sd);
         Vector3::new(ca * cb, sa * cb, sb)
@@ -188,34 +325,111 @@ impl<'a> Fit<'a> {
             .sin_cos()
     }
 
-    /// Each point's residual as a range error: how far along its beam the point lies from
+    /// Sample `i`'s residual as a range error: how far along its beam its point `p` lies from
     /// its plane (point-to-plane distance over the cosine of the incidence), which has the
-    /// rangefinder's noise whatever the angle; NaN for points on no plane or hitting it at a
+    /// rangefinder's noise whatever the angle; NaN for a sample on no plane or hitting it at a
     /// grazing angle (cosine below [`GRAZING`]).
-    fn residuals(
+    fn residual(
         &self,
-        theta: &[f64],
-        points: &[Point],
+        i: usize,
+        p: &Point,
         planes: &[(Vector3<f64>, f64)],
-    ) -> Vec<f64> {
-        let shift = self.tilt_shift(theta);
-        (0..points.len())
-            .into_par_iter()
-            .with_min_len(4096)
-            .map(|i| {
-                let l = self.labels[i];
-                if l == u32::MAX {
-                    return f64::NAN;
-                }
-                let (n, c) = &planes[l as usize];
-                let q = n.dot(&self.beam(i, shift));
-                if q.abs() < GRAZING {
-                    return f64::NAN;
-                }
-                let p = &points[i];
-                (n.x * p.x as f64 + n.y * p.y as f64 + n.z * p.z as f64 + c) / q
+        shift: (f64, f64),
+    ) -> f64 {
+        let l = self.labels[i];
+        if l == u32::MAX {
+            return f64::NAN;
+        }
+        let (n, c) = &planes[l as usize];
+        let q = n.dot(&self.beam(i, shift));
+        if q.abs() < GRAZING {
+            return f64::NAN;
+        }
+        (n.x * p.x as f64 + n.y * p.y as f64 + n.z * p.z as f64 + c) / q
+    }
+
+    /// Every sample's residual at the current values, into `self.residuals`.
+    fn update_residuals(&mut self) {
+        let shift = self.tilt_shift(&self.theta);
+        let planes = &self.planes;
+        let blocks = self.blocks(&self.theta, |first, points| {
+            points
+                .iter()
+                .enumerate()
+                .map(|(j, p)| self.residual(first + j, p, planes, shift) as f32)
+                .collect::<Vec<f32>>()
+        });
+        for (dst, src) in self.residuals.chunks_mut(BLOCK).zip(blocks) {
+            dst.copy_from_slice(&src);
+        }
+    }
+
+    /// The largest change of a term from `before`, in its sigmas.
+    fn moved_since(&self, before: &[f64]) -> f64 {
+        self.theta
+            .iter()
+            .zip(before)
+            .enumerate()
+            .map(|(k, (now, then))| {
+                let sigma = self
+                    .covariance
+                    .as_ref()
+                    .map_or(f64::INFINITY, |c| c[(k, k)].max(0.0).sqrt());
+                (now - then).abs() / sigma.max(1e-12)
             })
-            .collect()
+            .fold(0.0, f64::max)
+    }
+
+    /// The refusal of a fit that did not converge, with what it used.
+    fn not_converged(&self, why: String) -> crate::Error {
+        let used = self.weights.iter().filter(|&&w| w > 0.0).count();
+        CalibrationError::NotConverged {
+            why,
+            used,
+            samples: self.scan.samples.len(),
+        }
+        .into()
+    }
+
+    /// Refuses a fit that converged on the wrong surfaces: points farther from their planes
+    /// than neighbouring samples are from each other (the fit's noise against `local`, the
+    /// noise the scan itself shows), or a term outside any physical bracket.
+    fn check_converged(&self, local: f64) -> Result<()> {
+        if self.noise > 2.5 * local {
+            return Err(self.not_converged(format!(
+                "its points lie {:.1} mm from their planes (robust sigma) where neighbouring \
+                 samples agree to {:.1} mm",
+                self.noise * 1e3,
+                local * 1e3
+            )));
+        }
+        for (t, v) in self.terms.iter().zip(&self.theta) {
+            if let Some(bracket) = t.bracket() {
+                if v.abs() > bracket {
+                    return Err(self.not_converged(format!(
+                        "{} = {v:.3} m is beyond any bracket (at most {bracket} m)",
+                        t.key()
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The robust cost of the rig of `theta` and `planes` at scale `s`.
+    fn cost(&self, theta: &[f64], planes: &[(Vector3<f64>, f64)], huber: bool) -> f64 {
+        let shift = self.tilt_shift(theta);
+        self.blocks(theta, |first, points| {
+            points
+                .iter()
+                .enumerate()
+                .map(|(j, p)| self.residual(first + j, p, planes, shift))
+                .filter(|r| r.is_finite())
+                .map(|r| rho(r, self.noise, huber))
+                .sum::<f64>()
+        })
+        .into_iter()
+        .sum()
     }
 
     /// Gauss–Newton on the terms and the planes together (the planes eliminated from the
@@ -224,21 +438,18 @@ impl<'a> Fit<'a> {
     /// by least squares.
     fn solve(&mut self, cancel: &Cancel, first_round: bool) -> Result<()> {
         let m = self.terms.len();
-        let all: Vec<f64> = self
-            .labels
-            .iter()
-            .map(|&l| if l == u32::MAX { 0.0 } else { 1.0 })
-            .collect();
-        let points = self.points(&self.theta);
-        self.planes = self.fit_planes(&points, &all);
+        self.planes = self.fit_planes(&self.theta, Weights::OnPlane);
         for iteration in 0..50 {
             cancel.check()?;
-            let points = self.points(&self.theta);
-            let r = self.residuals(&self.theta, &points, &self.planes);
-            self.noise = robust_scale(&r);
+            self.update_residuals();
+            self.noise = robust_scale(&self.residuals);
             let huber = first_round && iteration < 3;
-            self.weights = r.iter().map(|&r| weight(r, self.noise, huber)).collect();
-            let eq = self.normal_equations(&points, &r, &self.weights);
+            let noise = self.noise;
+            self.weights
+                .par_iter_mut()
+                .zip(&self.residuals)
+                .for_each(|(w, &r)| *w = weight(r as f64, noise, huber) as f32);
+            let eq = self.normal_equations(Weights::Robust);
             let Some(cholesky) = eq.s.clone().cholesky() else {
                 // Singular: a term the planes say nothing about; the conditioning check names
                 // it.
@@ -256,7 +467,7 @@ impl<'a> Fit<'a> {
                         .map_or(Vector3::zeros(), |ci| -(ci * rhs))
                 })
                 .collect();
-            self.covariance = Some(self.covariance(&points, &r, m));
+            self.covariance = Some(self.covariance(m));
             let sigmas: Vec<f64> = (0..m)
                 .map(|k| {
                     self.covariance
@@ -265,14 +476,7 @@ impl<'a> Fit<'a> {
                 })
                 .collect();
             // Halve the step while it makes the robust cost worse.
-            let cost = |theta: &[f64], planes: &[(Vector3<f64>, f64)]| {
-                self.residuals(theta, &self.points(theta), planes)
-                    .iter()
-                    .filter(|r| r.is_finite())
-                    .map(|&r| rho(r, self.noise, huber))
-                    .sum::<f64>()
-            };
-            let now = cost(&self.theta, &self.planes);
+            let now = self.cost(&self.theta, &self.planes, huber);
             let mut scale = 1.0;
             let mut next = (self.theta.clone(), self.planes.clone());
             for _ in 0..8 {
@@ -294,7 +498,7 @@ impl<'a> Fit<'a> {
                         )
                     })
                     .collect();
-                let better = cost(&theta, &planes) <= now;
+                let better = self.cost(&theta, &planes, huber) <= now;
                 next = (theta, planes);
                 if better {
                     break;
@@ -311,30 +515,28 @@ impl<'a> Fit<'a> {
                 break;
             }
         }
+        // The residuals and weights of the values the fit ends with.
+        self.update_residuals();
         Ok(())
     }
 
     /// The covariance of the terms: Huber's estimate for an M-estimator,
     /// `Σψ(r)²/(n − p) / (Σψ′(r)/n)² · S₁⁻¹`, with `S₁` the unweighted normal matrix (planes
     /// eliminated) of the points the fit weighs.
-    fn covariance(&self, points: &[Point], r: &[f64], m: usize) -> DMatrix<f64> {
-        let used: Vec<f64> = self
-            .weights
-            .iter()
-            .map(|&w| if w > 0.0 { 1.0 } else { 0.0 })
-            .collect();
-        let eq = self.normal_equations(points, r, &used);
+    fn covariance(&self, m: usize) -> DMatrix<f64> {
+        let eq = self.normal_equations(Weights::Used);
         let s = self.noise;
-        let (mut psi2, mut dpsi, mut n) = (0.0, 0.0, 0.0);
-        for (&ri, &w) in r.iter().zip(&self.weights) {
-            if w > 0.0 && ri.is_finite() {
-                let u = ri / s;
-                let psi = u * w;
-                psi2 += psi * psi;
-                dpsi += psi_prime(u);
-                n += 1.0;
-            }
-        }
+        let (psi2, dpsi, n) = self
+            .residuals
+            .par_iter()
+            .zip(&self.weights)
+            .filter(|(r, &w)| w > 0.0 && r.is_finite())
+            .map(|(&r, &w)| {
+                let u = r as f64 / s;
+                let psi = u * w as f64;
+                (psi * psi, psi_prime(u), 1.0)
+            })
+            .reduce(|| (0.0, 0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
         let dof = (n - m as f64 - 3.0 * self.nplanes as f64).max(1.0);
         let factor = s * s * (psi2 / dof) / (dpsi / n).powi(2);
         eq.s.try_inverse().map_or_else(
@@ -343,9 +545,9 @@ impl<'a> Fit<'a> {
         )
     }
 
-    /// The weighted normal equations of the residuals `r`: the terms' matrix with the planes
-    /// eliminated (`S`), its right side, and each plane's blocks.
-    fn normal_equations(&self, points: &[Point], r: &[f64], weights: &[f64]) -> Equations {
+    /// The normal equations of the residuals at the current values, weighed `how`: the
+    /// terms' matrix with the planes eliminated (`S`), its right side, and each plane's blocks.
+    fn normal_equations(&self, how: Weights) -> Equations {
         let m = self.terms.len();
         let np = self.nplanes;
         let planes = &self.planes;
@@ -378,27 +580,25 @@ impl<'a> Fit<'a> {
             .map_or(0.0, |k| {
                 self.theta[k] - Term::DistanceOffset.get(self.start)
             });
-        // Per block of points a local sum, added up at the end (a by-value fold would move the
-        // sums once a point).
-        const BLOCK: usize = 8192;
-        let acc = (0..points.len().div_ceil(BLOCK))
-            .into_par_iter()
-            .map(|block| {
+        let acc = self
+            .blocks(&self.theta, |first, points| {
                 let mut acc = zero();
-                for i in block * BLOCK..((block + 1) * BLOCK).min(points.len()) {
-                    let (l, w, ri) = (self.labels[i], weights[i], r[i]);
-                    if l == u32::MAX || w == 0.0 || !ri.is_finite() {
+                for (j, p) in points.iter().enumerate() {
+                    let i = first + j;
+                    let (w, ri) = (self.weight_of(i, how), self.residuals[i] as f64);
+                    if w == 0.0 || !ri.is_finite() {
                         continue;
                     }
-                    let l = l as usize;
-                    let [ca, sa, _, _, d0] = self.scan.angles[i];
+                    let l = self.labels[i] as usize;
+                    let [ca, sa, _, _] = self.scan.trig[i].map(f64::from);
                     let beam = self.beam(i, shift);
                     let (cb, sb) = ((beam.x * beam.x + beam.y * beam.y).sqrt(), beam.z);
-                    let d = d0 + dist_shift;
+                    let d =
+                        self.start.distance_m(self.scan.samples[i].distance as f64) + dist_shift;
                     let (n, _) = &planes[l];
-                    // The residual is e = (n · x + c) / q with q = n · beam: its exact derivatives
-                    // (q changes with the tilt and with the normal; leaving that out would bias
-                    // the fit by a multiple of the noise's variance).
+                    // The residual is e = (n · x + c) / q with q = n · beam: its exact
+                    // derivatives (q changes with the tilt and with the normal; leaving that out
+                    // would bias the fit by a multiple of the noise's variance).
                     let q = n.dot(&beam);
                     let d_beam = to_rad * Vector3::new(-ca * sb, -sa * sb, cb);
                     let mut g = Vector4::<f64>::zeros();
@@ -410,7 +610,6 @@ impl<'a> Fit<'a> {
                             Term::DistanceOffset => 1.0,
                         };
                     }
-                    let p = &points[i];
                     let x = Vector3::new(p.x as f64, p.y as f64, p.z as f64);
                     let (u, v) = &bases[l];
                     let h = Vector3::new(
@@ -427,7 +626,8 @@ impl<'a> Fit<'a> {
                 }
                 acc
             })
-            .reduce(zero, |mut x, y| {
+            .into_iter()
+            .fold(zero(), |mut x, y| {
                 x.a += y.a;
                 x.g += y.g;
                 for j in 0..np {
@@ -461,42 +661,49 @@ impl<'a> Fit<'a> {
         }
     }
 
-    fn report(&self, start: &Rig) -> Result<Calibration> {
-        let points = self.points(&self.theta);
-        let planes = self.planes.clone();
-        let r = self.residuals(&self.theta, &points, &planes);
-        let used: Vec<usize> = (0..r.len()).filter(|&i| self.weights[i] > 0.0).collect();
-        // RMS point-to-plane distances (the residuals of the fit are range errors).
-        let rms = |points: &[Point], planes: &[(Vector3<f64>, f64)]| {
-            let s: f64 = used
-                .iter()
-                .map(|&i| {
-                    let (n, c) = &planes[self.labels[i] as usize];
-                    let p = &points[i];
-                    (n.x * p.x as f64 + n.y * p.y as f64 + n.z * p.z as f64 + c).powi(2)
-                })
-                .sum();
-            (s / used.len().max(1) as f64).sqrt()
-        };
-        let rms_after = rms(&points, &planes);
-        let before_theta: Vec<f64> = self.terms.iter().map(|t| t.get(start)).collect();
-        let before = self.points(&before_theta);
-        let before_planes = self.fit_planes(&before, &self.weights);
-        let rms_before = rms(&before, &before_planes);
-        let plane_fits: Vec<PlaneFit> = (0..self.nplanes)
-            .map(|j| {
-                let on: Vec<f64> = used
-                    .iter()
-                    .filter(|&&i| self.labels[i] == j as u32)
-                    .map(|&i| r[i])
-                    .collect();
-                let (n, c) = planes[j];
-                PlaneFit {
-                    normal: [n.x, n.y, n.z],
-                    offset: c,
-                    points: on.len(),
-                    rms: (on.iter().map(|r| r * r).sum::<f64>() / on.len().max(1) as f64).sqrt(),
+    /// The RMS point-to-plane distance (the residuals of the fit are range errors) of the
+    /// samples the fit weighs, with the rig of `theta` and `planes`; and their number.
+    fn rms(&self, theta: &[f64], planes: &[(Vector3<f64>, f64)]) -> (f64, usize) {
+        let (sum, n) = self
+            .blocks(theta, |first, points| {
+                let (mut sum, mut n) = (0.0, 0usize);
+                for (j, p) in points.iter().enumerate() {
+                    if self.weight_of(first + j, Weights::Used) == 0.0 {
+                        continue;
+                    }
+                    let (nrm, c) = &planes[self.labels[first + j] as usize];
+                    sum +=
+                        (nrm.x * p.x as f64 + nrm.y * p.y as f64 + nrm.z * p.z as f64 + c).powi(2);
+                    n += 1;
                 }
+                (sum, n)
+            })
+            .into_iter()
+            .fold((0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        ((sum / n.max(1) as f64).sqrt(), n)
+    }
+
+    fn report(&self, start: &Rig) -> Result<Calibration> {
+        let planes = self.planes.clone();
+        let (rms_after, used) = self.rms(&self.theta, &planes);
+        let before_theta: Vec<f64> = self.terms.iter().map(|t| t.get(start)).collect();
+        let before_planes = self.fit_planes(&before_theta, Weights::Robust);
+        let (rms_before, _) = self.rms(&before_theta, &before_planes);
+        let mut per_plane = vec![(0usize, 0.0f64); self.nplanes];
+        for ((&l, &w), &r) in self.labels.iter().zip(&self.weights).zip(&self.residuals) {
+            if l != u32::MAX && w > 0.0 && r.is_finite() {
+                per_plane[l as usize].0 += 1;
+                per_plane[l as usize].1 += (r as f64).powi(2);
+            }
+        }
+        let plane_fits: Vec<PlaneFit> = planes
+            .iter()
+            .zip(&per_plane)
+            .map(|((n, c), &(count, sum))| PlaneFit {
+                normal: [n.x, n.y, n.z],
+                offset: *c,
+                points: count,
+                rms: (sum / count.max(1) as f64).sqrt(),
             })
             .collect();
         if rms_after > 0.03 {
@@ -539,7 +746,7 @@ impl<'a> Fit<'a> {
             rms_after,
             noise: self.noise,
             planes: plane_fits,
-            points: used.len(),
+            points: used,
             samples: self.scan.samples.len(),
             not_observable: NOT_OBSERVABLE.to_vec(),
         })

@@ -25,6 +25,7 @@ use std::str::FromStr;
 use crate::cancel::Cancel;
 use crate::error::Result;
 use crate::io::source::Source;
+use crate::kernel::KernelParams;
 use crate::rig::Rig;
 use crate::sample::Sample;
 use crate::stream::{collect, Chunks, InputSummary, DEFAULT_CHUNK};
@@ -96,6 +97,16 @@ impl Term {
         }
     }
 
+    /// The largest magnitude a fitted value may have, metres, for the terms that are lengths:
+    /// no pan/tilt bracket or range bias is half a metre. Beyond it the fit converged on the
+    /// wrong surfaces.
+    pub(crate) fn bracket(self) -> Option<f64> {
+        match self {
+            Term::TiltX | Term::TiltY | Term::DistanceOffset => Some(0.5),
+            Term::TiltOffset => None,
+        }
+    }
+
     /// The largest sigma of a term the calibration reports rather than refuses (1 cm; 0.5°),
     /// in the rig's units: beyond it the scan cannot tell the term from the noise.
     pub(crate) fn limit(self, rig: &Rig) -> f64 {
@@ -123,16 +134,33 @@ impl FromStr for Term {
     }
 }
 
+/// Told how far a calibration is: (rounds done, rounds), after each round of plane search
+/// and fit.
+pub type FitProgress = std::sync::Arc<dyn Fn(usize, usize) + Send + Sync>;
+
 /// How to calibrate.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct CalibrateOptions {
-    /// The terms to fit (by default all four).
+    /// The terms to fit (by default all four), each once.
     pub fit: Vec<Term>,
     /// The first plane search's inlier distance, metres: wide enough for the start rig's
     /// errors (several centimetres of bending at room distances).
     pub threshold: f64,
     /// Stops the run.
     pub cancel: Cancel,
+    /// Told after each round of the fit.
+    pub progress: Option<FitProgress>,
+    /// Told while the scan is read ([`calibrate_source`]).
+    pub reading: Option<crate::ProgressFn>,
+}
+
+impl std::fmt::Debug for CalibrateOptions {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CalibrateOptions")
+            .field("fit", &self.fit)
+            .field("threshold", &self.threshold)
+            .finish_non_exhaustive()
+    }
 }
 
 impl Default for CalibrateOptions {
@@ -141,6 +169,8 @@ impl Default for CalibrateOptions {
             fit: Term::ALL.to_vec(),
             threshold: 0.08,
             cancel: Cancel::default(),
+            progress: None,
+            reading: None,
         }
     }
 }
@@ -315,25 +345,85 @@ pub enum CalibrationError {
     /// Nothing to fit.
     #[error("no term to fit")]
     NothingToFit,
+    /// A fit that did not converge: the start rig too far off.
+    #[error(
+        "the fit did not converge: {why} ({used} of {samples} samples on planes): the start \
+         rig is too far off (a tilt zero tens of degrees away?): start from a nearer one"
+    )]
+    NotConverged {
+        /// What shows it.
+        why: String,
+        /// Samples the fit weighed.
+        used: usize,
+        /// Valid samples.
+        samples: usize,
+    },
+    /// A term asked for twice.
+    #[error("the term {name} is asked for twice")]
+    TermTwice {
+        /// The term's short name.
+        name: &'static str,
+    },
 }
 
 /// [`calibrate`] with the samples `source` yields (held in memory: the fit goes over them
-/// many times; 12 bytes a sample).
+/// many times; at most 48 bytes a valid sample at the fit's peak, see the README).
 pub fn calibrate_source(
     source: Source,
     start: &Rig,
     opts: &CalibrateOptions,
 ) -> Result<(Calibration, InputSummary)> {
+    check(opts)?;
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, &opts.cancel);
     let (start, _) = chunks.rig_for(start)?;
-    let (samples, summary) = collect(&mut chunks)?;
-    Ok((calibrate(&samples, &start, opts)?, summary))
+    let (mut samples, summary) = collect(&mut chunks, opts.reading.as_ref())?;
+    let limits = KernelParams::new(&start).limits;
+    samples.retain(|s| limits.code(s) == 0);
+    samples.shrink_to_fit();
+    Ok((calibrate_valid(samples, &start, opts)?, summary))
 }
 
 /// Calibrates `start` from `samples` (raw, in `start`'s units), fitting `opts.fit`.
 pub fn calibrate(samples: &[Sample], start: &Rig, opts: &CalibrateOptions) -> Result<Calibration> {
+    check(opts)?;
+    let limits = KernelParams::new(start).limits;
+    let valid: Vec<Sample> = samples
+        .iter()
+        .filter(|s| limits.code(s) == 0)
+        .copied()
+        .collect();
+    calibrate_valid(valid, start, opts)
+}
+
+/// What is refused before any work: nothing to fit, a term twice.
+fn check(opts: &CalibrateOptions) -> Result<()> {
     if opts.fit.is_empty() {
         return Err(CalibrationError::NothingToFit.into());
     }
-    fit::run(samples, start, opts)
+    if let Some(t) = opts
+        .fit
+        .iter()
+        .enumerate()
+        .find_map(|(i, t)| opts.fit[..i].contains(t).then_some(t))
+    {
+        return Err(CalibrationError::TermTwice { name: t.name() }.into());
+    }
+    Ok(())
+}
+
+/// Calibrates from the valid samples alone, which the fit takes.
+fn calibrate_valid(
+    valid: Vec<Sample>,
+    start: &Rig,
+    opts: &CalibrateOptions,
+) -> Result<Calibration> {
+    const NEED: usize = 1000;
+    if valid.len() < NEED {
+        return Err(CalibrationError::TooFewSamples {
+            valid: valid.len(),
+            need: NEED,
+        }
+        .into());
+    }
+    fit::run(valid, start, opts)
 }

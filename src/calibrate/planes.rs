@@ -132,9 +132,19 @@ pub(super) fn find_planes(
                 active[q] = false;
             }
         }
-        planes.push((n, c));
+        // A wall the start rig bends is found twice, a little apart: one plane, whose points
+        // the assignment gives it, or the fit could never straighten the wall.
+        if !planes.iter().any(|p| same_surface(*p, (n, c), tau)) {
+            planes.push((n, c));
+        }
     }
     planes
+}
+
+/// Whether two planes are one surface: normals within 3° and offsets within `tau`.
+fn same_surface(a: (Vector3<f64>, f64), b: (Vector3<f64>, f64), tau: f64) -> bool {
+    let cos = a.0.dot(&b.0);
+    cos.abs() > 3f64.to_radians().cos() && (a.1 - cos.signum() * b.1).abs() < tau
 }
 
 /// Each point's plane: the nearest within `tau`, unless another is also within it (points

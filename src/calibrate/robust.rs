@@ -2,8 +2,9 @@
 //! weights and derivative, and the robust scale of the residuals.
 
 /// 1.4826 × the median absolute residual: the noise's sigma, robust to outliers.
-pub(super) fn robust_scale(r: &[f64]) -> f64 {
-    let mut a: Vec<f64> = r
+pub(super) fn robust_scale(r: &[f32]) -> f64 {
+    // f32, as the residuals are held: 4 bytes a sample at the fit's peak.
+    let mut a: Vec<f32> = r
         .iter()
         .filter(|x| x.is_finite())
         .map(|x| x.abs())
@@ -12,8 +13,8 @@ pub(super) fn robust_scale(r: &[f64]) -> f64 {
         return 1.0;
     }
     let mid = a.len() / 2;
-    let (_, median, _) = a.select_nth_unstable_by(mid, f64::total_cmp);
-    (1.4826 * *median).max(1e-6)
+    let (_, median, _) = a.select_nth_unstable_by(mid, f32::total_cmp);
+    (1.4826 * *median as f64).max(1e-6)
 }
 
 /// Tukey's biweight constant (95% efficient at Gaussian noise), and Huber's.
@@ -112,15 +113,14 @@ mod tests {
     #[test]
     fn the_robust_scale_of_gaussian_noise_is_its_sigma() {
         // Residuals at the quantiles of a standard normal scaled by 3 mm, and outliers.
-        let mut r: Vec<f64> = (1..2000)
+        // Residuals at the quantiles of a normal of 3 mm, and outliers the scale ignores.
+        let mut r: Vec<f32> = (1..2000)
             .map(|i| {
                 let p = i as f64 / 2000.0;
-                // Acklam's inverse normal is overkill: a symmetric table of ranks suffices,
-                // the median of |x| of N(0, 1) is 0.6745.
-                0.003 * (p - 0.5).signum() * inverse_half_normal((2.0 * p - 1.0).abs())
+                (0.003 * (p - 0.5).signum() * inverse_half_normal((2.0 * p - 1.0).abs())) as f32
             })
             .collect();
-        r.extend([1.0, -2.0, f64::NAN, f64::INFINITY]);
+        r.extend([1.0, -2.0, f32::NAN, f32::INFINITY]);
         let s = robust_scale(&r);
         assert!((s - 0.003).abs() < 0.00005, "{s}");
     }

@@ -7,7 +7,7 @@ use pantilt::{CalibrateOptions, Calibration, Cancel, Outputs, Rig, Term};
 
 use super::args::Calibrate;
 use super::inputs::{files, input_options, load_rig};
-use super::summary;
+use super::{progress, summary};
 
 pub fn run(c: Calibrate, cancel: &Cancel) -> Result<()> {
     // Every output is checked before the fit: against the scan, the start rig (which `-o`
@@ -25,14 +25,21 @@ pub fn run(c: Calibrate, cancel: &Cancel) -> Result<()> {
     }
     let start = load_rig(c.input.rig.as_deref(), cancel)?;
     let source = pantilt::Source::open(&c.input.input, &input_options(&c.input.read))?;
+    let bar = progress::bar(&c.input.input, c.quiet);
     let opts = CalibrateOptions {
         fit: c.fit.clone().unwrap_or_else(|| Term::ALL.to_vec()),
         threshold: c.threshold,
         cancel: cancel.clone(),
+        reading: bar.as_ref().map(|(_, report)| report.clone()),
+        progress: bar.as_ref().map(|(bar, _)| progress::rounds(bar)),
     };
     let t = Instant::now();
-    let (cal, read) = pantilt::calibrate_source(source, &start, &opts)
-        .with_context(|| format!("calibrating from '{}'", c.input.input.display()))?;
+    let result = pantilt::calibrate_source(source, &start, &opts);
+    if let Some((bar, _)) = bar {
+        bar.finish_and_clear();
+    }
+    let (cal, read) =
+        result.with_context(|| format!("calibrating from '{}'", c.input.input.display()))?;
     let seconds = t.elapsed().as_secs_f64();
     outputs.put(&c.output, cal.rig_file(&start).into_bytes())?;
     if let Some(report) = &c.report {

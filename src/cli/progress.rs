@@ -31,3 +31,15 @@ pub fn bar(input: &Path, quiet: bool) -> Option<(ProgressBar, ProgressFn)> {
     });
     Some((bar, report))
 }
+
+/// The fit's rounds on a bar made by [`bar`]: its message says where the fit is.
+pub fn rounds(bar: &ProgressBar) -> pantilt::FitProgress {
+    let bar = bar.clone();
+    Arc::new(move |done: usize, of: usize| {
+        bar.set_message(if done < of {
+            format!("read; fitting, round {} of {of}", done + 1)
+        } else {
+            "fitted".to_owned()
+        });
+    })
+}

@@ -35,6 +35,7 @@ pub fn depth() -> String {
 }
 
 /// Every shader module pantilt builds, by name, for validation.
+#[cfg(feature = "test-util")]
 pub fn all() -> Vec<(&'static str, String)> {
     vec![
         ("transform", transform()),

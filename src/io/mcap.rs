@@ -341,7 +341,9 @@ impl McapSink {
         let n = self.in_message;
         let (height, width) = match self.grid {
             // The whole cloud in one message: organized as the scan was.
-            Some((w, h)) if w * h == n && self.messages == 0 => (h as u32, w as u32),
+            Some((w, h)) if w.checked_mul(h) == Some(n) && self.messages == 0 => {
+                (h as u32, w as u32)
+            }
             _ => (1, n as u32),
         };
         let data = (self.message.len() - self.at.data) as u32;

@@ -626,6 +626,14 @@ fn without_path(e: std::io::Error) -> std::io::Error {
         .or_else(|| e.raw_os_error());
     match os {
         Some(code) => std::io::Error::from_raw_os_error(code),
-        None => std::io::Error::from(e.kind()),
+        // tempfile's own error hides the cause's code: keep its words (`Too many open files
+        // (os error 24)`), without the temporary name it appends.
+        None => {
+            let mut message = e.to_string();
+            if let Some(at) = message.find(" at path ") {
+                message.truncate(at);
+            }
+            std::io::Error::new(e.kind(), message)
+        }
     }
 }

@@ -95,7 +95,9 @@ impl PointSink for PcdSink {
     }
 
     fn finish(mut self: Box<Self>) -> Result<(SinkReport, Vec<Staged>)> {
-        let grid = self.grid.filter(|(w, h)| w * h == self.count);
+        let grid = self
+            .grid
+            .filter(|(w, h)| w.checked_mul(*h) == Some(self.count));
         let h = header(self.count, grid, &self.opts, &self.fields);
         self.out.patch(0, h.as_bytes())?;
         let dest = self.out.shown().to_owned();

@@ -346,8 +346,15 @@ impl OutputOptions {
         .collect()
     }
 
-    /// Refuses an option given for a format it does not hold for.
+    /// Refuses an option given for a format it does not hold for, and a grid no file holds
+    /// (a side beyond the 32-bit fields of PCD and PointCloud2, or more points than a u64).
     pub(crate) fn check(&self, format: OutputFormat) -> std::result::Result<(), WriteError> {
+        if let Some((width, height)) = self.grid {
+            let fits = |v: u64| v > 0 && v <= u32::MAX as u64;
+            if !fits(width) || !fits(height) || width.checked_mul(height).is_none() {
+                return Err(WriteError::GridTooLarge { width, height });
+            }
+        }
         match self
             .given()
             .into_iter()
@@ -483,8 +490,10 @@ pub enum WriteError {
         /// Points written.
         points: u64,
     },
-    /// A grid whose size overflows.
-    #[error("a grid of {width}x{height} is more points than any file holds")]
+    /// A grid whose sides do not fit the formats' 32-bit fields.
+    #[error(
+        "a grid of {width}x{height} cannot be written: each side must be 1 to 4294967295 points"
+    )]
     GridTooLarge {
         /// Points per row.
         width: u64,
