@@ -25,6 +25,10 @@ fn main() {
             hobby_scan_reports_honest_sigmas,
         ),
         common::cpu("random_ranges_are_refused", random_ranges_are_refused),
+        common::cpu(
+            "far_starts_recover_or_are_refused_never_wrong",
+            far_starts_recover_or_are_refused_never_wrong,
+        ),
         common::cpu("parallel_walls_are_refused", parallel_walls_are_refused),
         common::cpu(
             "the_command_line_writes_a_rig_convert_accepts",
@@ -392,4 +396,55 @@ fn the_command_line_writes_a_rig_convert_accepts() {
     );
     let three = Rig::load(&d.join("three.toml")).unwrap();
     assert_eq!(three.distance_offset, 0.0);
+}
+
+/// A start far from the tilt servo's zero: up to 50° off the fit recovers; from 60° and more
+/// it either recovers or refuses (the fit did not converge), and never reports a wrong rig
+/// with confident sigmas (the case: tx = −1.47 ± 0.007 m from 60° off).
+fn far_starts_recover_or_are_refused_never_wrong() {
+    let (mut rng, seed) = rng("calibrate-far-start");
+    let truth = truth(&mut rng);
+    let (samples, _) = scan(1.0).scan_with_noise(&truth, &Scene::default(), 0.01, seed);
+    let mut refused = 0;
+    for off in [50.0, -50.0, 60.0, -60.0, 75.0, -75.0] {
+        let start = Rig {
+            tilt_offset: truth.tilt_offset + off,
+            ..Rig::default()
+        };
+        let what = format!("PANTILT_SEED={seed} start {off:+}° off");
+        match pantilt::calibrate(&samples, &start, &CalibrateOptions::default()) {
+            Ok(cal) => {
+                for t in Term::ALL {
+                    let (v, s) = term(&cal, t);
+                    let err = v - t.get(&truth);
+                    assert!(
+                        err.abs() <= 4.0 * s,
+                        "{what}: {t:?} {v} off by {err:e}, sigma {s:e}"
+                    );
+                }
+            }
+            Err(e) => {
+                assert!(off.abs() > 50.0, "{what}: refused: {}", e.chain());
+                assert!(
+                    matches!(
+                        e,
+                        pantilt::Error::Calibration(
+                            pantilt::CalibrationError::NotConverged { .. }
+                                | pantilt::CalibrationError::PoorFit { .. }
+                        )
+                    ),
+                    "{what}: {}",
+                    e.chain()
+                );
+                assert!(
+                    e.chain().contains("start rig is too far off")
+                        || e.chain().contains("not flat"),
+                    "{}",
+                    e.chain()
+                );
+                refused += 1;
+            }
+        }
+    }
+    common::note(&format!("far starts: {refused} of 4 beyond 50° refused"));
 }

@@ -395,7 +395,11 @@ impl<'a> Fit<'a> {
     /// than neighbouring samples are from each other (the fit's noise against `local`, the
     /// noise the scan itself shows), or a term outside any physical bracket.
     fn check_converged(&self, local: f64) -> Result<()> {
-        if self.noise > 2.5 * local {
+        // With every observable term free, a converged fit leaves the noise: much more, and it
+        // settled on the wrong surfaces. (A subset leaves what the others bend, which is the
+        // user's choice.)
+        let all_free = Term::ALL.iter().all(|t| self.terms.contains(t));
+        if all_free && self.noise > 2.5 * local {
             return Err(self.not_converged(format!(
                 "its points lie {:.1} mm from their planes (robust sigma) where neighbouring \
                  samples agree to {:.1} mm",

@@ -290,7 +290,8 @@ impl McapSink {
             return Err(Error::write(
                 &self.dest,
                 WriteError::McapOption(format!(
-                    "the message of sample {index} of input {station} would be stamped {seconds}                      s, which a ROS 2 time (int32 seconds from 0) cannot hold"
+                    "the message of sample {index} of input {station} would be stamped \
+                     {seconds} s, which a ROS 2 time (int32 seconds from 0) cannot hold"
                 )),
             ));
         }

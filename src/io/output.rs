@@ -271,16 +271,26 @@ static LIVE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 /// Held while outputs are renamed into place, so that a forced exit waits for the renames.
 static COMMITTING: Mutex<()> = Mutex::new(());
 
+/// Set by [`remove_unfinished_outputs`]: from then on no output is made or committed.
+static STOPPED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+fn stopped() -> bool {
+    STOPPED.load(std::sync::atomic::Ordering::SeqCst)
+}
+
 fn live() -> MutexGuard<'static, Vec<PathBuf>> {
     LIVE.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Removes every temporary file of outputs not yet committed, for a process that exits at
-/// once (a second signal, or a run that does not stop in time): no partial output is left.
-/// Waits for outputs being renamed into place to be done.
+/// once (a second signal, or a run that does not stop in time): no partial output is left,
+/// and from then on no output is made or committed (a run still going gets
+/// [`crate::Error::Interrupted`]). Waits for outputs being renamed into place to be done.
 pub fn remove_unfinished_outputs() {
     let _committing = COMMITTING.lock();
-    for path in live().drain(..) {
+    let mut live = live();
+    STOPPED.store(true, std::sync::atomic::Ordering::SeqCst);
+    for path in live.drain(..) {
         let _ = std::fs::remove_file(path);
     }
 }
@@ -289,11 +299,6 @@ pub fn remove_unfinished_outputs() {
 struct Temp(Option<TempPath>);
 
 impl Temp {
-    fn new(path: TempPath) -> Temp {
-        live().push(path.to_path_buf());
-        Temp(Some(path))
-    }
-
     fn path(&self) -> &Path {
         self.0.as_deref().expect("not taken")
     }
@@ -413,16 +418,24 @@ impl AtomicOutput {
             .file_name()
             .and_then(|n| n.to_str())
             .unwrap_or("out");
+        // Made and registered under the registry's lock, so that no temporary file appears
+        // after the process began removing them.
+        let mut live = live();
+        if stopped() {
+            return Err(Error::Interrupted);
+        }
         let (file, temp) = tempfile::Builder::new()
             .prefix(&format!(".{name}."))
             .suffix(".partial")
             .tempfile_in(&dir)
             .map_err(|e| Error::io(&target.shown, without_path(e)))?
             .into_parts();
+        live.push(temp.to_path_buf());
+        drop(live);
         Ok(AtomicOutput {
             file: BufWriter::with_capacity(1 << 20, wrap(file)),
             pending: Pending {
-                temp: Temp::new(temp),
+                temp: Temp(Some(temp)),
                 target,
             },
         })
@@ -548,11 +561,17 @@ pub(crate) fn commit_all(staged: Vec<Staged>) -> Result<()> {
         staged.into_iter().partition(|s| s.target.through);
     {
         let _committing = COMMITTING.lock();
+        if stopped() {
+            return Err(Error::Interrupted);
+        }
         for s in files {
             s.commit()?;
         }
     }
     for s in through {
+        if stopped() {
+            return Err(Error::Interrupted);
+        }
         s.commit()?;
     }
     Ok(())
