@@ -15,7 +15,7 @@ struct Out {
 
 @vertex
 fn vs(@builtin(vertex_index) i: u32) -> Out {
-    let p = transform_sample(samples[3u * i], samples[3u * i + 1u], samples[3u * i + 2u], params);
+    let p = transform_sample(samples[3u * i], samples[3u * i + 1u], samples[3u * i + 2u], 0u, params);
     let v = p - camera.eye.xyz;
     let z = dot(v, camera.forward.xyz);
     var out: Out;

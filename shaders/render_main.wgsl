@@ -10,6 +10,7 @@
 // !bits of the nearest depth per pixel; 0: nothing drawn.
 @group(0) @binding(2) var<storage, read_write> depth: array<atomic<u32>>;
 @group(0) @binding(3) var<uniform> camera: Camera;
+@group(0) @binding(4) var<storage, read> sweeps: array<u32>;
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(
@@ -26,7 +27,11 @@ fn main(
     let tilt = samples[3u * i + 2u];
     // Every test is made before the one branch that writes: lanes that disagree cost nothing.
     let valid = reason_code(d_raw, pan, tilt, params.limits) == 0u;
-    let p = transform_sample(d_raw, pan, tilt, params);
+    var sweep = 0u;
+    if HAS_BACKLASH {
+        sweep = sweep_byte(sweeps[i >> 2u], i);
+    }
+    let p = transform_sample(d_raw, pan, tilt, sweep, params);
     let v = p - camera.eye.xyz;
     let z = dot(v, camera.forward.xyz);
     let u = camera.cx + camera.focal * (dot(v, camera.right.xyz) / z);

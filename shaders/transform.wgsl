@@ -17,7 +17,7 @@ struct RawLimits {
     tilt_hi: f32,
 }
 
-// Keep in sync with `KernelParams` in src/kernel/mod.rs (176 bytes).
+// Keep in sync with `KernelParams` in src/kernel/mod.rs (208 bytes).
 struct KernelParams {
     pan_translation: vec4<f32>,
     tilt_translation: vec4<f32>,
@@ -38,9 +38,13 @@ struct KernelParams {
     pose_y: vec4<f32>,
     pose_z: vec4<f32>,
     has_pose: u32,
-    // A struct in a uniform starts on a 16-byte boundary (the Rust twin's `pad0`); WGSL pads
-    // the whole to 176 bytes itself (its `pad`).
+    has_backlash: u32,
+    // A struct in a uniform starts on a 16-byte boundary (the Rust twin's `pad0`), as does a
+    // vec4 (its `pad`).
     @align(16) limits: RawLimits,
+    // The offsets by sweep code (still, rose, fell), applied when has_backlash is 1.
+    pan_offsets: vec4<f32>,
+    tilt_offsets: vec4<f32>,
 }
 
 // A quarter count and the remainder, in the rig's angle unit.
@@ -90,11 +94,19 @@ fn angle_sincos(raw: f32, scale: f32, offset: f32, offsets: bool, k: KernelParam
 }
 
 // One sample to one point: the closed form of seed eq. 5 with all six translation terms.
-fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: KernelParams) -> vec3<f32> {
+// `sweep` is the sample's sweep (bits 0-1 the pan's code, 2-3 the tilt's), which picks the
+// offsets when the rig's servos have backlash (HAS_BACKLASH).
+fn transform_sample(d_raw: f32, pan: f32, tilt: f32, sweep: u32, k: KernelParams) -> vec3<f32> {
     let d = d_raw * k.distance_scale + k.distance_offset;
-    let offsets = k.pan_offset != 0.0 || k.tilt_offset != 0.0;
-    let a = angle_sincos(pan, k.pan_scale, k.pan_offset, offsets, k);
-    let b = angle_sincos(tilt, k.tilt_scale, k.tilt_offset, offsets, k);
+    let offsets = k.pan_offset != 0.0 || k.tilt_offset != 0.0 || HAS_BACKLASH;
+    var pan_offset = k.pan_offset;
+    var tilt_offset = k.tilt_offset;
+    if HAS_BACKLASH {
+        pan_offset = k.pan_offsets[sweep & 3u];
+        tilt_offset = k.tilt_offsets[(sweep >> 2u) & 3u];
+    }
+    let a = angle_sincos(pan, k.pan_scale, pan_offset, offsets, k);
+    let b = angle_sincos(tilt, k.tilt_scale, tilt_offset, offsets, k);
     let p = k.pan_translation.xyz;
     let t = k.tilt_translation.xyz;
     let u = d * b.c + t.x;
@@ -112,6 +124,15 @@ fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: KernelParams) -> vec3<f3
 // Whether samples are placed by the station's pose (KernelParams.has_pose, the CPU's test): a
 // pipeline constant, so that the pipeline of a rig without one has no trace of it.
 override HAS_POSE: bool = false;
+
+// Whether the servos have backlash (KernelParams.has_backlash): the sweeps are then read and
+// pick each sample's offsets. A pipeline constant, as HAS_POSE.
+override HAS_BACKLASH: bool = false;
+
+// The sweep of sample i of a piece: one byte a sample, four to a word.
+fn sweep_byte(word: u32, i: u32) -> u32 {
+    return (word >> ((i & 3u) * 8u)) & 0xffu;
+}
 
 // The point in the world frame of the station's pose.
 fn place(x: vec3<f32>, k: KernelParams) -> vec3<f32> {

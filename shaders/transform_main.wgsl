@@ -5,6 +5,7 @@
 @group(0) @binding(0) var<uniform> params: KernelParams;
 @group(0) @binding(1) var<storage, read> samples: array<f32>;
 @group(0) @binding(2) var<storage, read_write> points: array<f32>;
+@group(0) @binding(3) var<storage, read> sweeps: array<u32>;
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(
@@ -16,7 +17,17 @@ fn main(
     if i >= params.count {
         return;
     }
-    let p = transform_sample(samples[3u * i], samples[3u * i + 1u], samples[3u * i + 2u], params);
+    var sweep = 0u;
+    if HAS_BACKLASH {
+        sweep = sweep_byte(sweeps[i >> 2u], i);
+    }
+    let p = transform_sample(
+        samples[3u * i],
+        samples[3u * i + 1u],
+        samples[3u * i + 2u],
+        sweep,
+        params,
+    );
     points[3u * i] = p.x;
     points[3u * i + 1u] = p.y;
     points[3u * i + 2u] = p.z;

@@ -20,6 +20,7 @@ struct RecordLayout {
 @group(0) @binding(1) var<storage, read> records: array<u32>;
 @group(0) @binding(2) var<storage, read_write> points: array<f32>;
 @group(0) @binding(3) var<uniform> record: RecordLayout;
+@group(0) @binding(4) var<storage, read> sweeps: array<u32>;
 
 // The 32 bits starting at byte `at`: two words shifted together. The buffer has a word of
 // slack past the last record, so the second word always exists.
@@ -56,10 +57,15 @@ fn main(
         return;
     }
     let at = i * record.record_len;
+    var sweep = 0u;
+    if HAS_BACKLASH {
+        sweep = sweep_byte(sweeps[i >> 2u], i);
+    }
     let p = transform_sample(
         field(at + record.distance_at, record.distance_kind),
         field(at + record.pan_at, record.pan_kind),
         field(at + record.tilt_at, record.tilt_kind),
+        sweep,
         params,
     );
     points[3u * i] = p.x;

@@ -8,7 +8,7 @@ use crate::error::Result;
 use crate::gpu::{Gpu, GpuOptions, GpuTransform};
 use crate::kernel::{KernelParams, PackedRecords};
 use crate::rig::Rig;
-use crate::sample::{Point, Sample};
+use crate::sample::{Point, Sample, Sweep, SweepTracker};
 
 use rayon::prelude::*;
 
@@ -57,7 +57,7 @@ pub struct Backend {
 
 enum Inner {
     Cpu(CpuKernel),
-    Gpu(GpuTransform),
+    Gpu(Box<GpuTransform>),
 }
 
 /// Samples as the compute stages take them: decoded, and (for packed raw records) the records
@@ -68,6 +68,8 @@ pub(crate) struct Samples<'a> {
     pub(crate) samples: &'a [Sample],
     /// The same samples as packed records, when they came as such.
     pub(crate) packed: Option<PackedRecords<'a>>,
+    /// Their sweeps, where the rig's servos have backlash.
+    pub(crate) sweeps: Option<&'a [Sweep]>,
 }
 
 impl<'a> From<&'a [Sample]> for Samples<'a> {
@@ -75,6 +77,18 @@ impl<'a> From<&'a [Sample]> for Samples<'a> {
         Samples {
             samples,
             packed: None,
+            sweeps: None,
+        }
+    }
+}
+
+impl<'a> Samples<'a> {
+    /// A chunk's samples as the compute stages take them.
+    pub(crate) fn of(chunk: &'a crate::io::source::Chunk) -> Samples<'a> {
+        Samples {
+            samples: &chunk.samples,
+            packed: chunk.packed_records(),
+            sweeps: chunk.sweeps(),
         }
     }
 }
@@ -96,7 +110,7 @@ impl Backend {
     /// A GPU context already open.
     pub fn gpu(gpu: Arc<Gpu>) -> Backend {
         Backend {
-            inner: Inner::Gpu(GpuTransform::new(gpu)),
+            inner: Inner::Gpu(Box::new(GpuTransform::new(gpu))),
             note: None,
         }
     }
@@ -172,7 +186,8 @@ impl Backend {
     /// [`Backend::transform`] into `out` (one point per sample), and the reason code
     /// of every sample into `codes` ([`crate::Invalid::code`], 0 for a point); whether any sample is
     /// invalid. Invalid samples' points are NaN: the one rule of every path (Python's NaN
-    /// rows too).
+    /// rows too). The samples are one capture, in order: with servo backlash each sample's
+    /// angles depend on the ones before it.
     pub fn transform_into(
         &mut self,
         rig: &Rig,
@@ -182,7 +197,12 @@ impl Backend {
     ) -> Result<bool> {
         assert_eq!(samples.len(), out.len(), "one point per sample");
         let k = KernelParams::new(rig);
-        let any = self.transform_classify(&k, Samples::from(samples), out, codes)?;
+        let sweeps = rig.has_backlash().then(|| SweepTracker::of(samples));
+        let input = Samples {
+            sweeps: sweeps.as_deref(),
+            ..Samples::from(samples)
+        };
+        let any = self.transform_classify(&k, input, out, codes)?;
         if any {
             // In parallel: on one core this pass over every sample would take as long as
             // the transform.
@@ -223,15 +243,17 @@ impl Backend {
         out: &mut [Point],
         codes: &mut [u8],
     ) -> Result<bool> {
-        let samples = input.samples;
+        let (samples, sweeps) = (input.samples, input.sweeps);
         match &mut self.inner {
-            Inner::Cpu(kernel) => Ok(cpu::transform_classify(*kernel, k, samples, out, codes)),
+            Inner::Cpu(kernel) => Ok(cpu::transform_classify(
+                *kernel, k, samples, sweeps, out, codes,
+            )),
             Inner::Gpu(g) => {
                 let mapped = g.gpu().mapped;
                 let (done, any) = rayon::join(
                     || match input.packed {
-                        Some(packed) if !mapped => g.transform_packed(k, packed, out),
-                        _ => g.transform(k, samples, out),
+                        Some(packed) if !mapped => g.transform_packed(k, packed, sweeps, out),
+                        _ => g.transform_swept(k, samples, sweeps, out),
                     },
                     || cpu::classify(&k.limits, samples, codes),
                 );

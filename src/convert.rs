@@ -21,7 +21,7 @@ use crate::io::source::{
 };
 use crate::kernel::KernelParams;
 use crate::rig::{Rig, UnitsUsed};
-use crate::sample::{Invalid, Place, Point, Sample};
+use crate::sample::{Invalid, Place, Point, Sample, Sweep};
 use crate::stream::{Chunks, ProgressFn, SourceInfo, DEFAULT_CHUNK};
 
 /// Why a scan cannot be converted as asked.
@@ -333,6 +333,7 @@ pub fn convert_files(
     if let Some(column) = &opts.split_by {
         input.key_column = KeyColumn::Named(column.clone());
     }
+    input.sweeps |= stations.iter().any(|s| s.rig.has_backlash());
     // A split's outputs are claimed as their names appear; a single output now.
     let claimed = match &opts.split_by {
         Some(_) => None,
@@ -382,6 +383,11 @@ pub fn convert(
     backend: &mut Backend,
     opts: &ConvertOptions,
 ) -> Result<Counts> {
+    let source = if opts.rig.has_backlash() {
+        source.with_sweeps()
+    } else {
+        source
+    };
     let chunks = Chunks::new(source, chunk_len(opts), &opts.cancel);
     run(
         std::iter::once((chunks, opts.rig.clone())),
@@ -523,10 +529,7 @@ impl Job<'_> {
             batch.clear();
             // The transform writes straight into the batch, which is then compacted in place.
             batch.points.resize(n, Point::default());
-            let input = Samples {
-                samples: &chunk.samples,
-                packed: chunk.packed_records(),
-            };
+            let input = Samples::of(&chunk);
             let any_invalid =
                 backend.transform_classify(&self.k, input, &mut batch.points, &mut why)?;
             if any_invalid && self.opts.policy == Policy::Strict {
@@ -604,14 +607,17 @@ impl Job<'_> {
                     .push(chunk.time.as_ref().map_or(f64::NAN, |t| t[i]));
             }
             let s = &chunk.samples[i];
+            let sweep = chunk.sweeps().map_or(Sweep::NONE, |w| w[i]);
             for f in self.fields {
                 match f {
                     Field::Intensity => batch
                         .intensity
                         .push(chunk.intensity.as_ref().map_or(f32::NAN, |v| v[i])),
                     Field::Range => batch.range.push(rig.distance_m(s.distance as f64) as f32),
-                    Field::Pan => batch.pan.push(rig.pan_rad(s.pan as f64) as f32),
-                    Field::Tilt => batch.tilt.push(rig.tilt_rad(s.tilt as f64) as f32),
+                    Field::Pan => batch.pan.push(rig.pan_rad_at(s.pan as f64, sweep) as f32),
+                    Field::Tilt => batch
+                        .tilt
+                        .push(rig.tilt_rad_at(s.tilt as f64, sweep) as f32),
                     Field::Index => batch.index.push(first + i as u64),
                     Field::Station => batch.station.push(self.station),
                 }

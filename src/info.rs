@@ -8,6 +8,7 @@ use crate::convert::Counts;
 use crate::error::Result;
 use crate::io::source::Source;
 use crate::kernel::KernelParams;
+use crate::pattern::{PatternTracker, ScanPattern};
 use crate::rig::Rig;
 use crate::sample::Point;
 use crate::stream::{Chunks, DEFAULT_CHUNK};
@@ -44,7 +45,7 @@ impl Span {
 }
 
 /// What a scan holds.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ScanInfo {
     /// Samples read, and how many a conversion would write and drop (by reason).
     pub counts: Counts,
@@ -63,6 +64,9 @@ pub struct ScanInfo {
     pub runs: Option<(String, Vec<(String, u64)>)>,
     /// More distinct key values than [`MAX_RUNS`] were seen.
     pub more_runs: bool,
+    /// How the servos moved, over every sample read (the invalid ones too: the servos moved
+    /// all the same).
+    pub pattern: ScanPattern,
 }
 
 /// The most distinct run values [`scan_info`] lists.
@@ -75,7 +79,23 @@ pub fn scan_info(
     backend: &mut Backend,
     cancel: &Cancel,
 ) -> Result<ScanInfo> {
-    let mut info = ScanInfo::default();
+    let mut info = ScanInfo {
+        counts: Counts::default(),
+        distance: Span::default(),
+        pan: Span::default(),
+        tilt: Span::default(),
+        bbox: [Span::default(); 3],
+        columns: Vec::new(),
+        runs: None,
+        more_runs: false,
+        pattern: PatternTracker::default().finish(),
+    };
+    let mut pattern = PatternTracker::default();
+    let source = if rig.has_backlash() {
+        source.with_sweeps()
+    } else {
+        source
+    };
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
     let source_info = chunks.info()?.clone();
     let (rig, units) = chunks.rig_for(rig)?;
@@ -90,10 +110,7 @@ pub fn scan_info(
         let n = chunk.samples.len();
         points.resize(n, Point::default());
         codes.resize(n, 0);
-        let input = Samples {
-            samples: &chunk.samples,
-            packed: chunk.packed_records(),
-        };
+        let input = Samples::of(&chunk);
         backend.transform_classify(&k, input, &mut points, &mut codes)?;
         info.counts.read += n as u64;
         for key in chunk.keys.iter().flatten() {
@@ -106,13 +123,20 @@ pub fn scan_info(
                 None => info.more_runs = true,
             }
         }
-        for ((s, p), &code) in chunk.samples.iter().zip(&points).zip(&codes) {
+        for s in &chunk.samples {
+            pattern.push(
+                rig.pan_rad(s.pan as f64).to_degrees(),
+                rig.tilt_rad(s.tilt as f64).to_degrees(),
+            );
+        }
+        for (i, ((s, p), &code)) in chunk.samples.iter().zip(&points).zip(&codes).enumerate() {
             if code != 0 {
                 info.counts.dropped[code as usize - 1] += 1;
                 continue;
             }
             info.counts.written += 1;
-            let (d, a, b) = rig.physical(s);
+            let sweep = chunk.sweeps().map_or(crate::sample::Sweep::NONE, |w| w[i]);
+            let (d, a, b) = rig.physical_at(s, sweep);
             info.distance.add(d);
             info.pan.add(a.to_degrees());
             info.tilt.add(b.to_degrees());
@@ -123,6 +147,7 @@ pub fn scan_info(
         chunks.recycle(chunk);
     }
     info.counts.add_report(chunks.report());
+    info.pattern = pattern.finish();
     info.runs = source_info.key_column.map(|name| {
         let values = runs.into_iter().map(|(k, n)| (k.to_string(), n)).collect();
         (name, values)

@@ -76,6 +76,7 @@ mod gpu;
 mod info;
 mod io;
 mod kernel;
+mod pattern;
 mod range_image;
 mod render;
 mod rig;
@@ -88,7 +89,7 @@ mod values;
 pub use backend::{Backend, BackendKind};
 pub use calibrate::{
     calibrate, calibrate_source, CalibrateOptions, Calibration, CalibrationError, FitProgress,
-    FittedTerm, PlaneFit, Term,
+    FittedTerm, KeptTerm, PlaneFit, Term,
 };
 pub use camera::{Basis, Camera, CameraError};
 pub use cancel::{Cancel, Poll};
@@ -115,12 +116,13 @@ pub use io::source::{
 };
 pub use io::text::{Columns, ColumnsError, NamedBy, Quantity, TextError, MAX_LINE};
 pub use kernel::MAX_ANGLE_RAD;
+pub use pattern::{AxisPattern, PatternKind, ScanPattern};
 pub use range_image::{
     range_image, Grid, RangeImage, RangeImageError, RangeImageOptions, RangeStats,
 };
 pub use render::{render, Renderer};
 pub use rig::{AngleUnit, DistanceUnit, HeaderUnits, Pose, Rig, RigError, UnitSource, UnitsUsed};
-pub use sample::{Invalid, Place, Point, Sample};
+pub use sample::{Invalid, Place, Point, Sample, Sweep, SweepTracker};
 pub use stream::{read_samples, InputSummary, Progress, ProgressFn, DEFAULT_CHUNK};
 pub use values::{parse_size, parse_text_char, parse_vec3};
 
@@ -137,7 +139,7 @@ pub mod hooks {
         pub use crate::cpu::render::{CpuDepth, EMPTY};
         pub use crate::cpu::transform::{
             classify, transform, transform_classify, transform_classify_serial, transform_sample,
-            transform_sample_fused, transform_scalar, transform_serial,
+            transform_sample_fused, transform_scalar, transform_serial, transform_swept,
         };
     }
     pub use crate::gpu::{dispatch_grid, GpuDepth, GpuTransform};

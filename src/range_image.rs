@@ -187,6 +187,14 @@ pub fn range_image(
             return Err(RangeImageError::BadStep { axis, step }.into());
         }
     }
+    let open = || -> Result<Source> {
+        let source = open()?;
+        Ok(if rig.has_backlash() {
+            source.with_sweeps()
+        } else {
+            source
+        })
+    };
     let mut first = Chunks::new(open()?, DEFAULT_CHUNK, &opts.cancel);
     let (rig, _) = first.rig_for(rig)?;
     let rig = &rig;
@@ -448,12 +456,13 @@ fn for_valid(
     while let Some((chunk, _)) = chunks.next_chunk()? {
         codes.resize(chunk.samples.len(), 0);
         classify(limits, &chunk.samples, &mut codes);
-        for (s, &code) in chunk.samples.iter().zip(&codes) {
+        for (i, (s, &code)) in chunk.samples.iter().zip(&codes).enumerate() {
             if code != 0 {
                 invalid += 1;
                 continue;
             }
-            let (d, a, b) = rig.physical(s);
+            let sweep = chunk.sweeps().map_or(crate::sample::Sweep::NONE, |w| w[i]);
+            let (d, a, b) = rig.physical_at(s, sweep);
             f(d, a.to_degrees(), b.to_degrees())?;
         }
         chunks.recycle(chunk);

@@ -13,7 +13,7 @@ use crate::gpu::GpuDepth;
 use crate::io::source::Source;
 use crate::kernel::KernelParams;
 use crate::rig::Rig;
-use crate::sample::Sample;
+use crate::sample::{Sample, Sweep, SweepTracker};
 use crate::stream::{Chunks, InputSummary, DEFAULT_CHUNK};
 
 /// Draws samples into a depth image, where a backend runs: on its GPU, or on the CPU.
@@ -21,11 +21,13 @@ pub struct Renderer {
     k: KernelParams,
     cam: CameraParams,
     target: Target,
+    /// Follows the servos' sweeps over the samples drawn, where they have backlash.
+    sweeps: Option<SweepTracker>,
 }
 
 enum Target {
     Cpu(CpuDepth),
-    Gpu(GpuDepth),
+    Gpu(Box<GpuDepth>),
 }
 
 impl Renderer {
@@ -33,13 +35,14 @@ impl Renderer {
     pub fn new(backend: &Backend, camera: &Camera, rig: &Rig) -> Result<Renderer> {
         let cam = camera.params()?;
         let target = match (backend.gpu_context(), backend.cpu_kernel()) {
-            (Some(gpu), _) => Target::Gpu(GpuDepth::new(gpu.clone(), &cam)?),
+            (Some(gpu), _) => Target::Gpu(Box::new(GpuDepth::new(gpu.clone(), &cam)?)),
             (None, kernel) => Target::Cpu(CpuDepth::new(kernel.unwrap_or_default(), &cam)),
         };
         Ok(Renderer {
             k: KernelParams::new(rig),
             cam,
             target,
+            sweeps: rig.has_backlash().then(SweepTracker::default),
         })
     }
 
@@ -60,13 +63,29 @@ impl Renderer {
     /// assert!((image.at(32, 24) - 2.0).abs() < 1e-4);
     /// # Ok::<(), pantilt::Error>(())
     /// ```
+    ///
+    /// The samples of successive calls are one capture, in order: with servo backlash each
+    /// sample's angles depend on the ones before it.
     pub fn draw(&mut self, samples: &[Sample]) -> Result<()> {
+        let sweeps: Option<Vec<Sweep>> = self
+            .sweeps
+            .as_mut()
+            .map(|t| samples.iter().map(|s| t.next(s.pan, s.tilt)).collect());
+        self.draw_swept(samples, sweeps.as_deref())
+    }
+
+    /// Draws samples with their sweeps as their reader gave them.
+    pub(crate) fn draw_swept(
+        &mut self,
+        samples: &[Sample],
+        sweeps: Option<&[Sweep]>,
+    ) -> Result<()> {
         match &mut self.target {
             Target::Cpu(depth) => {
-                depth.draw(&self.k, samples);
+                depth.draw_swept(&self.k, samples, sweeps);
                 Ok(())
             }
-            Target::Gpu(stage) => stage.draw(&self.k, samples),
+            Target::Gpu(stage) => stage.draw_swept(&self.k, samples, sweeps),
         }
     }
 
@@ -114,11 +133,16 @@ pub fn render(
         };
         return Ok((renderer.finish_cancellable(cancel)?, summary));
     }
+    let source = if rig.has_backlash() {
+        source.with_sweeps()
+    } else {
+        source
+    };
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, cancel);
     let (rig, _) = chunks.rig_for(rig)?;
     let mut renderer = Renderer::new(backend, camera, &rig)?;
     while let Some((chunk, _)) = chunks.next_chunk()? {
-        renderer.draw(&chunk.samples)?;
+        renderer.draw_swept(&chunk.samples, chunk.sweeps())?;
         chunks.recycle(chunk);
     }
     Ok((renderer.finish_cancellable(cancel)?, chunks.summary()))

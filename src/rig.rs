@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::cancel::Cancel;
 use crate::error::{Error, Result};
 use crate::io::small_file::{read_small, SmallFileError, SMALL_FILE_LIMIT};
-use crate::sample::Sample;
+use crate::sample::{Sample, Sweep};
 
 /// The unit of the raw pan and tilt values (and of `pan_offset`, `tilt_offset`). Read the
 /// same way from a rig file and a header, in any case: `deg` (`degree`, `degrees`, `°`) or
@@ -257,6 +257,13 @@ pub struct Rig {
     pub tilt_scale: f64,
     /// Sensor bias in metres, added after the unit conversion.
     pub distance_offset: f64,
+    /// The pan servo's dead band, in `angle_unit` (at least 0): its horn stops short of the
+    /// command by half of it on the side it came from, `α = pan_scale · raw + pan_offset −
+    /// s · pan_backlash / 2`, `s` the sign of the last change of the commanded angle
+    /// `pan_scale · raw` (0 before the first change of an input). A serpentine scan shows it.
+    pub pan_backlash: f64,
+    /// The tilt servo's dead band, in `angle_unit`, as [`Rig::pan_backlash`].
+    pub tilt_backlash: f64,
     /// Samples nearer than this (metres) are dropped.
     pub min_range: f64,
     /// Samples farther than this (metres) are dropped.
@@ -277,6 +284,8 @@ impl Default for Rig {
             pan_scale: 1.0,
             tilt_scale: 1.0,
             distance_offset: 0.0,
+            pan_backlash: 0.0,
+            tilt_backlash: 0.0,
             min_range: 0.0,
             max_range: f64::INFINITY,
             pose: Pose::default(),
@@ -431,6 +440,14 @@ impl Rig {
                 return bad(key, v, "an offset must be finite, within ±3.4e38 (f32)");
             }
         }
+        for (key, v) in [
+            ("pan_backlash", self.pan_backlash),
+            ("tilt_backlash", self.tilt_backlash),
+        ] {
+            if !finite_in_f32(v) || v < 0.0 {
+                return bad(key, v, "a dead band is at least 0, in angle_unit");
+            }
+        }
         if !finite_in_f32(self.min_range) || self.min_range < 0.0 {
             return bad("min_range", self.min_range, "metres, finite and at least 0");
         }
@@ -535,13 +552,35 @@ impl Rig {
         DVec3::from(self.tilt_translation)
     }
 
-    /// The pan angle α in radians for a raw pan value.
+    /// The pan angle α in radians for a raw pan value, the servo not having moved yet (no
+    /// backlash: the commanded angle).
     pub fn pan_rad(&self, raw: f64) -> f64 {
-        (self.pan_scale * raw + self.pan_offset) * self.angle_unit().to_rad()
+        self.pan_rad_at(raw, Sweep::NONE)
     }
-    /// The tilt angle β in radians for a raw tilt value.
+    /// The tilt angle β in radians for a raw tilt value, the servo not having moved yet.
     pub fn tilt_rad(&self, raw: f64) -> f64 {
-        (self.tilt_scale * raw + self.tilt_offset) * self.angle_unit().to_rad()
+        self.tilt_rad_at(raw, Sweep::NONE)
+    }
+
+    /// Whether either servo has backlash (and so its angles depend on the sweep).
+    pub fn has_backlash(&self) -> bool {
+        self.pan_backlash != 0.0 || self.tilt_backlash != 0.0
+    }
+
+    /// The pan angle α in radians for a raw pan value after `sweep`: `pan_scale · raw +
+    /// pan_offset − s · pan_backlash / 2`, with `s` the sign of the last change of the
+    /// commanded angle (the raw value's, times the scale's sign).
+    pub fn pan_rad_at(&self, raw: f64, sweep: Sweep) -> f64 {
+        let s = Sweep::sign(sweep.pan()) * self.pan_scale.signum();
+        (self.pan_scale * raw + self.pan_offset - s * self.pan_backlash / 2.0)
+            * self.angle_unit().to_rad()
+    }
+    /// The tilt angle β in radians for a raw tilt value after `sweep`, as
+    /// [`Rig::pan_rad_at`].
+    pub fn tilt_rad_at(&self, raw: f64, sweep: Sweep) -> f64 {
+        let s = Sweep::sign(sweep.tilt()) * self.tilt_scale.signum();
+        (self.tilt_scale * raw + self.tilt_offset - s * self.tilt_backlash / 2.0)
+            * self.angle_unit().to_rad()
     }
     /// The distance in metres for a raw distance value.
     pub fn distance_m(&self, raw: f64) -> f64 {
@@ -626,12 +665,19 @@ impl Rig {
         DVec3::new(ca * cb, sa * cb, sb)
     }
 
-    /// The raw sample in physical units: (metres, radians, radians), in f64.
+    /// The raw sample in physical units: (metres, radians, radians), in f64, the servos not
+    /// having moved yet (the commanded angles).
     pub fn physical(&self, s: &Sample) -> (f64, f64, f64) {
+        self.physical_at(s, Sweep::NONE)
+    }
+
+    /// The raw sample after `sweep` in physical units: (metres, radians, radians), in f64,
+    /// the servos' backlash applied.
+    pub fn physical_at(&self, s: &Sample, sweep: Sweep) -> (f64, f64, f64) {
         (
             self.distance_m(s.distance as f64),
-            self.pan_rad(s.pan as f64),
-            self.tilt_rad(s.tilt as f64),
+            self.pan_rad_at(s.pan as f64, sweep),
+            self.tilt_rad_at(s.tilt as f64, sweep),
         )
     }
 }

@@ -120,6 +120,85 @@ impl std::fmt::Display for Invalid {
     }
 }
 
+/// Which way each servo last moved before a sample, as its reader saw the raw values in the
+/// capture's order: the pan's way in bits 0–1 and the tilt's in bits 2–3, each
+/// [`Sweep::STILL`] (it has not moved yet), [`Sweep::ROSE`] (its raw value last grew) or
+/// [`Sweep::FELL`]. A hobby servo's backlash ([`crate::Rig::pan_backlash`]) depends on it:
+/// its horn stops short of the command on the side it came from.
+#[repr(transparent)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Pod, Zeroable)]
+pub struct Sweep(pub u8);
+
+impl Sweep {
+    /// Not moved yet (both axes), the sweep of a capture's first sample.
+    pub const NONE: Sweep = Sweep(0);
+    /// An axis's code: not moved yet.
+    pub const STILL: u8 = 0;
+    /// An axis's code: its raw value last grew.
+    pub const ROSE: u8 = 1;
+    /// An axis's code: its raw value last fell.
+    pub const FELL: u8 = 2;
+
+    /// The sweep of a pan and a tilt code.
+    pub const fn new(pan: u8, tilt: u8) -> Sweep {
+        Sweep((pan & 3) | ((tilt & 3) << 2))
+    }
+
+    /// The pan's code.
+    pub const fn pan(self) -> u8 {
+        self.0 & 3
+    }
+
+    /// The tilt's code.
+    pub const fn tilt(self) -> u8 {
+        (self.0 >> 2) & 3
+    }
+
+    /// The sign of an axis's last move: +1 (grew), −1 (fell), 0 (still).
+    pub const fn sign(code: u8) -> f64 {
+        match code {
+            Sweep::ROSE => 1.0,
+            Sweep::FELL => -1.0,
+            _ => 0.0,
+        }
+    }
+}
+
+/// Follows a capture's samples in order and gives each its [`Sweep`]. Every sample the capture
+/// holds moves it — the ones later dropped as invalid or left out by a filter too (the servo
+/// moved all the same) — but a non-finite angle does not, and a bad line is no sample.
+#[derive(Clone, Debug, Default)]
+pub struct SweepTracker {
+    last: [Option<f32>; 2],
+    code: [u8; 2],
+}
+
+impl SweepTracker {
+    /// The sweep of the next sample, whose raw angles are `pan` and `tilt`.
+    pub fn next(&mut self, pan: f32, tilt: f32) -> Sweep {
+        for (axis, v) in [pan, tilt].into_iter().enumerate() {
+            if !v.is_finite() {
+                continue;
+            }
+            if let Some(last) = self.last[axis] {
+                if v > last {
+                    self.code[axis] = Sweep::ROSE;
+                } else if v < last {
+                    self.code[axis] = Sweep::FELL;
+                }
+            }
+            self.last[axis] = Some(v);
+        }
+        Sweep::new(self.code[0], self.code[1])
+    }
+
+    /// The sweeps of a whole capture, in order, from its first sample.
+    pub fn of(samples: &[Sample]) -> Vec<Sweep> {
+        let mut t = SweepTracker::default();
+        samples.iter().map(|s| t.next(s.pan, s.tilt)).collect()
+    }
+}
+
 /// Where a sample is in its input, for messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Place {

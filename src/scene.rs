@@ -193,29 +193,106 @@ impl RasterScan {
         sigma: f64,
         seed: u64,
     ) -> (Vec<Sample>, Vec<Plane>) {
-        let mut noise = Gaussian::new(seed);
-        let to_unit = 1.0 / rig.angle_unit().to_rad();
-        let r = rig.pose.rotation();
-        let mut planes = Vec::new();
-        let samples = self
-            .angles()
-            .into_iter()
-            .map(|(pd, td)| {
-                let (a, b) = (pd.to_radians(), td.to_radians());
-                // The scene is in the world frame of the rig's pose.
-                let (d, plane) =
-                    scene.surface(rig.world(rig.pivot(a)), r * Rig::beam_direction(a, b));
-                planes.push(plane);
-                let d = d + sigma * noise.next();
-                // Raw values invert the rig's calibration: raw = (angle − offset) / scale.
-                let raw_a = (a * to_unit - rig.pan_offset) / rig.pan_scale;
-                let raw_b = (b * to_unit - rig.tilt_offset) / rig.tilt_scale;
-                let raw_d = (d - rig.distance_offset) / rig.distance_unit().to_m();
-                Sample::new(raw_d as f32, raw_a as f32, raw_b as f32)
-            })
-            .collect();
-        (samples, planes)
+        scan_angles(&self.angles(), rig, scene, sigma, seed)
     }
+}
+
+/// A scan in rows along pan, from the top tilt down, each row swept the other way from the one
+/// before (serpentine, as the seed author's scanner does: pan −60 → 60 at tilt 60, then
+/// 60 → −60 at tilt 55, ...) or every row the same way (one-way, flying back between rows).
+#[derive(Clone, Copy, Debug)]
+pub struct GridScan {
+    /// First and last pan angle of the first row, degrees.
+    pub pan: (f64, f64),
+    /// Lowest and highest tilt angle, degrees: the rows go from the highest down.
+    pub tilt: (f64, f64),
+    /// Degrees between neighbouring samples along a row.
+    pub pan_step: f64,
+    /// Degrees between rows.
+    pub tilt_step: f64,
+    /// Whether each row goes the other way from the one before.
+    pub serpentine: bool,
+}
+
+impl GridScan {
+    /// The (pan, tilt) angles of the scan in degrees, in scan order.
+    pub fn angles(&self) -> Vec<(f64, f64)> {
+        let np = ((self.pan.1 - self.pan.0) / self.pan_step).round() as usize + 1;
+        let nt = ((self.tilt.1 - self.tilt.0) / self.tilt_step).round() as usize + 1;
+        let mut out = Vec::with_capacity(np * nt);
+        for row in 0..nt {
+            let tilt = self.tilt.1 - row as f64 * self.tilt_step;
+            for i in 0..np {
+                let i = if self.serpentine && row % 2 == 1 {
+                    np - 1 - i
+                } else {
+                    i
+                };
+                out.push((self.pan.0 + i as f64 * self.pan_step, tilt));
+            }
+        }
+        out
+    }
+
+    /// The samples a rangefinder with Gaussian noise of `sigma` metres (drawn from `seed`)
+    /// records on `rig` scanning `scene`, and the plane of the surface each sample hit.
+    pub fn scan_with_noise(
+        &self,
+        rig: &Rig,
+        scene: &Scene,
+        sigma: f64,
+        seed: u64,
+    ) -> (Vec<Sample>, Vec<Plane>) {
+        scan_angles(&self.angles(), rig, scene, sigma, seed)
+    }
+}
+
+/// Casts the rays of a scan commanded to `angles` (degrees, in order) in `scene` from `rig`,
+/// with range noise of `sigma` metres: each sample's raw values are the commanded angles
+/// through the rig's calibration, and its ray goes where the servos stopped — short of the
+/// command by half the rig's backlash, on the side each servo came from (the sign of the last
+/// change of the commanded angle, followed here in degrees of the grid, independently of the
+/// library's sweeps).
+pub fn scan_angles(
+    angles: &[(f64, f64)],
+    rig: &Rig,
+    scene: &Scene,
+    sigma: f64,
+    seed: u64,
+) -> (Vec<Sample>, Vec<Plane>) {
+    let mut noise = Gaussian::new(seed);
+    let to_unit = 1.0 / rig.angle_unit().to_rad();
+    let r = rig.pose.rotation();
+    let mut planes = Vec::with_capacity(angles.len());
+    let (mut last, mut sign) = (None::<(f64, f64)>, (0.0f64, 0.0f64));
+    let samples = angles
+        .iter()
+        .map(|&(pd, td)| {
+            if let Some((lp, lt)) = last {
+                if pd != lp {
+                    sign.0 = (pd - lp).signum();
+                }
+                if td != lt {
+                    sign.1 = (td - lt).signum();
+                }
+            }
+            last = Some((pd, td));
+            // Where the servos stopped, in the rig's angle unit's degrees.
+            let to_deg = rig.angle_unit().to_rad().to_degrees();
+            let a = (pd - sign.0 * rig.pan_backlash / 2.0 * to_deg).to_radians();
+            let b = (td - sign.1 * rig.tilt_backlash / 2.0 * to_deg).to_radians();
+            // The scene is in the world frame of the rig's pose.
+            let (d, plane) = scene.surface(rig.world(rig.pivot(a)), r * Rig::beam_direction(a, b));
+            planes.push(plane);
+            let d = d + sigma * noise.next();
+            // Raw values invert the rig's calibration: raw = (commanded − offset) / scale.
+            let raw_a = (pd.to_radians() * to_unit - rig.pan_offset) / rig.pan_scale;
+            let raw_b = (td.to_radians() * to_unit - rig.tilt_offset) / rig.tilt_scale;
+            let raw_d = (d - rig.distance_offset) / rig.distance_unit().to_m();
+            Sample::new(raw_d as f32, raw_a as f32, raw_b as f32)
+        })
+        .collect();
+    (samples, planes)
 }
 
 /// Normal deviates from a seed (xorshift64* and the Box–Muller transform): enough for

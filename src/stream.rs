@@ -14,7 +14,7 @@ use crate::cancel::Cancel;
 use crate::error::{Error, Result};
 use crate::io::source::{Chunk, ReadReport, SampleSource, Source};
 use crate::rig::{HeaderUnits, Rig, UnitsUsed};
-use crate::sample::{Place, Sample};
+use crate::sample::{Place, Sample, Sweep};
 
 /// Samples per chunk by default: 256 Ki samples is 3 MiB in and 3 MiB out, and a run holds
 /// about eight chunks in flight.
@@ -262,23 +262,44 @@ pub(crate) fn collect(
     chunks: &mut Chunks,
     progress: Option<&ProgressFn>,
 ) -> Result<(Vec<Sample>, InputSummary)> {
+    let (samples, _, summary) = collect_swept(chunks, progress)?;
+    Ok((samples, summary))
+}
+
+/// [`collect`], and each sample's sweep where the chunks carry them
+/// ([`crate::InputOptions::sweeps`]).
+pub(crate) fn collect_swept(
+    chunks: &mut Chunks,
+    progress: Option<&ProgressFn>,
+) -> Result<(Vec<Sample>, Option<Vec<Sweep>>, InputSummary)> {
     let mut all: Vec<Sample> = Vec::new();
+    let mut sweeps: Option<Vec<Sweep>> = None;
     while let Some((chunk, done)) = chunks.next_chunk()? {
         if let Some(p) = progress {
             p(done);
         }
-        if all.try_reserve(chunk.samples.len()).is_err() {
-            let samples = all.len() + chunk.samples.len();
+        let n = all.len() + chunk.samples.len();
+        let more = all.try_reserve(chunk.samples.len()).is_ok()
+            && chunk.sweeps().is_none_or(|s| {
+                sweeps
+                    .get_or_insert_with(Vec::new)
+                    .try_reserve(s.len())
+                    .is_ok()
+            });
+        if !more {
             return Err(Error::OutOfMemory {
                 path: chunks.info()?.path.clone(),
-                samples: samples as u64,
-                bytes: (samples * std::mem::size_of::<Sample>()) as u64,
+                samples: n as u64,
+                bytes: (n * std::mem::size_of::<Sample>()) as u64,
             });
         }
         all.extend_from_slice(&chunk.samples);
+        if let (Some(all), Some(s)) = (&mut sweeps, chunk.sweeps()) {
+            all.extend_from_slice(s);
+        }
         chunks.recycle(chunk);
     }
-    Ok((all, chunks.summary()))
+    Ok((all, sweeps, chunks.summary()))
 }
 
 /// Reads the scan at `path` (`-`: standard input) into its raw samples, in the units they

@@ -9,7 +9,7 @@ mod common;
 use common::{rng, run_cli};
 use glam::DVec3;
 use nalgebra::{DMatrix, Matrix3, Vector3};
-use pantilt::hooks::scene::{Plane, RasterScan, Scene};
+use pantilt::hooks::scene::{scan_angles, GridScan, Plane, RasterScan, Scene};
 use pantilt::{CalibrateOptions, Rig, Sample, Term};
 use rand::rngs::StdRng;
 use rand::Rng;
@@ -29,7 +29,26 @@ fn main() {
             "far_starts_recover_or_are_refused_never_wrong",
             far_starts_recover_or_are_refused_never_wrong,
         ),
-        common::cpu("parallel_walls_are_refused", parallel_walls_are_refused),
+        common::cpu(
+            "parallel_walls_keep_what_they_cannot_fix",
+            parallel_walls_keep_what_they_cannot_fix,
+        ),
+        common::cpu(
+            "serpentine_scans_recover_the_backlash",
+            serpentine_scans_recover_the_backlash,
+        ),
+        common::cpu(
+            "a_tilt_serpentine_recovers_the_tilt_backlash",
+            a_tilt_serpentine_recovers_the_tilt_backlash,
+        ),
+        common::cpu(
+            "a_one_way_scan_says_backlash_cannot_be_seen",
+            a_one_way_scan_says_backlash_cannot_be_seen,
+        ),
+        common::cpu(
+            "sparse_scans_fit_what_their_planes_fix",
+            sparse_scans_fit_what_their_planes_fix,
+        ),
         common::cpu(
             "the_command_line_writes_a_rig_convert_accepts",
             the_command_line_writes_a_rig_convert_accepts,
@@ -108,9 +127,21 @@ fn rms_to_surfaces(rig: &Rig, samples: &[Sample], planes: &[Plane]) -> f64 {
 }
 
 fn term(cal: &pantilt::Calibration, t: Term) -> (f64, f64) {
-    let f = cal.terms.iter().find(|f| f.term == t).unwrap();
+    let f = cal
+        .terms
+        .iter()
+        .find(|f| f.term == t)
+        .unwrap_or_else(|| panic!("{t:?} not fitted: {:?}", cal.kept));
     (f.value, f.sigma)
 }
+
+/// The four terms any room scan fixes (the backlash terms need a serpentine).
+const STATIC: [Term; 4] = [
+    Term::TiltX,
+    Term::TiltY,
+    Term::TiltOffset,
+    Term::DistanceOffset,
+];
 
 fn survey_grade_scan_recovers_the_offsets() {
     let (mut rng, seed) = rng("calibrate-survey");
@@ -130,7 +161,7 @@ fn survey_grade_scan_recovers_the_offsets() {
     // this test first had, failed about one CI run in 200 across the four terms (it did once).
     // The test allows the larger of the tolerance and 4.5 best possible sigmas: at 1.13 that
     // is 4.0 real sigmas, 0.03% of runs by chance, and a bias of a millimetre still fails it.
-    let best = best_possible(&truth, &samples, &planes, 0.002);
+    let best = best_possible(&truth, &samples, &planes, 0.002, &STATIC, 50);
     for (k, (t, tol)) in [
         (Term::TiltX, 0.001),
         (Term::TiltY, 0.001),
@@ -173,8 +204,8 @@ fn hobby_scan_reports_honest_sigmas() {
     let (samples, planes) = scan(1.0).scan_with_noise(&truth, &room, sigma, seed);
     let cal = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
         .unwrap_or_else(|e| panic!("PANTILT_SEED={seed}: {}", e.chain()));
-    let best = best_possible(&truth, &samples, &planes, sigma);
-    for (k, t) in Term::ALL.into_iter().enumerate() {
+    let best = best_possible(&truth, &samples, &planes, sigma, &STATIC, 50);
+    for (k, t) in STATIC.into_iter().enumerate() {
         let (v, s) = term(&cal, t);
         let err = v - t.get(&truth);
         common::note(&format!(
@@ -195,12 +226,22 @@ fn hobby_scan_reports_honest_sigmas() {
     }
 }
 
-/// The sigmas of a fit that knows which surface every sample hit and the noise: the
-/// Cramér–Rao bound of the four terms with each plane's three parameters as nuisance,
-/// `σ² · (A − Σ Bⱼ Cⱼ⁻¹ Bⱼᵀ)⁻¹`, with the derivatives at the truth. The noise is the
-/// rangefinder's, along each beam: a point's distance from its plane has the noise times the
-/// cosine `q` of the incidence, so each point counts `1/q²`.
-fn best_possible(truth: &Rig, samples: &[Sample], planes: &[Plane], sigma: f64) -> Vec<f64> {
+/// The sigmas of a fit of `terms` that knows which surface every sample hit and the noise:
+/// the Cramér–Rao bound with each plane's three parameters as nuisance,
+/// `σ² · (A − Σ Bⱼ Cⱼ⁻¹ Bⱼᵀ)⁻¹`, with the derivatives at the truth (planes hit by fewer than
+/// `least` samples left out, as the fit leaves them). The noise is the rangefinder's, along
+/// each beam: a point's distance from its plane has the noise times the cosine `q` of the
+/// incidence, so each point counts `1/q²`. A backlash's derivative is the angle's times `−s/2`,
+/// `s` the sign of the last change of the commanded angle, followed here in degrees.
+fn best_possible(
+    truth: &Rig,
+    samples: &[Sample],
+    planes: &[Plane],
+    sigma: f64,
+    terms: &[Term],
+    least: usize,
+) -> Vec<f64> {
+    let m = terms.len();
     let mut labels: Vec<(Plane, Vec<usize>)> = Vec::new();
     for (i, p) in planes.iter().enumerate() {
         match labels.iter_mut().find(|(q, _)| q == p) {
@@ -208,8 +249,26 @@ fn best_possible(truth: &Rig, samples: &[Sample], planes: &[Plane], sigma: f64) 
             None => labels.push((*p, vec![i])),
         }
     }
-    let mut s = DMatrix::<f64>::zeros(4, 4);
+    // The signs of the last changes of the commanded angles, sample by sample.
+    let mut signs = Vec::with_capacity(samples.len());
+    let (mut last, mut sign) = (None::<(f32, f32)>, (0.0f64, 0.0f64));
+    for s in samples {
+        if let Some((p, t)) = last {
+            if s.pan != p {
+                sign.0 = f64::from(s.pan - p).signum();
+            }
+            if s.tilt != t {
+                sign.1 = f64::from(s.tilt - t).signum();
+            }
+        }
+        last = Some((s.pan, s.tilt));
+        signs.push(sign);
+    }
+    let mut s = DMatrix::<f64>::zeros(m, m);
     for (plane, members) in &labels {
+        if members.len() < least {
+            continue;
+        }
         let n = Vector3::new(plane.normal.x, plane.normal.y, plane.normal.z);
         let a = if n.x.abs() < 0.9 {
             Vector3::x()
@@ -218,41 +277,291 @@ fn best_possible(truth: &Rig, samples: &[Sample], planes: &[Plane], sigma: f64) 
         };
         let u = n.cross(&a).normalize();
         let v = n.cross(&u);
-        let mut b = DMatrix::<f64>::zeros(4, 3);
+        let mut b = DMatrix::<f64>::zeros(m, 3);
         let mut c = Matrix3::<f64>::zeros();
-        if members.len() < 50 {
-            continue;
-        }
         for &i in members {
-            let (d, al, be) = truth.physical(&samples[i]);
+            // The true angles: the commanded ones less half the backlash.
+            let (d, al0, be0) = truth.physical(&samples[i]);
+            let (sp, st) = signs[i];
+            let al = al0 - sp * (truth.pan_backlash / 2.0).to_radians();
+            let be = be0 - st * (truth.tilt_backlash / 2.0).to_radians();
             let (sa, ca) = al.sin_cos();
             let (sb, cb) = be.sin_cos();
             let x = truth.point(d, al, be);
             let x = Vector3::new(x.x, x.y, x.z);
-            let dx = [
-                Vector3::new(ca, sa, 0.0),
-                Vector3::new(-sa, ca, 0.0),
-                d * 1f64.to_radians() * Vector3::new(-ca * sb, -sa * sb, cb),
-                Vector3::new(ca * cb, sa * cb, sb),
-            ];
+            let p = Vector3::from(truth.pan_translation);
+            let d_tilt = d * 1f64.to_radians() * Vector3::new(-ca * sb, -sa * sb, cb);
+            let d_pan = 1f64.to_radians() * Vector3::new(-(x.y - p.y), x.x - p.x, 0.0);
+            let dx: Vec<Vector3<f64>> = terms
+                .iter()
+                .map(|t| match t {
+                    Term::TiltX => Vector3::new(ca, sa, 0.0),
+                    Term::TiltY => Vector3::new(-sa, ca, 0.0),
+                    Term::TiltOffset => d_tilt,
+                    Term::DistanceOffset => Vector3::new(ca * cb, sa * cb, sb),
+                    Term::PanBacklash => -sp / 2.0 * d_pan,
+                    Term::TiltBacklash => -st / 2.0 * d_tilt,
+                })
+                .collect();
             let q = n.dot(&Vector3::new(ca * cb, sa * cb, sb));
             if q.abs() < 0.15 {
                 continue; // grazing: the fit leaves these out too
             }
-            let g = DMatrix::from_iterator(4, 1, dx.iter().map(|d| n.dot(d) / q));
+            let g = DMatrix::from_iterator(m, 1, dx.iter().map(|d| n.dot(d) / q));
             let h = Vector3::new(u.dot(&x), v.dot(&x), 1.0) / q;
             s += &g * g.transpose();
             b += &g * DMatrix::from_row_slice(1, 3, h.as_slice());
             c += h * h.transpose();
         }
-        // A face seen by a handful of beams adds (next to) nothing.
-        let Some(ci) = c.try_inverse().filter(|_| members.len() >= 50) else {
+        let Some(ci) = c.try_inverse() else {
             continue;
         };
         s -= &b * DMatrix::from_column_slice(3, 3, ci.as_slice()) * b.transpose();
     }
     let inv = s.try_inverse().unwrap();
-    (0..4).map(|k| sigma * inv[(k, k)].sqrt()).collect()
+    (0..m).map(|k| sigma * inv[(k, k)].sqrt()).collect()
+}
+
+/// A truth with a hobby servo's pan backlash, 0.6–2°.
+fn with_pan_backlash(rng: &mut StdRng) -> Rig {
+    Rig {
+        pan_backlash: rng.random_range(0.6..2.0),
+        ..truth(rng)
+    }
+}
+
+/// The pan-serpentine scan of the seed author's scanner: rows along pan, each the other way.
+fn serpentine(pan_step: f64, tilt_step: f64) -> GridScan {
+    GridScan {
+        pan: (-90.0, 90.0),
+        tilt: (-40.0, 60.0),
+        pan_step,
+        tilt_step,
+        serpentine: true,
+    }
+}
+
+/// Survey grade (2 mm, 0.5°) recovers the pan backlash within 0.02°; hobby grade (1 cm, 1°)
+/// within 4 of its sigmas; both clouds, converted with the fitted rig, lie within 1.3× the
+/// range noise of the true surfaces (with the backlash left out, several times that).
+fn serpentine_scans_recover_the_backlash() {
+    let (mut rng, seed) = rng("calibrate-backlash");
+    for (grade, noise, step, room) in [
+        ("survey", 0.002, 0.5, Scene::default()),
+        ("hobby", 0.01, 1.0, random_room(&mut rng)),
+    ] {
+        let truth = with_pan_backlash(&mut rng);
+        let (samples, planes) = serpentine(step, step).scan_with_noise(&truth, &room, noise, seed);
+        let what = format!("PANTILT_SEED={seed} {grade}: truth {truth:?}");
+        let cal = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
+            .unwrap_or_else(|e| panic!("{what}: {}", e.chain()));
+        let (v, s) = term(&cal, Term::PanBacklash);
+        let err = v - truth.pan_backlash;
+        common::note(&format!(
+            "{grade} pan_backlash: error {err:.2e}°, sigma {s:.2e}°"
+        ));
+        if grade == "survey" {
+            assert!(err.abs() <= 0.02, "{what}: pan_backlash {v} ± {s}");
+        }
+        for t in STATIC.into_iter().chain([Term::PanBacklash]) {
+            let (v, s) = term(&cal, t);
+            let err = v - t.get(&truth);
+            assert!(
+                err.abs() <= 4.0 * s,
+                "{what}: {t:?} {v} off by {err:e}, more than 4 × its sigma {s:e}"
+            );
+        }
+        // The tilt sweeps one way (row after row down): its backlash cannot be seen.
+        let kept = cal.kept.iter().find(|k| k.term == Term::TiltBacklash);
+        assert!(
+            kept.is_some_and(|k| k.why.contains("cannot be seen")),
+            "{what}: {:?}",
+            cal.kept
+        );
+        let fitted = rms_to_surfaces(&cal.rig, &samples, &planes);
+        let without = rms_to_surfaces(
+            &Rig {
+                pan_backlash: 0.0,
+                ..cal.rig.clone()
+            },
+            &samples,
+            &planes,
+        );
+        common::note(&format!(
+            "{grade}: RMS to the surfaces {fitted:.5} m fitted, {without:.5} m without the \
+             backlash (noise {noise} m)"
+        ));
+        assert!(
+            fitted <= 1.3 * noise,
+            "{what}: RMS {fitted} m against the noise {noise} m"
+        );
+    }
+}
+
+/// Columns along tilt, each the other way (a tilting 2D lidar's nodding): the tilt backlash is
+/// seen and fitted with the tilt's zero, the pan's (one way) not.
+fn a_tilt_serpentine_recovers_the_tilt_backlash() {
+    let (mut rng, seed) = rng("calibrate-tilt-backlash");
+    let truth = Rig {
+        tilt_backlash: rng.random_range(0.6..2.0),
+        ..truth(&mut rng)
+    };
+    let mut angles = Vec::new();
+    for (column, pan) in (-90..=90).step_by(1).enumerate() {
+        for j in 0..=100 {
+            let j = if column % 2 == 1 { 100 - j } else { j };
+            angles.push((pan as f64, -40.0 + j as f64));
+        }
+    }
+    let sigma = 0.005;
+    let (samples, planes) = scan_angles(&angles, &truth, &Scene::default(), sigma, seed);
+    let what = format!("PANTILT_SEED={seed}: truth {truth:?}");
+    let cal = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
+        .unwrap_or_else(|e| panic!("{what}: {}", e.chain()));
+    let terms = [
+        Term::TiltX,
+        Term::TiltY,
+        Term::TiltOffset,
+        Term::DistanceOffset,
+        Term::TiltBacklash,
+    ];
+    let best = best_possible(&truth, &samples, &planes, sigma, &terms, 50);
+    for (k, t) in terms.into_iter().enumerate() {
+        let (v, s) = term(&cal, t);
+        let err = v - t.get(&truth);
+        common::note(&format!(
+            "tilt serpentine {t:?}: error {err:.2e}, sigma {s:.2e}, best possible {:.2e}",
+            best[k]
+        ));
+        assert!(
+            err.abs() <= 4.0 * s,
+            "{what}: {t:?} {v} off by {err:e}, sigma {s:e}"
+        );
+        assert!(
+            s <= 1.5 * best[k] && s >= best[k] / 1.5,
+            "{what}: {t:?} sigma {s:e} against the best possible {:e}",
+            best[k]
+        );
+    }
+    assert!(cal.kept.iter().any(|k| k.term == Term::PanBacklash));
+    let fitted = rms_to_surfaces(&cal.rig, &samples, &planes);
+    assert!(fitted <= 1.3 * sigma, "{what}: RMS {fitted}");
+}
+
+/// A one-way raster (rows flying back) hides a backlash in the angle's zero: calibrate says it
+/// cannot be seen, keeps it, fits the rest, and succeeds (the command line too, exit 0).
+fn a_one_way_scan_says_backlash_cannot_be_seen() {
+    let (mut rng, seed) = rng("calibrate-one-way");
+    let truth = with_pan_backlash(&mut rng);
+    let scan = GridScan {
+        serpentine: false,
+        ..serpentine(1.0, 1.0)
+    };
+    let (samples, _) = scan.scan_with_noise(&truth, &Scene::default(), 0.005, seed);
+    let what = format!("PANTILT_SEED={seed}: truth {truth:?}");
+    let cal = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
+        .unwrap_or_else(|e| panic!("{what}: {}", e.chain()));
+    for t in [Term::PanBacklash, Term::TiltBacklash] {
+        let kept = cal.kept.iter().find(|k| k.term == t);
+        assert!(
+            kept.is_some_and(|k| k.why.contains("cannot be seen") && k.value == 0.0),
+            "{what}: {t:?}: {:?}",
+            cal.kept
+        );
+    }
+    for t in STATIC {
+        let (v, s) = term(&cal, t);
+        assert!(
+            (v - t.get(&truth)).abs() <= 4.0 * s,
+            "{what}: {t:?} {v} ± {s}"
+        );
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("raster.bin"), bytemuck::cast_slice(&samples)).unwrap();
+    let (ok, _, err) = run_cli(&["calibrate", "raster.bin", "-o", "fitted.toml"], d);
+    assert!(ok, "{what}: {err}");
+    assert!(
+        err.contains("pan_backlash") && err.contains("cannot be seen"),
+        "{err}"
+    );
+    let (ok, _, err) = run_cli(&["calibrate", "raster.bin", "-q", "-o", "q.toml"], d);
+    assert!(
+        ok && err.contains("warning: pan_backlash not fitted"),
+        "{err}"
+    );
+    let fitted = std::fs::read_to_string(d.join("fitted.toml")).unwrap();
+    assert!(fitted.contains("cannot be seen"), "{fitted}");
+}
+
+/// A sparse scan as the seed author's (3° × 5°, 1 cm, about 800 samples): each term either
+/// fitted with a sigma within 1.5× the best possible and an error within 4 of it, or kept
+/// with its sigma named; the whole calibration refused only when no plane is found.
+fn sparse_scans_fit_what_their_planes_fix() {
+    let (mut rng, seed) = rng("calibrate-sparse");
+    let (mut fitted, mut kept) = (0, 0);
+    for round in 0..3 {
+        let truth = truth(&mut rng);
+        let room = if round == 0 {
+            Scene::default()
+        } else {
+            random_room(&mut rng)
+        };
+        let scan = GridScan {
+            pan: (-60.0, 60.0),
+            tilt: (-40.0, 60.0),
+            pan_step: 3.0,
+            tilt_step: 5.0,
+            serpentine: true,
+        };
+        let sigma = 0.01;
+        let (samples, planes) = scan.scan_with_noise(&truth, &room, sigma, seed + round);
+        let what = format!(
+            "PANTILT_SEED={seed} round {round}: {} samples",
+            samples.len()
+        );
+        let opts = CalibrateOptions {
+            fit: STATIC.to_vec(),
+            ..CalibrateOptions::default()
+        };
+        let cal = pantilt::calibrate(&samples, &Rig::default(), &opts)
+            .unwrap_or_else(|e| panic!("{what}: {}", e.chain()));
+        let terms: Vec<Term> = cal.terms.iter().map(|t| t.term).collect();
+        let best = best_possible(&truth, &samples, &planes, sigma, &terms, 30);
+        for (k, f) in cal.terms.iter().enumerate() {
+            let err = f.value - f.term.get(&truth);
+            common::note(&format!(
+                "sparse round {round} {:?}: error {err:.2e}, sigma {:.2e}, best possible {:.2e}",
+                f.term, f.sigma, best[k]
+            ));
+            assert!(
+                err.abs() <= 4.0 * f.sigma,
+                "{what}: {:?} off by {err:e}, sigma {:e}",
+                f.term,
+                f.sigma
+            );
+            assert!(
+                f.sigma <= 1.5 * best[k] && f.sigma >= best[k] / 1.5,
+                "{what}: {:?} sigma {:e} against the best possible {:e}",
+                f.term,
+                f.sigma,
+                best[k]
+            );
+        }
+        for k in &cal.kept {
+            assert!(
+                k.sigma.is_some() && k.why.contains("sigma would be"),
+                "{what}: {k:?}"
+            );
+        }
+        fitted += cal.terms.len();
+        kept += cal.kept.len();
+    }
+    common::note(&format!("sparse: {fitted} terms fitted, {kept} kept"));
+    assert!(
+        fitted >= 6,
+        "PANTILT_SEED={seed}: only {fitted} of 12 terms fitted"
+    );
 }
 
 fn random_ranges_are_refused() {
@@ -271,39 +580,70 @@ fn random_ranges_are_refused() {
     );
 }
 
-/// A corridor: two parallel walls and nothing else.
-fn parallel_walls_are_refused() {
+/// Planes that cannot fix every term: a corridor (two parallel walls, seen from many pan
+/// angles, fixes all four) and a bare floor (which cannot tell where along it a point moved:
+/// the tilt bracket's tx and ty are kept, named with their sigmas, the others fitted).
+fn parallel_walls_keep_what_they_cannot_fix() {
     let (mut rng, seed) = rng("calibrate-corridor");
-    let truth = truth(&mut rng);
-    let mut samples = Vec::new();
-    for (pan, tilt) in scan(0.5).angles() {
-        let (a, b) = (pan.to_radians(), tilt.to_radians());
-        let o = truth.pivot(a);
-        let dir = Rig::beam_direction(a, b);
-        // Walls at y = ±1.5 m, reached within 10 m.
-        let s = if dir.y > 0.0 {
-            (1.5 - o.y) / dir.y
-        } else {
-            (-1.5 - o.y) / dir.y
-        };
-        if !(s > 0.0 && s < 10.0) {
-            continue;
+    for scene in ["corridor", "floor"] {
+        let truth = truth(&mut rng);
+        let mut samples = Vec::new();
+        for (pan, tilt) in scan(0.5).angles() {
+            let (a, b) = (pan.to_radians(), tilt.to_radians());
+            let o = truth.pivot(a);
+            let dir = Rig::beam_direction(a, b);
+            let s = match scene {
+                // Walls at y = ±1.5 m.
+                "corridor" if dir.y > 0.0 => (1.5 - o.y) / dir.y,
+                "corridor" => (-1.5 - o.y) / dir.y,
+                // A floor 1 m down.
+                _ => (-1.0 - o.z) / dir.z,
+            };
+            // Reached within 10 m.
+            if !(s > 0.0 && s < 10.0) {
+                continue;
+            }
+            let d = s + 0.002 * rng.random_range(-1.0..1.0);
+            let raw_b = tilt - truth.tilt_offset;
+            samples.push(Sample::new(
+                (d - truth.distance_offset) as f32,
+                pan as f32,
+                raw_b as f32,
+            ));
         }
-        let d = s + 0.002 * rng.random_range(-1.0..1.0);
-        let raw_b = tilt - truth.tilt_offset;
-        samples.push(Sample::new(
-            (d - truth.distance_offset) as f32,
-            pan as f32,
-            raw_b as f32,
-        ));
+        let what = format!("PANTILT_SEED={seed} {scene}");
+        let cal = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
+            .unwrap_or_else(|e| panic!("{what}: {}", e.chain()));
+        let poor: Vec<Term> = cal
+            .kept
+            .iter()
+            .filter(|k| k.sigma.is_some())
+            .map(|k| k.term)
+            .collect();
+        for k in cal.kept.iter().filter(|k| k.sigma.is_some()) {
+            assert!(
+                k.why.contains("sigma would be") && k.why.contains("one direction"),
+                "{what}: {k:?}"
+            );
+        }
+        if scene == "floor" {
+            assert!(
+                poor.contains(&Term::TiltX) && poor.contains(&Term::TiltY),
+                "{what}: {:?}",
+                cal.kept
+            );
+        }
+        common::note(&format!("{scene}: kept {poor:?}"));
+        for f in &cal.terms {
+            let err = f.value - f.term.get(&truth);
+            assert!(
+                err.abs() <= 4.0 * f.sigma,
+                "{what}: {:?} off by {err:e}, sigma {:e}",
+                f.term,
+                f.sigma
+            );
+        }
     }
-    let err = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
-        .expect_err("parallel walls cannot fix every term");
-    let msg = err.chain();
-    assert!(
-        msg.contains("poorly conditioned") || msg.contains("plane"),
-        "PANTILT_SEED={seed}: {msg}"
-    );
 }
 
 fn the_command_line_writes_a_rig_convert_accepts() {
@@ -414,7 +754,7 @@ fn far_starts_recover_or_are_refused_never_wrong() {
         let what = format!("PANTILT_SEED={seed} start {off:+}° off");
         match pantilt::calibrate(&samples, &start, &CalibrateOptions::default()) {
             Ok(cal) => {
-                for t in Term::ALL {
+                for t in STATIC {
                     let (v, s) = term(&cal, t);
                     let err = v - t.get(&truth);
                     assert!(

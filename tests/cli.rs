@@ -12,6 +12,7 @@ fn main() {
             "demo_runs_and_says_what_it_wrote",
             demo_runs_and_says_what_it_wrote,
         ),
+        common::cpu("info_names_the_scan_pattern", info_names_the_scan_pattern),
         common::cpu(
             "gpu_backend_without_an_adapter_is_a_clear_error",
             gpu_backend_without_an_adapter_is_a_clear_error,
@@ -213,6 +214,7 @@ fn demo_runs_and_says_what_it_wrote() {
         "{fitted}"
     );
     assert!(fitted.contains("#   tilt_offset"), "{fitted}");
+    assert!(fitted.contains("#   pan_backlash"), "{fitted}");
     pantilt::Rig::from_toml(&fitted, "fitted.toml".as_ref()).unwrap();
     for image in [
         "depth.png",
@@ -529,6 +531,39 @@ fn the_library_transform_gives_nan_for_invalid_samples() {
         assert!(
             p.x.is_nan() && p.y.is_nan() && p.z.is_nan(),
             "{s:?} gave {p:?}"
+        );
+    }
+}
+
+/// `info` says how the servos moved: a serpentine's rows, steps and turns; a raster's
+/// fly-backs; the slow axis one way.
+fn info_names_the_scan_pattern() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for serpentine in [true, false] {
+        let mut csv = String::from("distance,pan,tilt\n");
+        for row in 0..9 {
+            for i in 0..31 {
+                let i = if serpentine && row % 2 == 1 {
+                    30 - i
+                } else {
+                    i
+                };
+                csv += &format!("2.5,{},{}\n", -45 + 3 * i, 40 - 5 * row);
+            }
+        }
+        std::fs::write(d.join("scan.csv"), csv).unwrap();
+        let (ok, out, err) = run_cli(&["info", "scan.csv"], d);
+        assert!(ok, "{err}");
+        let want = if serpentine {
+            "pattern:  pan serpentine, 9 sweeps of 31 positions, 3.000° steps, 8 turns"
+        } else {
+            "pattern:  pan one-way, 9 sweeps of 31 positions, 3.000° steps, 8 fly-backs"
+        };
+        assert!(out.contains(want), "{out}");
+        assert!(
+            out.contains("tilt one-way, 1 sweep of 9 positions, 5.000° steps"),
+            "{out}"
         );
     }
 }

@@ -674,7 +674,9 @@ fn signals_stop_every_command_within_a_second() {
             if ok {
                 // It finished before the signal came: nothing to check but the output.
                 assert!(out.is_empty() || d.join(out).exists(), "{what}");
+                // Its outputs go, so that the next run's are its own.
                 let _ = std::fs::remove_file(d.join(out));
+                let _ = std::fs::remove_file(d.join("p.png"));
                 continue;
             }
             assert!(err.contains("interrupted"), "{what}: {err}");

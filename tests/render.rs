@@ -184,21 +184,29 @@ fn gpu_matches_cpu_on_random_clouds_and_cameras() {
     let mut drawn = [0; 2];
     for round in 0..6 {
         let mut rig = common::random_rig(&mut rng, round % 2 == 1);
+        // The camera near the station: the cloud is around it, posed or not.
+        let mut station = DVec3::ZERO;
         if round >= 4 {
             // The pipelines placed by a station's pose.
             rig.pose = common::random_pose(&mut rng, 3.0);
+            station = DVec3::from(rig.pose.position);
+        }
+        if round % 3 == 1 {
+            common::with_backlash(&mut rng, &mut rig);
         }
         let samples = common::random_samples(&mut rng, &rig, 50_000);
-        let eye = DVec3::new(
-            rng.random_range(-2.0..2.0),
-            rng.random_range(-2.0..2.0),
-            rng.random_range(-2.0..2.0),
-        );
-        let look = DVec3::new(
-            rng.random_range(-5.0..5.0),
-            rng.random_range(-5.0..5.0),
-            rng.random_range(-5.0..5.0),
-        );
+        let eye = station
+            + DVec3::new(
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+            );
+        let look = station
+            + DVec3::new(
+                rng.random_range(-5.0..5.0),
+                rng.random_range(-5.0..5.0),
+                rng.random_range(-5.0..5.0),
+            );
         let cam = Camera {
             fov_deg: rng.random_range(20.0..150.0),
             point_size: rng.random_range(1..4),
@@ -213,13 +221,16 @@ fn gpu_matches_cpu_on_random_clouds_and_cameras() {
         let cpu = cpu_image(&rig, &cam, &samples);
         let params = pantilt::hooks::camera_params(&cam).unwrap();
         let mut stage = GpuDepth::new(gpu.clone(), &params).unwrap();
-        stage.draw(&KernelParams::new(&rig), &samples).unwrap();
+        let sweeps = common::sweeps(&rig, &samples);
+        stage
+            .draw_swept(&KernelParams::new(&rig), &samples, sweeps.as_deref())
+            .unwrap();
         let g = DepthImage::from_bits(params.width, params.height, stage.finish().unwrap());
         // Same operations in the same order, but a driver may fuse a multiply-add: depths
         // then differ in the last bits (the f32 bound of the transform, 16 u·R, with R up to
         // 100 m plus the eye's distance: 2e-4 m), and now and then a point crosses a pixel
         // edge. Pixels count as equal within that bound; at most 0.5% may differ otherwise.
-        let tol = 16.0 * common::U * (100.0 + 0.4 + eye.length());
+        let tol = 16.0 * common::U * (100.0 + 0.4 + (eye - station).length() + station.length());
         let differ = cpu
             .metres
             .iter()
@@ -259,7 +270,15 @@ fn projected_image(
     let k = KernelParams::new(rig);
     let mut points = vec![pantilt::Point::default(); samples.len()];
     let mut codes = vec![0u8; samples.len()];
-    pantilt::hooks::cpu::transform_classify(kernel, &k, samples, &mut points, &mut codes);
+    let sweeps = common::sweeps(rig, samples);
+    pantilt::hooks::cpu::transform_classify(
+        kernel,
+        &k,
+        samples,
+        sweeps.as_deref(),
+        &mut points,
+        &mut codes,
+    );
     let c = pantilt::hooks::camera_params(cam).unwrap();
     let (w, h) = (c.width as i64, c.height as i64);
     let mut bits = vec![u32::MAX; (w * h) as usize];
@@ -297,6 +316,9 @@ fn cpu_render_is_the_transform_then_the_projection() {
         let mut rig = common::random_rig(&mut rng, round % 2 == 1);
         if round % 3 == 2 {
             rig.pose = common::random_pose(&mut rng, 3.0);
+        }
+        if round % 4 == 1 {
+            common::with_backlash(&mut rng, &mut rig);
         }
         // Any count (the kernels' groups of 16 and blocks of 4096 leave tails), and a few
         // invalid samples.
@@ -349,11 +371,18 @@ fn cpu_render_is_the_transform_then_the_projection() {
                     kernel,
                     &pantilt::hooks::camera_params(&cam).unwrap(),
                 );
-                shared.draw(&KernelParams::new(&rig), &samples);
+                let sweeps = common::sweeps(&rig, &samples);
+                shared.draw_swept(&KernelParams::new(&rig), &samples, sweeps.as_deref());
                 let shared = DepthImage::from_bits(cam.width, cam.height, shared.finish());
+                let differ = shared
+                    .metres
+                    .iter()
+                    .zip(&img.metres)
+                    .filter(|(a, b)| a.to_bits() != b.to_bits())
+                    .count();
                 assert_eq!(
-                    shared, img,
-                    "PANTILT_SEED={seed} round {round}: shared buffer"
+                    differ, 0,
+                    "PANTILT_SEED={seed} round {round}: shared buffer, pixels differ"
                 );
             }
         }

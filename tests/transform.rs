@@ -3,6 +3,7 @@
 mod common;
 
 use common::{cpu, gpu, gpu_test, random_pose, random_rig, random_samples, rng, tolerance};
+use common::{sweeps, with_backlash};
 use pantilt::cpu::reference;
 use pantilt::hooks::cpu as fast;
 use pantilt::hooks::GpuTransform;
@@ -37,18 +38,23 @@ fn main() {
             "gpu_decodes_packed_records_as_the_cpu_does",
             gpu_decodes_packed_records_as_the_cpu_does,
         ),
+        gpu_test(
+            "backlash_follows_every_sample_through_readers_and_chunks",
+            backlash_follows_every_sample_through_readers_and_chunks,
+        ),
     ]);
 }
 
 /// Both CPU kernels that ship.
 const KERNELS: [CpuKernel; 2] = [CpuKernel::Fastest, CpuKernel::Portable];
 
-/// Checks `got` against the f64 reference point by point; returns the worst error/tolerance.
+/// Checks `got` against the f64 reference point by point (the capture's points in order: a
+/// servo's backlash follows from the samples before); returns the worst error/tolerance.
 fn check(what: &str, seed: u64, rig: &Rig, samples: &[Sample], got: &[Point]) -> f64 {
     assert_eq!(got.len(), samples.len(), "{what}: one point per sample");
     let mut worst = 0.0f64;
-    for (i, (s, p)) in samples.iter().zip(got).enumerate() {
-        let want = reference::transform_sample(rig, s);
+    let reference = reference::transform_f64(rig, samples);
+    for (i, ((s, p), want)) in samples.iter().zip(got).zip(reference).enumerate() {
         let err = (glam::DVec3::new(p.x as f64, p.y as f64, p.z as f64) - want).length();
         let tol = tolerance(rig, s);
         assert!(
@@ -63,12 +69,15 @@ fn check(what: &str, seed: u64, rig: &Rig, samples: &[Sample], got: &[Point]) ->
 
 const SIZES: [usize; 6] = [1, 255, 256, 257, 1000, 4099];
 
-/// A random rig for round `round`: calibrated on odd rounds, and on every third round placed
-/// as a station up to 1 km away.
+/// A random rig for round `round`: calibrated on odd rounds, on every third round placed as a
+/// station up to 1 km away, and with servo backlash on three rounds in four.
 fn posed_rig(rng: &mut rand::rngs::StdRng, round: usize) -> Rig {
     let mut rig = random_rig(rng, round % 2 == 1);
     if round % 3 == 2 {
         rig.pose = random_pose(rng, 1000.0);
+    }
+    if round % 4 != 3 {
+        with_backlash(rng, &mut rig);
     }
     rig
 }
@@ -81,7 +90,9 @@ fn fast_matches_reference_on_random_rigs_and_samples() {
             let rig = posed_rig(&mut rng, round);
             let samples = random_samples(&mut rng, &rig, *n);
             let mut out = vec![Point::default(); *n];
-            fast::transform(kernel, &KernelParams::new(&rig), &samples, &mut out);
+            let sweeps = sweeps(&rig, &samples);
+            let k = KernelParams::new(&rig);
+            fast::transform_swept(kernel, &k, &samples, sweeps.as_deref(), &mut out);
             let what = format!("cpu {kernel:?}");
             worst = worst.max(check(&what, seed, &rig, &samples, &out));
         }
@@ -100,8 +111,14 @@ fn gpu_matches_reference_on_random_rigs_and_samples() {
         let rig = posed_rig(&mut rng, round);
         let samples = random_samples(&mut rng, &rig, *n);
         let mut out = vec![Point::default(); *n];
+        let sweeps = sweeps(&rig, &samples);
         stage
-            .transform(&KernelParams::new(&rig), &samples, &mut out)
+            .transform_swept(
+                &KernelParams::new(&rig),
+                &samples,
+                sweeps.as_deref(),
+                &mut out,
+            )
             .unwrap();
         worst = worst.max(check("gpu", seed, &rig, &samples, &out));
     }
@@ -120,11 +137,14 @@ fn gpu_chunks_and_2d_dispatch_cover_every_sample() {
         // which take the two buffer sets in turn with two chunks in flight.
         stage.set_limits_for_test(1000, 3);
         for n in [1, 999, 1000, 1001, 3500, 9999] {
-            let rig = random_rig(&mut rng, true);
+            let mut rig = random_rig(&mut rng, true);
+            with_backlash(&mut rng, &mut rig);
             let samples = random_samples(&mut rng, &rig, n);
             let mut out = vec![Point::new(-7.0, -7.0, -7.0); n];
+            let sweeps = sweeps(&rig, &samples);
+            let k = KernelParams::new(&rig);
             stage
-                .transform(&KernelParams::new(&rig), &samples, &mut out)
+                .transform_swept(&k, &samples, sweeps.as_deref(), &mut out)
                 .unwrap();
             check(&what, seed, &rig, &samples, &out);
         }
@@ -136,16 +156,18 @@ fn gpu_and_fast_agree_closely() {
     // driver contracts a multiply-add. Their gap is far inside either's tolerance.
     let gpu = gpu();
     let (mut rng, seed) = rng("gpu_and_fast_agree");
-    let rig = random_rig(&mut rng, true);
+    let mut rig = random_rig(&mut rng, true);
+    with_backlash(&mut rng, &mut rig);
     let samples = random_samples(&mut rng, &rig, 50_000);
     let k = KernelParams::new(&rig);
     let (mut a, mut b) = (
         vec![Point::default(); samples.len()],
         vec![Point::default(); samples.len()],
     );
-    fast::transform(CpuKernel::Fastest, &k, &samples, &mut a);
+    let sweeps = sweeps(&rig, &samples);
+    fast::transform_swept(CpuKernel::Fastest, &k, &samples, sweeps.as_deref(), &mut a);
     GpuTransform::new(gpu)
-        .transform(&k, &samples, &mut b)
+        .transform_swept(&k, &samples, sweeps.as_deref(), &mut b)
         .unwrap();
     for (i, s) in samples.iter().enumerate() {
         let gap = ((a[i].x - b[i].x) as f64)
@@ -184,24 +206,35 @@ fn every_cpu_kernel_is_bit_identical_to_one_sample_at_a_time() {
     // transform-and-classify pass gives the same points as the transform alone.
     let (mut rng, seed) = rng("vector_vs_scalar");
     for kernel in KERNELS {
-        // Every specialization: with and without angle offsets, degrees and radians, a pose.
-        for round in 0..12 {
+        // Every specialization: with and without angle offsets, degrees and radians, a pose,
+        // servo backlash (and with it, each sample alone: a chunk of one sample).
+        for round in 0..16 {
             let mut rig = random_rig(&mut rng, round % 2 == 1);
             rig.angle_unit = Some([AngleUnit::Deg, AngleUnit::Rad][(round / 2) % 2]);
-            if round >= 8 {
+            if (8..12).contains(&round) {
                 rig.pose = random_pose(&mut rng, 1000.0);
+            }
+            if round >= 12 {
+                with_backlash(&mut rng, &mut rig);
             }
             let samples = random_samples(&mut rng, &rig, 10_007);
             let k = KernelParams::new(&rig);
             let n = samples.len();
-            let (mut a, mut b, mut c) = (
+            let (mut a, mut b, mut c, mut d) = (
+                vec![Point::default(); n],
                 vec![Point::default(); n],
                 vec![Point::default(); n],
                 vec![Point::default(); n],
             );
-            fast::transform(kernel, &k, &samples, &mut a);
-            fast::transform_scalar(&k, &samples, &mut b, kernel.fuses());
-            fast::transform_classify(kernel, &k, &samples, &mut c, &mut vec![0; n]);
+            let sweeps = sweeps(&rig, &samples);
+            let sw = sweeps.as_deref();
+            fast::transform_swept(kernel, &k, &samples, sw, &mut a);
+            fast::transform_scalar(&k, &samples, sw, &mut b, kernel.fuses());
+            fast::transform_classify(kernel, &k, &samples, sw, &mut c, &mut vec![0; n]);
+            for i in 0..n {
+                let one = sw.map(|w| &w[i..i + 1]);
+                fast::transform_swept(kernel, &k, &samples[i..i + 1], one, &mut d[i..i + 1]);
+            }
             let bits = |p: &Point| [p.x, p.y, p.z].map(f32::to_bits);
             for (i, ((p, q), r)) in a.iter().zip(&b).zip(&c).enumerate() {
                 assert_eq!(
@@ -209,6 +242,11 @@ fn every_cpu_kernel_is_bit_identical_to_one_sample_at_a_time() {
                     bits(q),
                     "PANTILT_SEED={seed}: {kernel:?} round {round} sample {i} {:?}",
                     samples[i]
+                );
+                assert_eq!(
+                    bits(p),
+                    bits(&d[i]),
+                    "PANTILT_SEED={seed}: {kernel:?} round {round}: sample {i} alone"
                 );
                 let same_nan = p.x.is_nan() && r.x.is_nan();
                 assert!(
@@ -294,13 +332,20 @@ fn gpu_decodes_packed_records_as_the_cpu_does() {
             assert_eq!(spec, "distance:f32,pan:f32,tilt:f32", "{what}");
             continue;
         };
-        let rig = random_rig(&mut rng, true);
+        let mut rig = random_rig(&mut rng, true);
+        if round % 2 == 1 {
+            with_backlash(&mut rng, &mut rig);
+        }
         let k = KernelParams::new(&rig);
         let (mut decoded, mut from_samples) =
             (vec![Point::default(); n], vec![Point::default(); n]);
-        stage.transform_packed(&k, packed, &mut decoded).unwrap();
+        let sweeps = sweeps(&rig, &chunk.samples);
+        let sw = sweeps.as_deref();
         stage
-            .transform(&k, &chunk.samples, &mut from_samples)
+            .transform_packed(&k, packed, sw, &mut decoded)
+            .unwrap();
+        stage
+            .transform_swept(&k, &chunk.samples, sw, &mut from_samples)
             .unwrap();
         for (i, (a, b)) in decoded.iter().zip(&from_samples).enumerate() {
             let bits = |p: &Point| [p.x, p.y, p.z].map(f32::to_bits);
@@ -310,6 +355,132 @@ fn gpu_decodes_packed_records_as_the_cpu_does() {
                 "{what}: record {i}: {:?}",
                 chunk.samples[i]
             );
+        }
+    }
+}
+
+/// A servo's backlash through the whole command: a serial log (a bad line, invalid samples,
+/// rows left out by --where) and raw records, converted on the CPU and the GPU in chunks of
+/// one sample, of seven and of the default size, give the f64 reference's points of the
+/// capture (every sample moving the servos, the invalid and the left-out ones too, the bad
+/// line not); the CPU's bytes are the same for every chunking. The rig's pan scale is
+/// negative: the sign follows the commanded angle, with no other setting.
+fn backlash_follows_every_sample_through_readers_and_chunks() {
+    use rand::Rng;
+    let (mut rng, seed) = rng("backlash_readers");
+    let rig = Rig {
+        pan_scale: -1.0,
+        pan_backlash: rng.random_range(0.6..2.0),
+        tilt_backlash: rng.random_range(0.6..2.0),
+        tilt_translation: [0.03, 0.01, 0.04],
+        ..Rig::default()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("rig.toml"),
+        format!(
+            "pan_scale = -1.0\npan_backlash = {}\ntilt_backlash = {}\n\
+             tilt_translation = [0.03, 0.01, 0.04]\n",
+            rig.pan_backlash, rig.tilt_backlash
+        ),
+    )
+    .unwrap();
+    // A serpentine of 9 rows of 31, now and then a sample out of range, two runs.
+    let mut samples = Vec::new();
+    let mut runs = Vec::new();
+    for row in 0..9 {
+        for i in 0..31 {
+            let i = if row % 2 == 1 { 30 - i } else { i };
+            let d = if rng.random_bool(0.1) {
+                0.0
+            } else {
+                rng.random_range(0.5..9.0)
+            };
+            samples.push(Sample::new(
+                d,
+                -45.0 + 3.0 * i as f32,
+                40.0 - 5.0 * row as f32,
+            ));
+            runs.push(rng.random_range(1..=2u8));
+        }
+    }
+    let mut csv = String::from("distance,pan,tilt,run\n");
+    for (i, (s, run)) in samples.iter().zip(&runs).enumerate() {
+        csv += &format!("{},{},{},{run}\n", s.distance, s.pan, s.tilt);
+        if i == 100 {
+            csv += "3.2,9\u{fffd}7,,1\n"; // mangled by the serial link: no sample
+        }
+    }
+    std::fs::write(d.join("log.csv"), csv).unwrap();
+    std::fs::write(d.join("scan.bin"), bytemuck::cast_slice(&samples)).unwrap();
+    let reference = reference::transform_f64(&rig, &samples);
+    let want = |keep: &dyn Fn(usize) -> bool| -> Vec<(usize, glam::DVec3)> {
+        (0..samples.len())
+            .filter(|&i| samples[i].distance > 0.0 && keep(i))
+            .map(|i| (i, reference[i]))
+            .collect()
+    };
+    let read = |name: &str| -> Vec<[f32; 3]> {
+        std::fs::read_to_string(d.join(name))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let v: Vec<f32> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+                [v[0], v[1], v[2]]
+            })
+            .collect()
+    };
+    for (input, extra, keep) in [
+        (
+            "log.csv",
+            &["--where", "run=1", "--on-bad-line", "skip"][..],
+            &(|i: usize| runs[i] == 1) as &dyn Fn(usize) -> bool,
+        ),
+        ("scan.bin", &[][..], &|_: usize| true),
+    ] {
+        let want = want(keep);
+        let mut cpu_bytes: Option<Vec<u8>> = None;
+        for backend in ["cpu", "gpu"] {
+            for chunk in ["1", "7", "0"] {
+                let what = format!(
+                    "PANTILT_SEED={seed} {input} on the {backend}, chunks of {chunk}: {rig:?}"
+                );
+                let mut args = vec![
+                    "convert",
+                    input,
+                    "--rig",
+                    "rig.toml",
+                    "-o",
+                    "out.xyz",
+                    "--backend",
+                    backend,
+                    "--chunk",
+                    chunk,
+                ];
+                args.extend(extra);
+                let (ok, _, err) = common::run_cli(&args, d);
+                assert!(ok, "{what}: {err}");
+                let got = read("out.xyz");
+                assert_eq!(got.len(), want.len(), "{what}: points");
+                for (p, (i, w)) in got.iter().zip(&want) {
+                    let err =
+                        (glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - *w).length();
+                    let tol = tolerance(&rig, &samples[*i]);
+                    assert!(
+                        err <= tol,
+                        "{what}: sample {i} {:?}: {p:?} against {w:?}",
+                        samples[*i]
+                    );
+                }
+                let bytes = std::fs::read(d.join("out.xyz")).unwrap();
+                if backend == "cpu" {
+                    match &cpu_bytes {
+                        Some(b) => assert!(*b == bytes, "{what}: not the bytes of chunks of 1"),
+                        None => cpu_bytes = Some(bytes),
+                    }
+                }
+            }
         }
     }
 }

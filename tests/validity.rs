@@ -142,7 +142,7 @@ fn the_fast_test_classifies_exactly_as_the_f64_definition() {
         for kernel in [CpuKernel::Fastest, CpuKernel::Portable] {
             let mut fused = vec![9; samples.len()];
             let mut points = vec![Point::default(); samples.len()];
-            let any = fast::transform_classify(kernel, &k, &samples, &mut points, &mut fused);
+            let any = fast::transform_classify(kernel, &k, &samples, None, &mut points, &mut fused);
             assert_eq!(fused, want, "PANTILT_SEED={seed} {kernel:?} rig {rig:?}");
             assert_eq!(any, want.iter().any(|&c| c != 0));
         }

@@ -9,7 +9,7 @@ bracket translations, servo zeros, scales and range limits (the keys of a rig fi
     array([[2.5, 0. , 0. ]], dtype=float32)
 
 Points are metres in the seed frame (x forward, y right, z up). `read` and `convert` take the
-command line's input options as keyword arguments; `render`, `range_image` and `calibrate` are
+command line's input options as keyword arguments; `render`, `range_image`, `calibrate` and `info` are
 its other jobs. The GIL is released while they work; errors are `ValueError`, or `OSError`
 for a file, with the message the command line prints.
 """
@@ -18,11 +18,13 @@ from ._native import (
     BadLineWarning,
     Calibration,
     Counts,
+    Info,
     RangeImage,
     Rig,
     __version__,
     calibrate,
     convert,
+    info,
     range_image,
     read,
     render,
@@ -33,11 +35,13 @@ __all__ = [
     "BadLineWarning",
     "Calibration",
     "Counts",
+    "Info",
     "RangeImage",
     "Rig",
     "__version__",
     "calibrate",
     "convert",
+    "info",
     "range_image",
     "read",
     "render",

@@ -21,8 +21,8 @@ class BadLineWarning(UserWarning):
 class Rig:
     """A rig: the rig file's keys (`pan_translation`, `tilt_translation`, `angle_unit`,
     `distance_unit`, `pan_offset`, `tilt_offset`, `pan_scale`, `tilt_scale`,
-    `distance_offset`, `min_range`, `max_range`, `pose`), checked as the rig file's are, and
-    read back as attributes."""
+    `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, `pose`),
+    checked as the rig file's are, and read back as attributes."""
 
     pan_translation: list[float]
     tilt_translation: list[float]
@@ -33,6 +33,8 @@ class Rig:
     pan_scale: float
     tilt_scale: float
     distance_offset: float
+    pan_backlash: float
+    tilt_backlash: float
     min_range: float
     max_range: float
     pose: dict[str, object]
@@ -77,11 +79,13 @@ class RangeImage:
     stats: dict[str, int]
 
 class Calibration:
-    """A calibration: the fitted rig, its terms (key, value, sigma), the point-to-plane RMS
-    before and after (metres), the range noise (metres) and the number of planes."""
+    """A calibration: the fitted rig, its terms (key, value, sigma), the terms kept at their
+    start values (key, value, sigma or None, why), the point-to-plane RMS before and after
+    (metres), the range noise (metres) and the number of planes."""
 
     rig: Rig
     terms: list[dict[str, Union[str, float]]]
+    kept: list[dict[str, Union[str, float, None]]]
     rms_before: float
     rms_after: float
     noise: float
@@ -206,4 +210,35 @@ def calibrate(
     *,
     fit: Optional[Sequence[str]] = None,
 ) -> Calibration:
-    """The rig's offsets fitted from one scan of a room."""
+    """The rig's offsets (and its servos' backlash, where the scan sweeps an axis both ways)
+    fitted from one scan of a room."""
+
+class Info:
+    """What a scan holds, as `pantilt info` prints it: counts, the ranges of its valid
+    samples (metres, degrees; None when none is valid), their points' box, its columns and
+    runs, and how the servos moved: `pattern["pan"]["kind"]` is "serpentine", "one-way",
+    "irregular" or "still"."""
+
+    counts: Counts
+    distance: Optional[Tuple[float, float]]
+    pan: Optional[Tuple[float, float]]
+    tilt: Optional[Tuple[float, float]]
+    bbox: Optional[Tuple[Tuple[float, float, float], Tuple[float, float, float]]]
+    columns: list[str]
+    run_column: Optional[str]
+    runs: dict[str, int]
+    pattern: dict[str, dict[str, object]]
+
+def info(
+    path: _Path,
+    rig: Optional[Rig] = None,
+    *,
+    format: Optional[Literal["raw", "text"]] = None,
+    layout: Optional[str] = None,
+    columns: Optional[str] = None,
+    delimiter: Optional[str] = None,
+    decimal: Optional[str] = None,
+    on_bad_line: Literal["error", "warn", "skip"] = "skip",
+    where: Optional[_Where] = None,
+) -> Info:
+    """Reads the scan to the end and describes it."""

@@ -10,20 +10,24 @@ use crate::rig::{rig_of, PyRig};
 use crate::signals::Interruptible;
 
 /// A calibration: the fitted `rig`, each fitted term as a dict (`key`, `value`, `sigma`),
-/// the point-to-plane RMS before and after (metres), the range noise, the planes used.
+/// each term asked for and kept at its start value as a dict (`key`, `value`, `sigma` or
+/// None, `why`: a backlash the scan cannot show, a term the planes do not fix), the
+/// point-to-plane RMS before and after (metres), the range noise, the planes used.
 #[pyclass(name = "Calibration", module = "pantilt", frozen, get_all)]
 pub(crate) struct PyCalibration {
     rig: PyRig,
     terms: Py<PyList>,
+    kept: Py<PyList>,
     rms_before: f64,
     rms_after: f64,
     noise: f64,
     planes: usize,
 }
 
-/// Fits the rig's unknown offsets (tx, ty, the tilt zero, the range bias) from one scan of
-/// a room (a file or an (N, 3) array), starting from `rig`; `fit` names the terms
-/// (default all four).
+/// Fits the rig's unknown offsets (tx, ty, the tilt zero, the range bias, the servos'
+/// backlash) from one scan of a room (a file or an (N, 3) array, in the order the samples
+/// were taken), starting from `rig`; `fit` names the terms (default all six, a backlash only
+/// where the scan sweeps its axis both ways).
 #[pyfunction]
 #[pyo3(signature = (scan, rig=None, *, fit=None))]
 pub(crate) fn calibrate(
@@ -57,11 +61,21 @@ pub(crate) fn calibrate(
         d.set_item("sigma", t.sigma)?;
         terms.append(d)?;
     }
+    let kept = PyList::empty(py);
+    for t in &cal.kept {
+        let d = PyDict::new(py);
+        d.set_item("key", t.term.key())?;
+        d.set_item("value", t.value)?;
+        d.set_item("sigma", t.sigma)?;
+        d.set_item("why", &t.why)?;
+        kept.append(d)?;
+    }
     Ok(PyCalibration {
         rig: PyRig {
             rig: cal.rig.clone(),
         },
         terms: terms.unbind(),
+        kept: kept.unbind(),
         rms_before: cal.rms_before,
         rms_after: cal.rms_after,
         noise: cal.noise,

@@ -127,10 +127,10 @@ fn fields(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<Field>>> {
 pub(crate) struct PyCounts {
     /// Samples read.
     #[pyo3(get)]
-    read: u64,
+    pub(crate) read: u64,
     /// Points written (a read: 0).
     #[pyo3(get)]
-    written: u64,
+    pub(crate) written: u64,
     /// Of `written`, invalid samples kept as NaN points.
     #[pyo3(get)]
     kept_nan: u64,
@@ -204,7 +204,7 @@ fn header_of(u: Option<&UnitsUsed>) -> HeaderUnits {
     }
 }
 
-fn counts_of(py: Python<'_>, c: &Counts, path: &Path) -> PyResult<PyCounts> {
+pub(crate) fn counts_of(py: Python<'_>, c: &Counts, path: &Path) -> PyResult<PyCounts> {
     Ok(PyCounts {
         read: c.read,
         written: c.written,

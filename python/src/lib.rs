@@ -1,6 +1,6 @@
 //! `pantilt._native`: the library's jobs for numpy arrays, one file per job (as rerun's
 //! bindings are laid out): the rig, arrays in and out, the backends, transform, files (read
-//! and convert), images (render and range images), calibration, and the errors and Ctrl-C
+//! and convert), images (render and range images), calibration, info, and the errors and Ctrl-C
 //! handling they share. Every function checks its arguments, releases the GIL for the work,
 //! and raises `ValueError` (or `OSError` for a file that cannot be read or written,
 //! `MemoryError`, `KeyboardInterrupt`) with the message the command line prints.
@@ -12,6 +12,7 @@ mod calibrate;
 mod errors;
 mod files;
 mod images;
+mod info;
 mod rig;
 mod signals;
 mod transform;
@@ -24,6 +25,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<files::PyCounts>()?;
     m.add_class::<images::PyRangeImage>()?;
     m.add_class::<calibrate::PyCalibration>()?;
+    m.add_class::<info::PyInfo>()?;
     m.add("BadLineWarning", m.py().get_type::<files::BadLineWarning>())?;
     m.add_function(wrap_pyfunction!(transform::transform, m)?)?;
     m.add_function(wrap_pyfunction!(transform::_rust_transform_seconds, m)?)?;
@@ -32,6 +34,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(images::render, m)?)?;
     m.add_function(wrap_pyfunction!(images::range_image, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate::calibrate, m)?)?;
+    m.add_function(wrap_pyfunction!(info::info, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

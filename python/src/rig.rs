@@ -13,8 +13,8 @@ use crate::signals::Interruptible;
 
 /// A rig: its keys are those of the rig file (`pan_translation`, `tilt_translation`,
 /// `angle_unit`, `distance_unit`, `pan_offset`, `tilt_offset`, `pan_scale`, `tilt_scale`,
-/// `distance_offset`, `min_range`, `max_range`, and `pose` as a dict), checked as the rig
-/// file's are.
+/// `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, and `pose`
+/// as a dict), checked as the rig file's are.
 #[pyclass(name = "Rig", module = "pantilt", frozen, eq)]
 #[derive(Clone, PartialEq)]
 pub(crate) struct PyRig {

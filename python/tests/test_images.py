@@ -83,13 +83,24 @@ def test_range_image_lays_the_raster_out(tmp_path):
         pantilt.range_image(s, pan_step=-1.0, tilt_step=1.0)
 
 
-def room_scan(rng, tx, ty, tilt_offset, distance_offset):
+def room_scan(rng, tx, ty, tilt_offset, distance_offset, pan_backlash=0.0):
     """A pan/tilt scan of a 6 x 5 x 3 m box room, ray-cast in numpy: the beam of (pan, tilt)
     starts at p + R_pan t and runs along R_pan R_tilt x. The raw values are what a rig with
-    these offsets reports: tilt_raw = beta - tilt_offset, d_raw = d - distance_offset."""
+    these offsets reports: tilt_raw = beta - tilt_offset, d_raw = d - distance_offset. Rows go
+    along pan; with a pan backlash they are serpentine (every other row reversed) and each
+    beam stops half the backlash short of its command, on the side the servo came from."""
     p, t = np.array([0.0, 0.0, 0.1]), np.array([tx, ty, 0.05])
     pan, tilt = np.meshgrid(np.arange(-180.0, 180.0, 1.5), np.arange(-60.0, 75.0, 1.5))
-    a, b = np.radians(pan.ravel()), np.radians(tilt.ravel() + tilt_offset)
+    sign = np.ones_like(pan)
+    if pan_backlash:
+        pan[1::2] = pan[1::2, ::-1].copy()
+        sign[1::2] = -1.0
+        sign[0, 0] = 0.0  # before the first move
+        # Each row's first sample is at its turn: no pan move yet, the last row's sign.
+        sign[1::2, 0] = 1.0
+        sign[2::2, 0] = -1.0
+    a = np.radians(pan.ravel() - sign.ravel() * pan_backlash / 2)
+    b = np.radians(tilt.ravel() + tilt_offset)
     origin = np.column_stack([t[0] * np.cos(a) - t[1] * np.sin(a), t[0] * np.sin(a) + t[1] * np.cos(a), np.full_like(a, t[2])]) + p
     direction = np.column_stack([np.cos(a) * np.cos(b), np.sin(a) * np.cos(b), np.sin(b)])
     # Walls at x = -2, 4, y = -2, 3, floor z = -1.2, ceiling z = 1.8 (the rig at the origin).
@@ -121,6 +132,30 @@ def test_calibrate_finds_the_offsets_of_a_room_scan(rng):
     assert [t["key"] for t in only.terms] == ["tilt_translation_x", "tilt_translation_y"]
     with pytest.raises(ValueError, match="not a term"):
         pantilt.calibrate(s, start, fit=["pan_offset"])
+
+
+def test_calibrate_fits_the_pan_backlash_of_a_serpentine_scan(rng, tmp_path):
+    truth = {"tilt_translation_x": 0.04, "tilt_translation_y": -0.015, "tilt_offset": 2.0, "distance_offset": 0.03, "pan_backlash": 1.2}
+    s = room_scan(rng, *truth.values())
+    start = pantilt.Rig(pan_translation=[0, 0, 0.1], tilt_translation=[0, 0, 0.05])
+    cal = pantilt.calibrate(s, start)
+    fitted = {t["key"]: (t["value"], t["sigma"]) for t in cal.terms}
+    assert set(fitted) == set(truth), fitted
+    for key, (value, sigma) in fitted.items():
+        assert abs(value - truth[key]) <= max(5 * sigma, 1e-4), (key, value, sigma)
+    assert cal.rig.pan_backlash == fitted["pan_backlash"][0]
+    # Rows go down the tilt one way: its backlash cannot be seen, and says so.
+    (kept,) = cal.kept
+    assert kept["key"] == "tilt_backlash" and "cannot be seen" in kept["why"] and kept["sigma"] is None
+    # The same scan in a file: info names the pattern.
+    path = tmp_path / "serpentine.csv"
+    np.savetxt(path, s, delimiter=",", header="distance,pan,tilt", comments="")
+    info = pantilt.info(path)
+    assert info.pattern["pan"]["kind"] == "serpentine" and info.pattern["tilt"]["kind"] == "one-way"
+    assert info.pattern["pan"]["positions"] == (240, 240, 240) and info.pattern["pan"]["turns"] == 89
+    assert abs(info.pattern["pan"]["step"] - 1.5) < 1e-6
+    assert info.counts.read == len(s) and info.tilt is not None
+    assert "serpentine" in repr(info)
 
 
 def test_render_defaults_are_the_command_lines():

@@ -110,3 +110,33 @@ def test_keys_read_back_as_attributes():
     assert rig.to_dict()["tilt_translation"] == [0.02, 0.0, 0.03]
     with pytest.raises(AttributeError, match="no key 'tilt_ofset'"):
         rig.tilt_ofset  # noqa: B018
+
+
+def test_backlash_keys_are_checked_and_honoured():
+    with pytest.raises(ValueError, match="pan_backlash"):
+        pantilt.Rig(pan_backlash=-0.5)
+    rig = pantilt.Rig(pan_backlash=2.0, tilt_backlash=1.0)
+    assert rig.pan_backlash == 2.0 and "tilt_backlash = 1" in rig.to_toml()
+    # An independent float64 model: each sample's angle short of its command by half the
+    # backlash, on the side its servo last came from (none before its first move).
+    pan = np.array([0.0, 10.0, 20.0, 20.0, 10.0, 10.0, 30.0])
+    tilt = np.array([5.0, 5.0, 5.0, 0.0, 0.0, 3.0, 3.0])
+    s = np.column_stack([np.full(len(pan), 2.0), pan, tilt])
+    got = pantilt.transform(s, rig, backend="cpu")
+
+    def signs(v):
+        out, last, sign = [], None, 0.0
+        for x in v:
+            if last is not None and x != last:
+                sign = np.sign(x - last)
+            out.append(sign)
+            last = x
+        return np.array(out)
+
+    a = np.radians(pan - signs(pan) * 1.0)
+    b = np.radians(tilt - signs(tilt) * 0.5)
+    want = 2.0 * np.column_stack([np.cos(a) * np.cos(b), np.sin(a) * np.cos(b), np.sin(b)])
+    np.testing.assert_allclose(got, want, atol=2e-6)
+    # The samples alone (no order) are taken as not yet moved: not the same points.
+    alone = np.vstack([pantilt.transform(s[i : i + 1], rig, backend="cpu") for i in range(len(s))])
+    assert np.abs(alone - got).max() > 0.01

@@ -1,27 +1,29 @@
 //! The fit: Gauss–Newton on each point's range error from its plane, the planes eliminated by a
 //! Schur complement, with robust weights, and the covariance of the terms.
 //!
-//! Memory: per valid sample the fit holds the sample (12 bytes), the sines and cosines of its
-//! start angles (16), its plane (4), its weight (4) and its residual (4): 40 bytes. Points are
+//! Memory: per valid sample the fit holds the sample (12 bytes), its sweep (1), the sines and
+//! cosines of its start angles (16), its plane (4), its weight (4) and its residual (4): 41
+//! bytes. Points are
 //! never held for the whole scan: each pass transforms its block of samples with the CPU
 //! kernel (the points every conversion writes) into a small buffer of its own, and the plane
 //! search looks at a fixed subsample.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Matrix4x3, SymmetricEigen, Vector3, Vector4};
+use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, SymmetricEigen, Vector3};
 use rayon::prelude::*;
 
 use super::planes::{assign, find_planes};
 use super::planes::{plane_from_moments, tangent_basis};
 use super::robust::{psi_prime, rho, robust_scale, weight};
 use super::{
-    CalibrateOptions, Calibration, CalibrationError, FittedTerm, PlaneFit, Term, NOT_OBSERVABLE,
+    CalibrateOptions, Calibration, CalibrationError, FittedTerm, KeptTerm, PlaneFit, Term,
+    NOT_OBSERVABLE,
 };
 use crate::cancel::Cancel;
 use crate::cpu::transform::{transform_serial, CpuKernel};
 use crate::error::Result;
 use crate::kernel::KernelParams;
 use crate::rig::{Pose, Rig};
-use crate::sample::{Point, Sample};
+use crate::sample::{Point, Sample, Sweep};
 
 /// Samples per block of a pass (a block's points are 48 KiB, in a core's cache).
 const BLOCK: usize = 4096;
@@ -40,12 +42,26 @@ struct Equations {
     bases: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
+/// The least number of points a plane may have.
+pub(super) const MIN_PLANE_POINTS: usize = 30;
+
 /// The valid samples of a calibration and what does not change between iterations.
 struct Scan {
     samples: Vec<Sample>,
-    /// cos α, sin α, cos β₀, sin β₀ with the start rig (f32: the beam's direction to 1e-7,
-    /// a micrometre at 10 m).
+    /// Which way each servo last moved before each sample (its backlash's side).
+    sweeps: Vec<Sweep>,
+    /// cos α₀, sin α₀, cos β₀, sin β₀ with the start rig, its backlash applied (f32: the
+    /// beam's direction to 1e-7, a micrometre at 10 m).
     trig: Vec<[f32; 4]>,
+}
+
+/// The sines and cosines of the changes of the angles from the start rig's, by a sample's
+/// sweep code (see [`Sweep`]): the tilt offset moves every tilt, a backlash each side of its
+/// axis its own way.
+#[derive(Clone, Copy)]
+struct Shifts {
+    pan: [(f64, f64); 4],
+    tilt: [(f64, f64); 4],
 }
 
 /// The least cosine of the incidence at which a point counts: at grazing angles a range error
@@ -63,11 +79,17 @@ enum Weights {
     Used,
 }
 
-/// Calibrates `start` from its valid `samples` ([`super::calibrate`]), which it takes and
-/// holds as they are.
+/// Calibrates `start` from its valid `samples` and their `sweeps` ([`super::calibrate`]),
+/// fitting `terms` (the others asked for are in `kept`; `seen` says which axes' backlash the
+/// scan shows). A term whose sigma is beyond what is trusted is kept too, and the others
+/// fitted again without it.
 pub(super) fn run(
     samples: Vec<Sample>,
+    sweeps: Vec<Sweep>,
     start: &Rig,
+    terms: &[Term],
+    mut kept: Vec<KeptTerm>,
+    seen: [bool; 2],
     opts: &CalibrateOptions,
 ) -> Result<Calibration> {
     // The fit is in the scanner's frame: a pose moves planes rigidly.
@@ -80,64 +102,92 @@ pub(super) fn run(
         .map_err(|_| out_of_memory(samples.len()))?;
     samples
         .par_iter()
-        .map(|s| {
-            let (_, a, b) = start_frame.physical(s);
+        .zip(&sweeps)
+        .map(|(s, &w)| {
+            let (_, a, b) = start_frame.physical_at(s, w);
             let ((sa, ca), (sb, cb)) = (a.sin_cos(), b.sin_cos());
             [ca as f32, sa as f32, cb as f32, sb as f32]
         })
         .collect_into_vec(&mut trig);
-    let scan = Scan { samples, trig };
-    let mut fit = Fit::new(&scan, &start_frame, &opts.fit)?;
-    let min_points = (scan.samples.len() / 50).max(200);
-    // A pass: planes in the cloud with the wide threshold, then in the fitted cloud with a
-    // narrower one. A start far off (a tilt zero tens of degrees away) can settle on pieces
-    // of the room's surfaces and a fit that cannot straighten them: the next pass, from the
-    // fitted cloud with the wide threshold again, must land within a sigma of each term of
-    // the one before, or the fit did not converge.
-    const PASSES: usize = 3;
-    let rounds = |pass: usize| if pass == 0 { 3 } else { 2 };
-    let total: usize = (0..2).map(rounds).sum();
-    let (mut done, mut previous) = (0, None::<Vec<f64>>);
-    for pass in 0..PASSES {
-        let mut tau = opts.threshold;
-        for round in 0..rounds(pass) {
-            opts.cancel.check()?;
-            if let Some(p) = &opts.progress {
-                p(done.min(total - 1), total);
+    let scan = Scan {
+        samples,
+        sweeps,
+        trig,
+    };
+    let local = local_noise(&scan, &start_frame);
+    // The terms every observable error needs: with all of them free the fit must leave no
+    // more than the noise.
+    let observable: Vec<Term> = Term::ALL
+        .into_iter()
+        .filter(|t| t.backlash_axis().is_none_or(|axis| seen[axis]))
+        .collect();
+    let mut terms = terms.to_vec();
+    let mut unseen = Vec::new();
+    loop {
+        if terms.is_empty() {
+            let why: Vec<String> = kept
+                .iter()
+                .map(|t| format!("{}: {}", t.term.key(), t.why))
+                .collect();
+            return Err(CalibrationError::NoTermFitted {
+                why: why.join("; "),
             }
-            done += 1;
-            let planes = fit.find_planes(tau, min_points);
-            if planes.len() < 3 {
-                return Err(CalibrationError::TooFewPlanes {
-                    found: planes.len(),
-                    need: 3,
-                    min_points,
-                }
-                .into());
-            }
-            fit.nplanes = planes.len();
-            fit.assign(&planes, tau);
-            fit.solve(&opts.cancel, pass == 0 && round == 0)?;
-            tau = (6.0 * fit.noise).max(0.005).min(tau);
+            .into());
         }
-        if let Some(before) = &previous {
-            let moved = fit.moved_since(before);
-            if moved <= 1.0 {
-                break;
-            }
-            if pass + 1 == PASSES {
-                return Err(fit.not_converged(format!(
-                    "two passes of plane search and fit still disagree by {moved:.1} sigma"
-                )));
-            }
-        }
-        previous = Some(fit.theta.clone());
+        let mut fit = Fit::new(&scan, &start_frame, &terms)?;
+        fit.passes(opts)?;
+        // The term least pinned down, if any is beyond what is trusted, is kept and the
+        // others fitted without it: a term the planes cannot see wanders (beyond any bracket,
+        // even) and bends the others' values.
+        let sigmas = fit.sigmas();
+        let worst = terms
+            .iter()
+            .zip(&sigmas)
+            .enumerate()
+            .filter(|(_, (t, s))| s.is_nan() || **s > t.limit(start))
+            .max_by(|a, b| {
+                let ratio = |(_, (t, s)): &(usize, (&Term, &f64))| {
+                    if s.is_nan() {
+                        f64::INFINITY
+                    } else {
+                        **s / t.limit(start)
+                    }
+                };
+                ratio(a).total_cmp(&ratio(b))
+            })
+            .map(|(k, _)| k);
+        let Some(k) = worst else {
+            // Every observable term free, or kept for want of information (so moving the
+            // points little): the fit must leave no more than the noise.
+            let all_free = observable
+                .iter()
+                .all(|t| terms.contains(t) || unseen.contains(t));
+            fit.check_converged(all_free.then_some(local))?;
+            return fit.report(start, kept);
+        };
+        let (nplanes, spread) = (fit.nplanes, spread(&fit.planes));
+        drop(fit);
+        let t = terms.remove(k);
+        unseen.push(t);
+        let sigma = sigmas[k];
+        kept.push(KeptTerm {
+            term: t,
+            value: t.get(start),
+            sigma: Some(sigma),
+            why: format!(
+                "its sigma would be {} {} (at most {:.1e} is trusted) from {} planes{}",
+                if sigma.is_finite() {
+                    format!("{sigma:.3e}")
+                } else {
+                    "unbounded".into()
+                },
+                t.unit(start),
+                t.limit(start),
+                nplanes,
+                spread
+            ),
+        });
     }
-    if let Some(p) = &opts.progress {
-        p(total, total);
-    }
-    fit.check_converged(local_noise(&scan, &start_frame))?;
-    fit.report(start)
 }
 
 /// The range noise neighbouring samples show, independent of any plane: 1.4826 × the median
@@ -221,6 +271,90 @@ impl<'a> Fit<'a> {
         rig
     }
 
+    /// Finds the planes and fits the terms, in passes: planes in the cloud with the wide
+    /// threshold, then in the fitted cloud with a narrower one. A start far off (a tilt zero
+    /// tens of degrees away) can settle on pieces of the room's surfaces and a fit that cannot
+    /// straighten them: the next pass, from the fitted cloud with the wide threshold again,
+    /// must land within a sigma of each term of the one before, or the fit did not converge.
+    fn passes(&mut self, opts: &CalibrateOptions) -> Result<()> {
+        const PASSES: usize = 3;
+        let min_points = (self.scan.samples.len() / 50).max(MIN_PLANE_POINTS);
+        let rounds = |pass: usize| if pass == 0 { 3 } else { 2 };
+        let total: usize = (0..2).map(rounds).sum();
+        let (mut done, mut previous) = (0, None::<Vec<f64>>);
+        for pass in 0..PASSES {
+            let mut tau = opts.threshold;
+            for round in 0..rounds(pass) {
+                opts.cancel.check()?;
+                if let Some(p) = &opts.progress {
+                    p(done.min(total - 1), total);
+                }
+                done += 1;
+                let planes = self.find_planes(tau, min_points);
+                // No fixed floor of planes or samples: what the planes found carry decides
+                // each term (its sigma), and none found is the only refusal here.
+                if planes.is_empty() {
+                    return Err(CalibrationError::TooFewPlanes {
+                        found: 0,
+                        need: 1,
+                        min_points,
+                    }
+                    .into());
+                }
+                self.nplanes = planes.len();
+                self.assign(&planes, tau);
+                self.solve(&opts.cancel, pass == 0 && round == 0)?;
+                tau = (6.0 * self.noise).max(0.005).min(tau);
+            }
+            if let Some(before) = &previous {
+                let moved = self.moved_since(before);
+                if moved <= 1.0 {
+                    break;
+                }
+                if pass + 1 == PASSES {
+                    return Err(self.not_converged(format!(
+                        "two passes of plane search and fit still disagree by {moved:.1} sigma"
+                    )));
+                }
+            }
+            previous = Some(self.theta.clone());
+        }
+        if let Some(p) = &opts.progress {
+            p(total, total);
+        }
+        Ok(())
+    }
+
+    /// Each term's sigma from the fit's covariance: infinite for a term the planes say nothing
+    /// about (the normal matrix singular along it).
+    fn sigmas(&self) -> Vec<f64> {
+        let m = self.terms.len();
+        if let Some(c) = &self.covariance {
+            let sigmas: Vec<f64> = (0..m).map(|k| c[(k, k)].max(0.0).sqrt()).collect();
+            if sigmas.iter().all(|s| s.is_finite()) {
+                return sigmas;
+            }
+        }
+        // Singular: along each null direction, the term with the largest share of it is the
+        // one the planes cannot see (unbounded); the others are told after it is dropped.
+        let eq = self.normal_equations(Weights::Used);
+        let eig = SymmetricEigen::new(eq.s);
+        let top = eig.eigenvalues.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+        let mut sigmas = vec![0.0f64; m];
+        for (j, &ev) in eig.eigenvalues.iter().enumerate() {
+            if ev.abs() <= 1e-12 * top {
+                let v = eig.eigenvectors.column(j);
+                let k = v.iamax();
+                sigmas[k] = f64::INFINITY;
+            }
+        }
+        if sigmas.iter().all(|s| s.is_finite()) {
+            // Not singular by this test, yet no covariance: all unbounded.
+            sigmas.fill(f64::INFINITY);
+        }
+        sigmas
+    }
+
     /// Runs `f(first sample, points)` on every block of samples, in parallel, with the points
     /// of the rig of `theta` (the CPU transform kernel), and gathers what it returns.
     fn blocks<T: Send>(&self, theta: &[f64], f: impl Fn(usize, &[Point]) -> T + Sync) -> Vec<T> {
@@ -228,12 +362,13 @@ impl<'a> Fit<'a> {
         self.scan
             .samples
             .par_chunks(BLOCK)
+            .zip(self.scan.sweeps.par_chunks(BLOCK))
             .enumerate()
             .map_init(
                 || vec![Point::default(); BLOCK],
-                |points, (b, samples)| {
+                |points, (b, (samples, sweeps))| {
                     let points = &mut points[..samples.len()];
-                    transform_serial(CpuKernel::Fastest, &k, samples, points);
+                    transform_serial(CpuKernel::Fastest, &k, samples, Some(sweeps), points);
                     f(b * BLOCK, points)
                 },
             )
@@ -244,9 +379,16 @@ impl<'a> Fit<'a> {
     fn find_planes(&self, tau: f64, min_points: usize) -> Vec<(Vector3<f64>, f64)> {
         let stride = (self.scan.samples.len() / PLANE_SEARCH).max(1);
         let few: Vec<Sample> = self.scan.samples.iter().step_by(stride).copied().collect();
+        let sweeps: Vec<Sweep> = self.scan.sweeps.iter().step_by(stride).copied().collect();
         let k = KernelParams::new(&self.rig(&self.theta));
         let mut points = vec![Point::default(); few.len()];
-        crate::cpu::transform::transform(CpuKernel::Fastest, &k, &few, &mut points);
+        crate::cpu::transform::transform_swept(
+            CpuKernel::Fastest,
+            &k,
+            &few,
+            Some(&sweeps),
+            &mut points,
+        );
         find_planes(&points, tau, (min_points / stride).max(30))
     }
 
@@ -304,25 +446,49 @@ impl<'a> Fit<'a> {
             .collect()
     }
 
-    /// The beam's direction at sample `i` with the tilt shifted by `shift` (its sine and
-    /// cosine) from the start rig's, in the scanner's frame.
-    fn beam(&self, i: usize, shift: (f64, f64)) -> Vector3<f64> {
-        let [ca, sa, cb0, sb0] = self.scan.trig[i].map(f64::from);
-        let (sd, cd) = shift;
+    /// The beam's direction at sample `i` with its angles shifted from the start rig's by
+    /// `shifts`, in the scanner's frame; and the cosine and sine of its pan angle.
+    fn beam(&self, i: usize, shifts: &Shifts) -> (Vector3<f64>, f64, f64) {
+        let [ca0, sa0, cb0, sb0] = self.scan.trig[i].map(f64::from);
+        let w = self.scan.sweeps[i];
+        let (sd, cd) = shifts.pan[w.pan() as usize];
+        let (ca, sa) = (ca0 * cd - sa0 * sd, sa0 * cd + ca0 * sd);
+        let (sd, cd) = shifts.tilt[w.tilt() as usize];
         let (cb, sb) = (cb0 * cd - sb0 * sd, sb0 * cd + cb0 * sd);
-        Vector3::new(ca * cb, sa * cb, sb)
+        (Vector3::new(ca * cb, sa * cb, sb), ca, sa)
     }
 
-    /// sin and cos of the tilt offset's change from the start rig, radians.
-    fn tilt_shift(&self, theta: &[f64]) -> (f64, f64) {
-        let to_rad = self.start.angle_unit().to_rad();
+    /// The change of term `t` in `theta` from the start rig, 0 when it is not fitted.
+    fn change(&self, theta: &[f64], t: Term) -> f64 {
         self.terms
             .iter()
-            .position(|t| *t == Term::TiltOffset)
-            .map_or(0.0, |k| {
-                (theta[k] - Term::TiltOffset.get(self.start)) * to_rad
+            .position(|x| *x == t)
+            .map_or(0.0, |k| theta[k] - t.get(self.start))
+    }
+
+    /// The angles' changes from the start rig's at `theta`, radians, by sweep code: `−s · Δb
+    /// / 2` for a backlash (the sign `s` of the last change of the commanded angle, the raw
+    /// value's times the scale's), and the tilt offset's change.
+    fn shifts(&self, theta: &[f64]) -> Shifts {
+        let to_rad = self.start.angle_unit().to_rad();
+        let by_code = |offset: f64, backlash: f64, scale: f64| {
+            [0u8, 1, 2, 3].map(|code| {
+                let s = Sweep::sign(code) * scale.signum();
+                ((offset - s * backlash / 2.0) * to_rad).sin_cos()
             })
-            .sin_cos()
+        };
+        Shifts {
+            pan: by_code(
+                0.0,
+                self.change(theta, Term::PanBacklash),
+                self.start.pan_scale,
+            ),
+            tilt: by_code(
+                self.change(theta, Term::TiltOffset),
+                self.change(theta, Term::TiltBacklash),
+                self.start.tilt_scale,
+            ),
+        }
     }
 
     /// Sample `i`'s residual as a range error: how far along its beam its point `p` lies from
@@ -334,14 +500,14 @@ impl<'a> Fit<'a> {
         i: usize,
         p: &Point,
         planes: &[(Vector3<f64>, f64)],
-        shift: (f64, f64),
+        shifts: &Shifts,
     ) -> f64 {
         let l = self.labels[i];
         if l == u32::MAX {
             return f64::NAN;
         }
         let (n, c) = &planes[l as usize];
-        let q = n.dot(&self.beam(i, shift));
+        let q = n.dot(&self.beam(i, shifts).0);
         if q.abs() < GRAZING {
             return f64::NAN;
         }
@@ -350,13 +516,13 @@ impl<'a> Fit<'a> {
 
     /// Every sample's residual at the current values, into `self.residuals`.
     fn update_residuals(&mut self) {
-        let shift = self.tilt_shift(&self.theta);
+        let shifts = self.shifts(&self.theta);
         let planes = &self.planes;
         let blocks = self.blocks(&self.theta, |first, points| {
             points
                 .iter()
                 .enumerate()
-                .map(|(j, p)| self.residual(first + j, p, planes, shift) as f32)
+                .map(|(j, p)| self.residual(first + j, p, planes, &shifts) as f32)
                 .collect::<Vec<f32>>()
         });
         for (dst, src) in self.residuals.chunks_mut(BLOCK).zip(blocks) {
@@ -393,13 +559,11 @@ impl<'a> Fit<'a> {
 
     /// Refuses a fit that converged on the wrong surfaces: points farther from their planes
     /// than neighbouring samples are from each other (the fit's noise against `local`, the
-    /// noise the scan itself shows), or a term outside any physical bracket.
-    fn check_converged(&self, local: f64) -> Result<()> {
-        // With every observable term free, a converged fit leaves the noise: much more, and it
-        // settled on the wrong surfaces. (A subset leaves what the others bend, which is the
-        // user's choice.)
-        let all_free = Term::ALL.iter().all(|t| self.terms.contains(t));
-        if all_free && self.noise > 2.5 * local {
+    /// noise the scan itself shows, where every observable term is free: a subset leaves
+    /// what the others bend, which is the user's choice), or a term outside any physical
+    /// bracket.
+    fn check_converged(&self, local: Option<f64>) -> Result<()> {
+        if let Some(local) = local.filter(|&local| self.noise > 2.5 * local) {
             return Err(self.not_converged(format!(
                 "its points lie {:.1} mm from their planes (robust sigma) where neighbouring \
                  samples agree to {:.1} mm",
@@ -422,12 +586,12 @@ impl<'a> Fit<'a> {
 
     /// The robust cost of the rig of `theta` and `planes` at scale `s`.
     fn cost(&self, theta: &[f64], planes: &[(Vector3<f64>, f64)], huber: bool) -> f64 {
-        let shift = self.tilt_shift(theta);
+        let shifts = self.shifts(theta);
         self.blocks(theta, |first, points| {
             points
                 .iter()
                 .enumerate()
-                .map(|(j, p)| self.residual(first + j, p, planes, shift))
+                .map(|(j, p)| self.residual(first + j, p, planes, &shifts))
                 .filter(|r| r.is_finite())
                 .map(|r| rho(r, self.noise, huber))
                 .sum::<f64>()
@@ -555,20 +719,21 @@ impl<'a> Fit<'a> {
         let m = self.terms.len();
         let np = self.nplanes;
         let planes = &self.planes;
-        // Fixed-size blocks (at most four terms; the unused rows stay zero), so that the
+        // Fixed-size blocks (at most six terms; the unused rows stay zero), so that the
         // sums over a million points allocate nothing.
+        const M: usize = Term::ALL.len();
         #[derive(Clone)]
         struct Acc {
-            a: Matrix4<f64>,
-            g: Vector4<f64>,
-            b: Vec<Matrix4x3<f64>>,
+            a: SMatrix<f64, M, M>,
+            g: SVector<f64, M>,
+            b: Vec<SMatrix<f64, M, 3>>,
             c: Vec<Matrix3<f64>>,
             e: Vec<Vector3<f64>>,
         }
         let zero = || Acc {
-            a: Matrix4::zeros(),
-            g: Vector4::zeros(),
-            b: vec![Matrix4x3::zeros(); np],
+            a: SMatrix::zeros(),
+            g: SVector::zeros(),
+            b: vec![SMatrix::zeros(); np],
             c: vec![Matrix3::zeros(); np],
             e: vec![Vector3::zeros(); np],
         };
@@ -576,14 +741,12 @@ impl<'a> Fit<'a> {
         let bases: Vec<(Vector3<f64>, Vector3<f64>)> =
             planes.iter().map(|(n, _)| tangent_basis(n)).collect();
         let to_rad = self.start.angle_unit().to_rad();
-        let shift = self.tilt_shift(&self.theta);
-        let dist_shift = self
-            .terms
-            .iter()
-            .position(|t| *t == Term::DistanceOffset)
-            .map_or(0.0, |k| {
-                self.theta[k] - Term::DistanceOffset.get(self.start)
-            });
+        let shifts = self.shifts(&self.theta);
+        let dist_shift = self.change(&self.theta, Term::DistanceOffset);
+        let pivot = self.start.p();
+        let pivot = Vector3::new(pivot.x, pivot.y, pivot.z);
+        // A backlash's angle change per unit of it: −s / 2, s the commanded angle's sign.
+        let per_backlash = |code: u8, scale: f64| -Sweep::sign(code) * scale.signum() / 2.0;
         let acc = self
             .blocks(&self.theta, |first, points| {
                 let mut acc = zero();
@@ -594,9 +757,9 @@ impl<'a> Fit<'a> {
                         continue;
                     }
                     let l = self.labels[i] as usize;
-                    let [ca, sa, _, _] = self.scan.trig[i].map(f64::from);
-                    let beam = self.beam(i, shift);
+                    let (beam, ca, sa) = self.beam(i, &shifts);
                     let (cb, sb) = ((beam.x * beam.x + beam.y * beam.y).sqrt(), beam.z);
+                    let sweep = self.scan.sweeps[i];
                     let d =
                         self.start.distance_m(self.scan.samples[i].distance as f64) + dist_shift;
                     let (n, _) = &planes[l];
@@ -604,17 +767,30 @@ impl<'a> Fit<'a> {
                     // derivatives (q changes with the tilt and with the normal; leaving that out
                     // would bias the fit by a multiple of the noise's variance).
                     let q = n.dot(&beam);
+                    let x = Vector3::new(p.x as f64, p.y as f64, p.z as f64);
+                    // By the tilt (one unit of the rig's angle): the point moves d along the
+                    // beam's derivative, and q with it.
                     let d_beam = to_rad * Vector3::new(-ca * sb, -sa * sb, cb);
-                    let mut g = Vector4::<f64>::zeros();
+                    let by_tilt = n.dot(&d_beam) * (d - ri) / q;
+                    // By the pan: everything turns about z through the pan pivot.
+                    let about_z = |v: Vector3<f64>| Vector3::new(-v.y, v.x, 0.0);
+                    let by_pan =
+                        to_rad * (n.dot(&about_z(x - pivot)) - ri * n.dot(&about_z(beam))) / q;
+                    let mut g = SVector::<f64, M>::zeros();
                     for (k, t) in self.terms.iter().enumerate() {
                         g[k] = match t {
                             Term::TiltX => n.dot(&Vector3::new(ca, sa, 0.0)) / q,
                             Term::TiltY => n.dot(&Vector3::new(-sa, ca, 0.0)) / q,
-                            Term::TiltOffset => n.dot(&d_beam) * (d - ri) / q,
+                            Term::TiltOffset => by_tilt,
                             Term::DistanceOffset => 1.0,
+                            Term::PanBacklash => {
+                                by_pan * per_backlash(sweep.pan(), self.start.pan_scale)
+                            }
+                            Term::TiltBacklash => {
+                                by_tilt * per_backlash(sweep.tilt(), self.start.tilt_scale)
+                            }
                         };
                     }
-                    let x = Vector3::new(p.x as f64, p.y as f64, p.z as f64);
                     let (u, v) = &bases[l];
                     let h = Vector3::new(
                         u.dot(&x) - ri * u.dot(&beam),
@@ -687,7 +863,7 @@ impl<'a> Fit<'a> {
         ((sum / n.max(1) as f64).sqrt(), n)
     }
 
-    fn report(&self, start: &Rig) -> Result<Calibration> {
+    fn report(&self, start: &Rig, kept: Vec<KeptTerm>) -> Result<Calibration> {
         let planes = self.planes.clone();
         let (rms_after, used) = self.rms(&self.theta, &planes);
         let before_theta: Vec<f64> = self.terms.iter().map(|t| t.get(start)).collect();
@@ -713,32 +889,18 @@ impl<'a> Fit<'a> {
         if rms_after > 0.03 {
             return Err(CalibrationError::PoorFit { rms: rms_after }.into());
         }
-        let covariance = self.covariance.clone();
-        let mut terms = Vec::new();
-        for (k, t) in self.terms.iter().enumerate() {
-            let sigma = covariance
-                .as_ref()
-                .map_or(f64::INFINITY, |c| c[(k, k)].max(0.0).sqrt());
-            let limit = t.limit(start);
-            // NaN or infinite (a singular fit) is refused too.
-            if sigma.is_nan() || sigma > limit {
-                return Err(CalibrationError::PoorlyConditioned {
-                    key: t.key(),
-                    sigma,
-                    limit,
-                    unit: t.unit(start),
-                    planes: self.nplanes,
-                    why: spread(&planes),
-                }
-                .into());
-            }
-            terms.push(FittedTerm {
+        let terms: Vec<FittedTerm> = self
+            .terms
+            .iter()
+            .zip(self.sigmas())
+            .zip(&self.theta)
+            .map(|((t, sigma), &value)| FittedTerm {
                 term: *t,
                 start: t.get(start),
-                value: self.theta[k],
+                value,
                 sigma,
-            });
-        }
+            })
+            .collect();
         let mut rig = start.clone();
         for t in &terms {
             t.term.set(&mut rig, t.value);
@@ -752,6 +914,7 @@ impl<'a> Fit<'a> {
             planes: plane_fits,
             points: used,
             samples: self.scan.samples.len(),
+            kept,
             not_observable: NOT_OBSERVABLE.to_vec(),
         })
     }

@@ -27,8 +27,8 @@ use crate::error::Result;
 use crate::io::source::Source;
 use crate::kernel::KernelParams;
 use crate::rig::Rig;
-use crate::sample::Sample;
-use crate::stream::{collect, Chunks, InputSummary, DEFAULT_CHUNK};
+use crate::sample::{Sample, Sweep, SweepTracker};
+use crate::stream::{collect_swept, Chunks, InputSummary, DEFAULT_CHUNK};
 
 /// A term the calibration can fit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
@@ -41,19 +41,33 @@ pub enum Term {
     TiltOffset,
     /// `distance_offset`, metres.
     DistanceOffset,
+    /// `pan_backlash`, in the rig's angle unit: seen where the scan sweeps pan both ways.
+    PanBacklash,
+    /// `tilt_backlash`, in the rig's angle unit: seen where the scan sweeps tilt both ways.
+    TiltBacklash,
 }
 
 impl Term {
-    /// The terms a static scan can fit, the default set.
-    pub const ALL: [Term; 4] = [
+    /// The terms a static scan can fit, the default set (a servo's backlash only where the
+    /// scan sweeps its axis both ways: [`KeptTerm`] says when it does not).
+    pub const ALL: [Term; 6] = [
         Term::TiltX,
         Term::TiltY,
         Term::TiltOffset,
         Term::DistanceOffset,
+        Term::PanBacklash,
+        Term::TiltBacklash,
     ];
 
     /// The names [`Term::from_str`] takes (and `--fit` lists).
-    pub const NAMES: [&'static str; 4] = ["tx", "ty", "tilt_offset", "distance_offset"];
+    pub const NAMES: [&'static str; 6] = [
+        "tx",
+        "ty",
+        "tilt_offset",
+        "distance_offset",
+        "pan_backlash",
+        "tilt_backlash",
+    ];
 
     /// Its short name.
     pub fn name(self) -> &'static str {
@@ -67,6 +81,17 @@ impl Term {
             Term::TiltY => "tilt_translation_y",
             Term::TiltOffset => "tilt_offset",
             Term::DistanceOffset => "distance_offset",
+            Term::PanBacklash => "pan_backlash",
+            Term::TiltBacklash => "tilt_backlash",
+        }
+    }
+
+    /// The servo axis whose backlash it is (0 pan, 1 tilt), for the backlash terms.
+    pub(crate) fn backlash_axis(self) -> Option<usize> {
+        match self {
+            Term::PanBacklash => Some(0),
+            Term::TiltBacklash => Some(1),
+            _ => None,
         }
     }
 
@@ -77,6 +102,8 @@ impl Term {
             Term::TiltY => rig.tilt_translation[1],
             Term::TiltOffset => rig.tilt_offset,
             Term::DistanceOffset => rig.distance_offset,
+            Term::PanBacklash => rig.pan_backlash,
+            Term::TiltBacklash => rig.tilt_backlash,
         }
     }
 
@@ -86,14 +113,16 @@ impl Term {
             Term::TiltY => rig.tilt_translation[1] = v,
             Term::TiltOffset => rig.tilt_offset = v,
             Term::DistanceOffset => rig.distance_offset = v,
+            Term::PanBacklash => rig.pan_backlash = v,
+            Term::TiltBacklash => rig.tilt_backlash = v,
         }
     }
 
     /// Its unit in `rig`'s file: metres, or the rig's angle unit.
     pub fn unit(self, rig: &Rig) -> &'static str {
         match self {
-            Term::TiltOffset => rig.angle_unit().name(),
-            _ => "m",
+            Term::TiltOffset | Term::PanBacklash | Term::TiltBacklash => rig.angle_unit().name(),
+            Term::TiltX | Term::TiltY | Term::DistanceOffset => "m",
         }
     }
 
@@ -103,16 +132,19 @@ impl Term {
     pub(crate) fn bracket(self) -> Option<f64> {
         match self {
             Term::TiltX | Term::TiltY | Term::DistanceOffset => Some(0.5),
-            Term::TiltOffset => None,
+            Term::TiltOffset | Term::PanBacklash | Term::TiltBacklash => None,
         }
     }
 
-    /// The largest sigma of a term the calibration reports rather than refuses (1 cm; 0.5°),
-    /// in the rig's units: beyond it the scan cannot tell the term from the noise.
+    /// The largest sigma of a term the calibration fits rather than keeps from the start rig
+    /// (1 cm for a length; 0.5° for the tilt's zero, 0.25° for a backlash, a sixth of a hobby
+    /// servo's), in the rig's units: beyond it the scan cannot tell the term from the noise.
     pub(crate) fn limit(self, rig: &Rig) -> f64 {
+        let deg = |v: f64| v.to_radians() / rig.angle_unit().to_rad();
         match self {
-            Term::TiltOffset => 0.5f64.to_radians() / rig.angle_unit().to_rad(),
-            _ => 0.01,
+            Term::TiltOffset => deg(0.5),
+            Term::PanBacklash | Term::TiltBacklash => deg(0.25),
+            Term::TiltX | Term::TiltY | Term::DistanceOffset => 0.01,
         }
     }
 }
@@ -125,6 +157,8 @@ impl FromStr for Term {
             "ty" | "tilt_translation_y" => Ok(Term::TiltY),
             "tilt_offset" => Ok(Term::TiltOffset),
             "distance_offset" => Ok(Term::DistanceOffset),
+            "pan_backlash" => Ok(Term::PanBacklash),
+            "tilt_backlash" => Ok(Term::TiltBacklash),
             other => Err(format!(
                 "'{other}' is not a term a static scan can fit ({}; the others are not \
                  observable from a static scan)",
@@ -141,7 +175,9 @@ pub type FitProgress = std::sync::Arc<dyn Fn(usize, usize) + Send + Sync>;
 /// How to calibrate.
 #[derive(Clone)]
 pub struct CalibrateOptions {
-    /// The terms to fit (by default all four), each once.
+    /// The terms to fit (by default all six), each once. A backlash term the scan cannot
+    /// show, or a term whose sigma would be beyond what is trusted, is kept at its start
+    /// value and said so ([`Calibration::kept`]).
     pub fit: Vec<Term>,
     /// The first plane search's inlier distance, metres: wide enough for the start rig's
     /// errors (several centimetres of bending at room distances).
@@ -188,6 +224,19 @@ pub struct FittedTerm {
     pub sigma: f64,
 }
 
+/// A term asked for and kept at its start value, and why.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct KeptTerm {
+    /// Which.
+    pub term: Term,
+    /// Its value, the start rig's.
+    pub value: f64,
+    /// The sigma the fit would have given it, where it was tried.
+    pub sigma: Option<f64>,
+    /// Why, in words.
+    pub why: String,
+}
+
 /// A plane the fit used.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct PlaneFit {
@@ -221,6 +270,9 @@ pub struct Calibration {
     pub rig: Rig,
     /// The fitted terms.
     pub terms: Vec<FittedTerm>,
+    /// The terms asked for and kept from the start rig: a backlash the scan cannot show, a
+    /// term the planes leave beyond the sigma trusted.
+    pub kept: Vec<KeptTerm>,
     /// RMS point-to-plane distance of the points used, with the start rig's cloud, metres.
     pub rms_before: f64,
     /// The same with the fitted rig's cloud.
@@ -264,6 +316,16 @@ impl Calibration {
                 t.start
             );
         }
+        for t in &self.kept {
+            let _ = writeln!(
+                s,
+                "  {:<20} {:>12.6} {} kept from the start rig: {}",
+                t.term.key(),
+                t.value,
+                t.term.unit(start),
+                t.why
+            );
+        }
         let _ = writeln!(
             s,
             "  not observable from a static scan, kept from the start rig:"
@@ -293,7 +355,7 @@ impl Calibration {
 #[non_exhaustive]
 pub enum CalibrationError {
     /// Too few valid samples to find planes in.
-    #[error("the scan has {valid} valid samples: at least {need} are needed to find planes")]
+    #[error("the scan has {valid} valid samples: at least {need} are needed to find a plane")]
     TooFewSamples {
         /// Valid samples.
         valid: usize,
@@ -303,8 +365,8 @@ pub enum CalibrationError {
     /// Too few planes: the scene is not a room of flat surfaces.
     #[error(
         "found {found} plane(s) of at least {min_points} points in the scan: at least {need} \
-         are needed (walls, floor, ceiling, table tops): scan a room, not an open space or \
-         clutter"
+         is needed (walls, floor, ceiling, table tops; three or more fix every term): scan a \
+         room, not an open space or clutter"
     )]
     TooFewPlanes {
         /// Planes found.
@@ -345,6 +407,12 @@ pub enum CalibrationError {
     /// Nothing to fit.
     #[error("no term to fit")]
     NothingToFit,
+    /// Every term asked for was kept: the scan shows none of them.
+    #[error("no term could be fitted: {why}")]
+    NoTermFitted {
+        /// Each term and why, in words.
+        why: String,
+    },
     /// A fit that did not converge: the start rig too far off.
     #[error(
         "the fit did not converge: {why} ({used} of {samples} samples on planes): the start \
@@ -367,32 +435,48 @@ pub enum CalibrationError {
 }
 
 /// [`calibrate`] with the samples `source` yields (held in memory: the fit goes over them
-/// many times; at most 48 bytes a valid sample at the fit's peak, see the README).
+/// many times; at most 49 bytes a valid sample at the fit's peak, see the README).
 pub fn calibrate_source(
     source: Source,
     start: &Rig,
     opts: &CalibrateOptions,
 ) -> Result<(Calibration, InputSummary)> {
     check(opts)?;
-    let mut chunks = Chunks::new(source, DEFAULT_CHUNK, &opts.cancel);
+    // Every sample moves the servos, the invalid ones too: their sweeps are known before
+    // those are dropped.
+    let mut chunks = Chunks::new(source.with_sweeps(), DEFAULT_CHUNK, &opts.cancel);
     let (start, _) = chunks.rig_for(start)?;
-    let (mut samples, summary) = collect(&mut chunks, opts.reading.as_ref())?;
+    let (mut samples, sweeps, summary) = collect_swept(&mut chunks, opts.reading.as_ref())?;
+    let mut sweeps = sweeps.unwrap_or_else(|| SweepTracker::of(&samples));
     let limits = KernelParams::new(&start).limits;
-    samples.retain(|s| limits.code(s) == 0);
+    // Drop the invalid samples and their sweeps, in place.
+    let mut kept = 0;
+    for i in 0..samples.len() {
+        if limits.code(&samples[i]) == 0 {
+            samples[kept] = samples[i];
+            sweeps[kept] = sweeps[i];
+            kept += 1;
+        }
+    }
+    samples.truncate(kept);
+    sweeps.truncate(kept);
     samples.shrink_to_fit();
-    Ok((calibrate_valid(samples, &start, opts)?, summary))
+    sweeps.shrink_to_fit();
+    Ok((calibrate_valid(samples, sweeps, &start, opts)?, summary))
 }
 
-/// Calibrates `start` from `samples` (raw, in `start`'s units), fitting `opts.fit`.
+/// Calibrates `start` from `samples` (raw, in `start`'s units, in the order they were taken:
+/// the servos' sweeps follow from it), fitting `opts.fit`.
 pub fn calibrate(samples: &[Sample], start: &Rig, opts: &CalibrateOptions) -> Result<Calibration> {
     check(opts)?;
     let limits = KernelParams::new(start).limits;
-    let valid: Vec<Sample> = samples
+    let (valid, sweeps): (Vec<Sample>, Vec<Sweep>) = samples
         .iter()
-        .filter(|s| limits.code(s) == 0)
-        .copied()
-        .collect();
-    calibrate_valid(valid, start, opts)
+        .zip(SweepTracker::of(samples))
+        .filter(|(s, _)| limits.code(s) == 0)
+        .map(|(s, w)| (*s, w))
+        .unzip();
+    calibrate_valid(valid, sweeps, start, opts)
 }
 
 /// What is refused before any work: nothing to fit, a term twice.
@@ -411,19 +495,39 @@ fn check(opts: &CalibrateOptions) -> Result<()> {
     Ok(())
 }
 
-/// Calibrates from the valid samples alone, which the fit takes.
+/// Calibrates from the valid samples alone and their sweeps, which the fit takes.
 fn calibrate_valid(
     valid: Vec<Sample>,
+    sweeps: Vec<Sweep>,
     start: &Rig,
     opts: &CalibrateOptions,
 ) -> Result<Calibration> {
-    const NEED: usize = 1000;
-    if valid.len() < NEED {
+    // One plane of the least size a plane may have: below it nothing can be fitted.
+    let need = fit::MIN_PLANE_POINTS;
+    if valid.len() < need {
         return Err(CalibrationError::TooFewSamples {
             valid: valid.len(),
-            need: NEED,
+            need,
         }
         .into());
     }
-    fit::run(valid, start, opts)
+    let seen = crate::pattern::both_ways(&sweeps);
+    let mut terms = Vec::new();
+    let mut kept = Vec::new();
+    for &t in &opts.fit {
+        match t.backlash_axis() {
+            Some(axis) if !seen[axis] => kept.push(KeptTerm {
+                term: t,
+                value: t.get(start),
+                sigma: None,
+                why: format!(
+                    "it cannot be seen: the scan sweeps {} one way only, and a one-way \
+                     scan's backlash is a constant part of the angle's zero",
+                    ["pan", "tilt"][axis]
+                ),
+            }),
+            _ => terms.push(t),
+        }
+    }
+    fit::run(valid, sweeps, start, &terms, kept, seen, opts)
 }

@@ -336,7 +336,8 @@ pub struct Calibrate {
     #[arg(long, value_name = "REPORT.json")]
     pub report: Option<PathBuf>,
 
-    /// The terms to fit, comma separated (default: all four).
+    /// The terms to fit, comma separated (default: all six; a backlash only where the scan
+    /// sweeps its axis both ways).
     #[arg(long, value_parser = named::<pantilt::Term>(&pantilt::Term::NAMES), value_delimiter = ',')]
     pub fit: Option<Vec<pantilt::Term>>,
 

@@ -122,7 +122,7 @@ fn measure(
     })?;
     row("cpu reference (f64, 1 thread)", small, t, note);
     let t = median(runs, || {
-        transform_serial(CpuKernel::Fastest, &k, &samples, &mut out);
+        transform_serial(CpuKernel::Fastest, &k, &samples, None, &mut out);
         Ok(())
     })?;
     row("cpu fast, 1 thread", n, t, note);
@@ -195,7 +195,9 @@ fn measure(
             KernelParams::new(&packed_rig),
             packed_records(&chunk).unwrap(),
         );
-        let t = median(runs, || stage.transform_packed(&pk, records, &mut out))?;
+        let t = median(runs, || {
+            stage.transform_packed(&pk, records, None, &mut out)
+        })?;
         row(
             &format!("gpu transform end to end, 6-byte records decoded on the gpu ({name})"),
             n,

@@ -48,6 +48,17 @@ pub fn run(c: Calibrate, cancel: &Cancel) -> Result<()> {
     }
     cancel.check()?;
     outputs.commit()?;
+    // A term asked for and kept is said even with -q (the summary says it otherwise): the rig
+    // file holds its start value.
+    for t in cal.kept.iter().filter(|_| c.quiet) {
+        eprintln!(
+            "pantilt: warning: {} not fitted, kept at {} {}: {}",
+            t.term.key(),
+            t.value,
+            t.term.unit(&start),
+            t.why
+        );
+    }
     if !c.quiet {
         summary::input(c.input.read.on_bad_line, &read);
         eprint!("{}", cal.summary(&start));
@@ -75,6 +86,17 @@ fn report_json(cal: &Calibration, start: &Rig) -> serde_json::Value {
         );
     }
     let mut report = serde_json::json!({
+        "kept": cal
+            .kept
+            .iter()
+            .map(|t| serde_json::json!({
+                "term": t.term.key(),
+                "value": t.value,
+                "sigma": t.sigma,
+                "unit": t.term.unit(start),
+                "why": t.why,
+            }))
+            .collect::<Vec<_>>(),
         "rms_before": cal.rms_before,
         "rms_after": cal.rms_after,
         "noise": cal.noise,

@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use pantilt::hooks::scene::{demo_rig, RasterScan, Scene};
+use pantilt::hooks::scene::{demo_rig, GridScan, RasterScan, Scene};
 use pantilt::{
     Camera, Cancel, ConvertOptions, DVec3, Files, OutputOptions, Outputs, RangeImageOptions, Rig,
 };
@@ -151,19 +151,23 @@ pub fn run(d: Demo, env: &Env, cancel: &Cancel) -> Result<()> {
     Ok(())
 }
 
-/// A rig with a tilt servo 1.5° off and a rangefinder reading 2 cm short scans the room with
-/// LIDAR-Lite-class noise (1 cm); its bracket offsets and both errors are then forgotten and
-/// calibrated back from the scan alone.
+/// A rig with a tilt servo 1.5° off, a pan servo with a degree of backlash and a rangefinder
+/// reading 2 cm short scans the room serpentine (each row the other way) with LIDAR-Lite-class
+/// noise (1 cm); its bracket offsets and the three errors are then forgotten and calibrated
+/// back from the scan alone.
 fn calibration(d: &Demo, cancel: &Cancel) -> Result<()> {
     let truth = Rig {
         tilt_offset: 1.5,
         distance_offset: -0.02,
+        pan_backlash: 1.0,
         ..demo_rig()
     };
-    let scan = RasterScan {
+    let scan = GridScan {
         pan: (-90.0, 90.0),
         tilt: (-40.0, 60.0),
-        step: 0.5,
+        pan_step: 0.5,
+        tilt_step: 0.5,
+        serpentine: true,
     };
     let (samples, _) = scan.scan_with_noise(&truth, &Scene::default(), 0.01, 42);
     let room = d.out_dir.join("room.bin");
@@ -182,8 +186,8 @@ fn calibration(d: &Demo, cancel: &Cancel) -> Result<()> {
     };
     let cal = pantilt::calibrate(&samples, &start, &opts)?;
     println!(
-        "  calibration: {}  ({} samples, 1 cm noise; the rig's tx, ty, tilt zero and range bias \
-         forgotten and recovered in {:.2} s from {} planes)",
+        "  calibration: {}  ({} samples, serpentine, 1 cm noise; the rig's tx, ty, tilt zero, \
+         range bias and pan backlash forgotten and recovered in {:.2} s from {} planes)",
         room.display(),
         samples.len(),
         t.elapsed().as_secs_f64(),
@@ -202,6 +206,9 @@ fn calibration(d: &Demo, cancel: &Cancel) -> Result<()> {
             f.sigma,
             f.term.unit(&truth)
         );
+    }
+    for k in &cal.kept {
+        println!("    {:<20} kept: {}", k.term.key(), k.why);
     }
     println!(
         "    RMS distance to the planes: {:.1} mm before, {:.1} mm after",

@@ -82,6 +82,8 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
     println!("distance: {}", show(&info.distance, "m"));
     println!("pan:      {}", show(&info.pan, "deg"));
     println!("tilt:     {}", show(&info.tilt, "deg"));
+    let [pan, tilt] = info.pattern.describe();
+    println!("pattern:  pan {pan}\n          tilt {tilt}");
     println!(
         "bbox:     x {}\n          y {}\n          z {}",
         show(&info.bbox[0], "m"),

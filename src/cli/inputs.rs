@@ -43,6 +43,7 @@ pub fn input_options(r: &Read) -> InputOptions {
         bad_lines: r.on_bad_line,
         filters: r.filters.clone(),
         key_column: KeyColumn::None,
+        sweeps: false,
     }
 }
 

@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use crate::camera::CameraParams;
 use crate::cpu::transform::{transform_classify_serial, CpuKernel};
 use crate::kernel::KernelParams;
-use crate::sample::{Point, Sample};
+use crate::sample::{Point, Sample, Sweep};
 
 /// A depth buffer's "nothing here": above the bits of every finite positive f32.
 pub const EMPTY: u32 = u32::MAX;
@@ -140,6 +140,7 @@ fn draw_serial<D: DepthMin + ?Sized>(
     k: &KernelParams,
     cam: &CameraParams,
     samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
     depth: &mut D,
 ) {
     #[cfg(target_arch = "x86_64")]
@@ -150,23 +151,25 @@ fn draw_serial<D: DepthMin + ?Sized>(
             k: &KernelParams,
             cam: &CameraParams,
             samples: &[Sample],
+            sweeps: Option<&[Sweep]>,
             depth: &mut D,
         ) {
-            draw_blocks(kernel, k, cam, samples, depth)
+            draw_blocks(kernel, k, cam, samples, sweeps, depth)
         }
         if kernel.fuses() && cam.point_size == 1 {
             // SAFETY: the processor has AVX2 and FMA (`fuses`).
-            let done = unsafe { avx2::draw(k, cam, samples, depth) };
+            let done = unsafe { avx2::draw(k, cam, samples, sweeps, depth) };
+            let rest = sweeps.map(|s| &s[done..]);
             // SAFETY: as above.
-            return unsafe { blocks_avx2(kernel, k, cam, &samples[done..], depth) };
+            return unsafe { blocks_avx2(kernel, k, cam, &samples[done..], rest, depth) };
         }
         if std::arch::is_x86_feature_detected!("avx2") {
             // Compiled for AVX2, so that `floor` is one instruction, not a library call.
             // SAFETY: the processor has AVX2, checked just above.
-            return unsafe { blocks_avx2(kernel, k, cam, samples, depth) };
+            return unsafe { blocks_avx2(kernel, k, cam, samples, sweeps, depth) };
         }
     }
-    draw_blocks(kernel, k, cam, samples, depth)
+    draw_blocks(kernel, k, cam, samples, sweeps, depth)
 }
 
 /// Draws block by block: the transform and validity test of a block first, then each valid
@@ -177,16 +180,18 @@ fn draw_blocks<D: DepthMin + ?Sized>(
     k: &KernelParams,
     cam: &CameraParams,
     samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
     depth: &mut D,
 ) {
     let mut points = [Point::default(); BLOCK];
     let mut codes = [0u8; BLOCK];
     let mut pixels = [0u32; BLOCK];
     let mut bits = [0u32; BLOCK];
-    for block in samples.chunks(BLOCK) {
+    for (b, block) in samples.chunks(BLOCK).enumerate() {
         let n = block.len();
         let (points, codes) = (&mut points[..n], &mut codes[..n]);
-        transform_classify_serial(kernel, k, block, points, codes);
+        let sweeps = sweeps.map(|s| &s[b * BLOCK..b * BLOCK + n]);
+        transform_classify_serial(kernel, k, block, sweeps, points, codes);
         if cam.point_size == 1 {
             // One pixel a point: the projection of the whole block first, then the depth
             // test of the points that land.
@@ -293,30 +298,37 @@ impl CpuDepth {
 
     /// Draws raw samples on all cores; invalid ones are skipped.
     pub fn draw(&mut self, k: &KernelParams, samples: &[Sample]) {
+        self.draw_swept(k, samples, None)
+    }
+
+    /// [`CpuDepth::draw`] with each sample's sweep, for a rig whose servos have backlash.
+    pub fn draw_swept(&mut self, k: &KernelParams, samples: &[Sample], sweeps: Option<&[Sweep]>) {
         let (kernel, cam) = (self.kernel, &self.cam);
         let pixels = cam.width as usize * cam.height as usize;
+        if let Some(s) = sweeps {
+            assert_eq!(s.len(), samples.len(), "one sweep per sample");
+        }
+        let task = task_len(samples.len());
+        let part_sweeps = |i: usize, n: usize| sweeps.map(|s| &s[i * task..i * task + n]);
         match &self.target {
             Target::Private(buffers) => {
-                samples
-                    .par_chunks(task_len(samples.len()))
-                    .for_each(|part| {
-                        // The worker's own buffer: uncontended (a task runs on one worker).
-                        let worker = rayon::current_thread_index().unwrap_or(0) % buffers.len();
-                        let mut buf = buffers[worker].lock().unwrap_or_else(|e| e.into_inner());
-                        if buf.is_empty() {
-                            *buf = vec![EMPTY; pixels];
-                        }
-                        draw_serial(kernel, k, cam, part, &mut buf[..])
-                    })
+                samples.par_chunks(task).enumerate().for_each(|(i, part)| {
+                    // The worker's own buffer: uncontended (a task runs on one worker).
+                    let worker = rayon::current_thread_index().unwrap_or(0) % buffers.len();
+                    let mut buf = buffers[worker].lock().unwrap_or_else(|e| e.into_inner());
+                    if buf.is_empty() {
+                        *buf = vec![EMPTY; pixels];
+                    }
+                    let sweeps = part_sweeps(i, part.len());
+                    draw_serial(kernel, k, cam, part, sweeps, &mut buf[..])
+                })
             }
             Target::Shared(depth) => {
                 let depth = &depth[..];
-                samples
-                    .par_chunks(task_len(samples.len()))
-                    .for_each(|part| {
-                        let mut d = depth;
-                        draw_serial(kernel, k, cam, part, &mut d)
-                    });
+                samples.par_chunks(task).enumerate().for_each(|(i, part)| {
+                    let mut d = depth;
+                    draw_serial(kernel, k, cam, part, part_sweeps(i, part.len()), &mut d)
+                });
             }
         }
     }
@@ -361,7 +373,7 @@ mod avx2 {
     use crate::camera::CameraParams;
     use crate::cpu::transform::avx2::{for_each_group, reason_codes, Lanes};
     use crate::kernel::KernelParams;
-    use crate::sample::Sample;
+    use crate::sample::{Sample, Sweep};
 
     /// For each mask of eight lanes, the lanes set in it, first: the permutation that packs
     /// the points that land to the front.
@@ -485,6 +497,7 @@ mod avx2 {
         k: &KernelParams,
         cam: &CameraParams,
         samples: &[Sample],
+        sweeps: Option<&[Sweep]>,
         depth: &mut D,
     ) -> usize {
         let proj = Projection::new(cam);
@@ -492,9 +505,10 @@ mod avx2 {
         let mut pixels = [0u32; BLOCK + 8];
         let mut bits = [0u32; BLOCK + 8];
         let mut done = 0;
-        for block in samples.chunks(BLOCK) {
+        for (b, block) in samples.chunks(BLOCK).enumerate() {
             let mut n = 0;
-            let grouped = for_each_group(k, block, |_, raw, point| {
+            let sweeps = sweeps.map(|s| &s[b * BLOCK..b * BLOCK + block.len()]);
+            let grouped = for_each_group(k, block, sweeps, |_, raw, point| {
                 let valid =
                     _mm256_cmpeq_epi32(reason_codes(&k.limits, raw), _mm256_setzero_si256());
                 let (pixel, depth, seen) = proj.project(point);

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 pub(crate) mod avx2;
 
 use crate::kernel::{KernelParams, RawLimits, COS, SIN};
-use crate::sample::{Point, Sample};
+use crate::sample::{Point, Sample, Sweep};
 
 /// Samples per rayon task: big enough to amortize scheduling, small enough to balance.
 const TASK: usize = 16 * 1024;
@@ -130,16 +130,34 @@ fn angle_sincos<const OFFSET: bool, const SPLIT: bool, const FMA: bool>(
 }
 
 /// One sample to one point: the closed form of seed eq. 5 with all six translation terms,
-/// unfused — what the portable kernel computes for each sample.
+/// unfused — what the portable kernel computes for each sample. `sweep` picks the offsets
+/// where the servos have backlash (`k.has_backlash`).
 #[inline(always)]
-pub fn transform_sample(d_raw: f32, pan: f32, tilt: f32, k: &KernelParams) -> Point {
-    transform_sample_as::<false>(d_raw, pan, tilt, k)
+pub fn transform_sample(d_raw: f32, pan: f32, tilt: f32, sweep: Sweep, k: &KernelParams) -> Point {
+    transform_sample_as::<false>(d_raw, pan, tilt, sweep, k)
 }
 
 /// [`transform_sample`] with every multiply-add fused, computed exactly on any processor
 /// (`f32::mul_add`): the one-at-a-time twin of the AVX2 + FMA kernel.
-pub fn transform_sample_fused(d_raw: f32, pan: f32, tilt: f32, k: &KernelParams) -> Point {
-    transform_sample_as::<true>(d_raw, pan, tilt, k)
+pub fn transform_sample_fused(
+    d_raw: f32,
+    pan: f32,
+    tilt: f32,
+    sweep: Sweep,
+    k: &KernelParams,
+) -> Point {
+    transform_sample_as::<true>(d_raw, pan, tilt, sweep, k)
+}
+
+/// The offsets of a sample after `sweep`: by sweep where the servos have backlash, else the
+/// rig's (the shader's `transform_sample` picks them alike).
+#[inline(always)]
+fn offsets(k: &KernelParams, sweep: Sweep) -> (f32, f32) {
+    if k.has_backlash != 0 {
+        k.offsets(sweep)
+    } else {
+        (k.pan_offset, k.tilt_offset)
+    }
 }
 
 /// One sample, the specialization chosen for it alone.
@@ -148,13 +166,15 @@ fn transform_sample_as<const FMA: bool>(
     d_raw: f32,
     pan: f32,
     tilt: f32,
+    sweep: Sweep,
     k: &KernelParams,
 ) -> Point {
+    let o = offsets(k, sweep);
     let x = match (k.has_offsets(), k.has_split()) {
-        (false, false) => transform_sample_with::<false, false, FMA>(d_raw, pan, tilt, k),
-        (false, true) => transform_sample_with::<false, true, FMA>(d_raw, pan, tilt, k),
-        (true, false) => transform_sample_with::<true, false, FMA>(d_raw, pan, tilt, k),
-        (true, true) => transform_sample_with::<true, true, FMA>(d_raw, pan, tilt, k),
+        (false, false) => transform_sample_with::<false, false, FMA>(d_raw, pan, tilt, o, k),
+        (false, true) => transform_sample_with::<false, true, FMA>(d_raw, pan, tilt, o, k),
+        (true, false) => transform_sample_with::<true, false, FMA>(d_raw, pan, tilt, o, k),
+        (true, true) => transform_sample_with::<true, true, FMA>(d_raw, pan, tilt, o, k),
     };
     if k.has_pose == 0 {
         return x;
@@ -190,11 +210,12 @@ fn transform_sample_with<const OFFSET: bool, const SPLIT: bool, const FMA: bool>
     d_raw: f32,
     pan: f32,
     tilt: f32,
+    (pan_offset, tilt_offset): (f32, f32),
     k: &KernelParams,
 ) -> Point {
     let d = madd::<FMA>(d_raw, k.distance_scale, k.distance_offset);
-    let (sa, ca) = angle_sincos::<OFFSET, SPLIT, FMA>(pan, k.pan_scale, k.pan_offset, k);
-    let (sb, cb) = angle_sincos::<OFFSET, SPLIT, FMA>(tilt, k.tilt_scale, k.tilt_offset, k);
+    let (sa, ca) = angle_sincos::<OFFSET, SPLIT, FMA>(pan, k.pan_scale, pan_offset, k);
+    let (sb, cb) = angle_sincos::<OFFSET, SPLIT, FMA>(tilt, k.tilt_scale, tilt_offset, k);
     let [px, py, pz, _] = k.pan_translation;
     let [tx, ty, tz, _] = k.tilt_translation;
     let u = madd::<FMA>(d, cb, tx);
@@ -207,19 +228,36 @@ fn transform_sample_with<const OFFSET: bool, const SPLIT: bool, const FMA: bool>
 
 /// Transforms `samples` into `out` (same length) on all cores.
 pub fn transform(kernel: CpuKernel, k: &KernelParams, samples: &[Sample], out: &mut [Point]) {
+    transform_swept(kernel, k, samples, None, out)
+}
+
+/// [`transform`] with each sample's sweep, for a rig whose servos have backlash (without
+/// sweeps every sample is taken as not yet moved).
+pub fn transform_swept(
+    kernel: CpuKernel,
+    k: &KernelParams,
+    samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
+    out: &mut [Point],
+) {
     assert_eq!(samples.len(), out.len(), "one output point per sample");
     out.par_chunks_mut(TASK)
         .zip(samples.par_chunks(TASK))
-        .for_each(|(out, samples)| transform_serial(kernel, k, samples, out));
+        .enumerate()
+        .for_each(|(i, (out, samples))| {
+            let sweeps = sweeps.map(|s| &s[i * TASK..i * TASK + samples.len()]);
+            serial(kernel, k, samples, sweeps, out, None);
+        });
 }
 
-/// [`transform`], and the reason code of every sample into `codes` ([`RawLimits::code`] with
-/// `k.limits`) in the same task, while its samples are in cache; whether any sample is
-/// invalid.
+/// [`transform_swept`], and the reason code of every sample into `codes`
+/// ([`RawLimits::code`] with `k.limits`) in the same task, while its samples are in cache;
+/// whether any sample is invalid.
 pub fn transform_classify(
     kernel: CpuKernel,
     k: &KernelParams,
     samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
     out: &mut [Point],
     codes: &mut [u8],
 ) -> bool {
@@ -228,7 +266,11 @@ pub fn transform_classify(
     out.par_chunks_mut(TASK)
         .zip(codes.par_chunks_mut(TASK))
         .zip(samples.par_chunks(TASK))
-        .map(|((out, codes), samples)| transform_classify_serial(kernel, k, samples, out, codes))
+        .enumerate()
+        .map(|(i, ((out, codes), samples))| {
+            let sweeps = sweeps.map(|s| &s[i * TASK..i * TASK + samples.len()]);
+            transform_classify_serial(kernel, k, samples, sweeps, out, codes)
+        })
         .reduce(|| false, |a, b| a | b)
 }
 
@@ -237,11 +279,12 @@ pub fn transform_classify_serial(
     kernel: CpuKernel,
     k: &KernelParams,
     samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
     out: &mut [Point],
     codes: &mut [u8],
 ) -> bool {
     assert_eq!(samples.len(), codes.len(), "one code per sample");
-    serial(kernel, k, samples, out, Some(codes))
+    serial(kernel, k, samples, sweeps, out, Some(codes))
 }
 
 /// The transform of one task, and the reason codes when `codes` is given (whether any sample
@@ -250,16 +293,29 @@ fn serial(
     kernel: CpuKernel,
     k: &KernelParams,
     samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
     out: &mut [Point],
     mut codes: Option<&mut [u8]>,
 ) -> bool {
     assert_eq!(samples.len(), out.len(), "one output point per sample");
+    if let Some(s) = sweeps {
+        assert_eq!(s.len(), samples.len(), "one sweep per sample");
+    }
+    // Sweeps are read only where the servos have backlash.
+    let sweeps = sweeps.filter(|_| k.has_backlash != 0);
     #[cfg(target_arch = "x86_64")]
     if kernel.fuses() {
         // SAFETY: the processor has AVX2 and FMA (`fuses`).
-        let (done, any) = unsafe { avx2::transform(k, samples, out, codes.as_deref_mut()) };
+        let (done, any) = unsafe { avx2::transform(k, samples, sweeps, out, codes.as_deref_mut()) };
         // SAFETY: as above.
-        unsafe { transform_fused_tail(k, &samples[done..], &mut out[done..]) };
+        unsafe {
+            transform_fused_tail(
+                k,
+                &samples[done..],
+                sweeps.map(|s| &s[done..]),
+                &mut out[done..],
+            )
+        };
         if k.has_pose != 0 {
             // The kernel placed its groups' points; the tail's are left.
             // SAFETY: as above.
@@ -268,7 +324,7 @@ fn serial(
         return codes.is_some_and(|c| k.limits.codes(&samples[done..], &mut c[done..])) | any;
     }
     let _ = kernel;
-    transform_loop::<false>(k, samples, out);
+    transform_loop::<false>(k, samples, sweeps, out);
     if k.has_pose != 0 {
         place_all::<false>(k, out);
     }
@@ -296,9 +352,10 @@ pub fn transform_serial(
     kernel: CpuKernel,
     k: &KernelParams,
     samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
     out: &mut [Point],
 ) {
-    serial(kernel, k, samples, out, None);
+    serial(kernel, k, samples, sweeps, out, None);
 }
 
 /// The samples the AVX2 kernel leaves (fewer than its step), fused as it fuses: the compiled
@@ -306,40 +363,74 @@ pub fn transform_serial(
 /// [`transform_sample_fused`]'s bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn transform_fused_tail(k: &KernelParams, samples: &[Sample], out: &mut [Point]) {
-    transform_loop::<true>(k, samples, out)
+fn transform_fused_tail(
+    k: &KernelParams,
+    samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
+    out: &mut [Point],
+) {
+    transform_loop::<true>(k, samples, sweeps, out)
 }
 
 /// The hot loop, with the offset and Cody–Waite-tail branches taken once outside it. Unfused,
-/// it is the portable kernel (baseline SSE2 on x86-64).
+/// it is the portable kernel (baseline SSE2 on x86-64). With sweeps (backlash), each sample's
+/// offsets are picked by its sweep, in a loop of its own.
 #[inline(always)]
-fn transform_loop<const FMA: bool>(k: &KernelParams, samples: &[Sample], out: &mut [Point]) {
+fn transform_loop<const FMA: bool>(
+    k: &KernelParams,
+    samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
+    out: &mut [Point],
+) {
     #[inline(always)]
     fn run<const OFFSET: bool, const SPLIT: bool, const FMA: bool>(
         k: &KernelParams,
         samples: &[Sample],
+        sweeps: Option<&[Sweep]>,
         out: &mut [Point],
     ) {
-        for (o, s) in out.iter_mut().zip(samples) {
-            *o = transform_sample_with::<OFFSET, SPLIT, FMA>(s.distance, s.pan, s.tilt, k);
+        match sweeps {
+            None => {
+                let o = offsets(k, Sweep::NONE);
+                for (p, s) in out.iter_mut().zip(samples) {
+                    *p = transform_sample_with::<OFFSET, SPLIT, FMA>(
+                        s.distance, s.pan, s.tilt, o, k,
+                    );
+                }
+            }
+            Some(sweeps) => {
+                for ((p, s), &w) in out.iter_mut().zip(samples).zip(sweeps) {
+                    let o = offsets(k, w);
+                    *p = transform_sample_with::<OFFSET, SPLIT, FMA>(
+                        s.distance, s.pan, s.tilt, o, k,
+                    );
+                }
+            }
         }
     }
     match (k.has_offsets(), k.has_split()) {
-        (false, false) => run::<false, false, FMA>(k, samples, out),
-        (false, true) => run::<false, true, FMA>(k, samples, out),
-        (true, false) => run::<true, false, FMA>(k, samples, out),
-        (true, true) => run::<true, true, FMA>(k, samples, out),
+        (false, false) => run::<false, false, FMA>(k, samples, sweeps, out),
+        (false, true) => run::<false, true, FMA>(k, samples, sweeps, out),
+        (true, false) => run::<true, false, FMA>(k, samples, sweeps, out),
+        (true, true) => run::<true, true, FMA>(k, samples, sweeps, out),
     }
 }
 
 /// The same transform one sample at a time, fused or not as `fused` says: what the tests hold
 /// [`transform`] to, bit for bit, with `fused` = [`CpuKernel::fuses`].
-pub fn transform_scalar(k: &KernelParams, samples: &[Sample], out: &mut [Point], fused: bool) {
-    for (o, s) in out.iter_mut().zip(samples) {
+pub fn transform_scalar(
+    k: &KernelParams,
+    samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
+    out: &mut [Point],
+    fused: bool,
+) {
+    for (i, (o, s)) in out.iter_mut().zip(samples).enumerate() {
+        let w = sweeps.map_or(Sweep::NONE, |w| w[i]);
         *o = if fused {
-            transform_sample_fused(s.distance, s.pan, s.tilt, k)
+            transform_sample_fused(s.distance, s.pan, s.tilt, w, k)
         } else {
-            transform_sample(s.distance, s.pan, s.tilt, k)
+            transform_sample(s.distance, s.pan, s.tilt, w, k)
         };
     }
 }

@@ -20,7 +20,7 @@ use crate::gpu::{
     bind_buffers, buffer, buffer_entry, compute_pipeline, encode_dispatch, max_chunk, Gpu,
 };
 use crate::kernel::KernelParams;
-use crate::sample::Sample;
+use crate::sample::{Sample, Sweep};
 
 /// The depth pipeline and its layout, built once per [`Gpu`].
 pub(crate) struct DepthPipeline {
@@ -40,6 +40,7 @@ impl DepthPipeline {
                 buffer_entry(1, B::Storage { read_only: true }),
                 buffer_entry(2, B::Storage { read_only: false }),
                 buffer_entry(3, B::Uniform),
+                buffer_entry(4, B::Storage { read_only: true }),
             ],
         );
         DepthPipeline { layout, pipeline }
@@ -60,6 +61,8 @@ const MIN_PIECE: usize = 1 << 16;
 struct Slot {
     capacity: usize,
     samples: wgpu::Buffer,
+    /// The samples' sweeps, one byte each (read where the rig has backlash).
+    sweeps: wgpu::Buffer,
     bind_group: wgpu::BindGroup,
     /// The submission that last read it.
     last_use: Option<wgpu::SubmissionIndex>,
@@ -77,9 +80,9 @@ pub struct GpuDepth {
     slots: Vec<Slot>,
     /// The slot the next piece goes to.
     next: usize,
-    /// The samples [`GpuDepth::stage_for_compute`] left in the first slot, and
-    /// whether they have a pose.
-    staged: (usize, bool),
+    /// The samples [`GpuDepth::stage_for_compute`] left in the first slot, and their kernel
+    /// constants.
+    staged: (usize, KernelParams),
     max_chunk: usize,
     max_groups_per_dim: u32,
 }
@@ -124,7 +127,7 @@ impl GpuDepth {
             depth,
             slots: Vec::new(),
             next: 0,
-            staged: (0, false),
+            staged: (0, KernelParams::default()),
         })
     }
 
@@ -145,31 +148,47 @@ impl GpuDepth {
         self.slots = (0..SLOTS)
             .map(|_| {
                 let samples = buffer(device, "samples", (n * 12) as u64, usage);
+                let sweeps = buffer(device, "sweeps", n.next_multiple_of(4) as u64, usage);
                 let bind_group = bind_buffers(
                     device,
                     "depth",
                     &self.gpu.depth.layout,
-                    &[&self.params, &samples, &self.depth, &self.camera],
+                    &[&self.params, &samples, &self.depth, &self.camera, &sweeps],
                 );
                 Slot {
                     capacity: n,
                     samples,
+                    sweeps,
                     bind_group,
                     last_use: None,
                 }
             })
             .collect();
         self.next = 0;
-        self.staged = (0, false);
+        self.staged = (0, KernelParams::default());
         Ok(())
     }
 
     /// Draws raw samples into the image, piece by piece, two in flight: a piece is written
     /// while the one before it draws. Returns once the last piece is submitted.
     pub fn draw(&mut self, k: &KernelParams, samples: &[Sample]) -> Result<()> {
+        self.draw_swept(k, samples, None)
+    }
+
+    /// [`GpuDepth::draw`] with each sample's sweep, for a rig whose servos have backlash.
+    pub fn draw_swept(
+        &mut self,
+        k: &KernelParams,
+        samples: &[Sample],
+        sweeps: Option<&[Sweep]>,
+    ) -> Result<()> {
         if samples.is_empty() {
             return Ok(());
         }
+        if let Some(s) = sweeps {
+            assert_eq!(s.len(), samples.len(), "one sweep per sample");
+        }
+        let sweeps = sweeps.filter(|_| k.has_backlash != 0);
         let piece = samples
             .len()
             .div_ceil(PIECES)
@@ -178,7 +197,7 @@ impl GpuDepth {
             .min(self.max_chunk)
             .max(1);
         self.ensure_slots(piece)?;
-        for s in samples.chunks(piece) {
+        for (p, s) in samples.chunks(piece).enumerate() {
             let gpu = &self.gpu;
             let slot = &mut self.slots[self.next];
             let last_use = slot.last_use.take();
@@ -189,6 +208,10 @@ impl GpuDepth {
                 }
             }
             // Mapped, the upload waits for the slot's last piece itself.
+            if let Some(sweeps) = sweeps {
+                let these = &sweeps[p * piece..p * piece + s.len()];
+                gpu.upload(&slot.sweeps, bytemuck::cast_slice(these), last_use.clone())?;
+            }
             gpu.upload(&slot.samples, bytemuck::cast_slice(s), last_use)?;
             let params = KernelParams {
                 count: s.len() as u32,
@@ -200,7 +223,7 @@ impl GpuDepth {
             encode_dispatch(
                 gpu,
                 &mut encoder,
-                gpu.depth.pipeline.get(k.has_pose != 0),
+                gpu.depth.pipeline.get(k),
                 &slot.bind_group,
                 s.len(),
                 self.max_groups_per_dim,
@@ -228,19 +251,19 @@ impl GpuDepth {
             .queue
             .write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
         self.gpu.wait()?;
-        self.staged = (n, k.has_pose != 0);
+        self.staged = (n, *k);
         Ok(n)
     }
 
     /// Draws the samples [`stage_for_compute`](Self::stage_for_compute) left on the device
     /// and waits: the compute-alone rate, for benchmarks. The image keeps its nearest depths.
     pub fn compute_only(&mut self) -> Result<()> {
-        let (gpu, (n, pose)) = (&self.gpu, self.staged);
+        let (gpu, (n, k)) = (&self.gpu, self.staged);
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encode_dispatch(
             gpu,
             &mut encoder,
-            gpu.depth.pipeline.get(pose),
+            gpu.depth.pipeline.get(&k),
             &self.slots[0].bind_group,
             n,
             self.max_groups_per_dim,

@@ -10,7 +10,7 @@ pub use context::{adapter_list, Gpu, GpuError, GpuOptions};
 pub use depth::GpuDepth;
 pub use transform::GpuTransform;
 
-use crate::kernel::WORKGROUP_SIZE as WORKGROUP;
+use crate::kernel::{KernelParams, WORKGROUP_SIZE as WORKGROUP};
 
 /// A bind-group layout entry for a buffer at `binding`, seen by compute shaders.
 pub(crate) fn buffer_entry(
@@ -29,48 +29,55 @@ pub(crate) fn buffer_entry(
     }
 }
 
-/// A stage's compute pipelines (entry point `main`): the plain one, and the one that places
-/// points by the station's pose (the shader's `HAS_POSE`, a pipeline constant), made at its
-/// first use. A constant, not a branch on the uniform: the branch cost lavapipe a fifth of
-/// the transform's speed, pose or none.
+/// A stage's compute pipelines (entry point `main`), one per pair of the shader's pipeline
+/// constants `HAS_POSE` (points placed by the station's pose) and `HAS_BACKLASH` (offsets by
+/// each sample's sweep), the plain one made at once and the others at their first use.
+/// Constants, not branches on the uniform: the pose's branch cost lavapipe a fifth of the
+/// transform's speed, pose or none.
 pub(crate) struct Pipelines {
     label: &'static str,
     device: wgpu::Device,
     module: wgpu::ShaderModule,
     layout: wgpu::PipelineLayout,
-    plain: wgpu::ComputePipeline,
-    posed: std::sync::OnceLock<wgpu::ComputePipeline>,
+    /// By `pose as usize + 2 * backlash as usize`.
+    variants: [std::sync::OnceLock<wgpu::ComputePipeline>; 4],
 }
 
 impl Pipelines {
-    /// The pipeline for samples placed by a pose (`KernelParams::has_pose`), or not.
-    pub(crate) fn get(&self, pose: bool) -> &wgpu::ComputePipeline {
-        if !pose {
-            return &self.plain;
-        }
-        self.posed.get_or_init(|| self.build(true))
-    }
-
-    fn build(&self, pose: bool) -> wgpu::ComputePipeline {
-        build(&self.device, self.label, &self.layout, &self.module, pose)
+    /// The pipeline for the kernel constants `k`: placed by a pose (`has_pose`) or not,
+    /// offsets by sweep (`has_backlash`) or not.
+    pub(crate) fn get(&self, k: &KernelParams) -> &wgpu::ComputePipeline {
+        let (pose, backlash) = (k.has_pose != 0, k.has_backlash != 0);
+        self.variants[pose as usize + 2 * backlash as usize].get_or_init(|| {
+            build(
+                &self.device,
+                self.label,
+                &self.layout,
+                &self.module,
+                pose,
+                backlash,
+            )
+        })
     }
 }
 
-/// The pipeline of `module`'s `main`, with `HAS_POSE` set to `pose`.
+/// The pipeline of `module`'s `main`, with `HAS_POSE` and `HAS_BACKLASH` set.
 fn build(
     device: &wgpu::Device,
     label: &str,
     layout: &wgpu::PipelineLayout,
     module: &wgpu::ShaderModule,
     pose: bool,
+    backlash: bool,
 ) -> wgpu::ComputePipeline {
+    let flag = |b: bool| if b { 1.0 } else { 0.0 };
     device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
         label: Some(label),
         layout: Some(layout),
         module,
         entry_point: Some("main"),
         compilation_options: wgpu::PipelineCompilationOptions {
-            constants: &[("HAS_POSE", if pose { 1.0 } else { 0.0 })],
+            constants: &[("HAS_POSE", flag(pose)), ("HAS_BACKLASH", flag(backlash))],
             ..Default::default()
         },
         cache: None,
@@ -100,11 +107,13 @@ pub(crate) fn compute_pipeline(
     let pipelines = Pipelines {
         label,
         device: device.clone(),
-        plain: build(device, label, &pipeline_layout, &module, false),
         module,
         layout: pipeline_layout,
-        posed: std::sync::OnceLock::new(),
+        variants: Default::default(),
     };
+    // The plain pipeline at once: a shader that does not compile fails when the context is
+    // made, not at its first use.
+    pipelines.get(&KernelParams::default());
     (layout, pipelines)
 }
 

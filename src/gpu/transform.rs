@@ -10,7 +10,7 @@ use crate::gpu::{
     Gpu,
 };
 use crate::kernel::{KernelParams, PackedRecords, RecordLayout};
-use crate::sample::{Point, Sample};
+use crate::sample::{Point, Sample, Sweep};
 
 /// The pipeline and its bind-group layout, built once per [`Gpu`].
 pub(crate) struct TransformPipeline {
@@ -27,10 +27,13 @@ impl TransformPipeline {
             buffer_entry(1, B::Storage { read_only: true }),
             buffer_entry(2, B::Storage { read_only: false }),
         ];
+        // The sweeps come last: binding 3, or 4 after the record layout.
         let (label, source) = if packed {
             entries.push(buffer_entry(3, B::Uniform));
+            entries.push(buffer_entry(4, B::Storage { read_only: true }));
             ("transform_packed", crate::gpu::shaders::transform_packed())
         } else {
+            entries.push(buffer_entry(3, B::Storage { read_only: true }));
             ("transform", crate::gpu::shaders::transform())
         };
         let (layout, pipeline) = compute_pipeline(device, label, source, &entries);
@@ -83,6 +86,8 @@ struct Buffers {
     readback: Option<wgpu::Buffer>,
     /// The packed records' [`RecordLayout`].
     record_layout: wgpu::Buffer,
+    /// The samples' sweeps, one byte each (read where the rig has backlash).
+    sweeps: wgpu::Buffer,
     bind_group: wgpu::BindGroup,
     packed_bind_group: wgpu::BindGroup,
 }
@@ -102,9 +107,9 @@ const MIN_PIECE: usize = 1 << 16;
 pub struct GpuTransform {
     gpu: Arc<Gpu>,
     slots: Vec<Buffers>,
-    /// The samples [`GpuTransform::stage_for_compute`] left in the first slot, and
-    /// whether they have a pose.
-    staged: (usize, bool),
+    /// The samples [`GpuTransform::stage_for_compute`] left in the first slot, and their
+    /// kernel constants.
+    staged: (usize, KernelParams),
     max_chunk: usize,
     max_groups_per_dim: u32,
 }
@@ -117,7 +122,7 @@ impl GpuTransform {
             max_groups_per_dim: limits.max_compute_workgroups_per_dimension,
             gpu,
             slots: Vec::new(),
-            staged: (0, false),
+            staged: (0, KernelParams::default()),
             max_chunk: max_chunk(&limits),
         }
     }
@@ -184,15 +189,18 @@ impl GpuTransform {
                     U::UNIFORM | U::COPY_DST,
                 );
                 let input = need as u64;
-                let (samples, points, readback) = if mapped {
+                let sweep_bytes = n.next_multiple_of(4) as u64;
+                let (samples, sweeps, points, readback) = if mapped {
                     (
                         buffer("samples", input, U::STORAGE | U::MAP_WRITE),
+                        buffer("sweeps", sweep_bytes, U::STORAGE | U::MAP_WRITE),
                         buffer("points", bytes, U::STORAGE | U::MAP_READ),
                         None,
                     )
                 } else {
                     (
                         buffer("samples", input, U::STORAGE | U::COPY_DST),
+                        buffer("sweeps", sweep_bytes, U::STORAGE | U::COPY_DST),
                         buffer("points", bytes, U::STORAGE | U::COPY_SRC),
                         Some(buffer("readback", bytes, U::MAP_READ | U::COPY_DST)),
                     )
@@ -201,13 +209,13 @@ impl GpuTransform {
                     device,
                     "transform",
                     &self.gpu.transform.layout,
-                    &[&params, &samples, &points],
+                    &[&params, &samples, &points, &sweeps],
                 );
                 let packed_bind_group = bind_buffers(
                     device,
                     "transform_packed",
                     &self.gpu.transform_packed.layout,
-                    &[&params, &samples, &points, &record_layout],
+                    &[&params, &samples, &points, &record_layout, &sweeps],
                 );
                 Buffers {
                     capacity: n,
@@ -217,6 +225,7 @@ impl GpuTransform {
                     points,
                     readback,
                     record_layout,
+                    sweeps,
                     bind_group,
                     packed_bind_group,
                 }
@@ -232,17 +241,30 @@ impl GpuTransform {
         samples: &[Sample],
         out: &mut [Point],
     ) -> Result<()> {
-        assert_eq!(samples.len(), out.len(), "one output point per sample");
-        self.run(k, Input::Samples(samples), out)
+        self.transform_swept(k, samples, None, out)
     }
 
-    /// [`GpuTransform::transform`] of the first `out.len()` records of `packed`, decoded by
-    /// the shader: the upload is the records' bytes, not 12 bytes a sample. The points are
+    /// [`GpuTransform::transform`] with each sample's sweep, for a rig whose servos have
+    /// backlash (`k.has_backlash`; without sweeps every sample is taken as not yet moved).
+    pub fn transform_swept(
+        &mut self,
+        k: &KernelParams,
+        samples: &[Sample],
+        sweeps: Option<&[Sweep]>,
+        out: &mut [Point],
+    ) -> Result<()> {
+        assert_eq!(samples.len(), out.len(), "one output point per sample");
+        self.run(k, Input::Samples(samples), sweeps, out)
+    }
+
+    /// [`GpuTransform::transform_swept`] of the first `out.len()` records of `packed`, decoded
+    /// by the shader: the upload is the records' bytes, not 12 bytes a sample. The points are
     /// those of the samples the CPU's decoder makes of the same records.
     pub fn transform_packed(
         &mut self,
         k: &KernelParams,
         packed: PackedRecords,
+        sweeps: Option<&[Sweep]>,
         out: &mut [Point],
     ) -> Result<()> {
         let len = packed.layout.record_len as usize;
@@ -254,13 +276,24 @@ impl GpuTransform {
             layout: packed.layout,
             bytes: &packed.bytes[..out.len() * len],
         };
-        self.run(k, input, out)
+        self.run(k, input, sweeps, out)
     }
 
-    fn run(&mut self, k: &KernelParams, input: Input, out: &mut [Point]) -> Result<()> {
+    fn run(
+        &mut self,
+        k: &KernelParams,
+        input: Input,
+        sweeps: Option<&[Sweep]>,
+        out: &mut [Point],
+    ) -> Result<()> {
         if out.is_empty() {
             return Ok(());
         }
+        if let Some(s) = sweeps {
+            assert_eq!(s.len(), out.len(), "one sweep per sample");
+        }
+        // Sweeps are read only where the servos have backlash.
+        let sweeps = sweeps.filter(|_| k.has_backlash != 0);
         let piece = self.piece_len(out.len(), input.record_len());
         self.ensure_slots(piece, input.record_len());
         // The piece submitted and not yet read back: its slot, its points, its submission.
@@ -270,7 +303,17 @@ impl GpuTransform {
         for (i, o) in out.chunks_mut(piece).enumerate() {
             let slot = i % SLOTS;
             // The slot's last piece was read back already, so this does not wait.
-            let index = self.submit(slot, k, input, i * piece, o.len(), last_use[slot].take())?;
+            let from = i * piece;
+            let piece_sweeps = sweeps.map(|s| &s[from..from + o.len()]);
+            let index = self.submit(
+                slot,
+                k,
+                input,
+                piece_sweeps,
+                from,
+                o.len(),
+                last_use[slot].take(),
+            )?;
             if let Some((slot, points, index)) = in_flight.take() {
                 self.read(slot, points, index)?;
             }
@@ -283,13 +326,16 @@ impl GpuTransform {
         Ok(())
     }
 
-    /// Uploads samples `from..from + n` of `input` into `slot` and submits their transform
-    /// (and, without mapped buffers, the copy of the points to the readback buffer).
+    /// Uploads samples `from..from + n` of `input` (and their `sweeps`) into `slot` and
+    /// submits their transform (and, without mapped buffers, the copy of the points to the
+    /// readback buffer).
+    #[allow(clippy::too_many_arguments)]
     fn submit(
         &self,
         slot: usize,
         k: &KernelParams,
         input: Input,
+        sweeps: Option<&[Sweep]>,
         from: usize,
         n: usize,
         last_use: Option<wgpu::SubmissionIndex>,
@@ -302,16 +348,16 @@ impl GpuTransform {
         gpu.queue
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
         let (pipeline, bind_group) = match input {
-            Input::Samples(_) => (gpu.transform.pipeline.get(k.has_pose != 0), &b.bind_group),
+            Input::Samples(_) => (gpu.transform.pipeline.get(k), &b.bind_group),
             Input::Packed { layout, .. } => {
                 gpu.queue
                     .write_buffer(&b.record_layout, 0, bytemuck::bytes_of(layout));
-                (
-                    gpu.transform_packed.pipeline.get(k.has_pose != 0),
-                    &b.packed_bind_group,
-                )
+                (gpu.transform_packed.pipeline.get(k), &b.packed_bind_group)
             }
         };
+        if let Some(s) = sweeps {
+            gpu.upload(&b.sweeps, bytemuck::cast_slice(s), last_use.clone())?;
+        }
         gpu.upload(&b.samples, input.bytes(from, n), last_use)?;
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encode_dispatch(
@@ -350,7 +396,7 @@ impl GpuTransform {
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&params));
         gpu.upload(&b.samples, bytemuck::cast_slice(&samples[..n]), None)?;
         gpu.wait()?;
-        self.staged = (n, k.has_pose != 0);
+        self.staged = (n, *k);
         Ok(n)
     }
 
@@ -358,12 +404,12 @@ impl GpuTransform {
     /// left on the device, and waits: the compute-alone rate, for benchmarks.
     pub fn compute_only(&mut self) -> Result<()> {
         let (gpu, b) = (&self.gpu, &self.slots[0]);
-        let (n, pose) = self.staged;
+        let (n, k) = self.staged;
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encode_dispatch(
             gpu,
             &mut encoder,
-            gpu.transform.pipeline.get(pose),
+            gpu.transform.pipeline.get(&k),
             &b.bind_group,
             n,
             self.max_groups_per_dim,

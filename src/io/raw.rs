@@ -13,7 +13,7 @@ use crate::io::source::{
 };
 use crate::io::text::{normalize, Keys};
 use crate::kernel::RecordLayout;
-use crate::sample::{Place, Sample};
+use crate::sample::{Place, Sample, SweepTracker};
 
 /// What is wrong with raw records.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -353,6 +353,8 @@ pub(crate) struct RawSource {
     keys: Keys,
     report: ReadReport,
     bad_lines: BadLines,
+    /// Follows the servos' sweeps over every record (filtered ones too), when asked for.
+    sweeps: Option<SweepTracker>,
 }
 
 impl RawSource {
@@ -404,6 +406,7 @@ impl RawSource {
             keys: Keys::default(),
             report: ReadReport::default(),
             bad_lines: opts.bad_lines,
+            sweeps: opts.sweeps.then(SweepTracker::default),
         })
     }
 
@@ -474,6 +477,12 @@ impl RawSource {
             }
             chunk.samples.truncate(whole);
             self.records += whole as u64;
+            chunk.sweeps = self.sweeps.as_mut().map(|tracker| {
+                let mut sweeps = chunk.sweeps.take().unwrap_or_default();
+                sweeps.clear();
+                sweeps.extend(chunk.samples.iter().map(|s| tracker.next(s.pan, s.tilt)));
+                sweeps
+            });
             return Ok((whole, whole));
         }
         chunk.clear();
@@ -498,17 +507,14 @@ impl RawSource {
         let mut keys = self.key.is_some().then(Vec::new);
         // Each sample's record, where some records may give no sample (filters, bad records).
         let mut records = (!self.filters.is_empty() || self.layout.has_f64()).then(Vec::new);
+        let mut sweeps = self.sweeps.is_some().then(|| {
+            let mut v = chunk.sweeps.take().unwrap_or_default();
+            v.clear();
+            v
+        });
         chunk.samples.reserve(whole);
         for (r, rec) in bytes[..whole * len].chunks_exact(len).enumerate() {
             let value = |at: usize, ty: Scalar| normalize(&ty.read(&rec[at..]).to_string());
-            if !self
-                .filters
-                .iter()
-                .all(|(at, ty, want)| value(*at, *ty) == *want)
-            {
-                self.report.unselected += 1;
-                continue;
-            }
             let mut s = Sample::default();
             let mut at = 0;
             let mut beyond = None;
@@ -537,6 +543,19 @@ impl RawSource {
                 })?;
                 continue;
             }
+            // Every record moves the servos, the ones the filters leave out too.
+            let sweep = self.sweeps.as_mut().map(|t| t.next(s.pan, s.tilt));
+            if !self
+                .filters
+                .iter()
+                .all(|(at, ty, want)| value(*at, *ty) == *want)
+            {
+                self.report.unselected += 1;
+                continue;
+            }
+            if let (Some(sweeps), Some(sweep)) = (&mut sweeps, sweep) {
+                sweeps.push(sweep);
+            }
             if let Some(intensity) = &mut intensity {
                 intensity.push(i);
             }
@@ -551,6 +570,7 @@ impl RawSource {
         chunk.intensity = intensity;
         chunk.keys = keys;
         chunk.records = records;
+        chunk.sweeps = sweeps;
         match gpu_layout {
             Some(layout) => chunk.packed = Some(Packed { layout, bytes }),
             None => self.bytes = bytes,
@@ -561,6 +581,9 @@ impl RawSource {
 }
 
 impl SampleSource for RawSource {
+    fn track_sweeps(&mut self) {
+        self.sweeps.get_or_insert_with(SweepTracker::default);
+    }
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<usize> {
         // Filters may leave out every record read: read on, so that 0 means the end.
         loop {

@@ -13,7 +13,7 @@ use crate::io::raw::{Layout, RawSource};
 use crate::io::text::{Columns, TextSource};
 use crate::kernel::{PackedRecords, RecordLayout};
 use crate::rig::HeaderUnits;
-use crate::sample::{Place, Sample};
+use crate::sample::{Place, Sample, Sweep, SweepTracker};
 
 /// A chunk of samples as read, with the columns that came with them.
 #[derive(Default, Debug)]
@@ -33,6 +33,9 @@ pub struct Chunk {
     pub(crate) keys: Option<Vec<Arc<str>>>,
     /// Each sample's 0-based record, for raw inputs whose filters leave records out.
     pub(crate) records: Option<Vec<u64>>,
+    /// Each sample's sweep (which way each servo last moved, over every row of the input,
+    /// filtered ones too), when the options ask for them ([`InputOptions::sweeps`]).
+    pub(crate) sweeps: Option<Vec<Sweep>>,
 }
 
 /// Raw records as read, and where their fields lie: the first `record_len` bytes are the
@@ -61,6 +64,14 @@ impl Chunk {
         if let Some(k) = &mut self.keys {
             k.clear();
         }
+        if let Some(s) = &mut self.sweeps {
+            s.clear();
+        }
+    }
+
+    /// The chunk's sweeps, when it has them.
+    pub(crate) fn sweeps(&self) -> Option<&[Sweep]> {
+        self.sweeps.as_deref()
     }
 
     /// The packed records as the GPU stage takes them, when the chunk has them.
@@ -102,6 +113,9 @@ pub(crate) trait SampleSource {
     fn report(&self) -> ReadReport {
         ReadReport::default()
     }
+    /// Makes chunks carry each sample's sweep from now on (sources made without
+    /// [`InputOptions::sweeps`]).
+    fn track_sweeps(&mut self) {}
     /// The whole input's samples in place, mapped into memory, where it is a large raw file of
     /// samples as stored (f32 distance, pan, tilt; no filters) and nothing was read yet: a job
     /// that only reads the samples (a render) then copies none of them. `None` otherwise.
@@ -139,13 +153,21 @@ impl Source {
     }
 
     /// Samples already in memory (an array a binding was given), shared, not copied; `name`
-    /// names them in messages.
+    /// names them in messages. They are one capture, in order (for servo backlash).
     pub fn from_samples(samples: Arc<[Sample]>, name: &Path) -> Source {
         Source(Box::new(MemorySource {
             samples,
             at: 0,
             path: name.to_owned(),
+            sweeps: None,
         }))
+    }
+
+    /// Asks for each sample's sweep (see [`InputOptions::sweeps`]), for a source already open
+    /// (samples in memory).
+    pub(crate) fn with_sweeps(mut self) -> Source {
+        self.0.track_sweeps();
+        self
     }
 
     fn from_bytes(bytes: Input, path: &Path, opts: &InputOptions) -> Result<Source> {
@@ -194,14 +216,24 @@ struct MemorySource {
     samples: Arc<[Sample]>,
     at: usize,
     path: PathBuf,
+    /// Follows the sweeps, when they are asked for.
+    sweeps: Option<SweepTracker>,
 }
 
 impl SampleSource for MemorySource {
+    fn track_sweeps(&mut self) {
+        self.sweeps.get_or_insert_with(SweepTracker::default);
+    }
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<usize> {
         chunk.clear();
         let end = (self.at + max).min(self.samples.len());
         chunk.samples.extend_from_slice(&self.samples[self.at..end]);
         self.at = end;
+        if let Some(tracker) = &mut self.sweeps {
+            let mut sweeps = chunk.sweeps.take().unwrap_or_default();
+            sweeps.extend(chunk.samples.iter().map(|s| tracker.next(s.pan, s.tilt)));
+            chunk.sweeps = Some(sweeps);
+        }
         Ok(chunk.samples.len())
     }
     fn has_intensity(&self) -> bool {
@@ -300,6 +332,9 @@ pub struct InputOptions {
     pub filters: Vec<Filter>,
     /// A column whose value each sample carries (to split a log into runs).
     pub key_column: KeyColumn,
+    /// Each sample also carries its sweep, which way each servo last moved (what servo
+    /// backlash depends on): the jobs ask for it where the rig has backlash.
+    pub sweeps: bool,
 }
 
 /// What a bad line does: a text line whose field count differs from the header's, or whose

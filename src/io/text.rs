@@ -20,8 +20,8 @@ use crate::error::{Error, Result};
 use crate::io::source::{BadLine, BadLines, Chunk, Input, InputOptions, KeyColumn, ReadReport};
 use crate::io::source::{SampleSource, BAD_LINE_EXAMPLES};
 use crate::rig::{AngleUnit, DistanceUnit, HeaderUnits};
-use crate::sample::Place;
 use crate::sample::Sample;
+use crate::sample::{Place, Sweep, SweepTracker};
 
 /// What is wrong with a line of a text scan.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -480,6 +480,7 @@ struct Row {
     /// Seconds; NaN without a time column.
     time: f64,
     key: Option<Arc<str>>,
+    sweep: Sweep,
 }
 
 /// A time cell in seconds, as f64 (seconds since boot in milliseconds outgrow f32's 24 bits
@@ -640,6 +641,8 @@ pub(crate) struct TextSource {
     after_cr: bool,
     report: ReadReport,
     keys: Keys,
+    /// Follows the servos' sweeps over every row (filtered ones too), when asked for.
+    sweeps: Option<SweepTracker>,
 }
 
 impl TextSource {
@@ -659,6 +662,7 @@ impl TextSource {
             after_cr: false,
             report: ReadReport::default(),
             keys: Keys::default(),
+            sweeps: opts.sweeps.then(SweepTracker::default),
         };
         s.find_header().map_err(|f| s.wrap(f))?;
         Ok(s)
@@ -964,6 +968,9 @@ fn run_like(names: &[String], m: &Mapping) -> Option<usize> {
 }
 
 impl SampleSource for TextSource {
+    fn track_sweeps(&mut self) {
+        self.sweeps.get_or_insert_with(SweepTracker::default);
+    }
     fn read_chunk(&mut self, chunk: &mut Chunk, max: usize) -> Result<usize> {
         chunk.clear();
         let (with_intensity, with_key, with_time) = match &self.format {
@@ -978,6 +985,7 @@ impl SampleSource for TextSource {
         let mut time = chunk.time.take().unwrap_or_default();
         let mut keys = chunk.keys.take().unwrap_or_default();
         let mut lines = chunk.lines.take().unwrap_or_default();
+        let mut sweeps = chunk.sweeps.take().unwrap_or_default();
         while chunk.samples.len() < max
             && (std::mem::take(&mut self.pending) || self.next_line().map_err(|f| self.wrap(f))?)
         {
@@ -990,11 +998,15 @@ impl SampleSource for TextSource {
                 intensity: i,
                 time: t,
                 key,
+                sweep,
             }) = parsed
             else {
                 continue;
             };
             chunk.samples.push(sample);
+            if self.sweeps.is_some() {
+                sweeps.push(sweep);
+            }
             lines.push(self.line);
             if with_intensity {
                 intensity.push(i);
@@ -1010,6 +1022,7 @@ impl SampleSource for TextSource {
         chunk.time = with_time.then_some(time);
         chunk.keys = with_key.then_some(keys);
         chunk.lines = Some(lines);
+        chunk.sweeps = self.sweeps.is_some().then_some(sweeps);
         Ok(chunk.samples.len())
     }
 
@@ -1141,6 +1154,11 @@ impl TextSource {
                 }
             }
         }
+        // Every row moves the servos, the ones the filters leave out too.
+        let sweep = self
+            .sweeps
+            .as_mut()
+            .map_or(Sweep::NONE, |t| t.next(vals[1], vals[2]));
         let f = self.format.as_ref().unwrap();
         if !f
             .filters
@@ -1160,6 +1178,7 @@ impl TextSource {
             intensity: vals[3],
             time,
             key,
+            sweep,
         }))
     }
 

@@ -14,7 +14,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::rig::Rig;
 pub use validity::{RawLimits, MAX_ANGLE_RAD};
 
-use crate::sample::Invalid;
+use crate::sample::{Invalid, Sweep};
 
 /// Invocations per workgroup of every compute stage (`@workgroup_size(WORKGROUP_SIZE)`).
 pub const WORKGROUP_SIZE: u32 = 256;
@@ -42,7 +42,11 @@ pub const SPLIT_BITS: i32 = 8;
 /// The station's pose, when it has one, maps the point into the world frame:
 /// `x_world = pose_x.xyz · X' + pose_x.w`, and so on.
 ///
-/// Keep in sync with `KernelParams` in `shaders/transform.wgsl` (176 bytes, uniform layout;
+/// With backlash, the offsets depend on which way each servo last moved ([`Sweep`]): the
+/// kernels take `pan_offsets[sweep.pan()]` and `tilt_offsets[sweep.tilt()]`, each the servo
+/// zero less the half dead band on the side the servo came from, reduced as the offsets are.
+///
+/// Keep in sync with `KernelParams` in `shaders/transform.wgsl` (208 bytes, uniform layout;
 /// `tests/shaders.rs` compares the two).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -83,15 +87,23 @@ pub struct KernelParams {
     pub pose_z: [f32; 4],
     /// 1 when the rig has a pose to apply, 0 for the scanner's own frame.
     pub has_pose: u32,
+    /// 1 when a servo has backlash: the offsets then come from `pan_offsets` and
+    /// `tilt_offsets` by each sample's sweep.
+    pub has_backlash: u32,
     /// To the 16-byte boundary where WGSL puts `limits` (it has no member for this).
-    pub pad0: [u32; 3],
+    pub pad0: [u32; 2],
     /// Which raw samples are valid: the one validity test of every path.
     pub limits: RawLimits,
-    /// To a multiple of 16 bytes, as WGSL pads the struct (it has no member for this).
+    /// To the 16-byte boundary where WGSL puts `pan_offsets` (it has no member for this).
     pub pad: [u32; 2],
+    /// The pan offset by the pan's sweep code (still, rose, fell; the fourth unused), each
+    /// reduced to within half a turn.
+    pub pan_offsets: [f32; 4],
+    /// The tilt offset by the tilt's sweep code.
+    pub tilt_offsets: [f32; 4],
 }
 
-const _: () = assert!(std::mem::size_of::<KernelParams>() == 176);
+const _: () = assert!(std::mem::size_of::<KernelParams>() == 208);
 
 impl KernelParams {
     /// The constants of the f32 kernels for `rig`.
@@ -105,6 +117,17 @@ impl KernelParams {
         let hi = round_to_bits(quarter, SPLIT_BITS);
         let mid = round_to_bits(quarter - hi, SPLIT_BITS);
         let lo = quarter - hi - mid;
+        // The offset after each sweep code: less half the dead band on the side the servo
+        // came from, the commanded angle's change being the raw value's times the scale's sign.
+        let swept = |offset: f64, scale: f64, backlash: f64| {
+            let by = |code: u8| offset - Sweep::sign(code) * scale.signum() * backlash / 2.0;
+            [
+                reduce(by(Sweep::STILL)),
+                reduce(by(Sweep::ROSE)),
+                reduce(by(Sweep::FELL)),
+                reduce(offset),
+            ]
+        };
         let (p, t) = (rig.pan_translation, rig.tilt_translation);
         let r = rig.pose.rotation();
         let at = rig.pose.position;
@@ -131,16 +154,29 @@ impl KernelParams {
             pose_y: row(1),
             pose_z: row(2),
             has_pose: !rig.pose.is_identity() as u32,
-            pad0: [0; 3],
+            has_backlash: rig.has_backlash() as u32,
+            pad0: [0; 2],
             limits: RawLimits::new(rig),
             pad: [0; 2],
+            pan_offsets: swept(rig.pan_offset, rig.pan_scale, rig.pan_backlash),
+            tilt_offsets: swept(rig.tilt_offset, rig.tilt_scale, rig.tilt_backlash),
         }
     }
 
-    /// Whether the rig has angle offsets (and so the kernels run the second reduction).
+    /// Whether the rig has angle offsets, its servos' backlash included (and so the kernels
+    /// run the second reduction).
     #[inline(always)]
     pub fn has_offsets(&self) -> bool {
-        self.pan_offset != 0.0 || self.tilt_offset != 0.0
+        self.pan_offset != 0.0 || self.tilt_offset != 0.0 || self.has_backlash != 0
+    }
+
+    /// The pan and tilt offsets of a sample after `sweep`.
+    #[inline(always)]
+    pub fn offsets(&self, sweep: Sweep) -> (f32, f32) {
+        (
+            self.pan_offsets[sweep.pan() as usize],
+            self.tilt_offsets[sweep.tilt() as usize],
+        )
     }
 
     /// Whether the quarter turn needs its Cody–Waite tail (radians; not degrees, where 90 is
@@ -273,7 +309,10 @@ pub fn host_layouts() -> Vec<HostLayout> {
                 pose_y,
                 pose_z,
                 has_pose,
+                has_backlash,
                 limits,
+                pan_offsets,
+                tilt_offsets,
             ]
         ),
         host_layout!(

@@ -8,7 +8,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, OnceLock};
 
 use libtest_mimic::{Arguments, Failed, Trial};
-use pantilt::{AngleUnit, DistanceUnit, Gpu, GpuOptions, Rig, Sample};
+use pantilt::{AngleUnit, DistanceUnit, Gpu, GpuOptions, Rig, Sample, Sweep, SweepTracker};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -166,6 +166,24 @@ pub fn random_rig(rng: &mut StdRng, calibrated: bool) -> Rig {
         rig.distance_offset = rng.random_range(-0.05..0.05);
     }
     rig
+}
+
+/// Gives `rig`'s servos a random backlash of up to 2° each (one of them, now and then, none).
+pub fn with_backlash(rng: &mut rand::rngs::StdRng, rig: &mut Rig) {
+    let most = 2f64.to_radians() / rig.angle_unit().to_rad();
+    let mut b = || {
+        if rng.random_bool(0.2) {
+            0.0
+        } else {
+            rng.random_range(0.0..most)
+        }
+    };
+    (rig.pan_backlash, rig.tilt_backlash) = (b(), b());
+}
+
+/// The sweeps of a capture, where its rig has backlash (the readers' and the backend's).
+pub fn sweeps(rig: &Rig, samples: &[Sample]) -> Option<Vec<Sweep>> {
+    rig.has_backlash().then(|| SweepTracker::of(samples))
 }
 
 /// Random raw samples for `rig`: distances from 1 cm to 100 m (in the rig's unit), angles

@@ -11,7 +11,7 @@
 use std::arch::x86_64::*;
 
 use crate::kernel::{KernelParams, RawLimits, COS, SIN};
-use crate::sample::{Invalid, Point, Sample};
+use crate::sample::{Invalid, Point, Sample, Sweep};
 
 /// Samples per iteration: two groups of eight.
 pub(crate) const STEP: usize = 16;
@@ -33,6 +33,10 @@ struct Consts {
     t: [__m256; 3],
     /// The rows of the station's pose, when the rig has one.
     pose: Option<[[__m256; 4]; 3]>,
+    /// The offsets by sweep code (`k.pan_offsets`, `k.tilt_offsets` in lanes 0–3), for a
+    /// lane-wise lookup where the servos have backlash.
+    pan_offsets: __m256,
+    tilt_offsets: __m256,
 }
 
 #[target_feature(enable = "avx2,fma")]
@@ -157,16 +161,31 @@ fn sincos(x: __m256, q: __m256i) -> (__m256, __m256) {
     )
 }
 
-/// `transform_sample_with::<OFFSET, SPLIT, true>` on eight samples.
+/// Eight samples' offsets by their sweeps (eight bytes at `p`): `offsets` of `super`.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn swept_offsets(c: &Consts, p: *const u8) -> (__m256, __m256) {
+    let codes = _mm256_cvtepu8_epi32(_mm_loadl_epi64(p as *const __m128i));
+    let three = _mm256_set1_epi32(3);
+    let pan = _mm256_and_si256(codes, three);
+    let tilt = _mm256_and_si256(_mm256_srli_epi32::<2>(codes), three);
+    (
+        _mm256_permutevar8x32_ps(c.pan_offsets, pan),
+        _mm256_permutevar8x32_ps(c.tilt_offsets, tilt),
+    )
+}
+
+/// `transform_sample_with::<OFFSET, SPLIT, true>` on eight samples, with their offsets.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 fn group<const OFFSET: bool, const SPLIT: bool>(
     c: &Consts,
     (d_raw, pan, tilt): (__m256, __m256, __m256),
+    (pan_offset, tilt_offset): (__m256, __m256),
 ) -> (__m256, __m256, __m256) {
     let d = _mm256_fmadd_ps(d_raw, c.dscale, c.doff);
-    let (xa, qa) = angle::<OFFSET, SPLIT>(pan, c.pan_scale, c.pan_offset, c);
-    let (xb, qb) = angle::<OFFSET, SPLIT>(tilt, c.tilt_scale, c.tilt_offset, c);
+    let (xa, qa) = angle::<OFFSET, SPLIT>(pan, c.pan_scale, pan_offset, c);
+    let (xb, qb) = angle::<OFFSET, SPLIT>(tilt, c.tilt_scale, tilt_offset, c);
     let (sa, ca) = sincos(xa, qa);
     let (sb, cb) = sincos(xb, qb);
     let u = _mm256_fmadd_ps(d, cb, c.t[0]);
@@ -238,6 +257,7 @@ unsafe fn store_codes(p: *mut u8, code: __m256i) {
 pub(crate) fn transform(
     k: &KernelParams,
     samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
     out: &mut [Point],
     mut codes: Option<&mut [u8]>,
 ) -> (usize, bool) {
@@ -247,7 +267,7 @@ pub(crate) fn transform(
     }
     let dst = out.as_mut_ptr() as *mut f32;
     let mut any = _mm256_setzero_si256();
-    let n = for_each_group(k, samples, |i, raw, (x, y, z)| {
+    let n = for_each_group(k, samples, sweeps, |i, raw, (x, y, z)| {
         // SAFETY: `for_each_group` gives i + 8 <= samples.len(), the length of out and codes.
         unsafe {
             if let Some(codes) = codes.as_mut() {
@@ -266,13 +286,15 @@ pub(crate) type Lanes = (__m256, __m256, __m256);
 
 /// Calls `f(i, raw, point)` for each group of eight samples from `i` in the first
 /// `samples.len() / STEP * STEP`, in order, with the point placed by the station's pose when
-/// the rig has one; returns how many samples that is. The one loop of the AVX2 kernel: the
-/// conversion stores what it gives, the render projects it.
+/// the rig has one, and the offsets by each sample's sweep when its servos have backlash;
+/// returns how many samples that is. The one loop of the AVX2 kernel: the conversion stores
+/// what it gives, the render projects it.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 pub(crate) fn for_each_group(
     k: &KernelParams,
     samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
     f: impl FnMut(usize, Lanes, Lanes),
 ) -> usize {
     let [px, py, pz, _] = k.pan_translation;
@@ -295,12 +317,39 @@ pub(crate) fn for_each_group(
             let row = |r: &[f32; 4]| [splat(r[0]), splat(r[1]), splat(r[2]), splat(r[3])];
             [row(&k.pose_x), row(&k.pose_y), row(&k.pose_z)]
         }),
+        pan_offsets: _mm256_setr_ps(
+            k.pan_offsets[0],
+            k.pan_offsets[1],
+            k.pan_offsets[2],
+            k.pan_offsets[3],
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ),
+        tilt_offsets: _mm256_setr_ps(
+            k.tilt_offsets[0],
+            k.tilt_offsets[1],
+            k.tilt_offsets[2],
+            k.tilt_offsets[3],
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ),
     };
+    let sweeps = sweeps.filter(|_| k.has_backlash != 0);
+    if let Some(s) = sweeps {
+        assert!(
+            s.len() >= samples.len() / STEP * STEP,
+            "one sweep per sample"
+        );
+    }
     match (k.has_offsets(), k.has_split()) {
-        (false, false) => run::<false, false>(&c, samples, f),
-        (false, true) => run::<false, true>(&c, samples, f),
-        (true, false) => run::<true, false>(&c, samples, f),
-        (true, true) => run::<true, true>(&c, samples, f),
+        (false, false) => run::<false, false>(&c, samples, sweeps, f),
+        (false, true) => run::<false, true>(&c, samples, sweeps, f),
+        (true, false) => run::<true, false>(&c, samples, sweeps, f),
+        (true, true) => run::<true, true>(&c, samples, sweeps, f),
     }
 }
 
@@ -309,17 +358,30 @@ pub(crate) fn for_each_group(
 fn run<const OFFSET: bool, const SPLIT: bool>(
     c: &Consts,
     samples: &[Sample],
+    sweeps: Option<&[Sweep]>,
     mut f: impl FnMut(usize, Lanes, Lanes),
 ) -> usize {
     let n = samples.len() / STEP * STEP;
     let src = samples.as_ptr() as *const f32;
+    let rig_offsets = (c.pan_offset, c.tilt_offset);
     let mut i = 0;
     while i < n {
         // SAFETY: i + STEP <= n <= samples.len(): 16 samples of 12 bytes.
         let (a, b) = unsafe { (load(src.add(3 * i)), load(src.add(3 * i + 24))) };
+        // SAFETY: as above, 16 sweeps of a byte (checked by the caller).
+        let (oa, ob) = match sweeps {
+            Some(s) => unsafe {
+                let p = s.as_ptr().add(i) as *const u8;
+                (swept_offsets(c, p), swept_offsets(c, p.add(8)))
+            },
+            None => (rig_offsets, rig_offsets),
+        };
         // Both groups' loads first, then both computations, so that their independent
         // chains overlap.
-        let (pa, pb) = (group::<OFFSET, SPLIT>(c, a), group::<OFFSET, SPLIT>(c, b));
+        let (pa, pb) = (
+            group::<OFFSET, SPLIT>(c, a, oa),
+            group::<OFFSET, SPLIT>(c, b, ob),
+        );
         let (pa, pb) = match &c.pose {
             Some(pose) => (place(pose, pa), place(pose, pb)),
             None => (pa, pb),
