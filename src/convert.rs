@@ -15,7 +15,9 @@ use crate::cpu::transform::CpuKernel;
 use crate::error::{Error, Result};
 use crate::gpu::GpuOptions;
 use crate::io::output::{commit_all, AtomicOutput, Files, Staged};
-use crate::io::sink::{self, Batch, Field, OutputOptions, PointSink, Sink, SinkReport, WriteError};
+use crate::io::sink::{
+    self, Batch, Field, OutputOptions, PointSink, Sink, SinkReport, StationMeta, WriteError,
+};
 use crate::io::source::{
     BadLine, Chunk, InputOptions, KeyColumn, ReadReport, Source, BAD_LINE_EXAMPLES,
 };
@@ -74,6 +76,26 @@ pub enum Frame {
 impl Frame {
     /// The names [`Frame::from_str`] takes.
     pub const NAMES: [&'static str; 2] = ["seed", "flu"];
+
+    /// The frame of an output at `path` given the one asked for, if any: `flu` for the
+    /// formats whose standards or viewers are right-handed (ROS 2's MCAP, REP-103; E57; COPC,
+    /// for Potree and QGIS), else `seed`.
+    pub fn for_output(asked: Option<Frame>, path: &Path) -> Frame {
+        let right_handed = matches!(
+            sink::OutputFormat::from_path(path),
+            Ok(sink::OutputFormat::Mcap | sink::OutputFormat::E57 | sink::OutputFormat::Copc)
+        );
+        asked.unwrap_or(if right_handed {
+            Frame::Flu
+        } else {
+            Frame::Seed
+        })
+    }
+
+    /// Its name, as [`Frame::from_str`] takes it.
+    pub fn name(self) -> &'static str {
+        Frame::NAMES[self as usize]
+    }
 
     /// A line for a file's header comment saying what the coordinates are.
     pub fn describe(self) -> &'static str {
@@ -408,6 +430,8 @@ fn chunk_len(opts: &ConvertOptions) -> usize {
 /// Messages to the writer thread.
 enum ToWriter {
     Batch(Batch),
+    /// The next batches are this station's.
+    Station(StationMeta),
     /// All batches sent: finish the file, organized as this grid when one is known.
     Finish(Option<(u64, u64)>),
 }
@@ -421,8 +445,22 @@ fn run(
 ) -> Result<Counts> {
     let output = sink.path().to_owned();
     let fields = sink.fills();
+    let asked = sink.fields().to_vec();
     let wants_time = sink.wants_time();
     let splitting = sink.splits();
+    // A format that records each scan with its pose takes the points in the station's own
+    // frame, right-handed.
+    let station_frame = sink.station_frame();
+    if station_frame && opts.frame != Frame::Flu {
+        return Err(Error::write(
+            &output,
+            WriteError::FrameNotHeld {
+                format: "E57",
+                asked: opts.frame.name(),
+                needs: Frame::Flu.name(),
+            },
+        ));
+    }
     let (to_writer, free, writer) = spawn_writer(sink);
     let mut counts = Counts::default();
     let mut raster = RasterShape::default();
@@ -433,14 +471,28 @@ fn run(
                 path: info.path.clone(),
                 source,
             };
-            if fields.contains(&Field::Intensity) && !info.has_intensity {
+            if asked.contains(&Field::Intensity) && !info.has_intensity {
                 return Err(scan_error(ScanError::NoIntensity));
             }
             if splitting && info.key_column.is_none() {
                 return Err(scan_error(ScanError::NoSplitColumn));
             }
-            let (rig, units) = chunks.rig_for(&rig)?;
+            let (mut rig, units) = chunks.rig_for(&rig)?;
             counts.units.push(units);
+            if station_frame {
+                let meta = StationMeta {
+                    name: info
+                        .path
+                        .file_name()
+                        .map_or_else(|| "scan".into(), |n| n.to_string_lossy().into_owned()),
+                    pose: std::mem::take(&mut rig.pose),
+                    sensor_model: rig.sensor_model.clone(),
+                    sensor_serial: rig.sensor_serial.clone(),
+                };
+                if to_writer.send(ToWriter::Station(meta)).is_err() {
+                    break; // the writer failed; its error is reported at the end
+                }
+            }
             let job = Job {
                 rig: &rig,
                 k: KernelParams::new(&rig),
@@ -722,6 +774,7 @@ fn spawn_writer(
                     sink.write(&b)?;
                     let _ = free_tx.send(b);
                 }
+                ToWriter::Station(meta) => sink.begin_station(meta)?,
                 ToWriter::Finish(grid) => {
                     if let Some((w, h)) = grid {
                         sink.set_grid(w, h);

@@ -127,6 +127,68 @@ impl Survey {
     }
 }
 
+/// The grid of a scan's angles, gathered point by point: what the range image and E57's row
+/// and column indices bin the samples by.
+#[derive(Clone, Debug)]
+pub(crate) struct AngleGrid {
+    pan: Survey,
+    tilt: Survey,
+}
+
+impl AngleGrid {
+    pub(crate) fn new() -> Self {
+        AngleGrid {
+            pan: Survey::new(),
+            tilt: Survey::new(),
+        }
+    }
+
+    /// Takes a valid sample's angles, degrees.
+    pub(crate) fn add(&mut self, pan_deg: f64, tilt_deg: f64) {
+        self.pan.add(pan_deg);
+        self.tilt.add(tilt_deg);
+    }
+
+    /// The grid of the angles taken, at the steps they show or those given.
+    pub(crate) fn grid(&self, pan_step: Option<f64>, tilt_step: Option<f64>) -> Result<Grid> {
+        if self.pan.min > self.pan.max {
+            return Err(RangeImageError::NoValidSample.into());
+        }
+        let pan_step = match pan_step {
+            Some(s) => s,
+            None => self.pan.step("pan")?,
+        };
+        let tilt_step = match tilt_step {
+            Some(s) => s,
+            None => self.tilt.step("tilt")?,
+        };
+        for (axis, step) in [("pan", pan_step), ("tilt", tilt_step)] {
+            if !(step.is_finite() && step > 0.0) {
+                return Err(RangeImageError::BadStep { axis, step }.into());
+            }
+        }
+        Ok(Grid {
+            pan0: self.pan.min,
+            tilt_top: self.tilt.max,
+            pan_step,
+            tilt_step,
+            width: side(self.pan.max - self.pan.min, pan_step, "pan")?,
+            height: side(self.tilt.max - self.tilt.min, tilt_step, "tilt")?,
+        })
+    }
+}
+
+impl Grid {
+    /// The (column, row) of the bin of a sample's angles, degrees, within the grid.
+    pub(crate) fn bin(&self, pan_deg: f64, tilt_deg: f64) -> (u32, u32) {
+        let col = ((pan_deg - self.pan0) / self.pan_step).round().max(0.0) as u32;
+        let row = ((self.tilt_top - tilt_deg) / self.tilt_step)
+            .round()
+            .max(0.0) as u32;
+        (col.min(self.width - 1), row.min(self.height - 1))
+    }
+}
+
 /// Counts of a range image.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RangeStats {
@@ -202,45 +264,19 @@ pub fn range_image(
     if let (Some(pan_step), Some(tilt_step)) = (opts.pan_step, opts.tilt_step) {
         return one_pass(first, rig, &limits, pan_step, tilt_step);
     }
-    let (mut pan, mut tilt) = (Survey::new(), Survey::new());
+    let mut angles = AngleGrid::new();
     for_valid(&mut first, rig, &limits, &mut |_, a, b| {
-        pan.add(a);
-        tilt.add(b);
+        angles.add(a, b);
         Ok(())
     })?;
-    if pan.min > pan.max {
-        return Err(RangeImageError::NoValidSample.into());
-    }
-    let pan_step = match opts.pan_step {
-        Some(s) => s,
-        None => pan.step("pan")?,
-    };
-    let tilt_step = match opts.tilt_step {
-        Some(s) => s,
-        None => tilt.step("tilt")?,
-    };
-    for (axis, step) in [("pan", pan_step), ("tilt", tilt_step)] {
-        if !(step.is_finite() && step > 0.0) {
-            return Err(RangeImageError::BadStep { axis, step }.into());
-        }
-    }
-    let grid = Grid {
-        pan0: pan.min,
-        tilt_top: tilt.max,
-        pan_step,
-        tilt_step,
-        width: side(pan.max - pan.min, pan_step, "pan")?,
-        height: side(tilt.max - tilt.min, tilt_step, "tilt")?,
-    };
+    let grid = angles.grid(opts.pan_step, opts.tilt_step)?;
     let mut pixels = vec![0u16; grid.width as usize * grid.height as usize];
     let mut stats = RangeStats::default();
     let mut second = Chunks::new(open()?, DEFAULT_CHUNK, &opts.cancel);
     second.rig_for(rig)?;
     let invalid = for_valid(&mut second, rig, &limits, &mut |d, a, b| {
-        let col = ((a - grid.pan0) / grid.pan_step).round() as usize;
-        let row = ((grid.tilt_top - b) / grid.tilt_step).round() as usize;
-        let px = &mut pixels[row.min(grid.height as usize - 1) * grid.width as usize
-            + col.min(grid.width as usize - 1)];
+        let (col, row) = grid.bin(a, b);
+        let px = &mut pixels[row as usize * grid.width as usize + col as usize];
         keep_nearest(px, d, &mut stats);
         Ok(())
     })?;

@@ -268,6 +268,12 @@ pub struct Rig {
     pub min_range: f64,
     /// Samples farther than this (metres) are dropped.
     pub max_range: f64,
+    /// The rangefinder's model ("LIDAR-Lite v3"), for the formats that record it (E57).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor_model: Option<String>,
+    /// The rangefinder's serial number, for the formats that record it (E57).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor_serial: Option<String>,
     /// Where the scanner stands in a shared world frame (identity: the scanner's own frame).
     pub pose: Pose,
 }
@@ -288,6 +294,8 @@ impl Default for Rig {
             tilt_backlash: 0.0,
             min_range: 0.0,
             max_range: f64::INFINITY,
+            sensor_model: None,
+            sensor_serial: None,
             pose: Pose::default(),
         }
     }

@@ -14,6 +14,10 @@ fn main() {
         ),
         common::cpu("info_names_the_scan_pattern", info_names_the_scan_pattern),
         common::cpu(
+            "e57_from_a_serial_log_with_runs_and_times",
+            e57_from_a_serial_log_with_runs_and_times,
+        ),
+        common::cpu(
             "gpu_backend_without_an_adapter_is_a_clear_error",
             gpu_backend_without_an_adapter_is_a_clear_error,
         ),
@@ -566,4 +570,71 @@ fn info_names_the_scan_pattern() {
             "{out}"
         );
     }
+}
+
+/// A log of two runs with a time column to E57, split by run: one file per run (`log-1.e57`),
+/// each one scan with the run's samples in the station's right-handed frame, their time
+/// stamps, and no grid (scattered angles); read back with the e57 crate's reader.
+fn e57_from_a_serial_log_with_runs_and_times() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut csv = String::from("run,millis,distance,pan,tilt\n");
+    for i in 0..40 {
+        csv += &format!(
+            "{},{},{},{},{}\n",
+            1 + i / 20,
+            1000 + 10 * i,
+            2.0 + 0.01 * i as f64,
+            (i * 37) % 90,
+            (i * 11) % 30
+        );
+    }
+    std::fs::write(d.join("log.csv"), csv).unwrap();
+    let (ok, _, err) = run_cli(
+        &["convert", "log.csv", "--split-by", "run", "-o", "log.e57"],
+        d,
+    );
+    assert!(ok, "{err}");
+    for run in [1u32, 2] {
+        let mut reader = e57::E57Reader::from_file(d.join(format!("log-{run}.e57"))).unwrap();
+        let clouds = reader.pointclouds();
+        assert_eq!(clouds.len(), 1);
+        let pc = &clouds[0];
+        assert_eq!(pc.records, 20);
+        assert_eq!(pc.name.as_deref(), Some("log.csv"));
+        assert!(!pc.has_row_column(), "scattered angles make no grid");
+        let time = pc
+            .prototype
+            .iter()
+            .position(|r| r.name == e57::RecordName::TimeStamp)
+            .expect("a time stamp field");
+        let y = pc
+            .prototype
+            .iter()
+            .position(|r| r.name == e57::RecordName::CartesianY)
+            .unwrap();
+        let rows: Vec<e57::RawValues> = reader
+            .pointcloud_raw(pc)
+            .unwrap()
+            .map(|p| p.unwrap())
+            .collect();
+        for (k, values) in rows.iter().enumerate() {
+            let i = (run as usize - 1) * 20 + k;
+            let e57::RecordValue::Double(t) = values[time] else {
+                panic!("{:?}", values[time])
+            };
+            assert!((t - (1.0 + 0.01 * i as f64)).abs() < 1e-9, "{t}");
+            // flu: a positive pan (to the right, seed +y) is y < 0.
+            let e57::RecordValue::Single(yv) = values[y] else {
+                panic!()
+            };
+            let pan = ((i * 37) % 90) as f32;
+            assert!(pan == 0.0 || yv < 0.0, "pan {pan}: y {yv}");
+        }
+    }
+    let (ok, _, err) = run_cli(&["convert", "log.csv", "--frame", "seed", "-o", "s.e57"], d);
+    assert!(
+        !ok && err.contains("E57 is written in the flu frame"),
+        "{err}"
+    );
 }

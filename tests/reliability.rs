@@ -183,8 +183,14 @@ fn a_write_that_fails_part_way_leaves_the_old_output() {
     let (mut rng, _) = rng("failing_writer");
     let samples = random_samples(&mut rng, &Rig::default(), 200_000);
     let dir = tempfile::tempdir().unwrap();
-    for ext in ["ply", "pcd", "las", "xyz"] {
-        for limit in [0u64, 100, 1_000_000] {
+    for ext in ["ply", "pcd", "las", "laz", "copc.laz", "xyz", "e57"] {
+        // The last limit falls within the file (a compressed one is a few hundred kB).
+        let late = if ext.ends_with("laz") {
+            100_000
+        } else {
+            1_000_000
+        };
+        for limit in [0u64, 100, late] {
             let dest = dir.path().join(format!("out.{ext}"));
             std::fs::write(&dest, b"the old cloud").unwrap();
             let out = AtomicOutput::create_with(&dest, |f| {
@@ -200,12 +206,11 @@ fn a_write_that_fails_part_way_leaves_the_old_output() {
                     let input = std::io::Cursor::new(bytes);
                     let source =
                         Source::from_reader(input, Path::new("s.bin"), &InputOptions::default())?;
-                    pantilt::convert(
-                        source,
-                        sink,
-                        &mut Backend::cpu(),
-                        &ConvertOptions::default(),
-                    )
+                    let opts = ConvertOptions {
+                        frame: pantilt::Frame::for_output(None, &dest),
+                        ..ConvertOptions::default()
+                    };
+                    pantilt::convert(source, sink, &mut Backend::cpu(), &opts)
                 });
             let err = common::chain(&result.expect_err("the disk is full"));
             assert!(err.contains(&format!("out.{ext}")), "{ext}/{limit}: {err}");

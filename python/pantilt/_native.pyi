@@ -21,7 +21,8 @@ class BadLineWarning(UserWarning):
 class Rig:
     """A rig: the rig file's keys (`pan_translation`, `tilt_translation`, `angle_unit`,
     `distance_unit`, `pan_offset`, `tilt_offset`, `pan_scale`, `tilt_scale`,
-    `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, `pose`),
+    `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, `sensor_model`,
+    `sensor_serial`, `pose`),
     checked as the rig file's are, and read back as attributes."""
 
     pan_translation: list[float]
@@ -37,6 +38,8 @@ class Rig:
     tilt_backlash: float
     min_range: float
     max_range: float
+    sensor_model: Optional[str]
+    sensor_serial: Optional[str]
     pose: dict[str, object]
 
     def __init__(self, **keys: _RigValue) -> None: ...

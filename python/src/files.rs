@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use pantilt::{
     parse_text_char, BadLine, BadLines, ConvertOptions, Counts, Field, Filter, Frame, HeaderUnits,
-    InputOptions, InputSummary, McapOptions, OutputFormat, OutputOptions, Policy, Rig, Station,
-    UnitSource, UnitsUsed,
+    InputOptions, InputSummary, McapOptions, OutputOptions, Policy, Rig, Station, UnitSource,
+    UnitsUsed,
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple};
@@ -406,13 +406,10 @@ pub(crate) fn convert(
     if strict && keep_invalid {
         return Err(value_err("strict and keep_invalid exclude each other"));
     }
-    let mcap = OutputFormat::from_path(&output).ok() == Some(OutputFormat::Mcap);
-    let frame = match frame {
-        Some(f) => f.parse::<Frame>().map_err(value_err)?,
-        // ROS 2 expects REP-103's frame (x forward, y left, z up).
-        None if mcap => Frame::Flu,
-        None => Frame::Seed,
-    };
+    let asked = frame
+        .map(|f| f.parse::<Frame>().map_err(value_err))
+        .transpose()?;
+    let frame = Frame::for_output(asked, &output);
     let input = input_options(
         format,
         layout,

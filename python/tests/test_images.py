@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import pantilt
-from conftest import eq5
+from conftest import eq5, room_scan
 
 
 def test_render_is_the_pinhole_projection_of_the_points(backend, rng):
@@ -81,35 +81,6 @@ def test_range_image_lays_the_raster_out(tmp_path):
     assert r.metres.shape == (11, 21)
     with pytest.raises(ValueError, match="step"):
         pantilt.range_image(s, pan_step=-1.0, tilt_step=1.0)
-
-
-def room_scan(rng, tx, ty, tilt_offset, distance_offset, pan_backlash=0.0):
-    """A pan/tilt scan of a 6 x 5 x 3 m box room, ray-cast in numpy: the beam of (pan, tilt)
-    starts at p + R_pan t and runs along R_pan R_tilt x. The raw values are what a rig with
-    these offsets reports: tilt_raw = beta - tilt_offset, d_raw = d - distance_offset. Rows go
-    along pan; with a pan backlash they are serpentine (every other row reversed) and each
-    beam stops half the backlash short of its command, on the side the servo came from."""
-    p, t = np.array([0.0, 0.0, 0.1]), np.array([tx, ty, 0.05])
-    pan, tilt = np.meshgrid(np.arange(-180.0, 180.0, 1.5), np.arange(-60.0, 75.0, 1.5))
-    sign = np.ones_like(pan)
-    if pan_backlash:
-        pan[1::2] = pan[1::2, ::-1].copy()
-        sign[1::2] = -1.0
-        sign[0, 0] = 0.0  # before the first move
-        # Each row's first sample is at its turn: no pan move yet, the last row's sign.
-        sign[1::2, 0] = 1.0
-        sign[2::2, 0] = -1.0
-    a = np.radians(pan.ravel() - sign.ravel() * pan_backlash / 2)
-    b = np.radians(tilt.ravel() + tilt_offset)
-    origin = np.column_stack([t[0] * np.cos(a) - t[1] * np.sin(a), t[0] * np.sin(a) + t[1] * np.cos(a), np.full_like(a, t[2])]) + p
-    direction = np.column_stack([np.cos(a) * np.cos(b), np.sin(a) * np.cos(b), np.sin(b)])
-    # Walls at x = -2, 4, y = -2, 3, floor z = -1.2, ceiling z = 1.8 (the rig at the origin).
-    lo, hi = np.array([-2.0, -2.0, -1.2]), np.array([4.0, 3.0, 1.8])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ts = np.where(direction > 0, (hi - origin) / direction, (lo - origin) / direction)
-    d = np.nanmin(np.where(ts > 0, ts, np.inf), axis=1)
-    d = d + rng.normal(0, 0.003, d.shape)  # 3 mm range noise
-    return np.column_stack([d - distance_offset, pan.ravel(), tilt.ravel()])
 
 
 def test_calibrate_finds_the_offsets_of_a_room_scan(rng):

@@ -135,27 +135,29 @@ pub(super) fn run(
             .into());
         }
         let mut fit = Fit::new(&scan, &start_frame, &terms)?;
-        fit.passes(opts)?;
+        let blind = fit.passes(opts)?;
         // The term least pinned down, if any is beyond what is trusted, is kept and the
         // others fitted without it: a term the planes cannot see wanders (beyond any bracket,
         // even) and bends the others' values.
         let sigmas = fit.sigmas();
-        let worst = terms
-            .iter()
-            .zip(&sigmas)
-            .enumerate()
-            .filter(|(_, (t, s))| s.is_nan() || **s > t.limit(start))
-            .max_by(|a, b| {
-                let ratio = |(_, (t, s)): &(usize, (&Term, &f64))| {
-                    if s.is_nan() {
-                        f64::INFINITY
-                    } else {
-                        **s / t.limit(start)
-                    }
-                };
-                ratio(a).total_cmp(&ratio(b))
-            })
-            .map(|(k, _)| k);
+        let worst = blind.or_else(|| {
+            terms
+                .iter()
+                .zip(&sigmas)
+                .enumerate()
+                .filter(|(_, (t, s))| s.is_nan() || **s > t.limit(start))
+                .max_by(|a, b| {
+                    let ratio = |(_, (t, s)): &(usize, (&Term, &f64))| {
+                        if s.is_nan() {
+                            f64::INFINITY
+                        } else {
+                            **s / t.limit(start)
+                        }
+                    };
+                    ratio(a).total_cmp(&ratio(b))
+                })
+                .map(|(k, _)| k)
+        });
         let Some(k) = worst else {
             // Every observable term free, or kept for want of information (so moving the
             // points little): the fit must leave no more than the noise.
@@ -276,7 +278,10 @@ impl<'a> Fit<'a> {
     /// tens of degrees away) can settle on pieces of the room's surfaces and a fit that cannot
     /// straighten them: the next pass, from the fitted cloud with the wide threshold again,
     /// must land within a sigma of each term of the one before, or the fit did not converge.
-    fn passes(&mut self, opts: &CalibrateOptions) -> Result<()> {
+    /// A term the first round already shows the planes cannot see (a sigma ten times what is
+    /// trusted) stops the passes: it is returned, to be kept and the others fitted without
+    /// it, before it wanders and bends the cloud past finding its planes again.
+    fn passes(&mut self, opts: &CalibrateOptions) -> Result<Option<usize>> {
         const PASSES: usize = 3;
         let min_points = (self.scan.samples.len() / 50).max(MIN_PLANE_POINTS);
         let rounds = |pass: usize| if pass == 0 { 3 } else { 2 };
@@ -304,6 +309,19 @@ impl<'a> Fit<'a> {
                 self.nplanes = planes.len();
                 self.assign(&planes, tau);
                 self.solve(&opts.cancel, pass == 0 && round == 0)?;
+                if pass == 0 && round == 0 {
+                    let blind = self
+                        .sigmas()
+                        .iter()
+                        .zip(self.terms)
+                        .map(|(s, t)| s / t.limit(self.start))
+                        .enumerate()
+                        .filter(|(_, r)| r.is_nan() || *r > 10.0)
+                        .max_by(|a, b| a.1.total_cmp(&b.1));
+                    if let Some((k, _)) = blind {
+                        return Ok(Some(k));
+                    }
+                }
                 tau = (6.0 * self.noise).max(0.005).min(tau);
             }
             if let Some(before) = &previous {
@@ -322,7 +340,7 @@ impl<'a> Fit<'a> {
         if let Some(p) = &opts.progress {
             p(total, total);
         }
-        Ok(())
+        Ok(None)
     }
 
     /// Each term's sigma from the fit's covariance: infinite for a term the planes say nothing

@@ -4,8 +4,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use pantilt::{
-    Backend, Cancel, ConvertOptions, Frame, McapOptions, OutputFormat, OutputOptions, Policy,
-    Station,
+    Backend, Cancel, ConvertOptions, Frame, McapOptions, OutputOptions, Policy, Station,
 };
 
 use super::args::{Convert, Where};
@@ -23,13 +22,6 @@ pub fn open_backend(run: &Where, env: &Env) -> Result<Backend> {
     Ok(backend)
 }
 
-/// The frame the flags ask for: `flu` for MCAP unless `--frame` says otherwise (ROS 2
-/// expects REP-103's x forward, y left, z up).
-pub fn frame_for(asked: Option<Frame>, output: &std::path::Path) -> Frame {
-    let mcap = OutputFormat::from_path(output).ok() == Some(OutputFormat::Mcap);
-    asked.unwrap_or(if mcap { Frame::Flu } else { Frame::Seed })
-}
-
 pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
     let stations: Vec<Station> = c
         .inputs
@@ -41,7 +33,7 @@ pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
         })
         .collect();
     let bar = progress::bar(&c.inputs[0], c.quiet || c.inputs.len() > 1);
-    let frame = frame_for(c.frame, &c.output);
+    let frame = Frame::for_output(c.frame, &c.output);
     let opts = ConvertOptions {
         input: input_options(&c.read),
         output: OutputOptions {

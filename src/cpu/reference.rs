@@ -38,35 +38,50 @@ fn transform_at(rig: &Rig, sample: &Sample, (s_pan, s_tilt): (f64, f64)) -> DVec
 /// The f64 points of a capture's samples, in order (each sample's backlash from the ones
 /// before it).
 pub fn transform_f64(rig: &Rig, samples: &[Sample]) -> Vec<DVec3> {
-    // The last commanded angles, and the signs of their last changes.
-    let mut last: [Option<f64>; 2] = [None; 2];
-    let mut sign = [0.0f64; 2];
+    let mut signs = Signs::default();
     samples
         .iter()
-        .map(|s| {
-            let commanded = [rig.pan_scale * s.pan as f64, rig.tilt_scale * s.tilt as f64];
-            for axis in 0..2 {
-                let c = commanded[axis];
-                if !c.is_finite() {
-                    continue;
-                }
-                if let Some(l) = last[axis] {
-                    if c != l {
-                        sign[axis] = (c - l).signum();
-                    }
-                }
-                last[axis] = Some(c);
-            }
-            transform_at(rig, s, (sign[0], sign[1]))
-        })
+        .map(|s| transform_at(rig, s, signs.next(rig, s)))
         .collect()
+}
+
+/// The signs of the last changes of a capture's commanded angles, sample by sample.
+#[derive(Default)]
+struct Signs {
+    last: [Option<f64>; 2],
+    sign: [f64; 2],
+}
+
+impl Signs {
+    /// The signs after sample `s` (its own change counted).
+    fn next(&mut self, rig: &Rig, s: &Sample) -> (f64, f64) {
+        let commanded = [rig.pan_scale * s.pan as f64, rig.tilt_scale * s.tilt as f64];
+        for ((c, last), sign) in commanded
+            .into_iter()
+            .zip(&mut self.last)
+            .zip(&mut self.sign)
+        {
+            if !c.is_finite() {
+                continue;
+            }
+            if let Some(l) = *last {
+                if c != l {
+                    *sign = (c - l).signum();
+                }
+            }
+            *last = Some(c);
+        }
+        (self.sign[0], self.sign[1])
+    }
 }
 
 /// The reference points of a capture rounded to f32, into `out` (same length as
 /// `samples`).
 pub fn transform(rig: &Rig, samples: &[Sample], out: &mut [Point]) {
     assert_eq!(samples.len(), out.len(), "one output point per sample");
-    for (p, o) in transform_f64(rig, samples).into_iter().zip(out) {
+    let mut signs = Signs::default();
+    for (s, o) in samples.iter().zip(out) {
+        let p = transform_at(rig, s, signs.next(rig, s));
         *o = Point::new(p.x as f32, p.y as f32, p.z as f32);
     }
 }

@@ -276,16 +276,18 @@ impl Gpu {
         buffer
             .slice(..len as u64)
             .map_async(mode, move |r| *s.lock().unwrap() = Some(r));
-        match after {
-            Some(index) => self.wait_for(Some(index))?,
-            None => {
-                // A buffer no submission uses maps at the next poll: waiting for all work
-                // would stall behind whatever else is in flight.
-                let _ = self.device.poll(wgpu::PollType::Poll);
-                if status.lock().unwrap().is_none() {
-                    self.wait()?;
-                }
-            }
+        if let Some(index) = after {
+            self.wait_for(Some(index))?;
+        }
+        // A buffer no submission uses maps at the next poll: waiting for all work would
+        // stall behind whatever else is in flight. So does one whose last submission was
+        // already done before the wait (a second buffer of the same piece): the wait may
+        // return at once, its callback not run yet.
+        if status.lock().unwrap().is_none() {
+            let _ = self.device.poll(wgpu::PollType::Poll);
+        }
+        if status.lock().unwrap().is_none() {
+            self.wait()?;
         }
         let result = status.lock().unwrap().take();
         match result {

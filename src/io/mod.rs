@@ -1,10 +1,13 @@
 //! Reading samples and writing points and images. Sources yield raw samples chunk by chunk
 //! ([`source`]: [`raw`] records, [`text`] scans and serial logs); sinks take points chunk by
-//! chunk ([`sink`]: [`ply`], [`pcd`], [`las`], [`xyz`], [`mcap`], [`split`] by a column), through
+//! chunk ([`sink`]: [`ply`], [`pcd`], [`las`] and LAZ, [`copc`], [`xyz`], [`mcap`], [`e57`], [`split`] by a
+//! column), through
 //! the shared record encoders ([`encode`]); every file a run writes is checked and committed
 //! by [`output`], so memory stays bounded whatever the file size, and a failed run leaves no
 //! file. [`image`] encodes depth images, [`small_file`] reads rig and site files.
 
+pub(crate) mod copc;
+pub(crate) mod e57;
 pub(crate) mod encode;
 pub(crate) mod image;
 pub(crate) mod las;

@@ -329,8 +329,9 @@ impl Drop for Temp {
     }
 }
 
-/// The file an output writes: a real one, or one that fails on purpose (tests).
-pub trait OutputFile: Write + Seek + Send + Sync {}
+/// The file an output writes: a real one, or one that fails on purpose (tests). It reads
+/// back too: E57's writer checks its pages' CRCs in place.
+pub trait OutputFile: std::io::Read + Write + Seek + Send + Sync {}
 
 impl OutputFile for File {}
 
@@ -355,6 +356,13 @@ impl Write for FailAfter {
     }
     fn flush(&mut self) -> std::io::Result<()> {
         self.file.flush()
+    }
+}
+
+#[cfg(feature = "test-util")]
+impl std::io::Read for FailAfter {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.file.read(buf)
     }
 }
 
@@ -441,6 +449,15 @@ impl AtomicOutput {
         })
     }
 
+    /// The folder its temporary file is in: beside the destination, on the same disk.
+    pub(crate) fn folder(&self) -> PathBuf {
+        self.pending
+            .temp
+            .path()
+            .parent()
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+    }
+
     /// The destination path as given, for messages.
     pub(crate) fn shown(&self) -> &Path {
         &self.pending.target.shown
@@ -487,10 +504,15 @@ impl Pending {
             .map_err(|e| Error::io(self.shown(), e.into_error()))?;
         file.flush().map_err(|e| Error::io(self.shown(), e))?;
         drop(file);
-        Ok(Staged {
+        Ok(self.closed())
+    }
+
+    /// The output complete, its file written, flushed and closed by a writer that owned it.
+    pub(crate) fn closed(self) -> Staged {
+        Staged {
             bytes: Bytes::File(self.temp),
             target: self.target,
-        })
+        }
     }
 }
 

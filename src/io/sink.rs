@@ -9,7 +9,7 @@ use crate::error::{Error, Result};
 use crate::io::mcap::McapOptions;
 use crate::io::output::{AtomicOutput, Files, Staged, Writes};
 use crate::io::source::extension;
-use crate::io::{las, mcap, pcd, ply, split, xyz};
+use crate::io::{copc, e57, las, mcap, pcd, ply, split, xyz};
 use crate::sample::Point;
 
 /// A per-point field beyond x, y, z.
@@ -150,6 +150,16 @@ pub(crate) trait PointSink: Send {
     fn splits(&self) -> bool {
         false
     }
+    /// Whether the sink takes each station's points in the station's own frame, its pose
+    /// apart ([`PointSink::begin_station`]): a format that records each scan with its pose.
+    fn station_frame(&self) -> bool {
+        false
+    }
+    /// The next batches are those of this station (each input is one, in order).
+    fn begin_station(&mut self, station: StationMeta) -> Result<()> {
+        let _ = station;
+        Ok(())
+    }
     /// Writes a batch (its fields are [`PointSink::fields`]).
     fn write(&mut self, batch: &Batch) -> Result<()>;
     /// The points form an organized grid, `width` points a row (the scan's fast axis) and
@@ -159,6 +169,18 @@ pub(crate) trait PointSink: Send {
     }
     /// Completes the file (headers, counts): staged, to be committed with the run's others.
     fn finish(self: Box<Self>) -> Result<(SinkReport, Vec<Staged>)>;
+}
+
+/// What a format that records each scan knows of its station.
+#[derive(Clone, Debug)]
+pub(crate) struct StationMeta {
+    /// Its input's file name.
+    pub(crate) name: String,
+    /// Where it stands (the rig's pose, in the seed frame).
+    pub(crate) pose: crate::rig::Pose,
+    /// The rig's sensor model and serial, where it names them.
+    pub(crate) sensor_model: Option<String>,
+    pub(crate) sensor_serial: Option<String>,
 }
 
 /// An open point cloud output ([`open_sink`]), for [`crate::convert`].
@@ -198,36 +220,53 @@ pub enum OutputFormat {
     Pcd,
     /// LAS 1.4, point format 6.
     Las,
+    /// LAZ: the LAS points compressed (LASzip).
+    Laz,
     /// Text, one point a line.
     Xyz,
     /// MCAP of ROS 2 PointCloud2 messages.
     Mcap,
+    /// E57 (ASTM E2807): one scan per station, with its pose.
+    E57,
+    /// COPC 1.0: LAZ in octree nodes, for streaming viewers (`.copc.laz`).
+    Copc,
 }
 
 impl OutputFormat {
     /// Every format.
-    pub const ALL: [OutputFormat; 5] = [
+    pub const ALL: [OutputFormat; 8] = [
         OutputFormat::Ply,
         OutputFormat::Pcd,
         OutputFormat::Las,
+        OutputFormat::Laz,
         OutputFormat::Xyz,
         OutputFormat::Mcap,
+        OutputFormat::E57,
+        OutputFormat::Copc,
     ];
 
     /// The format of `path`, by its extension.
     pub fn from_path(path: &Path) -> Result<OutputFormat> {
+        let copc = path
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().to_lowercase().ends_with(".copc.laz"));
+        if copc {
+            return Ok(OutputFormat::Copc);
+        }
         match extension(path).as_deref() {
             Some("ply") => Ok(OutputFormat::Ply),
             Some("pcd") => Ok(OutputFormat::Pcd),
             Some("las") => Ok(OutputFormat::Las),
+            Some("laz") => Ok(OutputFormat::Laz),
             Some("xyz" | "txt") => Ok(OutputFormat::Xyz),
             Some("mcap") => Ok(OutputFormat::Mcap),
+            Some("e57") => Ok(OutputFormat::E57),
             other => Err(Error::write(
                 path,
                 WriteError::UnknownExtension {
                     ext: other.unwrap_or("").to_owned(),
                     what: "output",
-                    expected: ".ply, .pcd, .las, .xyz or .mcap",
+                    expected: ".ply, .pcd, .las, .laz, .copc.laz, .xyz, .mcap or .e57",
                 },
             )),
         }
@@ -239,14 +278,20 @@ impl OutputFormat {
             OutputFormat::Ply => "PLY",
             OutputFormat::Pcd => "PCD",
             OutputFormat::Las => "LAS",
+            OutputFormat::Laz => "LAZ",
             OutputFormat::Xyz => "XYZ",
             OutputFormat::Mcap => "MCAP",
+            OutputFormat::E57 => "E57",
+            OutputFormat::Copc => "COPC",
         }
     }
 
     /// Whether NaN points (invalid samples kept) can be stored.
     pub fn holds_nan(self) -> bool {
-        !matches!(self, OutputFormat::Las)
+        !matches!(
+            self,
+            OutputFormat::Las | OutputFormat::Laz | OutputFormat::Copc
+        )
     }
 
     /// How its writer writes the file, with these options (ASCII PLY is written front to
@@ -299,7 +344,7 @@ impl OutputOption {
         use OutputFormat::*;
         match self {
             OutputOption::Ascii => &[Ply, Pcd, Xyz],
-            OutputOption::LasVersion => &[Las],
+            OutputOption::LasVersion => &[Las, Laz],
             OutputOption::Grid => &[Pcd, Mcap],
             OutputOption::Topic
             | OutputOption::FrameId
@@ -428,7 +473,9 @@ pub enum WriteError {
         holds: &'static str,
     },
     /// Invalid samples kept as NaN points in a format that cannot hold them.
-    #[error("{format} cannot hold NaN points (invalid samples kept): use .ply, .pcd or .xyz")]
+    #[error(
+        "{format} cannot hold NaN points (invalid samples kept): use .ply, .pcd, .xyz or .e57"
+    )]
     NanNotHeld {
         /// Its format's name.
         format: &'static str,
@@ -540,6 +587,21 @@ pub enum WriteError {
     /// The MCAP writer failed.
     #[error(transparent)]
     Mcap(::mcap::McapError),
+    /// The E57 writer failed.
+    #[error(transparent)]
+    E57(::e57::Error),
+    /// A frame a format's standard does not allow.
+    #[error(
+        "{format} is written in the {needs} frame (its standard is right-handed), not {asked}"
+    )]
+    FrameNotHeld {
+        /// Its format's name.
+        format: &'static str,
+        /// The frame asked for.
+        asked: &'static str,
+        /// The frame it is written in.
+        needs: &'static str,
+    },
     /// An MCAP option or message that cannot be written.
     #[error("{0}")]
     McapOption(String),
@@ -595,9 +657,12 @@ pub(crate) fn sink_into(
     Ok(match format {
         OutputFormat::Ply => Box::new(ply::PlySink::new(out, opts, fields)?),
         OutputFormat::Pcd => Box::new(pcd::PcdSink::new(out, opts, fields)?),
-        OutputFormat::Las => Box::new(las::LasSink::new(out, opts, fields)?),
+        OutputFormat::Las => Box::new(las::LasSink::new(out, opts, fields, false)?),
+        OutputFormat::Laz => Box::new(las::LasSink::new(out, opts, fields, true)?),
         OutputFormat::Xyz => Box::new(xyz::XyzSink::new(out, opts, fields)?),
         OutputFormat::Mcap => Box::new(mcap::McapSink::new(out, opts, fields)?),
+        OutputFormat::E57 => Box::new(e57::E57Sink::new(out, fields)?),
+        OutputFormat::Copc => Box::new(copc::CopcSink::new(out, fields)?),
     })
 }
 

@@ -12,7 +12,8 @@ use std::sync::Arc;
 use crate::error::{Error, Result};
 use crate::io::output::{Files, Staged};
 use crate::io::sink::{
-    open_in, Batch, Field, OutputFormat, OutputOptions, PointSink, SinkReport, WriteError,
+    open_in, Batch, Field, OutputFormat, OutputOptions, PointSink, SinkReport, StationMeta,
+    WriteError,
 };
 
 /// The most outputs a split keeps open (file descriptors and their buffers, 1 MiB each).
@@ -29,8 +30,12 @@ pub(crate) struct SplitSink {
     fields: Vec<Field>,
     /// The fields each output's batches need ([`PointSink::fills`]).
     fills: Vec<Field>,
-    /// Whether the outputs take each point's time (MCAP).
+    /// Whether the outputs take each point's time (MCAP, E57).
     wants_time: bool,
+    /// Whether the outputs take each station's points in its own frame (E57), and the
+    /// station the points are of now, for outputs opened later.
+    station_frame: bool,
+    station: Option<StationMeta>,
     column: String,
     /// The outputs in the order their values appeared.
     outputs: Vec<(Arc<str>, Box<dyn PointSink>)>,
@@ -59,9 +64,12 @@ impl SplitSink {
             fields: fields.to_vec(),
             fills: match format {
                 OutputFormat::Mcap => crate::io::mcap::fills(fields),
+                OutputFormat::E57 => crate::io::e57::fills(fields),
                 _ => fields.to_vec(),
             },
-            wants_time: format == OutputFormat::Mcap,
+            wants_time: matches!(format, OutputFormat::Mcap | OutputFormat::E57),
+            station_frame: format == OutputFormat::E57,
+            station: None,
             column: column.to_owned(),
             outputs: Vec::new(),
             by_key: HashMap::new(),
@@ -121,7 +129,10 @@ impl SplitSink {
             ));
         }
         let path = self.path_for(key);
-        let sink = open_in(&self.files, &path, &self.opts, &self.fields)?;
+        let mut sink = open_in(&self.files, &path, &self.opts, &self.fields)?;
+        if let Some(station) = &self.station {
+            sink.begin_station(station.clone())?;
+        }
         self.outputs.push((key.clone(), sink));
         self.parts.push(Batch::default());
         let i = self.outputs.len() - 1;
@@ -175,6 +186,18 @@ impl PointSink for SplitSink {
 
     fn splits(&self) -> bool {
         true
+    }
+
+    fn station_frame(&self) -> bool {
+        self.station_frame
+    }
+
+    fn begin_station(&mut self, station: StationMeta) -> Result<()> {
+        for (_, sink) in &mut self.outputs {
+            sink.begin_station(station.clone())?;
+        }
+        self.station = Some(station);
+        Ok(())
     }
 
     fn write(&mut self, batch: &Batch) -> Result<()> {

@@ -345,20 +345,26 @@ pub(crate) fn for_each_group(
             "one sweep per sample"
         );
     }
-    match (k.has_offsets(), k.has_split()) {
-        (false, false) => run::<false, false>(&c, samples, sweeps, f),
-        (false, true) => run::<false, true>(&c, samples, sweeps, f),
-        (true, false) => run::<true, false>(&c, samples, sweeps, f),
-        (true, true) => run::<true, true>(&c, samples, sweeps, f),
+    // The sweeps' lookup only where the servos have backlash: the loop without it is the
+    // loop of a rig without.
+    match (k.has_offsets(), k.has_split(), sweeps) {
+        (false, false, None) => run::<false, false, false>(&c, samples, &[], f),
+        (false, true, None) => run::<false, true, false>(&c, samples, &[], f),
+        (true, false, None) => run::<true, false, false>(&c, samples, &[], f),
+        (true, true, None) => run::<true, true, false>(&c, samples, &[], f),
+        (false, false, Some(s)) => run::<false, false, true>(&c, samples, s, f),
+        (false, true, Some(s)) => run::<false, true, true>(&c, samples, s, f),
+        (true, false, Some(s)) => run::<true, false, true>(&c, samples, s, f),
+        (true, true, Some(s)) => run::<true, true, true>(&c, samples, s, f),
     }
 }
 
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn run<const OFFSET: bool, const SPLIT: bool>(
+fn run<const OFFSET: bool, const SPLIT: bool, const SWEPT: bool>(
     c: &Consts,
     samples: &[Sample],
-    sweeps: Option<&[Sweep]>,
+    sweeps: &[Sweep],
     mut f: impl FnMut(usize, Lanes, Lanes),
 ) -> usize {
     let n = samples.len() / STEP * STEP;
@@ -369,12 +375,13 @@ fn run<const OFFSET: bool, const SPLIT: bool>(
         // SAFETY: i + STEP <= n <= samples.len(): 16 samples of 12 bytes.
         let (a, b) = unsafe { (load(src.add(3 * i)), load(src.add(3 * i + 24))) };
         // SAFETY: as above, 16 sweeps of a byte (checked by the caller).
-        let (oa, ob) = match sweeps {
-            Some(s) => unsafe {
-                let p = s.as_ptr().add(i) as *const u8;
+        let (oa, ob) = if SWEPT {
+            unsafe {
+                let p = sweeps.as_ptr().add(i) as *const u8;
                 (swept_offsets(c, p), swept_offsets(c, p.add(8)))
-            },
-            None => (rig_offsets, rig_offsets),
+            }
+        } else {
+            (rig_offsets, rig_offsets)
         };
         // Both groups' loads first, then both computations, so that their independent
         // chains overlap.
