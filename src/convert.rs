@@ -179,6 +179,9 @@ pub struct Station {
     pub path: PathBuf,
     /// Its rig.
     pub rig: Rig,
+    /// How to read it, where it differs from the others (a site's stations each keep their
+    /// own); `None`: [`ConvertOptions::input`].
+    pub input: Option<InputOptions>,
 }
 
 /// The books of a run: `read == written + dropped()` always holds at the end, and every data
@@ -323,6 +326,7 @@ pub fn convert_file_on(
     let station = Station {
         path: input.to_owned(),
         rig: opts.rig.clone(),
+        input: None,
     };
     convert_files(&[station], output, backend, opts)
 }
@@ -361,15 +365,25 @@ pub fn convert_files(
         Some(_) => None,
         None => Some(files.claim_target(output, format.writes(&opts.output), format.name())?),
     };
-    let open = |path: &Path| {
-        let (path, input) = (path.to_owned(), input.clone());
+    let open = |station: &Station| {
+        let mut input = match &station.input {
+            // A station's own options, with what this run asks of every input.
+            Some(own) => InputOptions {
+                key_column: input.key_column.clone(),
+                sweeps: input.sweeps,
+                ..own.clone()
+            },
+            None => input.clone(),
+        };
+        input.sweeps |= station.rig.has_backlash();
+        let path = station.path.clone();
         Chunks::open(
             Box::new(move || Source::open(&path, &input)),
             chunk_len(opts),
             &opts.cancel,
         )
     };
-    let mut first = open(&stations[0].path);
+    let mut first = open(&stations[0]);
     let has_intensity = first.info()?.has_intensity;
     let fields = opts.fields.clone().unwrap_or_else(|| {
         if has_intensity {
@@ -389,7 +403,7 @@ pub fn convert_files(
     let inputs = stations.iter().enumerate().map(|(i, s)| {
         let chunks = match (i, first.take()) {
             (0, Some(c)) => c,
-            _ => open(&s.path),
+            _ => open(s),
         };
         (chunks, s.rig.clone())
     });

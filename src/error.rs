@@ -14,7 +14,9 @@ use crate::io::raw::{LayoutError, RawError};
 use crate::io::sink::WriteError;
 use crate::io::text::TextError;
 use crate::range_image::RangeImageError;
+use crate::register::RegisterError;
 use crate::rig::RigError;
+use crate::site::SiteError;
 
 /// Everything that can go wrong in pantilt's library.
 #[derive(Debug, thiserror::Error)]
@@ -117,6 +119,20 @@ pub enum Error {
     /// A calibration that refuses rather than guesses.
     #[error(transparent)]
     Calibration(#[from] CalibrationError),
+
+    /// A registration that refuses rather than guesses.
+    #[error(transparent)]
+    Register(#[from] RegisterError),
+
+    /// A site file that cannot be read or used.
+    #[error("site file '{}'", path.display())]
+    SiteFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        #[source]
+        source: SiteError,
+    },
 
     /// More samples than memory holds.
     #[error("{}: not enough memory to hold {samples} samples ({bytes} bytes)", path.display())]

@@ -78,11 +78,13 @@ mod io;
 mod kernel;
 mod pattern;
 mod range_image;
+mod register;
 mod render;
 mod rig;
 mod sample;
 #[cfg(feature = "bench")]
 mod scene;
+mod site;
 mod stream;
 mod values;
 
@@ -120,9 +122,14 @@ pub use pattern::{AxisPattern, PatternKind, ScanPattern};
 pub use range_image::{
     range_image, Grid, RangeImage, RangeImageError, RangeImageOptions, RangeStats,
 };
-pub use render::{render, Renderer};
+pub use register::{
+    register, register_adding, register_points, CandidatePose, Dof, PlacedStation, PoseSigma,
+    RegisterError, RegisterOptions, RegisterProgress, Registration, StationPoints,
+};
+pub use render::{render, render_stations, Renderer};
 pub use rig::{AngleUnit, DistanceUnit, HeaderUnits, Pose, Rig, RigError, UnitSource, UnitsUsed};
 pub use sample::{Invalid, Place, Point, Sample, Sweep, SweepTracker};
+pub use site::{Site, SiteError, SiteStation};
 pub use stream::{read_samples, InputSummary, Progress, ProgressFn, DEFAULT_CHUNK};
 pub use values::{parse_size, parse_text_char, parse_vec3};
 

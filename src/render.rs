@@ -6,11 +6,12 @@
 use crate::backend::Backend;
 use crate::camera::{Camera, CameraParams};
 use crate::cancel::Cancel;
+use crate::convert::Station;
 use crate::cpu::render::CpuDepth;
 use crate::depth_image::DepthImage;
 use crate::error::Result;
 use crate::gpu::GpuDepth;
-use crate::io::source::Source;
+use crate::io::source::{InputOptions, Source};
 use crate::kernel::KernelParams;
 use crate::rig::Rig;
 use crate::sample::{Sample, Sweep, SweepTracker};
@@ -146,4 +147,40 @@ pub fn render(
         chunks.recycle(chunk);
     }
     Ok((renderer.finish_cancellable(cancel)?, chunks.summary()))
+}
+
+/// Renders several stations (a site's: each scan with its own rig, pose and read options, or
+/// `input` where it has none) into one image: the nearest point of any station wins each
+/// pixel, as one depth buffer would have it. Also says what was read of each.
+pub fn render_stations(
+    stations: &[Station],
+    input: &InputOptions,
+    camera: &Camera,
+    backend: &Backend,
+    cancel: &Cancel,
+) -> Result<(DepthImage, Vec<InputSummary>)> {
+    let mut merged: Option<DepthImage> = None;
+    let mut reads = Vec::with_capacity(stations.len());
+    for s in stations {
+        let source = Source::open(&s.path, s.input.as_ref().unwrap_or(input))?;
+        let (image, read) = render(source, &s.rig, camera, backend, cancel)?;
+        reads.push(read);
+        merged = Some(match merged {
+            None => image,
+            Some(mut m) => {
+                for (a, b) in m.metres.iter_mut().zip(&image.metres) {
+                    if *b > 0.0 && (*a == 0.0 || *b < *a) {
+                        *a = *b;
+                    }
+                }
+                m
+            }
+        });
+    }
+    let image = merged.unwrap_or_else(|| DepthImage {
+        width: camera.width,
+        height: camera.height,
+        metres: vec![0.0; camera.width as usize * camera.height as usize],
+    });
+    Ok((image, reads))
 }

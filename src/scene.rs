@@ -138,6 +138,67 @@ impl Scene {
     }
 }
 
+/// Anything a scan can cast its rays into: the first surface along a ray and its plane.
+pub trait Surfaces: Sync {
+    /// The distance along the unit ray `o + s·dir` to the first surface, and its plane.
+    fn surface(&self, o: DVec3, dir: DVec3) -> (f64, Plane);
+}
+
+impl Surfaces for Scene {
+    fn surface(&self, o: DVec3, dir: DVec3) -> (f64, Plane) {
+        Scene::surface(self, o, dir)
+    }
+}
+
+/// A room (seen from inside) furnished with solid boxes, for sites of several stations: the
+/// boxes make it look different from every side.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Furnished {
+    /// The room's walls, floor and ceiling.
+    pub room: Aabb,
+    /// The furniture.
+    pub boxes: Vec<Aabb>,
+}
+
+impl Furnished {
+    /// A 9 × 7 × 2.6 m room (the floor at z = −1.2) with a cupboard, a table, a crate and a
+    /// pillar placed so that no turn or mirror maps it onto itself.
+    pub fn workshop() -> Furnished {
+        let b = |min: [f64; 3], max: [f64; 3]| Aabb {
+            min: DVec3::from(min),
+            max: DVec3::from(max),
+        };
+        Furnished {
+            room: b([-4.0, -3.0, -1.2], [5.0, 4.0, 1.4]),
+            boxes: vec![
+                b([3.9, 1.5, -1.2], [5.0, 3.6, 0.9]), // a cupboard against a wall
+                b([-1.5, 2.0, -1.2], [0.3, 3.0, -0.45]), // a bench
+                b([1.0, -2.2, -1.2], [1.7, -1.4, -0.5]), // a crate
+                b([-2.8, -1.2, -1.2], [-2.4, -0.8, 1.4]), // a pillar
+                b([-4.0, -3.0, -1.2], [-2.9, -2.2, 0.2]), // a shelf in a corner
+            ],
+        }
+    }
+}
+
+impl Surfaces for Furnished {
+    fn surface(&self, o: DVec3, dir: DVec3) -> (f64, Plane) {
+        let wall = self.room.slab(o, dir).map_or(f64::INFINITY, |(_, far)| far);
+        let mut best = (wall, None);
+        for b in &self.boxes {
+            if let Some((near, _)) = b.slab(o, dir) {
+                if near >= 0.0 && near < best.0 {
+                    best = (near, Some(b));
+                }
+            }
+        }
+        match best {
+            (d, Some(b)) => (d, b.face(o, dir, true)),
+            (d, None) => (d, self.room.face(o, dir, false)),
+        }
+    }
+}
+
 /// A raster scan: pan from `pan.0` to `pan.1` and tilt from `tilt.0` to `tilt.1` (degrees,
 /// inclusive) in steps of `step` degrees, tilt varying fastest.
 #[derive(Clone, Copy, Debug)]
@@ -180,7 +241,7 @@ impl RasterScan {
 
     /// The samples a perfect sensor on `rig` records scanning `scene`, in the rig's units
     /// (angles are written in degrees or radians as the rig says).
-    pub fn scan(&self, rig: &Rig, scene: &Scene) -> Vec<Sample> {
+    pub fn scan(&self, rig: &Rig, scene: &(impl Surfaces + ?Sized)) -> Vec<Sample> {
         self.scan_with_noise(rig, scene, 0.0, 0).0
     }
 
@@ -189,7 +250,7 @@ impl RasterScan {
     pub fn scan_with_noise(
         &self,
         rig: &Rig,
-        scene: &Scene,
+        scene: &(impl Surfaces + ?Sized),
         sigma: f64,
         seed: u64,
     ) -> (Vec<Sample>, Vec<Plane>) {
@@ -239,7 +300,7 @@ impl GridScan {
     pub fn scan_with_noise(
         &self,
         rig: &Rig,
-        scene: &Scene,
+        scene: &(impl Surfaces + ?Sized),
         sigma: f64,
         seed: u64,
     ) -> (Vec<Sample>, Vec<Plane>) {
@@ -256,7 +317,7 @@ impl GridScan {
 pub fn scan_angles(
     angles: &[(f64, f64)],
     rig: &Rig,
-    scene: &Scene,
+    scene: &(impl Surfaces + ?Sized),
     sigma: f64,
     seed: u64,
 ) -> (Vec<Sample>, Vec<Plane>) {

@@ -9,8 +9,8 @@ bracket translations, servo zeros, scales and range limits (the keys of a rig fi
     array([[2.5, 0. , 0. ]], dtype=float32)
 
 Points are metres in the seed frame (x forward, y right, z up). `read` and `convert` take the
-command line's input options as keyword arguments; `render`, `range_image`, `calibrate` and `info` are
-its other jobs. The GIL is released while they work; errors are `ValueError`, or `OSError`
+command line's input options as keyword arguments; `render`, `range_image`, `calibrate`, `info`
+and `register` (a `Site`) are its other jobs. The GIL is released while they work; errors are `ValueError`, or `OSError`
 for a file, with the message the command line prints.
 """
 
@@ -21,12 +21,14 @@ from ._native import (
     Info,
     RangeImage,
     Rig,
+    Site,
     __version__,
     calibrate,
     convert,
     info,
     range_image,
     read,
+    register,
     render,
     transform,
 )
@@ -38,12 +40,14 @@ __all__ = [
     "Info",
     "RangeImage",
     "Rig",
+    "Site",
     "__version__",
     "calibrate",
     "convert",
     "info",
     "range_image",
     "read",
+    "register",
     "render",
     "transform",
 ]

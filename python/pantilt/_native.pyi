@@ -155,8 +155,45 @@ def read(
 ) -> Tuple[NDArray[np.float32], Counts]:
     """The samples and what was read: bad lines, banners, the units the header names."""
 
+class Site:
+    """The stations of a site, placed (`pantilt register`): `stations` holds one dict a
+    station (`scan`, `rig`, `pose`: `position` metres, `yaw`/`pitch`/`roll` degrees; `sigma`:
+    the same keys, one-sigma, or None for a site file without them; and after `register`,
+    `rms` metres, `overlap` 0..1, `points`), `noise` the residuals' robust sigma (metres;
+    NaN for a loaded file)."""
+
+    stations: list[dict[str, object]]
+    noise: float
+    def to_toml(self, path: _Path) -> str:
+        """The site file's text for a file at `path` (scans relative to its folder)."""
+    def save(self, path: _Path) -> None:
+        """Writes the site file `pantilt convert --site` reads."""
+    @staticmethod
+    def load(path: _Path) -> "Site":
+        """Reads a site file, checked: every scan there and unchanged since."""
+
+def register(
+    scans: Sequence[_Path],
+    rigs: Optional[Sequence[_Path]] = None,
+    *,
+    dof: Literal[4, 6] = 4,
+    add: Union[Site, _Path, None] = None,
+    format: Optional[Literal["raw", "text"]] = None,
+    layout: Optional[str] = None,
+    columns: Optional[str] = None,
+    delimiter: Optional[str] = None,
+    decimal: Optional[str] = None,
+    on_bad_line: Literal["error", "warn", "skip"] = "error",
+    where: Optional[_Where] = None,
+) -> Site:
+    """Places the stations of one site from their scans alone, as `pantilt register`: rig
+    files one for all or one per scan; station 0's world frame is the site's. `add`: a site
+    (or a site file's path) to place the scans into, its stations first and kept. Raises
+    ValueError for stations that share nothing, a scene that looks the same under two poses
+    (`ambiguous`), or too few points or walls."""
+
 def convert(
-    inputs: Union[_Path, Sequence[_Path]],
+    inputs: Union[_Path, Sequence[_Path], Site, None],
     output: _Path,
     *,
     rig: Union[Rig, Sequence[Rig], None] = None,
@@ -180,8 +217,11 @@ def convert(
     decimal: Optional[str] = None,
     on_bad_line: Literal["error", "warn", "skip"] = "error",
     where: Optional[_Where] = None,
+    site: Union[Site, _Path, None] = None,
 ) -> Counts:
-    """Scans to a point cloud file (.ply .pcd .las .xyz .mcap), as `pantilt convert`."""
+    """Scans to a point cloud file (.ply .pcd .las .laz .copc.laz .e57 .xyz .mcap), as
+    `pantilt convert`; a `Site` (as `inputs` or `site=`, or a site file's path) gives every
+    station's scan, rig and pose."""
 
 def render(
     samples: ArrayLike,

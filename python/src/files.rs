@@ -355,7 +355,7 @@ fn rigs_of(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Rig>> {
 /// does not apply to (`las_version` for a PLY) is a `ValueError`; Ctrl-C stops the run with
 /// `KeyboardInterrupt` and leaves no output.
 #[pyfunction]
-#[pyo3(signature = (inputs, output, *, rig=None, backend="auto", fields=None, frame=None, keep_invalid=false, strict=false, split_by=None, ascii=false, las_version=None, grid=None, topic=None, frame_id=None, message_samples=None, rate=None, format=None, layout=None, columns=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None))]
+#[pyo3(signature = (inputs, output, *, rig=None, backend="auto", fields=None, frame=None, keep_invalid=false, strict=false, split_by=None, ascii=false, las_version=None, grid=None, topic=None, frame_id=None, message_samples=None, rate=None, format=None, layout=None, columns=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, site=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn convert(
     py: Python<'_>,
@@ -382,8 +382,30 @@ pub(crate) fn convert(
     decimal: Option<&str>,
     on_bad_line: &str,
     r#where: Option<&Bound<'_, PyAny>>,
+    site: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyCounts> {
-    let paths: Vec<PathBuf> = one_or_many(inputs)?;
+    // A site (a pantilt.Site, or a site file's path) gives the stations: as `site=`, or as
+    // the inputs themselves.
+    let site = match (site, inputs.cast::<crate::site::PySite>()) {
+        (Some(s), _) if !inputs.is_none() => {
+            return Err(value_err(format!(
+                "give inputs or site=, not both (site={})",
+                s.repr()?
+            )))
+        }
+        (Some(s), _) => Some(site_of(s)?),
+        (None, Ok(s)) => Some(s.get().site.clone()),
+        (None, Err(_)) => None,
+    };
+    if site.is_some() && rig.is_some() {
+        return Err(value_err(
+            "a site's stations have their own rigs: give rig= or a site, not both",
+        ));
+    }
+    let paths: Vec<PathBuf> = match &site {
+        Some(s) => s.stations.iter().map(|s| s.scan.clone()).collect(),
+        None => one_or_many(inputs)?,
+    };
     if paths.is_empty() {
         return Err(value_err("no input to convert"));
     }
@@ -452,12 +474,19 @@ pub(crate) fn convert(
         ..ConvertOptions::default()
     };
     let kind = backend_kind(backend)?;
-    let stations: Vec<Station> = paths
-        .iter()
-        .cloned()
-        .zip(rigs)
-        .map(|(path, rig)| Station { path, rig })
-        .collect();
+    let stations: Vec<Station> = match &site {
+        Some(site) => site.stations(&run.cancel).map_err(crate::errors::py_err)?,
+        None => paths
+            .iter()
+            .cloned()
+            .zip(rigs)
+            .map(|(path, rig)| Station {
+                path,
+                rig,
+                input: None,
+            })
+            .collect(),
+    };
     let counts = py
         .detach(|| {
             with_backend(kind, |b| {
@@ -467,4 +496,15 @@ pub(crate) fn convert(
         .map_err(|e| run.err(e))?;
     warn_bad_lines(py, bad_lines, counts.bad_lines, &counts.bad_line_examples)?;
     counts_of(py, &counts, &paths[0])
+}
+
+/// A `pantilt.Site`, or a site file's path, as the library's site.
+pub(crate) fn site_of(obj: &Bound<'_, PyAny>) -> PyResult<pantilt::Site> {
+    if let Ok(s) = obj.cast::<crate::site::PySite>() {
+        return Ok(s.get().site.clone());
+    }
+    let path: PathBuf = obj
+        .extract()
+        .map_err(|_| value_err("site must be a pantilt.Site or a site file's path"))?;
+    pantilt::Site::load(&path, &pantilt::Cancel::default()).map_err(crate::errors::py_err)
 }

@@ -15,6 +15,7 @@ mod images;
 mod info;
 mod rig;
 mod signals;
+mod site;
 mod transform;
 
 use pyo3::prelude::*;
@@ -26,6 +27,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<images::PyRangeImage>()?;
     m.add_class::<calibrate::PyCalibration>()?;
     m.add_class::<info::PyInfo>()?;
+    m.add_class::<site::PySite>()?;
     m.add("BadLineWarning", m.py().get_type::<files::BadLineWarning>())?;
     m.add_function(wrap_pyfunction!(transform::transform, m)?)?;
     m.add_function(wrap_pyfunction!(transform::_rust_transform_seconds, m)?)?;
@@ -35,6 +37,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(images::range_image, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate::calibrate, m)?)?;
     m.add_function(wrap_pyfunction!(info::info, m)?)?;
+    m.add_function(wrap_pyfunction!(site::register, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -17,8 +17,8 @@
 //! covariance; a term the planes leave poorly conditioned is refused, not guessed.
 
 mod fit;
-mod planes;
-mod robust;
+pub(crate) mod planes;
+pub(crate) mod robust;
 
 use std::str::FromStr;
 

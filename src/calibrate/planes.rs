@@ -40,7 +40,7 @@ pub(super) fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
 /// Planes in the cloud, largest first: sequential RANSAC on a subsample, each hypothesis
 /// from three points near one another (so that small surfaces are found as well as walls),
 /// refined by a least-squares fit to its inliers.
-pub(super) fn find_planes(
+pub(crate) fn find_planes(
     points: &[Point],
     tau: f64,
     min_points: usize,

@@ -2,7 +2,7 @@
 //! weights and derivative, and the robust scale of the residuals.
 
 /// 1.4826 × the median absolute residual: the noise's sigma, robust to outliers.
-pub(super) fn robust_scale(r: &[f32]) -> f64 {
+pub(crate) fn robust_scale(r: &[f32]) -> f64 {
     // f32, as the residuals are held: 4 bytes a sample at the fit's peak.
     let mut a: Vec<f32> = r
         .iter()
@@ -22,7 +22,7 @@ const TUKEY: f64 = 4.685;
 const HUBER: f64 = 1.345;
 
 /// The IRLS weight of residual `r` at scale `s`.
-pub(super) fn weight(r: f64, s: f64, huber: bool) -> f64 {
+pub(crate) fn weight(r: f64, s: f64, huber: bool) -> f64 {
     if !r.is_finite() {
         return 0.0;
     }

@@ -9,7 +9,7 @@ use clap::{Args, Parser, Subcommand};
 
 use pantilt::{
     parse_size, parse_text_char, parse_vec3, BackendKind, BadLines, CalibrateOptions, Camera,
-    Columns, DVec3, Field, Filter, Frame, InputFormat, LasVersion, Layout,
+    Columns, DVec3, Dof, Field, Filter, Frame, InputFormat, LasVersion, Layout,
 };
 
 /// Pan/tilt lidar samples to point clouds and depth images, on the GPU or the CPU.
@@ -32,6 +32,8 @@ pub enum Command {
     RangeImage(RangeImage),
     /// Fit the rig's unknown offsets (tx, ty, tilt zero, range bias) from one scan of a room.
     Calibrate(Calibrate),
+    /// Place several stations of one site from their scans alone: a site file of poses.
+    Register(Register),
     /// Scan a built-in room with a box in it, convert it, and write the cloud and images.
     Demo(Demo),
     /// List the GPU adapters wgpu finds, and the one pantilt would use.
@@ -138,8 +140,17 @@ pub struct Convert {
     /// The scans: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
     /// standard input. Several scans (stations, each with its rig's pose) merge into one
     /// cloud.
-    #[arg(required = true, value_name = "INPUT")]
+    #[arg(
+        required_unless_present = "site",
+        conflicts_with = "site",
+        value_name = "INPUT"
+    )]
     pub inputs: Vec<PathBuf>,
+
+    /// A site file (`pantilt register`): its stations' scans, rigs, read options and poses,
+    /// instead of inputs and --rig.
+    #[arg(long, value_name = "SITE.toml", conflicts_with = "rig")]
+    pub site: Option<PathBuf>,
 
     /// The rig file (TOML): translations, units, offsets, scales, range limits, pose. One for
     /// all inputs, or one per input, in order.
@@ -244,8 +255,22 @@ pub struct Demo {
 
 #[derive(Args, Debug)]
 pub struct Render {
+    /// The scan: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
+    /// standard input (text unless --layout or --format raw is given).
+    #[arg(required_unless_present = "site", conflicts_with = "site")]
+    pub input: Option<PathBuf>,
+
+    /// The rig file (TOML): translations, units, offsets, scales, range limits, pose.
+    #[arg(long, value_name = "RIG.toml", conflicts_with = "site")]
+    pub rig: Option<PathBuf>,
+
+    /// A site file (`pantilt register`): every station's scan drawn by its pose into one
+    /// image, the nearest point winning each pixel (the camera in the site's frame).
+    #[arg(long, value_name = "SITE.toml")]
+    pub site: Option<PathBuf>,
+
     #[command(flatten)]
-    pub input: Input,
+    pub read: Read,
 
     /// The depth image: `.png` is 16-bit millimetres (0: no point), `.tif`/`.tiff` 32-bit
     /// float metres.
@@ -345,6 +370,49 @@ pub struct Calibrate {
     /// errors).
     #[arg(long, default_value_t = CalibrateOptions::default().threshold, hide = true)]
     pub threshold: f64,
+
+    /// No progress bar and no summary.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct Register {
+    /// The scans, one per station (files: a site names its scans). Station 0's world frame
+    /// (its rig's [pose], else its own) is the site's.
+    #[arg(required = true, value_name = "SCAN")]
+    pub inputs: Vec<PathBuf>,
+
+    /// The rig file (TOML): one for all scans, or one per scan, in order. A rig's [pose]
+    /// gives station 0's place, and every station's pitch and roll with --dof 4.
+    #[arg(long, value_name = "RIG.toml")]
+    pub rig: Vec<PathBuf>,
+
+    #[command(flatten)]
+    pub read: Read,
+
+    /// The site file to write (TOML): each station's scan, rig, read options and pose.
+    #[arg(short, long, value_name = "SITE.toml")]
+    pub output: PathBuf,
+
+    /// Also write the report as JSON: each station's pose, sigmas, rms and overlap.
+    #[arg(long, value_name = "REPORT.json")]
+    pub report: Option<PathBuf>,
+
+    /// Register the scans into this site (a site file), keeping its stations' poses as they
+    /// are: the output holds its stations, then the new ones.
+    #[arg(long, value_name = "SITE.toml")]
+    pub add: Option<PathBuf>,
+
+    /// Also draw the site's plan (PNG): every station's walls from above in its colour, its
+    /// position and heading marked. Doubled walls mean a wrong pose.
+    #[arg(long, value_name = "SITE.png")]
+    pub preview: Option<PathBuf>,
+
+    /// Degrees of freedom: 4 (yaw and a shift; pitch and roll from the rigs) or 6 (pitch and
+    /// roll too, for a scanner that was not levelled).
+    #[arg(long, value_parser = named::<Dof>(&Dof::NAMES), default_value = "4")]
+    pub dof: Dof,
 
     /// No progress bar and no summary.
     #[arg(short, long)]

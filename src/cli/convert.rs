@@ -23,16 +23,31 @@ pub fn open_backend(run: &Where, env: &Env) -> Result<Backend> {
 }
 
 pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
-    let stations: Vec<Station> = c
-        .inputs
-        .iter()
-        .zip(rigs(&c.rig, c.inputs.len(), cancel)?)
-        .map(|(path, rig)| Station {
-            path: path.clone(),
-            rig,
-        })
-        .collect();
-    let bar = progress::bar(&c.inputs[0], c.quiet || c.inputs.len() > 1);
+    let site = c
+        .site
+        .as_ref()
+        .map(|p| pantilt::Site::load(p, cancel))
+        .transpose()?;
+    // Every file the run reads, which no output may be.
+    let mut reads: Vec<std::path::PathBuf> = c.rig.iter().chain(&c.site).cloned().collect();
+    if let Some(site) = &site {
+        reads.extend(site.stations.iter().filter_map(|s| s.rig.clone()));
+    }
+    let stations: Vec<Station> = match &site {
+        Some(site) => site.stations(cancel)?,
+        None => c
+            .inputs
+            .iter()
+            .zip(rigs(&c.rig, c.inputs.len(), cancel)?)
+            .map(|(path, rig)| Station {
+                path: path.clone(),
+                rig,
+                input: None,
+            })
+            .collect(),
+    };
+    let inputs: Vec<std::path::PathBuf> = stations.iter().map(|s| s.path.clone()).collect();
+    let bar = progress::bar(&inputs[0], c.quiet || inputs.len() > 1);
     let frame = Frame::for_output(c.frame, &c.output);
     let opts = ConvertOptions {
         input: input_options(&c.read),
@@ -61,7 +76,7 @@ pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
         chunk: c.chunk,
         cancel: cancel.clone(),
         progress: bar.as_ref().map(|(_, report)| report.clone()),
-        also_reads: c.rig.clone(),
+        also_reads: reads,
         ..ConvertOptions::default()
     };
     let mut backend = open_backend(&c.run, env)?;
@@ -70,8 +85,7 @@ pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
     if let Some((bar, _)) = bar {
         bar.finish_and_clear();
     }
-    let inputs: Vec<String> = c
-        .inputs
+    let inputs: Vec<String> = inputs
         .iter()
         .map(|p| format!("'{}'", p.display()))
         .collect();

@@ -19,9 +19,10 @@ impl Context {
         let read = match command {
             Command::Convert(c) => Some(&c.read),
             Command::Info(i) => Some(&i.input.read),
-            Command::Render(r) => Some(&r.input.read),
+            Command::Render(r) => Some(&r.read),
             Command::RangeImage(r) => Some(&r.input.read),
             Command::Calibrate(c) => Some(&c.input.read),
+            Command::Register(r) => Some(&r.read),
             _ => None,
         };
         Context {

@@ -12,6 +12,7 @@ mod info;
 mod inputs;
 mod progress;
 mod range_image;
+mod register;
 mod render;
 mod summary;
 
@@ -45,6 +46,7 @@ pub fn main() -> ExitCode {
         Command::Render(r) => render::run(r, &env, &cancel),
         Command::RangeImage(r) => range_image::run(r, &cancel),
         Command::Calibrate(c) => calibrate::run(c, &cancel),
+        Command::Register(r) => register::run(r, &cancel),
         Command::Demo(d) => demo::run(d, &env, &cancel),
         Command::Adapters => adapters::run(&env),
         Command::Bench(b) => bench::run(b, &env),

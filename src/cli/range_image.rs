@@ -19,8 +19,8 @@ pub fn run(r: RangeImage, cancel: &Cancel) -> Result<()> {
         );
     }
     let mut outputs = image_outputs(
-        &r.input.input,
-        r.input.rig.as_ref(),
+        std::slice::from_ref(&r.input.input),
+        r.input.rig.as_slice(),
         &r.output,
         r.preview.as_deref(),
     )?;

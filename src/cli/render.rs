@@ -26,18 +26,41 @@ pub fn run(r: Render, env: &Env, cancel: &Cancel) -> Result<()> {
     };
     // The camera and every output are checked before any work.
     camera.basis().map_err(pantilt::Error::from)?;
-    let mut outputs = image_outputs(
-        &r.input.input,
-        r.input.rig.as_ref(),
-        &r.output,
-        r.preview.as_deref(),
-    )?;
-    let rig = load_rig(r.input.rig.as_deref(), cancel)?;
+    let site = r
+        .site
+        .as_ref()
+        .map(|p| pantilt::Site::load(p, cancel))
+        .transpose()?;
+    let stations: Vec<pantilt::Station> = match (&site, &r.input) {
+        (Some(site), _) => site.stations(cancel)?,
+        (None, Some(input)) => vec![pantilt::Station {
+            path: input.clone(),
+            rig: load_rig(r.rig.as_deref(), cancel)?,
+            input: None,
+        }],
+        (None, None) => unreachable!("clap requires an input or --site"),
+    };
+    // Every file the run reads, which no output may be.
+    let mut reads: Vec<std::path::PathBuf> = r.rig.iter().chain(&r.site).cloned().collect();
+    if let Some(site) = &site {
+        reads.extend(site.stations.iter().filter_map(|s| s.rig.clone()));
+    }
+    let inputs: Vec<std::path::PathBuf> = stations.iter().map(|s| s.path.clone()).collect();
+    let mut outputs = image_outputs(&inputs, &reads, &r.output, r.preview.as_deref())?;
     let backend = open_backend(&r.run, env)?;
     let t = Instant::now();
-    let source = pantilt::Source::open(&r.input.input, &input_options(&r.input.read))?;
-    let (image, read) = pantilt::render(source, &rig, &camera, &backend, cancel)
-        .with_context(|| format!("rendering '{}'", r.input.input.display()))?;
+    let names: Vec<String> = inputs
+        .iter()
+        .map(|p| format!("'{}'", p.display()))
+        .collect();
+    let (image, reads) = pantilt::render_stations(
+        &stations,
+        &input_options(&r.read),
+        &camera,
+        &backend,
+        cancel,
+    )
+    .with_context(|| format!("rendering {}", names.join(", ")))?;
     put_images(
         &mut outputs,
         &image,
@@ -47,7 +70,9 @@ pub fn run(r: Render, env: &Env, cancel: &Cancel) -> Result<()> {
     )?;
     outputs.commit()?;
     if !r.quiet {
-        summary::input(r.input.read.on_bad_line, &read);
+        for read in &reads {
+            summary::input(r.read.on_bad_line, read);
+        }
         eprintln!(
             "pantilt: wrote a {}x{} depth image to '{}' ({} pixels filled) in {:.2} s on {}",
             image.width,
@@ -65,13 +90,13 @@ pub fn run(r: Render, env: &Env, cancel: &Cancel) -> Result<()> {
 /// The outputs of a command that writes an image and maybe its preview, checked against its
 /// input, its rig and each other before any work.
 pub fn image_outputs(
-    input: &std::path::PathBuf,
-    rig: Option<&std::path::PathBuf>,
+    inputs: &[std::path::PathBuf],
+    rigs: &[std::path::PathBuf],
     image: &std::path::Path,
     preview: Option<&std::path::Path>,
 ) -> Result<Outputs> {
     let format = DepthFormat::from_path(image)?;
-    let files = files([input], rig);
+    let files = files(inputs, rigs);
     let mut outputs = Outputs::new(&files);
     outputs.claim(image, format.name())?;
     if let Some(p) = preview {

@@ -152,6 +152,13 @@ pub struct Layout {
     pub(crate) spec: String,
 }
 
+impl std::fmt::Display for Layout {
+    /// The layout as written (what [`Layout::from_str`](std::str::FromStr) reads back).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.spec)
+    }
+}
+
 impl Default for Layout {
     fn default() -> Self {
         "f32".parse().unwrap()

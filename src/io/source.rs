@@ -391,6 +391,13 @@ pub struct Filter {
     pub value: String,
 }
 
+impl std::fmt::Display for Filter {
+    /// `COLUMN=VALUE` (what [`Filter::from_str`] reads back).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}={}", self.column, self.value)
+    }
+}
+
 impl FromStr for Filter {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Filter, String> {

@@ -219,6 +219,13 @@ pub const MAX_LINE: usize = 1 << 20;
 #[derive(Clone, Debug, PartialEq)]
 pub struct Columns(pub Vec<String>);
 
+impl std::fmt::Display for Columns {
+    /// The names, comma separated (what [`Columns::from_str`] reads back).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0.join(","))
+    }
+}
+
 impl FromStr for Columns {
     type Err = ColumnsError;
     fn from_str(s: &str) -> std::result::Result<Columns, ColumnsError> {

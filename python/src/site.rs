@@ -1,0 +1,186 @@
+//! `pantilt.register`: the poses of several stations of one site, as a `Site` that
+//! `convert(site=...)` takes and `Site.save` writes as the command line's site file.
+
+use std::path::PathBuf;
+
+use pantilt::{Cancel, RegisterOptions, Rig, Site, Station};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use crate::errors::value_err;
+use crate::files::input_options;
+use crate::signals::Interruptible;
+
+/// The stations of a site, placed: `stations` is a list of dicts (`scan`, `rig`, `pose`:
+/// `position`, `yaw`, `pitch`, `roll`; `sigma`: the same keys, one-sigma; `rms`, `overlap`
+/// and `points`), `noise` the residuals' robust sigma in metres.
+#[pyclass(name = "Site", module = "pantilt", frozen)]
+pub(crate) struct PySite {
+    pub(crate) site: Site,
+    #[pyo3(get)]
+    stations: Py<PyList>,
+    #[pyo3(get)]
+    noise: f64,
+}
+
+#[pymethods]
+impl PySite {
+    /// The site file's text, for a file at `path` (scans and rigs relative to its folder).
+    fn to_toml(&self, path: PathBuf) -> String {
+        self.site.to_toml(&path)
+    }
+
+    /// Writes the site file at `path` (what `pantilt convert --site` reads).
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        std::fs::write(&path, self.site.to_toml(&path))
+            .map_err(|e| crate::errors::py_err(pantilt::Error::io(&path, e)))
+    }
+
+    /// Reads a site file (checked: every scan there and unchanged).
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<PySite> {
+        let site = Site::load(&path, &Cancel::default()).map_err(crate::errors::py_err)?;
+        Python::attach(|py| of_site(py, site, None))
+    }
+
+    fn __repr__(&self) -> String {
+        format!("pantilt.Site({} stations)", self.site.stations.len())
+    }
+}
+
+fn pose_dict<'py>(
+    py: Python<'py>,
+    position: [f64; 3],
+    yaw: f64,
+    pitch: f64,
+    roll: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("position", position.to_vec())?;
+    d.set_item("yaw", yaw)?;
+    d.set_item("pitch", pitch)?;
+    d.set_item("roll", roll)?;
+    Ok(d)
+}
+
+fn of_site(py: Python<'_>, site: Site, reg: Option<&pantilt::Registration>) -> PyResult<PySite> {
+    let stations = PyList::empty(py);
+    for (k, s) in site.stations.iter().enumerate() {
+        let d = PyDict::new(py);
+        d.set_item("scan", &s.scan)?;
+        d.set_item("rig", &s.rig)?;
+        let p = &s.pose;
+        d.set_item("pose", pose_dict(py, p.position, p.yaw, p.pitch, p.roll)?)?;
+        match s.sigma {
+            Some(g) => d.set_item("sigma", pose_dict(py, g.position, g.yaw, g.pitch, g.roll)?)?,
+            None => d.set_item("sigma", py.None())?,
+        }
+        if let Some(placed) = reg.map(|r| &r.stations[k]) {
+            d.set_item("rms", placed.rms)?;
+            d.set_item("overlap", placed.overlap)?;
+            d.set_item("points", placed.points)?;
+        }
+        stations.append(d)?;
+    }
+    Ok(PySite {
+        noise: reg.map_or(f64::NAN, |r| r.noise),
+        stations: stations.unbind(),
+        site,
+    })
+}
+
+/// Places the stations of one site from their scans alone (`pantilt register`): `scans` are
+/// files, `rigs` rig files (one for all, or one per scan; a rig's [pose] gives station 0's
+/// place and, with `dof=4`, every station's pitch and roll). `add`: a `Site` (or a site
+/// file's path) to place the scans into, its stations' poses kept. A scene that looks the same
+/// under two poses, or stations that share nothing, raise `ValueError` saying so.
+#[pyfunction]
+#[pyo3(signature = (scans, rigs=None, *, dof=4, add=None, format=None, layout=None, columns=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn register(
+    py: Python<'_>,
+    scans: Vec<PathBuf>,
+    rigs: Option<Vec<PathBuf>>,
+    dof: u32,
+    add: Option<&Bound<'_, PyAny>>,
+    format: Option<&str>,
+    layout: Option<&str>,
+    columns: Option<&str>,
+    delimiter: Option<&str>,
+    decimal: Option<&str>,
+    on_bad_line: &str,
+    r#where: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PySite> {
+    let dof: pantilt::Dof = dof.to_string().parse().map_err(value_err)?;
+    let input = input_options(
+        format,
+        layout,
+        columns,
+        delimiter,
+        decimal,
+        on_bad_line,
+        r#where,
+    )?;
+    let rigs = rigs.unwrap_or_default();
+    let rig_files: Vec<Option<PathBuf>> = match rigs.len() {
+        0 => vec![None; scans.len()],
+        1 => vec![Some(rigs[0].clone()); scans.len()],
+        n if n == scans.len() => rigs.into_iter().map(Some).collect(),
+        n => {
+            return Err(value_err(format!(
+                "{n} rigs for {} scans: give one for all, or one per scan",
+                scans.len()
+            )))
+        }
+    };
+    let site = add.map(crate::files::site_of).transpose()?;
+    let run = Interruptible::new();
+    let cancel = run.cancel.clone();
+    let result = py.detach(|| -> pantilt::Result<(Site, pantilt::Registration)> {
+        let known = match &site {
+            Some(site) => site.stations(&cancel)?,
+            None => Vec::new(),
+        };
+        let stations = scans
+            .iter()
+            .zip(&rig_files)
+            .map(|(path, rig)| {
+                Ok(Station {
+                    path: path.clone(),
+                    rig: match rig {
+                        Some(p) => Rig::load_with(p, &cancel)?,
+                        None => Rig::default(),
+                    },
+                    input: None,
+                })
+            })
+            .collect::<pantilt::Result<Vec<_>>>()?;
+        let opts = RegisterOptions {
+            dof,
+            input: input.clone(),
+            cancel: cancel.clone(),
+            progress: None,
+        };
+        let reg = pantilt::register_adding(&known, &stations, &opts)?;
+        let kept = site.iter().flat_map(|s| &s.stations);
+        let named: Vec<_> = kept
+            .clone()
+            .map(|s| (s.scan.clone(), s.rig.clone(), s.input.clone()))
+            .chain(
+                scans
+                    .iter()
+                    .cloned()
+                    .zip(rig_files.iter().cloned())
+                    .map(|(s, r)| (s, r, input.clone())),
+            )
+            .collect();
+        let mut placed = Site::from_registration(&named, &reg)?;
+        // The site's stations are kept, not fitted again: their sigmas are the site's.
+        for (s, was) in placed.stations.iter_mut().zip(kept) {
+            s.sigma = was.sigma;
+        }
+        Ok((placed, reg))
+    });
+    let (site, reg) = result.map_err(|e| run.err(e))?;
+    of_site(py, site, Some(&reg))
+}

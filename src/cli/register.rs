@@ -1,0 +1,195 @@
+//! `pantilt register`: the poses of several stations of one site, as a site file.
+
+use std::io::IsTerminal;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use pantilt::{Cancel, Outputs, RegisterOptions, Registration, Site, Station};
+
+use super::args::Register;
+use super::inputs::{files, input_options, rigs};
+
+/// The plan's longer side, pixels.
+const PREVIEW_SIZE: u32 = 1024;
+
+pub fn run(r: Register, cancel: &Cancel) -> Result<()> {
+    let site = r.add.as_ref().map(|p| Site::load(p, cancel)).transpose()?;
+    let known: Vec<Station> = match &site {
+        Some(site) => site.stations(cancel)?,
+        None => Vec::new(),
+    };
+    // Every file the run reads, which no output may be.
+    let mut reads: Vec<std::path::PathBuf> = r.rig.iter().chain(&r.add).cloned().collect();
+    if let Some(site) = &site {
+        reads.extend(site.stations.iter().filter_map(|s| s.rig.clone()));
+    }
+    let scans: Vec<std::path::PathBuf> = known
+        .iter()
+        .map(|s| s.path.clone())
+        .chain(r.inputs.iter().cloned())
+        .collect();
+    let files = files(&scans, &reads);
+    let mut outputs = Outputs::new(&files);
+    outputs.claim(&r.output, "TOML")?;
+    if let Some(report) = &r.report {
+        outputs.claim(report, "JSON")?;
+    }
+    if let Some(preview) = &r.preview {
+        pantilt::DepthFormat::check_preview(preview)?;
+        outputs.claim(preview, "PNG")?;
+    }
+    let input = input_options(&r.read);
+    let stations: Vec<Station> = r
+        .inputs
+        .iter()
+        .zip(rigs(&r.rig, r.inputs.len(), cancel)?)
+        .map(|(path, rig)| Station {
+            path: path.clone(),
+            rig,
+            input: None,
+        })
+        .collect();
+    let bar = (!r.quiet && std::io::stderr().is_terminal()).then(|| {
+        ProgressBar::new(1).with_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} steps ({elapsed}, {eta} left)")
+                .unwrap(),
+        )
+    });
+    let moved = bar.clone();
+    let opts = RegisterOptions {
+        dof: r.dof,
+        input: input.clone(),
+        cancel: cancel.clone(),
+        progress: moved.map(|b| {
+            Arc::new(move |done: usize, of: usize| {
+                b.set_length(of as u64);
+                b.set_position(done as u64);
+            }) as pantilt::RegisterProgress
+        }),
+    };
+    let t = Instant::now();
+    let result = pantilt::register_adding(&known, &stations, &opts);
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    let names: Vec<String> = scans.iter().map(|p| format!("'{}'", p.display())).collect();
+    let reg = result.with_context(|| format!("registering {}", names.join(", ")))?;
+    let seconds = t.elapsed().as_secs_f64();
+    let mut named: Vec<_> = site
+        .iter()
+        .flat_map(|s| &s.stations)
+        .map(|s| (s.scan.clone(), s.rig.clone(), s.input.clone()))
+        .collect();
+    named.extend(r.inputs.iter().enumerate().map(|(k, p)| {
+        let rig = match r.rig.len() {
+            0 => None,
+            1 => Some(r.rig[0].clone()),
+            _ => Some(r.rig[k].clone()),
+        };
+        (p.clone(), rig, input.clone())
+    }));
+    let mut placed = Site::from_registration(&named, &reg)?;
+    // The site's stations are kept, not fitted again: their sigmas are the site file's.
+    for (s, was) in placed
+        .stations
+        .iter_mut()
+        .zip(site.iter().flat_map(|s| &s.stations))
+    {
+        s.sigma = was.sigma;
+    }
+    let site = placed;
+    outputs.put(&r.output, site.to_toml(&r.output).into_bytes())?;
+    if let Some(report) = &r.report {
+        let json = serde_json::to_string_pretty(&report_json(&reg, &scans))?;
+        outputs.put(report, json.into_bytes())?;
+    }
+    if let Some(preview) = &r.preview {
+        let png = reg
+            .preview_png(PREVIEW_SIZE)
+            .map_err(|e| pantilt::Error::Write {
+                path: preview.clone(),
+                source: e,
+            })?;
+        outputs.put(preview, png)?;
+    }
+    cancel.check()?;
+    outputs.commit()?;
+    if !r.quiet {
+        eprintln!(
+            "pantilt: registered {} stations in {seconds:.2} s ({} degrees of freedom; noise \
+             {:.1} mm), wrote '{}'",
+            reg.stations.len(),
+            match reg.dof {
+                pantilt::Dof::Four => 4,
+                pantilt::Dof::Six => 6,
+            },
+            reg.noise * 1e3,
+            r.output.display()
+        );
+        eprint!("{}", summary(&reg, &scans));
+    }
+    Ok(())
+}
+
+/// One line a station: pose ± sigma, rms, overlap.
+fn summary(reg: &Registration, scans: &[std::path::PathBuf]) -> String {
+    let mut out = String::new();
+    for (k, (s, scan)) in reg.stations.iter().zip(scans).enumerate() {
+        let (p, g) = (&s.pose, &s.sigma);
+        out += &format!(
+            "  {k} '{}': position ({:.4}, {:.4}, {:.4}) ± ({:.4}, {:.4}, {:.4}) m, yaw {:.3} ± \
+             {:.3}°, pitch {:.3} ± {:.3}°, roll {:.3} ± {:.3}°; rms {:.1} mm, overlap {:.0}%\n",
+            scan.display(),
+            p.position[0],
+            p.position[1],
+            p.position[2],
+            g.position[0],
+            g.position[1],
+            g.position[2],
+            p.yaw,
+            g.yaw,
+            p.pitch,
+            g.pitch,
+            p.roll,
+            g.roll,
+            s.rms * 1e3,
+            s.overlap * 100.0
+        );
+    }
+    out
+}
+
+fn report_json(reg: &Registration, scans: &[std::path::PathBuf]) -> serde_json::Value {
+    let stations: Vec<serde_json::Value> = reg
+        .stations
+        .iter()
+        .zip(scans)
+        .map(|(s, scan)| {
+            serde_json::json!({
+                "scan": scan.display().to_string(),
+                "pose": {
+                    "position": s.pose.position,
+                    "yaw": s.pose.yaw,
+                    "pitch": s.pose.pitch,
+                    "roll": s.pose.roll,
+                },
+                "sigma": {
+                    "position": s.sigma.position,
+                    "yaw": s.sigma.yaw,
+                    "pitch": s.sigma.pitch,
+                    "roll": s.sigma.roll,
+                },
+                "rms": s.rms,
+                "overlap": s.overlap,
+                "points": s.points,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "stations": stations,
+        "noise": reg.noise,
+        "dof": match reg.dof { pantilt::Dof::Four => 4, pantilt::Dof::Six => 6 },
+    })
+}

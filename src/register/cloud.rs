@@ -1,0 +1,251 @@
+//! A station's cloud as registration holds it: a subsample of its points (the sources of the
+//! fit), the local plane at each of them fitted on the full-resolution points (the targets:
+//! fitting on all neighbours averages the range noise out of the surface a point is held to),
+//! a k-d tree over those planes' centres, the room's planes (the coarse search's features),
+//! and the nearest range it saw in each direction (what space it saw empty).
+//!
+//! The full cloud is held only while a station is prepared: what stays is a few megabytes a
+//! station whatever the scan's size.
+
+use glam::{DMat3, DVec3};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use rayon::prelude::*;
+use std::num::NonZero;
+
+use super::rigid::Rigid;
+use crate::calibrate::planes::find_planes;
+use crate::sample::Point;
+
+/// Sources a station contributes to the fit, at most. With 60 k points the fit's statistical
+/// error (1 cm noise: about 0.05 mm and 0.001°) is far below what the scene's sampling leaves,
+/// and the fit's time no longer grows with the scan's size.
+pub(crate) const FINE: usize = 60_000;
+/// Neighbours of a target's local plane.
+const NEIGHBOURS: usize = 12;
+/// The largest share of a local plane's variance along its normal: beyond it the patch is an
+/// edge or a corner, whose normal means nothing.
+const CURVED: f64 = 0.08;
+/// Degrees a cell of the range grid spans, both ways.
+const GRID_DEG: f64 = 1.0;
+const AZ_CELLS: usize = (360.0 / GRID_DEG) as usize;
+const EL_CELLS: usize = (180.0 / GRID_DEG) as usize;
+
+/// A local plane: its centre and unit normal, in the station's frame.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Patch {
+    pub centre: DVec3,
+    pub normal: DVec3,
+}
+
+/// A plane of the room, in the station's frame: `normal · x + offset = 0`, the normal toward
+/// the scanner (`offset > 0`), and the points on it in the plane search's subsample.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Feature {
+    pub normal: DVec3,
+    pub offset: f64,
+    pub support: usize,
+}
+
+pub(crate) struct Cloud {
+    /// Valid points the scan gave.
+    pub count: usize,
+    /// The sources: every point, or every k-th in scan order (an even spread).
+    pub fine: Vec<DVec3>,
+    /// The normal of each source's local plane; zero where it lies on none (an edge, a
+    /// corner, clutter): such a source is held to no surface, for the nearest patch of a
+    /// wall beside an edge pulls it sideways by the sampling's pattern, the same way in every
+    /// room, and no covariance sees it.
+    pub normals: Vec<DVec3>,
+    /// The targets: the local planes at the sources that lie on a surface.
+    pub patches: Vec<Patch>,
+    tree: ImmutableKdTree<f32, 3>,
+    pub features: Vec<Feature>,
+    /// The nearest range in each cell of azimuth and elevation, metres (infinite: none).
+    ranges: Vec<f32>,
+}
+
+impl Cloud {
+    /// The cloud of `points` (finite, in the station's frame).
+    pub(crate) fn new(points: &[Point]) -> Cloud {
+        let raw: &[[f32; 3]] = bytemuck::cast_slice(points);
+        let all = ImmutableKdTree::<f32, 3>::new_from_slice(raw).expect("finite points");
+        let stride = points.len().div_ceil(FINE).max(1);
+        let fine: Vec<DVec3> = points.iter().step_by(stride).map(to_d).collect();
+        let k = NonZero::new(NEIGHBOURS.min(points.len()).max(1)).expect("non-zero");
+        let planes: Vec<Option<Patch>> = fine
+            .par_iter()
+            .map(|p| {
+                let q = [p.x as f32, p.y as f32, p.z as f32];
+                let near = all
+                    .query(&q)
+                    .nearest_n::<SquaredEuclidean<f32>>(k)
+                    .execute();
+                local_plane(near.iter().map(|n| to_d(&points[n.item as usize])))
+            })
+            .collect();
+        let normals = planes
+            .iter()
+            .map(|p| p.map_or(DVec3::ZERO, |p| p.normal))
+            .collect();
+        let patches: Vec<Patch> = planes.into_iter().flatten().collect();
+        let centres: Vec<[f32; 3]> = patches
+            .iter()
+            .map(|p| [p.centre.x as f32, p.centre.y as f32, p.centre.z as f32])
+            .collect();
+        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&centres).expect("finite points");
+        Cloud {
+            count: points.len(),
+            features: features(points),
+            ranges: range_grid(points),
+            fine,
+            normals,
+            patches,
+            tree,
+        }
+    }
+
+    /// The sources on vertical surfaces (in the site frame `pose` makes): a plan's points.
+    pub(crate) fn walls(&self, pose: &Rigid) -> Vec<[f32; 3]> {
+        self.fine
+            .iter()
+            .zip(&self.normals)
+            .filter(|(_, n)| **n != DVec3::ZERO && (pose.r * **n).z.abs() < 0.5)
+            .map(|(p, _)| pose.apply(*p).as_vec3().to_array())
+            .collect()
+    }
+
+    /// The turn that makes the station's largest floor or ceiling horizontal (none if it
+    /// shows neither): its pitch and roll, from the scan alone.
+    pub(crate) fn levelling(&self) -> DMat3 {
+        let up = self
+            .features
+            .iter()
+            .filter(|f| f.normal.z.abs() > 0.9)
+            .max_by_key(|f| f.support)
+            .map(|f| f.normal * f.normal.z.signum());
+        match up {
+            Some(n) => DMat3::from_quat(glam::DQuat::from_rotation_arc(n, DVec3::Z)),
+            None => DMat3::IDENTITY,
+        }
+    }
+
+    /// The patch nearest `x` (the station's frame) within `max` metres, and the distance
+    /// to its centre.
+    pub(crate) fn nearest(&self, x: DVec3, max: f64) -> Option<(&Patch, f64)> {
+        if self.patches.is_empty() {
+            return None;
+        }
+        let q = [x.x as f32, x.y as f32, x.z as f32];
+        let n = self
+            .tree
+            .query(&q)
+            .nearest_one::<SquaredEuclidean<f32>>()
+            .execute();
+        let d = (n.distance as f64).sqrt();
+        (d <= max).then(|| (&self.patches[n.item as usize], d))
+    }
+
+    /// Whether this station saw through `x` (its frame): a surface farther than `x` in `x`'s
+    /// direction, nearer ones in none of the neighbouring cells, by more than `margin` metres.
+    /// A point another station places there is in space this one saw empty.
+    pub(crate) fn saw_through(&self, x: DVec3, margin: f64) -> bool {
+        let r = x.length();
+        if r < 1e-6 {
+            return false;
+        }
+        let (az, el) = cell(x);
+        let mut nearest = f32::INFINITY;
+        for de in -1i64..=1 {
+            let e = el as i64 + de;
+            if !(0..EL_CELLS as i64).contains(&e) {
+                continue;
+            }
+            for da in -1i64..=1 {
+                let a = (az as i64 + da).rem_euclid(AZ_CELLS as i64) as usize;
+                nearest = nearest.min(self.ranges[e as usize * AZ_CELLS + a]);
+            }
+        }
+        nearest.is_finite() && r + margin < nearest as f64
+    }
+}
+
+fn to_d(p: &Point) -> DVec3 {
+    DVec3::new(p.x as f64, p.y as f64, p.z as f64)
+}
+
+/// The plane of a point's neighbours, if they lie on one.
+fn local_plane(near: impl Iterator<Item = DVec3>) -> Option<Patch> {
+    let (mut n, mut sum, mut outer) = (0.0, Vector3::zeros(), Matrix3::zeros());
+    for p in near {
+        let x = Vector3::new(p.x, p.y, p.z);
+        n += 1.0;
+        sum += x;
+        outer += x * x.transpose();
+    }
+    if n < 5.0 {
+        return None;
+    }
+    let mean = sum / n;
+    let cov = outer / n - mean * mean.transpose();
+    let eig = SymmetricEigen::new(cov);
+    let k = eig.eigenvalues.imin();
+    let total = eig.eigenvalues.sum();
+    // NaN (points on top of each other) fails the first test too.
+    if total.is_nan() || total <= 0.0 || eig.eigenvalues[k] / total > CURVED {
+        return None;
+    }
+    let normal = eig.eigenvectors.column(k);
+    Some(Patch {
+        centre: DVec3::new(mean.x, mean.y, mean.z),
+        normal: DVec3::new(normal.x, normal.y, normal.z).normalize(),
+    })
+}
+
+/// The room's planes, normals toward the scanner, with their support.
+fn features(points: &[Point]) -> Vec<Feature> {
+    const TAU: f64 = 0.04;
+    const COUNT: usize = 20_000;
+    let min_points = (points.len() / 100).max(30);
+    let stride = points.len().div_ceil(COUNT).max(1);
+    let sample: Vec<DVec3> = points.iter().step_by(stride).map(to_d).collect();
+    find_planes(points, TAU, min_points)
+        .into_iter()
+        .map(|(n, c)| {
+            let (n, c) = if c < 0.0 { (-n, -c) } else { (n, c) };
+            let normal = DVec3::new(n.x, n.y, n.z);
+            let support = sample
+                .iter()
+                .filter(|p| (normal.dot(**p) + c).abs() < TAU)
+                .count();
+            Feature {
+                normal,
+                offset: c,
+                support,
+            }
+        })
+        .collect()
+}
+
+/// The cell of direction `x`: azimuth from −180°, elevation from −90°.
+fn cell(x: DVec3) -> (usize, usize) {
+    let az = x.y.atan2(x.x).to_degrees() + 180.0;
+    let el = (x.z / x.length()).clamp(-1.0, 1.0).asin().to_degrees() + 90.0;
+    let a = ((az / GRID_DEG) as usize).min(AZ_CELLS - 1);
+    let e = ((el / GRID_DEG) as usize).min(EL_CELLS - 1);
+    (a, e)
+}
+
+fn range_grid(points: &[Point]) -> Vec<f32> {
+    let mut grid = vec![f32::INFINITY; AZ_CELLS * EL_CELLS];
+    for p in points {
+        let x = to_d(p);
+        let r = x.length();
+        if r > 1e-6 {
+            let (a, e) = cell(x);
+            let g = &mut grid[e * AZ_CELLS + a];
+            *g = g.min(r as f32);
+        }
+    }
+    grid
+}

@@ -1,0 +1,335 @@
+//! The fine stage: point-to-plane ICP over any set of station pairs at once, the poses moved
+//! together by Gauss–Newton with Tukey's biweight (Huber's first), so that clutter and what
+//! one station sees and another does not weigh nothing. One pair with one station fixed is
+//! the pairwise fit; every overlapping pair with station 0 fixed is the joint refinement.
+//!
+//! A residual is the distance of a source point (station `s`, placed by its pose) from the
+//! local plane at the nearest target patch of station `t` (placed by its pose). Increments are
+//! left ones in the site frame (`x ↦ x + ω×x + v`), so the four-degree search turns about the
+//! site's vertical alone and keeps each rig's pitch and roll as they are.
+//!
+//! The covariance is the sandwich `H⁻¹ M H⁻¹` with the gradients summed over half-metre
+//! cells before their outer products: the residuals of one patch of wall share its errors
+//! (sampling, mixed pixels), and a sigma that took them as independent would be several times
+//! too small.
+
+use std::collections::HashMap;
+
+use glam::DVec3;
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+use super::cloud::Cloud;
+use super::rigid::Rigid;
+use super::Dof;
+use crate::calibrate::robust::{robust_scale, weight};
+
+/// The sigma of the residuals is never taken below this (metres): a perfect synthetic scan
+/// would otherwise weigh the first mismatched patch as an outlier of infinite certainty.
+const MIN_SCALE: f64 = 2e-4;
+/// The side of the cells the covariance sums gradients over, metres.
+const CELL: f64 = 1.5;
+/// The cosine of the largest angle between a source's own normal and its target's: beyond
+/// it the two are different surfaces (the wall beside an edge, the far side of a jump).
+const SAME_SURFACE: f64 = 0.9;
+
+/// A source point held to a target's surface.
+struct Match {
+    edge: u32,
+    point: u32,
+    r: f64,
+    /// ∂r/∂(ω, v) of the source's pose and of the target's.
+    js: [f64; 6],
+    jt: [f64; 6],
+    /// The source point in the site frame.
+    x: DVec3,
+}
+
+/// What a refinement left.
+pub(crate) struct Refined {
+    /// The robust sigma of the point-to-plane residuals at the end, metres.
+    pub scale: f64,
+    /// The covariance of the free stations' increments, in their parameter order.
+    pub cov: DMatrix<f64>,
+    /// Per station: the RMS residual of its matched points and the share of its sources
+    /// within three sigmas of another station's surface.
+    pub rms: Vec<f64>,
+    pub overlap: Vec<f64>,
+}
+
+pub(crate) struct Problem<'a> {
+    pub clouds: &'a [&'a Cloud],
+    /// (source station, target station).
+    pub edges: &'a [(usize, usize)],
+    pub fixed: &'a [bool],
+    pub dof: Dof,
+    /// Every k-th source point (1: all).
+    pub stride: usize,
+    /// The first correspondence distance, metres: how far off the start poses may be.
+    pub reach: f64,
+    pub max_iterations: usize,
+}
+
+impl Problem<'_> {
+    fn params(&self) -> usize {
+        match self.dof {
+            Dof::Four => 4,
+            Dof::Six => 6,
+        }
+    }
+
+    /// The free stations' parameter offsets.
+    fn slots(&self) -> Vec<Option<usize>> {
+        let m = self.params();
+        let mut next = 0;
+        self.fixed
+            .iter()
+            .map(|&f| {
+                (!f).then(|| {
+                    next += m;
+                    next - m
+                })
+            })
+            .collect()
+    }
+
+    fn matches(&self, poses: &[Rigid], reach: f64) -> Vec<Match> {
+        // In parallel over the sources of each edge too: a pair's fit has one edge.
+        self.edges
+            .par_iter()
+            .enumerate()
+            .flat_map(|(e, &(s, t))| {
+                let (src, tgt) = (self.clouds[s], self.clouds[t]);
+                let (ps, pt) = (poses[s], poses[t]);
+                let to_t = pt.inverse();
+                src.fine
+                    .par_iter()
+                    .zip(&src.normals)
+                    .enumerate()
+                    .step_by(self.stride)
+                    .filter_map(move |(i, (p, ns))| {
+                        if *ns == DVec3::ZERO {
+                            return None;
+                        }
+                        let x = ps.apply(*p);
+                        let (patch, _) = tgt.nearest(to_t.apply(x), reach)?;
+                        let n = pt.r * patch.normal;
+                        if (ps.r * *ns).dot(n).abs() < SAME_SURFACE {
+                            return None;
+                        }
+                        let c = pt.apply(patch.centre);
+                        let r = n.dot(x - c);
+                        let w = x.cross(n);
+                        Some(Match {
+                            edge: e as u32,
+                            point: i as u32,
+                            r,
+                            js: [w.x, w.y, w.z, n.x, n.y, n.z],
+                            jt: [-w.x, -w.y, -w.z, -n.x, -n.y, -n.z],
+                            x,
+                        })
+                    })
+            })
+            .collect()
+    }
+
+    /// The parameters of one station's six that the search frees.
+    fn pick(&self, j: &[f64; 6]) -> [f64; 6] {
+        match self.dof {
+            Dof::Four => [j[2], j[3], j[4], j[5], 0.0, 0.0],
+            Dof::Six => *j,
+        }
+    }
+
+    fn normal_equations(
+        &self,
+        matches: &[Match],
+        slots: &[Option<usize>],
+        n: usize,
+        scale: f64,
+        huber: bool,
+    ) -> (DMatrix<f64>, DVector<f64>, f64) {
+        let m = self.params();
+        matches
+            .par_chunks(4096)
+            .map(|chunk| {
+                let mut h = DMatrix::<f64>::zeros(n, n);
+                let mut g = DVector::<f64>::zeros(n);
+                let mut cost = 0.0;
+                let mut entries: Vec<(usize, f64)> = Vec::with_capacity(12);
+                for mt in chunk {
+                    let w = weight(mt.r, scale, huber);
+                    if w == 0.0 {
+                        continue;
+                    }
+                    cost += w * mt.r * mt.r;
+                    let (s, t) = self.edges[mt.edge as usize];
+                    entries.clear();
+                    for (station, j) in [(s, &mt.js), (t, &mt.jt)] {
+                        if let Some(o) = slots[station] {
+                            let j = self.pick(j);
+                            entries.extend((0..m).map(|k| (o + k, j[k])));
+                        }
+                    }
+                    for &(a, ja) in &entries {
+                        g[a] += w * ja * mt.r;
+                        for &(b, jb) in &entries {
+                            h[(a, b)] += w * ja * jb;
+                        }
+                    }
+                }
+                (h, g, cost)
+            })
+            .reduce(
+                || (DMatrix::zeros(n, n), DVector::zeros(n), 0.0),
+                |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2),
+            )
+    }
+
+    /// Moves the free stations' `poses` to the least robust point-to-plane cost.
+    pub(crate) fn solve(&self, poses: &mut [Rigid]) -> Refined {
+        let slots = self.slots();
+        let n = slots.iter().flatten().count() * self.params();
+        let mut reach = self.reach;
+        let mut iterations = 0;
+        let mut scale = reach;
+        while iterations < self.max_iterations && n > 0 {
+            iterations += 1;
+            let matches = self.matches(poses, reach);
+            let r: Vec<f32> = matches.iter().map(|m| m.r as f32).collect();
+            scale = robust_scale(&r).max(MIN_SCALE);
+            let (h, g, _) = self.normal_equations(&matches, &slots, n, scale, iterations <= 2);
+            let Some(step) = damped_solve(&h, &g) else {
+                break;
+            };
+            let mut largest: f64 = 0.0;
+            for (s, slot) in slots.iter().enumerate() {
+                let Some(o) = *slot else { continue };
+                let (w, v) = self.unpick(&step.as_slice()[o..o + self.params()]);
+                largest = largest.max(w.length() * 3.0).max(v.length());
+                poses[s] = poses[s].nudged(-w, -v);
+            }
+            // The reach narrows once the poses settle at it (far matches are wrong ones);
+            // narrowed sooner, a start 20 cm off stalls halfway.
+            if largest < 1e-3 {
+                let narrower = (reach * 0.6).max(10.0 * scale).max(0.05);
+                if narrower < reach {
+                    reach = narrower;
+                    continue;
+                }
+            }
+            if largest < 1e-6 {
+                break;
+            }
+        }
+        self.finish(poses, &slots, n, reach, scale)
+    }
+
+    fn unpick(&self, d: &[f64]) -> (DVec3, DVec3) {
+        match self.dof {
+            Dof::Four => (DVec3::new(0.0, 0.0, d[0]), DVec3::new(d[1], d[2], d[3])),
+            Dof::Six => (DVec3::new(d[0], d[1], d[2]), DVec3::new(d[3], d[4], d[5])),
+        }
+    }
+
+    fn finish(
+        &self,
+        poses: &[Rigid],
+        slots: &[Option<usize>],
+        n: usize,
+        reach: f64,
+        scale: f64,
+    ) -> Refined {
+        let matches = self.matches(poses, reach);
+        let r: Vec<f32> = matches.iter().map(|m| m.r as f32).collect();
+        let scale = if matches.is_empty() {
+            scale
+        } else {
+            robust_scale(&r).max(MIN_SCALE)
+        };
+        let (h, _, _) = self.normal_equations(&matches, slots, n, scale, false);
+        // Gradients summed per cell, then their outer products.
+        let m = self.params();
+        let mut cells: HashMap<[i32; 3], DVector<f64>> = HashMap::new();
+        for mt in &matches {
+            let w = weight(mt.r, scale, false);
+            if w == 0.0 {
+                continue;
+            }
+            // Keyed by place alone: a pair's two edges (s on t, t on s) share the same
+            // points' noise, once as sources and once as targets.
+            let key = (mt.x / CELL).floor().as_ivec3().to_array();
+            let g = cells.entry(key).or_insert_with(|| DVector::zeros(n));
+            let (s, t) = self.edges[mt.edge as usize];
+            for (station, j) in [(s, &mt.js), (t, &mt.jt)] {
+                if let Some(o) = slots[station] {
+                    let j = self.pick(j);
+                    for k in 0..m {
+                        g[o + k] += w * j[k] * mt.r;
+                    }
+                }
+            }
+        }
+        let mut meat = DMatrix::<f64>::zeros(n, n);
+        for g in cells.values() {
+            meat += g * g.transpose();
+        }
+        let cov = match h.clone().try_inverse() {
+            Some(hi) => {
+                let sandwich = &hi * meat * &hi;
+                // Never below the textbook sigma² H⁻¹ of independent residuals.
+                let plain = &hi * (scale * scale);
+                DMatrix::from_fn(n, n, |a, b| {
+                    if a == b {
+                        sandwich[(a, a)].max(plain[(a, a)])
+                    } else {
+                        sandwich[(a, b)]
+                    }
+                })
+            }
+            None => DMatrix::from_element(n, n, f64::INFINITY),
+        };
+        // Per station: each source point's best residual over its edges.
+        let stations = self.clouds.len();
+        let mut best: Vec<HashMap<u32, f64>> = vec![HashMap::new(); stations];
+        for mt in &matches {
+            let s = self.edges[mt.edge as usize].0;
+            let e = best[s].entry(mt.point).or_insert(f64::INFINITY);
+            *e = e.min(mt.r.abs());
+        }
+        let mut rms = vec![0.0; stations];
+        let mut overlap = vec![0.0; stations];
+        for s in 0..stations {
+            let near: Vec<f64> = best[s]
+                .values()
+                .copied()
+                .filter(|r| *r < 3.0 * scale)
+                .collect();
+            // Of the sources that lie on a surface (the only ones ever matched).
+            let sources = (self.clouds[s].normals.iter().step_by(self.stride))
+                .filter(|n| **n != DVec3::ZERO)
+                .count()
+                .max(1);
+            if !near.is_empty() {
+                rms[s] = (near.iter().map(|r| r * r).sum::<f64>() / near.len() as f64).sqrt();
+            }
+            overlap[s] = near.len() as f64 / sources as f64;
+        }
+        Refined {
+            scale,
+            cov,
+            rms,
+            overlap,
+        }
+    }
+}
+
+/// Solves `H·δ = g` with a little damping (Levenberg's) against a direction the matches do not
+/// constrain yet.
+fn damped_solve(h: &DMatrix<f64>, g: &DVector<f64>) -> Option<DVector<f64>> {
+    let mut a = h.clone();
+    for i in 0..a.nrows() {
+        a[(i, i)] += 1e-6 * h[(i, i)].max(1e-9);
+    }
+    a.cholesky().map(|c| c.solve(g))
+}

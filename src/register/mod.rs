@@ -1,0 +1,767 @@
+//! Registration: the poses of several stations of one site, from their scans alone.
+//!
+//! Each station is read and transformed with its rig (its `[pose]` aside), then prepared
+//! ([`cloud`]). Every pair is searched with no initial guess ([`coarse`]: the room's planes;
+//! stations are nearly level, so by default four degrees of freedom, yaw and a shift), the
+//! best few hypotheses refined by point-to-plane ICP ([`icp`]) and judged: a pair whose best
+//! pose puts points where the other station saw empty space shares nothing, and one whose
+//! runner-up fits as well is ambiguous. The accepted pairs are a graph; its maximum-overlap
+//! spanning tree from station 0 gives every station a start, and one refinement of all poses
+//! over every overlapping pair, both ways, gives the answer, so that no station's pose depends
+//! on the order of the inputs.
+//!
+//! What registration cannot know (the design notes, section 8): only relative poses (the site
+//! frame is station 0's world frame, its rig's `[pose]` where it has one), and a scene that
+//! maps onto itself under a motion (a bare rectangular room under half a turn) leaves that
+//! motion open: the answer is [`RegisterError::Ambiguous`], not a guess.
+
+mod cloud;
+mod coarse;
+mod icp;
+mod preview;
+pub(crate) mod rigid;
+
+use std::fmt;
+use std::str::FromStr;
+use std::sync::Arc;
+
+use glam::{DMat3, DVec3};
+use rayon::prelude::*;
+
+use crate::cancel::Cancel;
+use crate::convert::Station;
+use crate::cpu::transform::{transform_swept, CpuKernel};
+use crate::error::Result;
+use crate::io::source::{InputOptions, Source};
+use crate::kernel::KernelParams;
+use crate::rig::{Pose, Rig};
+use crate::sample::{Point, SweepTracker};
+use crate::stream::{collect_swept, Chunks, DEFAULT_CHUNK};
+
+use cloud::Cloud;
+use rigid::Rigid;
+
+/// The fewest valid points a station may have.
+pub(crate) const MIN_POINTS: usize = 2000;
+/// The least share of a station's points on another's surfaces for the two to be a pair.
+const MIN_OVERLAP: f64 = 0.1;
+/// The largest share of a station's points in space the other saw empty, for a pose to be
+/// a pose of one scene. Right poses of the tests' sites show none (the margin is 15 cm); a
+/// furnished room turned half a turn onto itself shows a few per cent where its furniture
+/// lands; a person walking through a scan, a per cent or so.
+const MAX_CONFLICT: f64 = 0.02;
+/// A runner-up with no conflicts and at least this share of the best's matched points is as
+/// good an answer: the share itself differs between two right answers of a symmetric room
+/// (what each station's blind spots under and over it hide differs), 0.78 in one test.
+const AMBIGUOUS: f64 = 0.5;
+/// Coarse hypotheses refined for each pair.
+const TRIED: usize = 4;
+/// Source points each pairwise refinement uses.
+const PAIR_POINTS: usize = 6000;
+
+/// The degrees of freedom the search frees.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub enum Dof {
+    /// Yaw and a shift: pitch and roll from the rigs (zero where they have none), for
+    /// scanners that stand level.
+    #[default]
+    Four,
+    /// Pitch and roll too, for a scanner that was not levelled.
+    Six,
+}
+
+impl Dof {
+    /// The names [`Dof::from_str`] takes.
+    pub const NAMES: [&'static str; 2] = ["4", "6"];
+}
+
+impl FromStr for Dof {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Dof, String> {
+        match s.trim() {
+            "4" => Ok(Dof::Four),
+            "6" => Ok(Dof::Six),
+            other => Err(format!(
+                "'{other}' is not a number of degrees of freedom (4, 6)"
+            )),
+        }
+    }
+}
+
+/// Told how far a registration is: (steps done, steps), a step being a station read, a pair
+/// searched, or the joint refinement.
+pub type RegisterProgress = Arc<dyn Fn(usize, usize) + Send + Sync>;
+
+/// How to register.
+#[derive(Clone, Default)]
+pub struct RegisterOptions {
+    /// Which degrees of freedom are searched.
+    pub dof: Dof,
+    /// How to read the scans (each [`Station::input`] overrides it).
+    pub input: InputOptions,
+    /// Stops the run.
+    pub cancel: Cancel,
+    /// Told after each step.
+    pub progress: Option<RegisterProgress>,
+}
+
+impl fmt::Debug for RegisterOptions {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("RegisterOptions")
+            .field("dof", &self.dof)
+            .finish_non_exhaustive()
+    }
+}
+
+/// One-sigma uncertainties of a pose's terms (metres and degrees).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PoseSigma {
+    /// Of the position, metres.
+    pub position: [f64; 3],
+    /// Degrees.
+    pub yaw: f64,
+    /// Degrees (zero where the rig's is kept).
+    pub pitch: f64,
+    /// Degrees (zero where the rig's is kept).
+    pub roll: f64,
+}
+
+/// A station as registration placed it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PlacedStation {
+    /// Its pose in the site frame (the rig file's `[pose]` keys).
+    pub pose: Pose,
+    /// Its terms' one-sigma uncertainties from the fit's covariance (zero for station 0).
+    pub sigma: PoseSigma,
+    /// The RMS point-to-plane distance of its matched points from the other stations'
+    /// surfaces, metres.
+    pub rms: f64,
+    /// The share of its points within three noise sigmas of another station's surface.
+    pub overlap: f64,
+    /// Its valid points.
+    pub points: usize,
+    /// A spread of its points on vertical surfaces (walls, the sides of furniture), placed in
+    /// the site frame: what a plan of the site shows ([`Registration::preview`]).
+    #[serde(skip)]
+    pub walls: Vec<[f32; 3]>,
+}
+
+/// The stations of a site, placed.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Registration {
+    /// In input order.
+    pub stations: Vec<PlacedStation>,
+    /// The robust sigma of the point-to-plane residuals, metres: the scans' noise, as seen.
+    pub noise: f64,
+    /// The degrees of freedom searched.
+    pub dof: Dof,
+}
+
+/// A pose registration found for a station, with how well it fits.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CandidatePose {
+    /// The station's pose in the site frame.
+    pub pose: Pose,
+    /// The RMS point-to-plane residual of its matched points, metres.
+    pub rms: f64,
+    /// The share of its points on the other station's surfaces.
+    pub overlap: f64,
+}
+
+/// Why stations cannot be registered.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RegisterError {
+    /// Fewer than two stations.
+    #[error("registration places stations against one another: give at least two scans")]
+    OneStation,
+    /// Nothing to add to a site.
+    #[error("no new scan to add to the site")]
+    NothingNew,
+    /// A station read from standard input: a site names its scans.
+    #[error("a site names its scans: standard input ('-') cannot be a station")]
+    StandardInput,
+    /// A station with too few valid points.
+    #[error(
+        "station {station} ('{scan}') has {points} valid points: registration needs at least {need}"
+    )]
+    TooFewPoints {
+        /// Which station.
+        station: usize,
+        /// Its scan.
+        scan: String,
+        /// Its valid points.
+        points: usize,
+        /// The least.
+        need: usize,
+    },
+    /// A station in which no planes were found (or fewer than two walls).
+    #[error(
+        "station {station} ('{scan}') shows {walls} wall(s) and {planes} plane(s) in all: the \
+         search needs two walls that are not parallel (a room, a corridor's corner, furniture); \
+         scenes without planes are not supported yet"
+    )]
+    TooFewPlanes {
+        /// Which station.
+        station: usize,
+        /// Its scan.
+        scan: String,
+        /// Vertical planes found.
+        walls: usize,
+        /// All planes found.
+        planes: usize,
+    },
+    /// Stations that share nothing with the others.
+    #[error("the stations are not all of one scene: they fall into groups that share nothing: {}", describe_groups(.groups, .scans))]
+    Disconnected {
+        /// The groups, by station index.
+        groups: Vec<Vec<usize>>,
+        /// The scans, by station.
+        scans: Vec<String>,
+    },
+    /// Stations that, placed together, put points where another saw empty space: no set of
+    /// poses fits them all.
+    #[error(
+        "station {station} ('{scan}'), placed, puts {:.1}% of its points where station {against}          saw empty space: no poses fit all the stations together (a scene that changed between          scans, or one that looks alike from several spots); register fewer stations at a time,          or give poses in the rigs", conflict * 100.0)]
+    Inconsistent {
+        /// Which station.
+        station: usize,
+        /// Its scan.
+        scan: String,
+        /// The station whose empty space it fills.
+        against: usize,
+        /// The share of its points there.
+        conflict: f64,
+    },
+    /// A station whose pose the scene does not fix: two or more poses fit as well.
+    #[error(
+        "station {station} ('{scan}') is ambiguous against station {against}: the scene looks \
+         the same under {} poses ({}); a scene that maps onto itself (a bare rectangular room \
+         turned half a turn) cannot fix a pose: add a station that sees something asymmetric, \
+         or give the station's [pose] in its rig", .candidates.len(), describe_candidates(.candidates))]
+    Ambiguous {
+        /// Which station.
+        station: usize,
+        /// Its scan.
+        scan: String,
+        /// The station it was held against.
+        against: usize,
+        /// The poses that fit, best first.
+        candidates: Vec<CandidatePose>,
+    },
+}
+
+fn describe_groups(groups: &[Vec<usize>], scans: &[String]) -> String {
+    groups
+        .iter()
+        .map(|g| {
+            let names: Vec<String> = g.iter().map(|&s| format!("{s} '{}'", scans[s])).collect();
+            format!("[{}]", names.join(", "))
+        })
+        .collect::<Vec<_>>()
+        .join(" and ")
+}
+
+fn describe_candidates(c: &[CandidatePose]) -> String {
+    c.iter()
+        .map(|c| {
+            format!(
+                "yaw {:.1}° at ({:.2}, {:.2}, {:.2}) m: rms {:.1} mm, overlap {:.0}%",
+                c.pose.yaw,
+                c.pose.position[0],
+                c.pose.position[1],
+                c.pose.position[2],
+                c.rms * 1e3,
+                c.overlap * 100.0
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// A station's points (finite, in its scanner's frame: its rig applied, its `[pose]` not)
+/// and the pose its rig gives it (the site frame's for station 0; pitch and roll for the
+/// others, which the four-degree search keeps).
+#[derive(Clone, Debug)]
+pub struct StationPoints {
+    /// Its name in messages (the scan's path).
+    pub name: String,
+    /// The points.
+    pub points: Vec<Point>,
+    /// Its rig's pose.
+    pub pose: Pose,
+}
+
+/// Registers the scans of `stations` (files; each read with its rig and options).
+pub fn register(stations: &[Station], opts: &RegisterOptions) -> Result<Registration> {
+    register_adding(&[], stations, opts)
+}
+
+/// Registers the scans of `new` stations into a site whose `known` stations are placed already
+/// (their rigs' poses are their poses in the site frame: [`Site::stations`]): the known poses
+/// are kept as they are, and each new station is placed against all the others. The result
+/// holds the known stations first (with zero sigmas: they are not fitted again), then the new.
+/// With no known station it is [`register`].
+///
+/// [`Site::stations`]: crate::Site::stations
+pub fn register_adding(
+    known: &[Station],
+    new: &[Station],
+    opts: &RegisterOptions,
+) -> Result<Registration> {
+    let stations: Vec<&Station> = known.iter().chain(new).collect();
+    if stations.len() < 2 {
+        return Err(RegisterError::OneStation.into());
+    }
+    if new.is_empty() {
+        return Err(RegisterError::NothingNew.into());
+    }
+    if stations.iter().any(|s| s.path.as_os_str() == "-") {
+        return Err(RegisterError::StandardInput.into());
+    }
+    let steps = steps(stations.len());
+    let mut clouds = Vec::with_capacity(stations.len());
+    for (k, s) in stations.iter().enumerate() {
+        let points = read_points(s, opts)?;
+        let name = s.path.display().to_string();
+        clouds.push(prepare(k, &name, &points)?);
+        if let Some(p) = &opts.progress {
+            p(k + 1, steps);
+        }
+    }
+    let poses: Vec<Pose> = stations.iter().map(|s| s.rig.pose).collect();
+    let names: Vec<String> = stations
+        .iter()
+        .map(|s| s.path.display().to_string())
+        .collect();
+    let fixed: Vec<bool> = (0..stations.len()).map(|k| k < known.len()).collect();
+    solve(clouds, &poses, &fixed, &names, opts, stations.len())
+}
+
+/// Registers stations whose points are already in memory.
+pub fn register_points(stations: &[StationPoints], opts: &RegisterOptions) -> Result<Registration> {
+    if stations.len() < 2 {
+        return Err(RegisterError::OneStation.into());
+    }
+    let clouds = stations
+        .iter()
+        .enumerate()
+        .map(|(k, s)| prepare(k, &s.name, &s.points))
+        .collect::<Result<Vec<_>>>()?;
+    let poses: Vec<Pose> = stations.iter().map(|s| s.pose).collect();
+    let names: Vec<String> = stations.iter().map(|s| s.name.clone()).collect();
+    solve(clouds, &poses, &[], &names, opts, 0)
+}
+
+fn steps(stations: usize) -> usize {
+    stations + stations * (stations - 1) / 2 + 1
+}
+
+/// The valid points of a station's scan, in its scanner's frame.
+fn read_points(s: &Station, opts: &RegisterOptions) -> Result<Vec<Point>> {
+    let input = s.input.clone().unwrap_or_else(|| opts.input.clone());
+    let source = Source::open(&s.path, &input)?.with_sweeps();
+    let mut chunks = Chunks::new(source, DEFAULT_CHUNK, &opts.cancel);
+    let (rig, _) = chunks.rig_for(&s.rig)?;
+    let (samples, sweeps, _) = collect_swept(&mut chunks, None)?;
+    let sweeps = sweeps.unwrap_or_else(|| SweepTracker::of(&samples));
+    Ok(points_of(&rig, &samples, &sweeps))
+}
+
+/// The valid samples' points with `rig` in its scanner's frame.
+fn points_of(rig: &Rig, samples: &[crate::Sample], sweeps: &[crate::Sweep]) -> Vec<Point> {
+    let own = Rig {
+        pose: Pose::default(),
+        ..rig.clone()
+    };
+    let k = KernelParams::new(&own);
+    let mut points = vec![Point::default(); samples.len()];
+    transform_swept(CpuKernel::Fastest, &k, samples, Some(sweeps), &mut points);
+    let mut kept = 0;
+    for i in 0..samples.len() {
+        let p = points[i];
+        if k.limits.code(&samples[i]) == 0 && p.x.is_finite() && p.y.is_finite() && p.z.is_finite()
+        {
+            points[kept] = p;
+            kept += 1;
+        }
+    }
+    points.truncate(kept);
+    points
+}
+
+fn prepare(station: usize, name: &str, points: &[Point]) -> Result<Cloud> {
+    if points.len() < MIN_POINTS {
+        return Err(RegisterError::TooFewPoints {
+            station,
+            scan: name.to_owned(),
+            points: points.len(),
+            need: MIN_POINTS,
+        }
+        .into());
+    }
+    let cloud = Cloud::new(points);
+    let walls = cloud
+        .features
+        .iter()
+        .filter(|f| f.normal.z.abs() < 0.25)
+        .count();
+    let turned = cloud.features.iter().any(|a| {
+        cloud.features.iter().any(|b| {
+            a.normal.z.abs() < 0.25
+                && b.normal.z.abs() < 0.25
+                && a.normal.cross(b.normal).z.abs() > 0.5
+        })
+    });
+    if !turned {
+        return Err(RegisterError::TooFewPlanes {
+            station,
+            scan: name.to_owned(),
+            walls,
+            planes: cloud.features.len(),
+        }
+        .into());
+    }
+    Ok(cloud)
+}
+
+/// The levelling of a rig's pose: its pitch and roll.
+fn level(p: &Pose) -> DMat3 {
+    Pose {
+        position: [0.0; 3],
+        yaw: 0.0,
+        ..*p
+    }
+    .rotation()
+}
+
+/// A pair searched: the relative pose `j → i` (`X_i = A·X_j`) and how well it fits.
+struct PairFit {
+    i: usize,
+    j: usize,
+    relative: Rigid,
+    overlap: f64,
+}
+
+/// Places every station. `known[s]`: station `s`'s rig pose is its pose in the site and is
+/// kept (none known: station 0's rig pose is the site frame, and the others are found).
+fn solve(
+    clouds: Vec<Cloud>,
+    rig_poses: &[Pose],
+    known: &[bool],
+    names: &[String],
+    opts: &RegisterOptions,
+    done: usize,
+) -> Result<Registration> {
+    let n = clouds.len();
+    let fixed: Vec<bool> = if known.iter().any(|k| *k) {
+        known.to_vec()
+    } else {
+        (0..n).map(|s| s == 0).collect()
+    };
+    let steps = steps(n);
+    let mut step = done;
+    let tick = |step: &mut usize| {
+        *step += 1;
+        if let Some(p) = &opts.progress {
+            p(*step, steps);
+        }
+    };
+    let refs: Vec<&Cloud> = clouds.iter().collect();
+    // What levels each station for the search: its rig's pitch and roll, which the four-degree
+    // search keeps; with six, its floor's (or ceiling's) normal, which the fit then refines.
+    let levels: Vec<DMat3> = (0..n)
+        .map(|s| match opts.dof {
+            Dof::Four => level(&rig_poses[s]),
+            Dof::Six => clouds[s].levelling(),
+        })
+        .collect();
+    // Every pair at once (each is independent); pairs of two placed stations are not
+    // searched, nor refined.
+    let todo: Vec<(usize, usize)> = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .filter(|&(i, j)| !(fixed[i] && fixed[j]))
+        .collect();
+    step += n * (n - 1) / 2 - todo.len();
+    let searched = std::sync::atomic::AtomicUsize::new(step);
+    let found: Vec<(usize, usize, Pair)> = todo
+        .par_iter()
+        .map(|&(i, j)| {
+            opts.cancel.check()?;
+            let pair = search_pair(&refs, i, j, &levels, opts.dof);
+            let done = searched.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            if let Some(p) = &opts.progress {
+                p(done, steps);
+            }
+            Ok((i, j, pair))
+        })
+        .collect::<Result<_>>()?;
+    step += todo.len();
+    let mut pairs = Vec::new();
+    let mut ambiguous: Vec<(usize, usize, Vec<CandidatePose>)> = Vec::new();
+    for (i, j, pair) in found {
+        match pair {
+            Pair::Fit(f) => pairs.push(f),
+            Pair::Ambiguous(c) => ambiguous.push((i, j, c)),
+            Pair::Nothing => {}
+        }
+    }
+    // The spanning tree of most overlap from station 0 (Prim's).
+    let mut world: Vec<Option<Rigid>> = (0..n)
+        .map(|s| fixed[s].then(|| Rigid::of_pose(&rig_poses[s])))
+        .collect();
+    loop {
+        let next = pairs
+            .iter()
+            .filter_map(|p| match (world[p.i], world[p.j]) {
+                (Some(wi), None) => Some((p.overlap, p.j, wi.then_after(&p.relative))),
+                (None, Some(wj)) => Some((p.overlap, p.i, wj.then_after(&p.relative.inverse()))),
+                _ => None,
+            })
+            .max_by(|a, b| a.0.total_cmp(&b.0));
+        match next {
+            Some((_, s, pose)) => world[s] = Some(pose),
+            None => break,
+        }
+    }
+    if world.iter().any(Option::is_none) {
+        // An ambiguous pair that would have joined the groups is the reason to give.
+        let placed = |s: usize| world[s].is_some();
+        if let Some((i, j, candidates)) = ambiguous
+            .into_iter()
+            .find(|(i, j, _)| placed(*i) != placed(*j))
+        {
+            let (station, against) = if placed(i) { (j, i) } else { (i, j) };
+            return Err(RegisterError::Ambiguous {
+                station,
+                scan: names[station].clone(),
+                against,
+                candidates,
+            }
+            .into());
+        }
+        return Err(RegisterError::Disconnected {
+            groups: groups(n, &pairs),
+            scans: names.to_vec(),
+        }
+        .into());
+    }
+    let mut poses: Vec<Rigid> = world.into_iter().map(|p| p.expect("placed")).collect();
+    // One refinement of every pose over every pair that overlaps, both ways.
+    let edges: Vec<(usize, usize)> = pairs
+        .iter()
+        .flat_map(|p| [(p.i, p.j), (p.j, p.i)])
+        .collect();
+    let problem = icp::Problem {
+        clouds: &refs,
+        edges: &edges,
+        fixed: &fixed,
+        dof: opts.dof,
+        stride: 1,
+        reach: 0.1,
+        max_iterations: 30,
+    };
+    let refined = problem.solve(&mut poses);
+    tick(&mut step);
+    // Every pair of stations, placed, must be of one scene: no pose may put points where
+    // another station saw empty space (a wrong pair the tree took would).
+    for a in 0..n {
+        for b in 0..n {
+            if a == b {
+                continue;
+            }
+            let c = conflict(&clouds[a], &poses[a], &clouds[b], &poses[b]);
+            if c > MAX_CONFLICT {
+                return Err(RegisterError::Inconsistent {
+                    station: b,
+                    scan: names[b].clone(),
+                    against: a,
+                    conflict: c,
+                }
+                .into());
+            }
+        }
+    }
+    let m = match opts.dof {
+        Dof::Four => 4,
+        Dof::Six => 6,
+    };
+    let stations = (0..n)
+        .map(|s| {
+            let pose = keep_rig_angles(poses[s].pose(), &rig_poses[s], opts.dof, fixed[s]);
+            let sigma = if fixed[s] {
+                PoseSigma::default()
+            } else {
+                // The free stations' parameters, in order.
+                let before = fixed[..s].iter().filter(|f| !**f).count();
+                sigma_of(&refined.cov, before * m, &poses[s], opts.dof)
+            };
+            PlacedStation {
+                pose,
+                sigma,
+                rms: refined.rms[s],
+                overlap: refined.overlap[s],
+                points: clouds[s].count,
+                walls: clouds[s].walls(&poses[s]),
+            }
+        })
+        .collect();
+    Ok(Registration {
+        stations,
+        noise: refined.scale,
+        dof: opts.dof,
+    })
+}
+
+/// The pose with the rig's own pitch and roll where the search kept them (the angles read
+/// back from the matrix would differ by rounding), and a fixed station's as its rig says.
+fn keep_rig_angles(mut pose: Pose, rig: &Pose, dof: Dof, first: bool) -> Pose {
+    if first {
+        return *rig;
+    }
+    if dof == Dof::Four {
+        pose.pitch = rig.pitch;
+        pose.roll = rig.roll;
+    }
+    pose
+}
+
+/// A station's sigmas from the covariance of its increments `(ω, v)` (at `offset`).
+fn sigma_of(cov: &nalgebra::DMatrix<f64>, offset: usize, pose: &Rigid, dof: Dof) -> PoseSigma {
+    // The position moves by ω×p + v: its covariance is G·C·Gᵀ with G = [−[p]× | I].
+    let p = pose.t;
+    let cross = nalgebra::Matrix3::new(0.0, -p.z, p.y, p.z, 0.0, -p.x, -p.y, p.x, 0.0);
+    let mut c6 = nalgebra::Matrix6::<f64>::zeros();
+    let idx: Vec<usize> = match dof {
+        Dof::Four => vec![2, 3, 4, 5],
+        Dof::Six => (0..6).collect(),
+    };
+    for (a, &ia) in idx.iter().enumerate() {
+        for (b, &ib) in idx.iter().enumerate() {
+            c6[(ia, ib)] = cov[(offset + a, offset + b)];
+        }
+    }
+    let mut g = nalgebra::Matrix3x6::<f64>::zeros();
+    g.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-cross));
+    g.fixed_view_mut::<3, 3>(0, 3)
+        .copy_from(&nalgebra::Matrix3::identity());
+    let cp = g * c6 * g.transpose();
+    // Pitch and roll about the station's own turned axes.
+    let yaw = pose.yaw();
+    let (s, c) = yaw.sin_cos();
+    let w = c6.fixed_view::<3, 3>(0, 0);
+    let turn = nalgebra::Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
+    let local = turn * w * turn.transpose();
+    PoseSigma {
+        position: [cp[(0, 0)].sqrt(), cp[(1, 1)].sqrt(), cp[(2, 2)].sqrt()],
+        yaw: local[(2, 2)].sqrt().to_degrees(),
+        pitch: local[(1, 1)].sqrt().to_degrees(),
+        roll: local[(0, 0)].sqrt().to_degrees(),
+    }
+}
+
+/// The stations' groups that the pairs join.
+fn groups(n: usize, pairs: &[PairFit]) -> Vec<Vec<usize>> {
+    let mut group: Vec<usize> = (0..n).collect();
+    fn root(g: &mut [usize], mut s: usize) -> usize {
+        while g[s] != s {
+            g[s] = g[g[s]];
+            s = g[s];
+        }
+        s
+    }
+    for p in pairs {
+        let (a, b) = (root(&mut group, p.i), root(&mut group, p.j));
+        group[a.max(b)] = a.min(b);
+    }
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    let mut index = std::collections::HashMap::new();
+    for s in 0..n {
+        let r = root(&mut group, s);
+        let k = *index.entry(r).or_insert_with(|| {
+            out.push(Vec::new());
+            out.len() - 1
+        });
+        out[k].push(s);
+    }
+    out
+}
+
+enum Pair {
+    Fit(PairFit),
+    Ambiguous(Vec<CandidatePose>),
+    Nothing,
+}
+
+/// Searches the pose of `j` against `i` (`i` at its rig's levelling, yaw zero), refines the
+/// best hypotheses and judges them.
+fn search_pair(clouds: &[&Cloud], i: usize, j: usize, levels: &[DMat3], dof: Dof) -> Pair {
+    let ti = Rigid {
+        r: levels[i],
+        t: DVec3::ZERO,
+    };
+    let (ci, cj) = (clouds[i], clouds[j]);
+    let mut fits: Vec<(Rigid, f64, f64)> = Vec::new();
+    for start in coarse::candidates(ci, &ti, cj, levels[j], TRIED) {
+        let mut poses = [ti, start];
+        let two = [ci, cj];
+        let problem = icp::Problem {
+            clouds: &two,
+            edges: &[(1, 0)],
+            fixed: &[true, false],
+            dof,
+            stride: cj.fine.len().div_ceil(PAIR_POINTS).max(1),
+            reach: 0.3,
+            max_iterations: 40,
+        };
+        let refined = problem.solve(&mut poses);
+        if conflict(ci, &poses[0], cj, &poses[1]) > MAX_CONFLICT
+            || conflict(cj, &poses[1], ci, &poses[0]) > MAX_CONFLICT
+        {
+            continue;
+        }
+        let overlap = refined.overlap[1];
+        if overlap < MIN_OVERLAP {
+            continue;
+        }
+        if !fits.iter().any(|f| coarse::same_pose(&f.0, &poses[1])) {
+            fits.push((poses[1], overlap, refined.rms[1]));
+        }
+    }
+    fits.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let Some(&(best, overlap, _)) = fits.first() else {
+        return Pair::Nothing;
+    };
+    if fits.len() > 1 && fits[1].1 >= AMBIGUOUS * overlap {
+        return Pair::Ambiguous(
+            fits.iter()
+                .map(|(p, o, rms)| CandidatePose {
+                    pose: p.pose(),
+                    rms: *rms,
+                    overlap: *o,
+                })
+                .collect(),
+        );
+    }
+    Pair::Fit(PairFit {
+        i,
+        j,
+        relative: ti.inverse().then_after(&best),
+        overlap,
+    })
+}
+
+/// The share of `b`'s points (placed by `tb`) in space `a` (placed by `ta`) saw empty.
+fn conflict(a: &Cloud, ta: &Rigid, b: &Cloud, tb: &Rigid) -> f64 {
+    const POINTS: usize = 4000;
+    let to_a = ta.inverse().then_after(tb);
+    let stride = b.fine.len().div_ceil(POINTS).max(1);
+    let (mut seen, mut bad) = (0usize, 0usize);
+    for p in b.fine.iter().step_by(stride) {
+        seen += 1;
+        if a.saw_through(to_a.apply(*p), 0.15) {
+            bad += 1;
+        }
+    }
+    bad as f64 / seen.max(1) as f64
+}
