@@ -277,12 +277,16 @@ impl<'a> Fit<'a> {
     /// threshold, then in the fitted cloud with a narrower one. A start far off (a tilt zero
     /// tens of degrees away) can settle on pieces of the room's surfaces and a fit that cannot
     /// straighten them: the next pass, from the fitted cloud with the wide threshold again,
-    /// must land within a sigma of each term of the one before, or the fit did not converge.
+    /// must land within two sigmas of each term of the one before, or the fit did not converge.
     /// A term the first round already shows the planes cannot see (a sigma ten times what is
     /// trusted) stops the passes: it is returned, to be kept and the others fitted without
     /// it, before it wanders and bends the cloud past finding its planes again.
     fn passes(&mut self, opts: &CalibrateOptions) -> Result<Option<usize>> {
         const PASSES: usize = 3;
+        // Sigmas two passes may differ by and agree. Not one: in a sparse scan (800 samples)
+        // a few samples that change planes between passes move a term by about a sigma, and a
+        // fit that settled on pieces of the room moves by many.
+        const AGREE: f64 = 2.0;
         let min_points = (self.scan.samples.len() / 50).max(MIN_PLANE_POINTS);
         let rounds = |pass: usize| if pass == 0 { 3 } else { 2 };
         let total: usize = (0..2).map(rounds).sum();
@@ -326,7 +330,7 @@ impl<'a> Fit<'a> {
             }
             if let Some(before) = &previous {
                 let moved = self.moved_since(before);
-                if moved <= 1.0 {
+                if moved <= AGREE {
                     break;
                 }
                 if pass + 1 == PASSES {
