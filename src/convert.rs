@@ -172,6 +172,17 @@ impl fmt::Debug for ConvertOptions {
     }
 }
 
+/// The rig file of each of `scans` scans from the rig files given: none (the default rig),
+/// one for all, or one each; any other count is an error.
+pub fn rigs_per_scan(rigs: &[PathBuf], scans: usize) -> Result<Vec<Option<PathBuf>>> {
+    match rigs.len() {
+        0 => Ok(vec![None; scans]),
+        1 => Ok(vec![Some(rigs[0].clone()); scans]),
+        n if n == scans => Ok(rigs.iter().cloned().map(Some).collect()),
+        n => Err(Error::RigCount { rigs: n, scans }),
+    }
+}
+
 /// One input of a merged cloud: a scan and the rig (with its pose) that took it.
 #[derive(Clone, Debug)]
 pub struct Station {

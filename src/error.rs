@@ -145,6 +145,26 @@ pub enum Error {
         bytes: u64,
     },
 
+    /// Rig files that are neither one for all scans nor one each.
+    #[error("{rigs} rig files for {scans} scans: give one for all, or one per scan")]
+    RigCount {
+        /// Rig files given.
+        rigs: usize,
+        /// Scans.
+        scans: usize,
+    },
+
+    /// More samples than a command holds of one input (an endless stream, or the wrong file).
+    #[error("{}: more than {most} samples: {why}", path.display())]
+    TooManySamples {
+        /// The input.
+        path: PathBuf,
+        /// The most it holds.
+        most: u64,
+        /// Why there is a most.
+        why: &'static str,
+    },
+
     /// The run was cancelled (a signal, or [`crate::Cancel::cancel`]) before it finished;
     /// nothing was written.
     #[error("interrupted: the output was not written")]

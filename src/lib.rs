@@ -96,8 +96,8 @@ pub use calibrate::{
 pub use camera::{Basis, Camera, CameraError};
 pub use cancel::{Cancel, Poll};
 pub use convert::{
-    convert, convert_file, convert_file_on, convert_files, ConvertOptions, Counts, Frame, Policy,
-    ScanError, Station,
+    convert, convert_file, convert_file_on, convert_files, rigs_per_scan, ConvertOptions, Counts,
+    Frame, Policy, ScanError, Station,
 };
 pub use cpu::transform::CpuKernel;
 pub use depth_image::{DepthFormat, DepthImage};
@@ -124,7 +124,7 @@ pub use range_image::{
 };
 pub use register::{
     register, register_adding, register_points, CandidatePose, Dof, PlacedStation, PoseSigma,
-    RegisterError, RegisterOptions, RegisterProgress, Registration, StationPoints,
+    RegisterError, RegisterOptions, RegisterProgress, Registration, StationPoints, MAX_SAMPLES,
 };
 pub use render::{render, render_stations, Renderer};
 pub use rig::{AngleUnit, DistanceUnit, HeaderUnits, Pose, Rig, RigError, UnitSource, UnitsUsed};

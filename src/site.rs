@@ -182,6 +182,33 @@ impl Site {
         Ok(Site { stations })
     }
 
+    /// The site of `known` (its stations kept as they are, sigmas and all) and the `new`
+    /// scans (each with its rig file and read options) that `reg` placed after them, as
+    /// [`crate::register_adding`] gives it.
+    pub fn adding(
+        known: Option<&Site>,
+        new: &[(PathBuf, Option<PathBuf>, InputOptions)],
+        reg: &Registration,
+    ) -> Result<Site> {
+        let kept = known.map_or(&[][..], |s| &s.stations[..]);
+        let scans: Vec<_> = kept
+            .iter()
+            .map(|s| (s.scan.clone(), s.rig.clone(), s.input.clone()))
+            .chain(new.iter().cloned())
+            .collect();
+        let mut site = Site::from_registration(&scans, reg)?;
+        // The known stations are not fitted again: their sigmas are the site's.
+        for (s, was) in site.stations.iter_mut().zip(kept) {
+            s.sigma = was.sigma;
+        }
+        Ok(site)
+    }
+
+    /// The files the site names beside its scans (its rig files): no output may be one.
+    pub fn rig_files(&self) -> impl Iterator<Item = &PathBuf> {
+        self.stations.iter().filter_map(|s| s.rig.as_ref())
+    }
+
     /// Reads and checks the site file at `path`: its keys, that every scan is there and is
     /// the one registered.
     pub fn load(path: &Path, cancel: &Cancel) -> Result<Site> {

@@ -262,15 +262,19 @@ pub(crate) fn collect(
     chunks: &mut Chunks,
     progress: Option<&ProgressFn>,
 ) -> Result<(Vec<Sample>, InputSummary)> {
-    let (samples, _, summary) = collect_swept(chunks, progress)?;
+    let (samples, _, summary) = collect_swept(chunks, progress, None)?;
     Ok((samples, summary))
 }
 
+/// The most samples of one input a command holds, and why, where it has a most.
+pub(crate) type Most = Option<(u64, &'static str)>;
+
 /// [`collect`], and each sample's sweep where the chunks carry them
-/// ([`crate::InputOptions::sweeps`]).
+/// ([`crate::InputOptions::sweeps`]); more than `most` samples is an error naming the input.
 pub(crate) fn collect_swept(
     chunks: &mut Chunks,
     progress: Option<&ProgressFn>,
+    most: Most,
 ) -> Result<(Vec<Sample>, Option<Vec<Sweep>>, InputSummary)> {
     let mut all: Vec<Sample> = Vec::new();
     let mut sweeps: Option<Vec<Sweep>> = None;
@@ -279,6 +283,15 @@ pub(crate) fn collect_swept(
             p(done);
         }
         let n = all.len() + chunk.samples.len();
+        if let Some((most, why)) = most {
+            if n as u64 > most {
+                return Err(Error::TooManySamples {
+                    path: chunks.info()?.path.clone(),
+                    most,
+                    why,
+                });
+            }
+        }
         let more = all.try_reserve(chunk.samples.len()).is_ok()
             && chunk.sweeps().is_none_or(|s| {
                 sweeps

@@ -1001,7 +1001,10 @@ fn stations_with_poses_merge_into_one_cloud(backend: &'static str) {
         ],
         d,
     );
-    assert!(!ok && err.contains("2 --rig files for 3 inputs"), "{err}");
+    assert!(
+        !ok && err.contains("--rig: 2 rig files for 3 scans"),
+        "{err}"
+    );
 }
 
 /// The README's promise for a station's points: 2e-5 m + 5e-7 · d for the scanner's own

@@ -127,8 +127,13 @@ fn site_pose(truth: &[Pose], s: usize) -> (DMat3, DVec3) {
     (r0.transpose() * rs, r0.transpose() * (ps - p0))
 }
 
-/// Each station's RMS displacement, and its position and yaw errors over their sigmas.
-fn errors(truth: &[Pose], reg: &Registration, clouds: &[Vec<Point>]) -> Vec<(f64, f64, f64)> {
+/// Each station's RMS displacement, its position and yaw errors over their sigmas (the
+/// position's worst axis), and its position error, metres.
+fn errors(
+    truth: &[Pose],
+    reg: &Registration,
+    clouds: &[Vec<Point>],
+) -> Vec<(f64, f64, f64, DVec3)> {
     (0..truth.len())
         .map(|s| {
             let (r, t) = site_pose(truth, s);
@@ -153,7 +158,7 @@ fn errors(truth: &[Pose], reg: &Registration, clouds: &[Vec<Point>]) -> Vec<(f64
             let true_yaw = r.x_axis.y.atan2(r.x_axis.x).to_degrees();
             let dyaw = (fit.yaw - true_yaw + 540.0).rem_euclid(360.0) - 180.0;
             let yaw = if s == 0 { 0.0 } else { dyaw.abs() / sigma.yaw };
-            (rms, pos, yaw)
+            (rms, pos, yaw, dp)
         })
         .collect()
 }
@@ -220,12 +225,14 @@ fn check_site(
     seed: u64,
 ) {
     let errs = errors(&site.truth, reg, &site.clouds);
-    for (s, (rms, pos, yaw)) in errs.iter().enumerate() {
+    for (s, (rms, pos, yaw, dp)) in errs.iter().enumerate() {
         let st = &reg.stations[s];
         note(&format!(
             "{name}: station {s}: rms error {:.2} mm, position error {pos:.2} sigma, yaw error \
-             {yaw:.2} sigma (sigma {:.2?} mm, {:.4}°); rms {:.2} mm, overlap {:.0}%",
+             {yaw:.2} sigma (position error {:.2?} mm, sigma {:.2?} mm, {:.4}°); rms {:.2} mm, \
+             overlap {:.0}%",
             rms * 1e3,
+            (*dp * 1e3).to_array(),
             st.sigma.position.map(|v| v * 1e3),
             st.sigma.yaw,
             st.rms * 1e3,
@@ -578,6 +585,27 @@ fn site_file_round_trip_and_input_order() {
         .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
         .fold(0.0, f64::max);
     assert!(worst < 1e-4, "seed {seed}: the clouds differ by {worst} m");
+    // A station's scan of more samples than registration holds (an endless stream) is
+    // refused, naming it, with the library's cap lowered to below the scans' size.
+    let stations: Vec<pantilt::Station> = names
+        .iter()
+        .map(|n| pantilt::Station {
+            path: dir.path().join(n),
+            rig: Rig::default(),
+            input: None,
+        })
+        .collect();
+    let opts = RegisterOptions {
+        max_samples: Some(5000),
+        ..RegisterOptions::default()
+    };
+    match pantilt::register(&stations, &opts) {
+        Err(e @ pantilt::Error::TooManySamples { .. }) => {
+            let text = e.to_string();
+            assert!(text.contains("s0.csv") && text.contains("5000"), "{text}");
+        }
+        other => panic!("seed {seed}: a scan over the cap gave {other:?}"),
+    }
     // A scan changed since is refused, naming it.
     std::fs::write(dir.path().join(&names[1]), "pan,tilt,distance\n0,0,1\n").unwrap();
     let (ok, _, err) = run_cli(

@@ -121,18 +121,8 @@ pub(crate) fn register(
         on_bad_line,
         r#where,
     )?;
-    let rigs = rigs.unwrap_or_default();
-    let rig_files: Vec<Option<PathBuf>> = match rigs.len() {
-        0 => vec![None; scans.len()],
-        1 => vec![Some(rigs[0].clone()); scans.len()],
-        n if n == scans.len() => rigs.into_iter().map(Some).collect(),
-        n => {
-            return Err(value_err(format!(
-                "{n} rigs for {} scans: give one for all, or one per scan",
-                scans.len()
-            )))
-        }
-    };
+    let rig_files = pantilt::rigs_per_scan(&rigs.unwrap_or_default(), scans.len())
+        .map_err(crate::errors::py_err)?;
     let site = add.map(crate::files::site_of).transpose()?;
     let run = Interruptible::new();
     let cancel = run.cancel.clone();
@@ -159,26 +149,16 @@ pub(crate) fn register(
             dof,
             input: input.clone(),
             cancel: cancel.clone(),
-            progress: None,
+            ..RegisterOptions::default()
         };
         let reg = pantilt::register_adding(&known, &stations, &opts)?;
-        let kept = site.iter().flat_map(|s| &s.stations);
-        let named: Vec<_> = kept
-            .clone()
-            .map(|s| (s.scan.clone(), s.rig.clone(), s.input.clone()))
-            .chain(
-                scans
-                    .iter()
-                    .cloned()
-                    .zip(rig_files.iter().cloned())
-                    .map(|(s, r)| (s, r, input.clone())),
-            )
+        let new: Vec<_> = scans
+            .iter()
+            .cloned()
+            .zip(rig_files.iter().cloned())
+            .map(|(s, r)| (s, r, input.clone()))
             .collect();
-        let mut placed = Site::from_registration(&named, &reg)?;
-        // The site's stations are kept, not fitted again: their sigmas are the site's.
-        for (s, was) in placed.stations.iter_mut().zip(kept) {
-            s.sigma = was.sigma;
-        }
+        let placed = Site::adding(site.as_ref(), &new, &reg)?;
         Ok((placed, reg))
     });
     let (site, reg) = result.map_err(|e| run.err(e))?;

@@ -446,7 +446,7 @@ pub fn calibrate_source(
     // those are dropped.
     let mut chunks = Chunks::new(source.with_sweeps(), DEFAULT_CHUNK, &opts.cancel);
     let (start, _) = chunks.rig_for(start)?;
-    let (mut samples, sweeps, summary) = collect_swept(&mut chunks, opts.reading.as_ref())?;
+    let (mut samples, sweeps, summary) = collect_swept(&mut chunks, opts.reading.as_ref(), None)?;
     let mut sweeps = sweeps.unwrap_or_else(|| SweepTracker::of(&samples));
     let limits = KernelParams::new(&start).limits;
     // Drop the invalid samples and their sweeps, in place.

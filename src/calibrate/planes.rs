@@ -75,7 +75,9 @@ pub(crate) fn find_planes(
         for &i in &idx {
             grid.entry(cell(pts[i])).or_default().push(i);
         }
-        let mut best: Option<(usize, DVec3, f64)> = None;
+        // The picks are drawn in order, then counted in parallel; the first best wins, as
+        // counted one by one.
+        let mut picks: Vec<(DVec3, f64)> = Vec::with_capacity(400);
         let mut near = Vec::new();
         for _ in 0..400 {
             let i = idx[rng.below(idx.len())];
@@ -99,15 +101,20 @@ pub(crate) fn find_planes(
                 continue;
             }
             let n = normal.normalize();
-            let c = -n.dot(pts[i]);
-            let count = idx
-                .iter()
-                .filter(|&&q| (n.dot(pts[q]) + c).abs() < tau)
-                .count();
-            if best.is_none_or(|b| count > b.0) {
-                best = Some((count, n, c));
-            }
+            picks.push((n, -n.dot(pts[i])));
         }
+        let best = picks
+            .par_iter()
+            .enumerate()
+            .map(|(k, &(n, c))| {
+                let count = idx
+                    .iter()
+                    .filter(|&&q| (n.dot(pts[q]) + c).abs() < tau)
+                    .count();
+                (count, std::cmp::Reverse(k), n, c)
+            })
+            .max_by_key(|b| (b.0, b.1))
+            .map(|(count, _, n, c)| (count, n, c));
         let Some((count, n, c)) = best else { break };
         if count < need {
             break;

@@ -42,7 +42,7 @@ pub(crate) fn weight(r: f64, s: f64, huber: bool) -> f64 {
 }
 
 /// ψ′ at `u` (residual over scale) of the loss the weights come from (Tukey's).
-pub(super) fn psi_prime(u: f64) -> f64 {
+pub(crate) fn psi_prime(u: f64) -> f64 {
     if u.abs() < TUKEY {
         let t = (u / TUKEY).powi(2);
         (1.0 - t) * (1.0 - 5.0 * t)

@@ -9,7 +9,7 @@ use pantilt::{
 
 use super::args::{Convert, Where};
 use super::env::Env;
-use super::inputs::{input_options, rigs};
+use super::inputs::{input_options, rigs, site};
 use super::{progress, summary};
 
 /// Opens the backend the flags ask for, saying why with `--verbose`.
@@ -23,18 +23,11 @@ pub fn open_backend(run: &Where, env: &Env) -> Result<Backend> {
 }
 
 pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
-    let site = c
-        .site
-        .as_ref()
-        .map(|p| pantilt::Site::load(p, cancel))
-        .transpose()?;
+    let site = site(c.site.as_ref(), cancel)?;
     // Every file the run reads, which no output may be.
-    let mut reads: Vec<std::path::PathBuf> = c.rig.iter().chain(&c.site).cloned().collect();
-    if let Some(site) = &site {
-        reads.extend(site.stations.iter().filter_map(|s| s.rig.clone()));
-    }
-    let stations: Vec<Station> = match &site {
-        Some(site) => site.stations(cancel)?,
+    let reads: Vec<std::path::PathBuf> = c.rig.iter().chain(&site.reads).cloned().collect();
+    let stations: Vec<Station> = match site.site {
+        Some(_) => site.stations,
         None => c
             .inputs
             .iter()

@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Result;
-use pantilt::{Cancel, Files, InputOptions, KeyColumn, Rig};
+use anyhow::{Context, Result};
+use pantilt::{Cancel, Files, InputOptions, KeyColumn, Rig, Site, Station};
 
 use super::args::Read;
 
@@ -19,16 +19,39 @@ pub fn load_rig(path: Option<&Path>, cancel: &Cancel) -> Result<Rig> {
 
 /// One rig per input: the one `--rig` for all, or one `--rig` each.
 pub fn rigs(rigs: &[PathBuf], inputs: usize, cancel: &Cancel) -> Result<Vec<Rig>> {
-    Ok(match rigs.len() {
-        0 => vec![Rig::default(); inputs],
-        1 => vec![load_rig(Some(&rigs[0]), cancel)?; inputs],
-        n if n == inputs => rigs
-            .iter()
-            .map(|p| load_rig(Some(p), cancel))
-            .collect::<Result<_>>()?,
-        n => {
-            anyhow::bail!("{n} --rig files for {inputs} inputs: give one for all, or one per input")
-        }
+    pantilt::rigs_per_scan(rigs, inputs)
+        .context("--rig")?
+        .iter()
+        .map(|p| load_rig(p.as_deref(), cancel))
+        .collect()
+}
+
+/// What a command reads of a site file (`--site`, `--add`): the site, its stations, and the
+/// files it reads beside its scans (itself and its rig files), which no output may be.
+pub struct SiteInput {
+    pub site: Option<Site>,
+    pub stations: Vec<Station>,
+    pub reads: Vec<PathBuf>,
+}
+
+/// The site file at `path`, if one is given, read and checked.
+pub fn site(path: Option<&PathBuf>, cancel: &Cancel) -> Result<SiteInput> {
+    let Some(path) = path else {
+        return Ok(SiteInput {
+            site: None,
+            stations: Vec::new(),
+            reads: Vec::new(),
+        });
+    };
+    let site = Site::load(path, cancel)?;
+    let reads = std::iter::once(path)
+        .chain(site.rig_files())
+        .cloned()
+        .collect();
+    Ok(SiteInput {
+        stations: site.stations(cancel)?,
+        site: Some(site),
+        reads,
     })
 }
 

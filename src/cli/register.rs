@@ -9,22 +9,16 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pantilt::{Cancel, Outputs, RegisterOptions, Registration, Site, Station};
 
 use super::args::Register;
-use super::inputs::{files, input_options, rigs};
+use super::inputs::{files, input_options, rigs, site};
 
 /// The plan's longer side, pixels.
 const PREVIEW_SIZE: u32 = 1024;
 
 pub fn run(r: Register, cancel: &Cancel) -> Result<()> {
-    let site = r.add.as_ref().map(|p| Site::load(p, cancel)).transpose()?;
-    let known: Vec<Station> = match &site {
-        Some(site) => site.stations(cancel)?,
-        None => Vec::new(),
-    };
+    let added = site(r.add.as_ref(), cancel)?;
+    let known = added.stations;
     // Every file the run reads, which no output may be.
-    let mut reads: Vec<std::path::PathBuf> = r.rig.iter().chain(&r.add).cloned().collect();
-    if let Some(site) = &site {
-        reads.extend(site.stations.iter().filter_map(|s| s.rig.clone()));
-    }
+    let reads: Vec<std::path::PathBuf> = r.rig.iter().chain(&added.reads).cloned().collect();
     let scans: Vec<std::path::PathBuf> = known
         .iter()
         .map(|s| s.path.clone())
@@ -68,6 +62,7 @@ pub fn run(r: Register, cancel: &Cancel) -> Result<()> {
                 b.set_position(done as u64);
             }) as pantilt::RegisterProgress
         }),
+        ..RegisterOptions::default()
     };
     let t = Instant::now();
     let result = pantilt::register_adding(&known, &stations, &opts);
@@ -77,29 +72,13 @@ pub fn run(r: Register, cancel: &Cancel) -> Result<()> {
     let names: Vec<String> = scans.iter().map(|p| format!("'{}'", p.display())).collect();
     let reg = result.with_context(|| format!("registering {}", names.join(", ")))?;
     let seconds = t.elapsed().as_secs_f64();
-    let mut named: Vec<_> = site
+    let new: Vec<_> = r
+        .inputs
         .iter()
-        .flat_map(|s| &s.stations)
-        .map(|s| (s.scan.clone(), s.rig.clone(), s.input.clone()))
+        .zip(pantilt::rigs_per_scan(&r.rig, r.inputs.len()).context("--rig")?)
+        .map(|(p, rig)| (p.clone(), rig, input.clone()))
         .collect();
-    named.extend(r.inputs.iter().enumerate().map(|(k, p)| {
-        let rig = match r.rig.len() {
-            0 => None,
-            1 => Some(r.rig[0].clone()),
-            _ => Some(r.rig[k].clone()),
-        };
-        (p.clone(), rig, input.clone())
-    }));
-    let mut placed = Site::from_registration(&named, &reg)?;
-    // The site's stations are kept, not fitted again: their sigmas are the site file's.
-    for (s, was) in placed
-        .stations
-        .iter_mut()
-        .zip(site.iter().flat_map(|s| &s.stations))
-    {
-        s.sigma = was.sigma;
-    }
-    let site = placed;
+    let site = Site::adding(added.site.as_ref(), &new, &reg)?;
     outputs.put(&r.output, site.to_toml(&r.output).into_bytes())?;
     if let Some(report) = &r.report {
         let json = serde_json::to_string_pretty(&report_json(&reg, &scans))?;

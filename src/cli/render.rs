@@ -8,7 +8,7 @@ use pantilt::{Camera, Cancel, DepthFormat, DepthImage, Outputs};
 use super::args::Render;
 use super::convert::open_backend;
 use super::env::Env;
-use super::inputs::{files, input_options, load_rig};
+use super::inputs::{files, input_options, load_rig, site};
 use super::summary;
 
 pub fn run(r: Render, env: &Env, cancel: &Cancel) -> Result<()> {
@@ -26,13 +26,9 @@ pub fn run(r: Render, env: &Env, cancel: &Cancel) -> Result<()> {
     };
     // The camera and every output are checked before any work.
     camera.basis().map_err(pantilt::Error::from)?;
-    let site = r
-        .site
-        .as_ref()
-        .map(|p| pantilt::Site::load(p, cancel))
-        .transpose()?;
-    let stations: Vec<pantilt::Station> = match (&site, &r.input) {
-        (Some(site), _) => site.stations(cancel)?,
+    let site = site(r.site.as_ref(), cancel)?;
+    let stations: Vec<pantilt::Station> = match (site.site, &r.input) {
+        (Some(_), _) => site.stations,
         (None, Some(input)) => vec![pantilt::Station {
             path: input.clone(),
             rig: load_rig(r.rig.as_deref(), cancel)?,
@@ -41,10 +37,7 @@ pub fn run(r: Render, env: &Env, cancel: &Cancel) -> Result<()> {
         (None, None) => unreachable!("clap requires an input or --site"),
     };
     // Every file the run reads, which no output may be.
-    let mut reads: Vec<std::path::PathBuf> = r.rig.iter().chain(&r.site).cloned().collect();
-    if let Some(site) = &site {
-        reads.extend(site.stations.iter().filter_map(|s| s.rig.clone()));
-    }
+    let reads: Vec<std::path::PathBuf> = r.rig.iter().chain(&site.reads).cloned().collect();
     let inputs: Vec<std::path::PathBuf> = stations.iter().map(|s| s.path.clone()).collect();
     let mut outputs = image_outputs(&inputs, &reads, &r.output, r.preview.as_deref())?;
     let backend = open_backend(&r.run, env)?;

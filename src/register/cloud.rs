@@ -205,11 +205,14 @@ fn local_plane(near: impl Iterator<Item = DVec3>) -> Option<Patch> {
 /// The room's planes, normals toward the scanner, with their support.
 fn features(points: &[Point]) -> Vec<Feature> {
     const TAU: f64 = 0.04;
+    // A room's planes from an even 20 k of its points: the coarse search needs their normals
+    // to a fraction of a degree and their offsets to centimetres, which so many give.
     const COUNT: usize = 20_000;
-    let min_points = (points.len() / 100).max(30);
     let stride = points.len().div_ceil(COUNT).max(1);
-    let sample: Vec<DVec3> = points.iter().step_by(stride).map(to_d).collect();
-    find_planes(points, TAU, min_points)
+    let picked: Vec<Point> = points.iter().step_by(stride).copied().collect();
+    let sample: Vec<DVec3> = picked.iter().map(to_d).collect();
+    let min_points = (picked.len() / 100).max(30);
+    find_planes(&picked, TAU, min_points)
         .into_iter()
         .map(|(n, c)| {
             let (n, c) = if c < 0.0 { (-n, -c) } else { (n, c) };

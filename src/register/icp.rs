@@ -22,16 +22,29 @@ use rayon::prelude::*;
 use super::cloud::Cloud;
 use super::rigid::Rigid;
 use super::Dof;
-use crate::calibrate::robust::{robust_scale, weight};
+use crate::calibrate::robust::{psi_prime, robust_scale, weight};
 
 /// The sigma of the residuals is never taken below this (metres): a perfect synthetic scan
 /// would otherwise weigh the first mismatched patch as an outlier of infinite certainty.
 const MIN_SCALE: f64 = 2e-4;
+/// The fraction of a parameter's least sigma below which its step ends the fit.
+const SETTLED: f64 = 0.5;
 /// The side of the cells the covariance sums gradients over, metres.
 const CELL: f64 = 1.5;
 /// The cosine of the largest angle between a source's own normal and its target's: beyond
 /// it the two are different surfaces (the wall beside an edge, the far side of a jump).
 const SAME_SURFACE: f64 = 0.9;
+
+/// The loss a set of normal equations is of.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Loss {
+    /// Huber's IRLS weights (a start far off).
+    Huber,
+    /// Tukey's IRLS weights.
+    Tukey,
+    /// Tukey's, with ψ′ as the curvature: the Hessian of the robust cost.
+    Curvature,
+}
 
 /// A source point held to a target's surface.
 struct Match {
@@ -55,8 +68,11 @@ pub(crate) struct Refined {
     /// within three sigmas of another station's surface.
     pub rms: Vec<f64>,
     pub overlap: Vec<f64>,
+    /// The correspondence distance the fit ended at, metres.
+    pub reach: f64,
 }
 
+#[derive(Clone, Copy)]
 pub(crate) struct Problem<'a> {
     pub clouds: &'a [&'a Cloud],
     /// (source station, target station).
@@ -68,6 +84,10 @@ pub(crate) struct Problem<'a> {
     /// The first correspondence distance, metres: how far off the start poses may be.
     pub reach: f64,
     pub max_iterations: usize,
+    /// The first iterations weighed by Huber's loss, not Tukey's (a start far off).
+    pub huber: usize,
+    /// One step only, from poses already settled.
+    pub one_step: bool,
 }
 
 impl Problem<'_> {
@@ -147,9 +167,10 @@ impl Problem<'_> {
         slots: &[Option<usize>],
         n: usize,
         scale: f64,
-        huber: bool,
+        loss: Loss,
     ) -> (DMatrix<f64>, DVector<f64>, f64) {
         let m = self.params();
+        let huber = loss == Loss::Huber;
         matches
             .par_chunks(4096)
             .map(|chunk| {
@@ -171,10 +192,17 @@ impl Problem<'_> {
                             entries.extend((0..m).map(|k| (o + k, j[k])));
                         }
                     }
+                    // The curvature: the IRLS weight for a step; ψ′ for the covariance's
+                    // bread (the Hessian of the robust cost, smaller than the weights'
+                    // where Tukey's loss flattens).
+                    let c = match loss {
+                        Loss::Curvature => psi_prime(mt.r / scale),
+                        _ => w,
+                    };
                     for &(a, ja) in &entries {
                         g[a] += w * ja * mt.r;
                         for &(b, jb) in &entries {
-                            h[(a, b)] += w * ja * jb;
+                            h[(a, b)] += c * ja * jb;
                         }
                     }
                 }
@@ -193,12 +221,19 @@ impl Problem<'_> {
         let mut reach = self.reach;
         let mut iterations = 0;
         let mut scale = reach;
+        // The matches of a last step too small to move them: the end's, without another pass.
+        let mut last = None;
         while iterations < self.max_iterations && n > 0 {
             iterations += 1;
             let matches = self.matches(poses, reach);
             let r: Vec<f32> = matches.iter().map(|m| m.r as f32).collect();
             scale = robust_scale(&r).max(MIN_SCALE);
-            let (h, g, _) = self.normal_equations(&matches, &slots, n, scale, iterations <= 2);
+            let loss = if iterations <= self.huber {
+                Loss::Huber
+            } else {
+                Loss::Tukey
+            };
+            let (h, g, _) = self.normal_equations(&matches, &slots, n, scale, loss);
             let Some(step) = damped_solve(&h, &g) else {
                 break;
             };
@@ -209,20 +244,29 @@ impl Problem<'_> {
                 largest = largest.max(w.length() * 3.0).max(v.length());
                 poses[s] = poses[s].nudged(-w, -v);
             }
+            // A start settled on a subsample takes one step on every source, and that
+            // step's matches give the end's statistics (it moves them by a fraction of a
+            // sigma).
+            if self.one_step {
+                last = Some(matches);
+                break;
+            }
             // The reach narrows once the poses settle at it (far matches are wrong ones);
             // narrowed sooner, a start 20 cm off stalls halfway.
             if largest < 1e-3 {
                 let narrower = (reach * 0.6).max(10.0 * scale).max(0.05);
-                if narrower < reach {
+                if narrower < 0.95 * reach {
                     reach = narrower;
                     continue;
                 }
             }
-            if largest < 1e-6 {
+            if settled(&h, &step, scale) {
+                last = Some(matches);
                 break;
             }
         }
-        self.finish(poses, &slots, n, reach, scale)
+        let matches = last.unwrap_or_else(|| self.matches(poses, reach));
+        self.finish(matches, &slots, n, scale, reach)
     }
 
     fn unpick(&self, d: &[f64]) -> (DVec3, DVec3) {
@@ -234,20 +278,20 @@ impl Problem<'_> {
 
     fn finish(
         &self,
-        poses: &[Rigid],
+        matches: Vec<Match>,
         slots: &[Option<usize>],
         n: usize,
-        reach: f64,
         scale: f64,
+        reach: f64,
     ) -> Refined {
-        let matches = self.matches(poses, reach);
         let r: Vec<f32> = matches.iter().map(|m| m.r as f32).collect();
         let scale = if matches.is_empty() {
             scale
         } else {
             robust_scale(&r).max(MIN_SCALE)
         };
-        let (h, _, _) = self.normal_equations(&matches, slots, n, scale, false);
+        let (h, _, _) = self.normal_equations(&matches, slots, n, scale, Loss::Tukey);
+        let (bread, _, _) = self.normal_equations(&matches, slots, n, scale, Loss::Curvature);
         // Gradients summed per cell, then their outer products.
         let m = self.params();
         let mut cells: HashMap<[i32; 3], DVector<f64>> = HashMap::new();
@@ -274,9 +318,9 @@ impl Problem<'_> {
         for g in cells.values() {
             meat += g * g.transpose();
         }
-        let cov = match h.clone().try_inverse() {
-            Some(hi) => {
-                let sandwich = &hi * meat * &hi;
+        let cov = match (bread.try_inverse(), h.clone().try_inverse()) {
+            (Some(bi), Some(hi)) => {
+                let sandwich = &bi * meat * &bi;
                 // Never below the textbook sigma² H⁻¹ of independent residuals.
                 let plain = &hi * (scale * scale);
                 DMatrix::from_fn(n, n, |a, b| {
@@ -287,7 +331,7 @@ impl Problem<'_> {
                     }
                 })
             }
-            None => DMatrix::from_element(n, n, f64::INFINITY),
+            _ => DMatrix::from_element(n, n, f64::INFINITY),
         };
         // Per station: each source point's best residual over its edges.
         let stations = self.clouds.len();
@@ -320,8 +364,22 @@ impl Problem<'_> {
             cov,
             rms,
             overlap,
+            reach,
         }
     }
+}
+
+/// Whether the fit has settled: every parameter's step below [`SETTLED`] of its sigma as
+/// independent residuals would give it (`scale²·H⁻¹`, the smallest the sigma could be, so
+/// the stop is never coarser than the reported sigmas).
+fn settled(h: &DMatrix<f64>, step: &DVector<f64>, scale: f64) -> bool {
+    let Some(hi) = h.clone().try_inverse() else {
+        return false;
+    };
+    (0..step.len()).all(|k| {
+        let sigma2 = scale * scale * hi[(k, k)];
+        sigma2.is_finite() && step[k] * step[k] < SETTLED * SETTLED * sigma2
+    })
 }
 
 /// Solves `H·δ = g` with a little damping (Levenberg's) against a direction the matches do not

@@ -43,6 +43,12 @@ use rigid::Rigid;
 
 /// The fewest valid points a station may have.
 pub(crate) const MIN_POINTS: usize = 2000;
+/// The most samples of a station: its scan is held whole while it is prepared (64 Mi samples,
+/// 768 MiB, a scan of 18 hours at 1 kHz), and an endless stream must end in an error, not in
+/// exhausted memory.
+pub const MAX_SAMPLES: u64 = 1 << 26;
+const TOO_MANY: &str = "registration holds a station's scan whole, and takes at most that many \
+    (is the input an endless stream?)";
 /// The least share of a station's points on another's surfaces for the two to be a pair.
 const MIN_OVERLAP: f64 = 0.1;
 /// The largest share of a station's points in space the other saw empty, for a pose to be
@@ -57,7 +63,9 @@ const AMBIGUOUS: f64 = 0.5;
 /// Coarse hypotheses refined for each pair.
 const TRIED: usize = 4;
 /// Source points each pairwise refinement uses.
-const PAIR_POINTS: usize = 6000;
+const PAIR_POINTS: usize = 3000;
+/// Sources a station gives the joint refinement before its last passes on all of them.
+const JOINT_POINTS: usize = 10_000;
 
 /// The degrees of freedom the search frees.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
@@ -103,6 +111,9 @@ pub struct RegisterOptions {
     pub cancel: Cancel,
     /// Told after each step.
     pub progress: Option<RegisterProgress>,
+    /// The most samples a station's scan may have (`None`: [`MAX_SAMPLES`]); a scan with
+    /// more is refused, naming it.
+    pub max_samples: Option<u64>,
 }
 
 impl fmt::Debug for RegisterOptions {
@@ -363,7 +374,8 @@ fn read_points(s: &Station, opts: &RegisterOptions) -> Result<Vec<Point>> {
     let source = Source::open(&s.path, &input)?.with_sweeps();
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, &opts.cancel);
     let (rig, _) = chunks.rig_for(&s.rig)?;
-    let (samples, sweeps, _) = collect_swept(&mut chunks, None)?;
+    let most = opts.max_samples.unwrap_or(MAX_SAMPLES);
+    let (samples, sweeps, _) = collect_swept(&mut chunks, None, Some((most, TOO_MANY)))?;
     let sweeps = sweeps.unwrap_or_else(|| SweepTracker::of(&samples));
     Ok(points_of(&rig, &samples, &sweeps))
 }
@@ -552,14 +564,28 @@ fn solve(
         .iter()
         .flat_map(|p| [(p.i, p.j), (p.j, p.i)])
         .collect();
-    let problem = icp::Problem {
+    // It settles on a subsample, then takes one step on every source: a pass at full
+    // resolution costs a query per source and edge, and from a settled start one step moves
+    // the poses by a fraction of their sigmas.
+    let most = refs.iter().map(|c| c.fine.len()).max().unwrap_or(0);
+    let settle = icp::Problem {
         clouds: &refs,
         edges: &edges,
         fixed: &fixed,
         dof: opts.dof,
-        stride: 1,
+        stride: most.div_ceil(JOINT_POINTS).max(1),
         reach: 0.1,
         max_iterations: 30,
+        huber: 2,
+        one_step: false,
+    };
+    let settled = settle.solve(&mut poses);
+    let problem = icp::Problem {
+        stride: 1,
+        reach: settled.reach,
+        huber: 0,
+        one_step: true,
+        ..settle
     };
     let refined = problem.solve(&mut poses);
     tick(&mut step);
@@ -713,6 +739,8 @@ fn search_pair(clouds: &[&Cloud], i: usize, j: usize, levels: &[DMat3], dof: Dof
             stride: cj.fine.len().div_ceil(PAIR_POINTS).max(1),
             reach: 0.3,
             max_iterations: 40,
+            huber: 2,
+            one_step: false,
         };
         let refined = problem.solve(&mut poses);
         if conflict(ci, &poses[0], cj, &poses[1]) > MAX_CONFLICT
