@@ -8,10 +8,12 @@
 //! left ones in the site frame (`x ↦ x + ω×x + v`), so the four-degree search turns about the
 //! site's vertical alone and keeps each rig's pitch and roll as they are.
 //!
-//! The covariance is the sandwich `H⁻¹ M H⁻¹` with the gradients summed over half-metre
-//! cells before their outer products: the residuals of one patch of wall share its errors
-//! (sampling, mixed pixels), and a sigma that took them as independent would be several times
-//! too small.
+//! The covariance is the sandwich `B⁻¹ M B⁻¹`: `B` the Hessian of the robust cost (ψ′ of
+//! Tukey's loss as each residual's curvature: the IRLS weights overstate it by a fifth at
+//! Gaussian noise, more with real residuals' heavier tails, and the sigmas with them came out
+//! about 1.4 times too small), `M` the gradients summed over cells of `CELL` metres before
+//! their outer products: the residuals of one patch of wall share its errors (sampling, mixed
+//! pixels), and a sigma that took them as independent would be several times too small.
 
 use std::collections::HashMap;
 
