@@ -174,12 +174,17 @@ pub(super) fn assign(points: &[Point], planes: &[(Vector3<f64>, f64)], tau: f64)
         .collect()
 }
 
-/// A small deterministic generator for RANSAC's picks (splitmix64), so that a calibration
-/// gives the same answer every time.
-struct SplitMix(u64);
+/// A small deterministic generator for RANSAC's picks (splitmix64), so that a calibration or
+/// a registration gives the same answer every time.
+pub(crate) struct SplitMix(u64);
 
 impl SplitMix {
-    fn below(&mut self, n: usize) -> usize {
+    pub(crate) fn new(seed: u64) -> SplitMix {
+        SplitMix(seed)
+    }
+
+    /// A number below `n` (not zero).
+    pub(crate) fn below(&mut self, n: usize) -> usize {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);

@@ -105,6 +105,17 @@ impl Cloud {
         }
     }
 
+    /// Whether the room's planes include two walls that are not parallel: what the plane
+    /// search needs (a cave's or a garden's scan shows none, and is searched by its local
+    /// features instead).
+    pub(crate) fn walled(&self) -> bool {
+        let wall = |f: &&Feature| f.normal.z.abs() < 0.25;
+        let walls: Vec<&Feature> = self.features.iter().filter(wall).collect();
+        walls
+            .iter()
+            .any(|a| walls.iter().any(|b| a.normal.cross(b.normal).z.abs() > 0.5))
+    }
+
     /// The sources on vertical surfaces (in the site frame `pose` makes): a plan's points.
     pub(crate) fn walls(&self, pose: &Rigid) -> Vec<[f32; 3]> {
         self.fine

@@ -20,7 +20,7 @@ const HORIZONTAL: f64 = 0.9;
 const OFFSET: f64 = 0.06;
 /// Hypotheses kept after the plane score, and the points each is scored on.
 const KEEP: usize = 16;
-const SCORE_POINTS: usize = 2000;
+const SCORE_POINTS: usize = 1000;
 
 /// Whether two poses are one answer: yaws within 3° and positions within 15 cm.
 pub(crate) fn same_pose(a: &Rigid, b: &Rigid) -> bool {

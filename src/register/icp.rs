@@ -8,12 +8,15 @@
 //! left ones in the site frame (`x ↦ x + ω×x + v`), so the four-degree search turns about the
 //! site's vertical alone and keeps each rig's pitch and roll as they are.
 //!
-//! The covariance is the sandwich `B⁻¹ M B⁻¹`: `B` the Hessian of the robust cost (ψ′ of
-//! Tukey's loss as each residual's curvature: the IRLS weights overstate it by a fifth at
-//! Gaussian noise, more with real residuals' heavier tails, and the sigmas with them came out
-//! about 1.4 times too small), `M` the gradients summed over cells of `CELL` metres before
-//! their outer products: the residuals of one patch of wall share its errors (sampling, mixed
-//! pixels), and a sigma that took them as independent would be several times too small.
+//! The covariance is the cluster jackknife (CR3 in the econometrics of clustered errors) over
+//! cells of `CELL` metres: the residuals of one patch of wall share its errors (sampling, mixed
+//! pixels), and a sigma that took them as independent would be several times too small. Each
+//! cell's removal moves the poses by `(B − B_g)⁻¹ g_g`, `B` the Hessian of the robust cost (ψ′
+//! of Tukey's loss as each residual's curvature: the IRLS weights overstate it by a fifth at
+//! Gaussian noise), `B_g` and `g_g` the cell's own part of it and its gradient; the spread of
+//! those moves is the covariance. Against the plain sandwich `B⁻¹ M B⁻¹` it counts that a few
+//! cells (the one wall that fixes a direction) weigh more than the rest: the sandwich's sigmas
+//! came out about 1.3 times too small, the jackknife's about 1.2.
 
 use std::collections::HashMap;
 
@@ -44,9 +47,11 @@ enum Loss {
     Huber,
     /// Tukey's IRLS weights.
     Tukey,
-    /// Tukey's, with ψ′ as the curvature: the Hessian of the robust cost.
-    Curvature,
 }
+
+/// A cell of the covariance: its residuals' gradient and Hessian.
+type Cell = (DVector<f64>, DMatrix<f64>);
+type Cells = HashMap<[i32; 3], Cell>;
 
 /// A source point held to a target's surface.
 struct Match {
@@ -194,17 +199,10 @@ impl Problem<'_> {
                             entries.extend((0..m).map(|k| (o + k, j[k])));
                         }
                     }
-                    // The curvature: the IRLS weight for a step; ψ′ for the covariance's
-                    // bread (the Hessian of the robust cost, smaller than the weights'
-                    // where Tukey's loss flattens).
-                    let c = match loss {
-                        Loss::Curvature => psi_prime(mt.r / scale),
-                        _ => w,
-                    };
                     for &(a, ja) in &entries {
                         g[a] += w * ja * mt.r;
                         for &(b, jb) in &entries {
-                            h[(a, b)] += c * ja * jb;
+                            h[(a, b)] += w * ja * jb;
                         }
                     }
                 }
@@ -293,43 +291,82 @@ impl Problem<'_> {
             robust_scale(&r).max(MIN_SCALE)
         };
         let (h, _, _) = self.normal_equations(&matches, slots, n, scale, Loss::Tukey);
-        let (bread, _, _) = self.normal_equations(&matches, slots, n, scale, Loss::Curvature);
-        // Gradients summed per cell, then their outer products.
+        // Per cell: the gradient and the robust cost's Hessian of its residuals (in parallel
+        // over the matches, then in the cells' order, so that the sums are the same each run).
         let m = self.params();
-        let mut cells: HashMap<[i32; 3], DVector<f64>> = HashMap::new();
-        for mt in &matches {
-            let w = weight(mt.r, scale, false);
-            if w == 0.0 {
-                continue;
-            }
-            // Keyed by place alone: a pair's two edges (s on t, t on s) share the same
-            // points' noise, once as sources and once as targets.
-            let key = (mt.x / CELL).floor().as_ivec3().to_array();
-            let g = cells.entry(key).or_insert_with(|| DVector::zeros(n));
-            let (s, t) = self.edges[mt.edge as usize];
-            for (station, j) in [(s, &mt.js), (t, &mt.jt)] {
-                if let Some(o) = slots[station] {
-                    let j = self.pick(j);
-                    for k in 0..m {
-                        g[o + k] += w * j[k] * mt.r;
+        let cells: Cells = matches
+            .par_chunks(8192)
+            .map(|chunk| {
+                let mut cells = Cells::new();
+                let mut entries: Vec<(usize, f64)> = Vec::with_capacity(12);
+                for mt in chunk {
+                    let w = weight(mt.r, scale, false);
+                    if w == 0.0 {
+                        continue;
+                    }
+                    let c = psi_prime(mt.r / scale);
+                    // Keyed by place alone: a pair's two edges (s on t, t on s) share the
+                    // same points' noise, once as sources and once as targets.
+                    let key = (mt.x / CELL).floor().as_ivec3().to_array();
+                    let (g, b) = cells
+                        .entry(key)
+                        .or_insert_with(|| (DVector::zeros(n), DMatrix::zeros(n, n)));
+                    let (s, t) = self.edges[mt.edge as usize];
+                    entries.clear();
+                    for (station, j) in [(s, &mt.js), (t, &mt.jt)] {
+                        if let Some(o) = slots[station] {
+                            let j = self.pick(j);
+                            entries.extend((0..m).map(|k| (o + k, j[k])));
+                        }
+                    }
+                    for &(a, ja) in &entries {
+                        g[a] += w * ja * mt.r;
+                        for &(bb, jb) in &entries {
+                            b[(a, bb)] += c * ja * jb;
+                        }
                     }
                 }
-            }
-        }
-        let mut meat = DMatrix::<f64>::zeros(n, n);
-        for g in cells.values() {
-            meat += g * g.transpose();
-        }
-        let cov = match (bread.try_inverse(), h.clone().try_inverse()) {
+                cells
+            })
+            .reduce(Cells::new, |mut a, b| {
+                for (key, (g, h)) in b {
+                    let e = a
+                        .entry(key)
+                        .or_insert_with(|| (DVector::zeros(n), DMatrix::zeros(n, n)));
+                    e.0 += g;
+                    e.1 += h;
+                }
+                a
+            });
+        let mut cells: Vec<([i32; 3], Cell)> = cells.into_iter().collect();
+        cells.sort_by_key(|c| c.0);
+        let cells: Vec<Cell> = cells.into_iter().map(|c| c.1).collect();
+        let bread: DMatrix<f64> = cells
+            .iter()
+            .fold(DMatrix::zeros(n, n), |acc, (_, b)| acc + b);
+        let cov = match (bread.clone().try_inverse(), h.clone().try_inverse()) {
             (Some(bi), Some(hi)) => {
-                let sandwich = &bi * meat * &bi;
+                // The cluster jackknife: how far the poses would move without each cell,
+                // (B − B_g)⁻¹ g_g, their spread scaled by (G − 1)/G.
+                let groups = cells.len() as f64;
+                let spread = cells
+                    .par_iter()
+                    .map(|(g, b)| {
+                        let without = (&bread - b).try_inverse().unwrap_or_else(|| bi.clone());
+                        let d = without * g;
+                        &d * d.transpose()
+                    })
+                    .collect::<Vec<_>>()
+                    .into_iter()
+                    .fold(DMatrix::zeros(n, n), |acc, x| acc + x);
+                let jackknife = spread * ((groups - 1.0).max(1.0) / groups.max(1.0));
                 // Never below the textbook sigma² H⁻¹ of independent residuals.
                 let plain = &hi * (scale * scale);
                 DMatrix::from_fn(n, n, |a, b| {
                     if a == b {
-                        sandwich[(a, a)].max(plain[(a, a)])
+                        jackknife[(a, a)].max(plain[(a, a)])
                     } else {
-                        sandwich[(a, b)]
+                        jackknife[(a, b)]
                     }
                 })
             }
@@ -337,17 +374,21 @@ impl Problem<'_> {
         };
         // Per station: each source point's best residual over its edges.
         let stations = self.clouds.len();
-        let mut best: Vec<HashMap<u32, f64>> = vec![HashMap::new(); stations];
+        let mut best: Vec<Vec<f64>> = self
+            .clouds
+            .iter()
+            .map(|c| vec![f64::INFINITY; c.fine.len()])
+            .collect();
         for mt in &matches {
             let s = self.edges[mt.edge as usize].0;
-            let e = best[s].entry(mt.point).or_insert(f64::INFINITY);
+            let e = &mut best[s][mt.point as usize];
             *e = e.min(mt.r.abs());
         }
         let mut rms = vec![0.0; stations];
         let mut overlap = vec![0.0; stations];
         for s in 0..stations {
             let near: Vec<f64> = best[s]
-                .values()
+                .iter()
                 .copied()
                 .filter(|r| *r < 3.0 * scale)
                 .collect();

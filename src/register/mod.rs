@@ -17,6 +17,7 @@
 
 mod cloud;
 mod coarse;
+mod fpfh;
 mod icp;
 mod preview;
 pub(crate) mod rigid;
@@ -63,9 +64,9 @@ const AMBIGUOUS: f64 = 0.5;
 /// Coarse hypotheses refined for each pair.
 const TRIED: usize = 4;
 /// Source points each pairwise refinement uses.
-const PAIR_POINTS: usize = 3000;
+const PAIR_POINTS: usize = 2000;
 /// Sources a station gives the joint refinement before its last passes on all of them.
-const JOINT_POINTS: usize = 10_000;
+const JOINT_POINTS: usize = 5_000;
 
 /// The degrees of freedom the search frees.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
@@ -206,22 +207,6 @@ pub enum RegisterError {
         /// The least.
         need: usize,
     },
-    /// A station in which no planes were found (or fewer than two walls).
-    #[error(
-        "station {station} ('{scan}') shows {walls} wall(s) and {planes} plane(s) in all: the \
-         search needs two walls that are not parallel (a room, a corridor's corner, furniture); \
-         scenes without planes are not supported yet"
-    )]
-    TooFewPlanes {
-        /// Which station.
-        station: usize,
-        /// Its scan.
-        scan: String,
-        /// Vertical planes found.
-        walls: usize,
-        /// All planes found.
-        planes: usize,
-    },
     /// Stations that share nothing with the others.
     #[error("the stations are not all of one scene: they fall into groups that share nothing: {}", describe_groups(.groups, .scans))]
     Disconnected {
@@ -331,15 +316,25 @@ pub fn register_adding(
         return Err(RegisterError::StandardInput.into());
     }
     let steps = steps(stations.len());
-    let mut clouds = Vec::with_capacity(stations.len());
-    for (k, s) in stations.iter().enumerate() {
-        let points = read_points(s, opts)?;
-        let name = s.path.display().to_string();
-        clouds.push(prepare(k, &name, &points)?);
-        if let Some(p) = &opts.progress {
-            p(k + 1, steps);
-        }
-    }
+    // The stations are read and prepared side by side: each has stretches on one core (its
+    // scan's parsing, its trees' building, the plane search's passes), and two at a time hold
+    // two scans whole, a few tens of megabytes for a million samples.
+    let read = std::sync::atomic::AtomicUsize::new(0);
+    let clouds: Vec<Result<Cloud>> = stations
+        .par_iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let points = read_points(s, opts)?;
+            let cloud = prepare(k, &s.path.display().to_string(), &points)?;
+            let done = read.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            if let Some(p) = &opts.progress {
+                p(done, steps);
+            }
+            Ok(cloud)
+        })
+        .collect();
+    // The first station's error in input order, whichever failed first.
+    let clouds = clouds.into_iter().collect::<Result<Vec<Cloud>>>()?;
     let poses: Vec<Pose> = stations.iter().map(|s| s.rig.pose).collect();
     let names: Vec<String> = stations
         .iter()
@@ -412,29 +407,7 @@ fn prepare(station: usize, name: &str, points: &[Point]) -> Result<Cloud> {
         }
         .into());
     }
-    let cloud = Cloud::new(points);
-    let walls = cloud
-        .features
-        .iter()
-        .filter(|f| f.normal.z.abs() < 0.25)
-        .count();
-    let turned = cloud.features.iter().any(|a| {
-        cloud.features.iter().any(|b| {
-            a.normal.z.abs() < 0.25
-                && b.normal.z.abs() < 0.25
-                && a.normal.cross(b.normal).z.abs() > 0.5
-        })
-    });
-    if !turned {
-        return Err(RegisterError::TooFewPlanes {
-            station,
-            scan: name.to_owned(),
-            walls,
-            planes: cloud.features.len(),
-        }
-        .into());
-    }
-    Ok(cloud)
+    Ok(Cloud::new(points))
 }
 
 /// The levelling of a rig's pose: its pitch and roll.
@@ -489,25 +462,78 @@ fn solve(
         })
         .collect();
     // Every pair at once (each is independent); pairs of two placed stations are not
-    // searched, nor refined.
+    // searched, nor refined. First by the room's planes, where both stations show two walls
+    // that turn; then by local features, the pairs the planes left without a fit. The features
+    // are found before that search, for the stations it needs, all at once: found lazily within
+    // it, a station's could be asked for by the very thread finding them (rayon's threads take
+    // on other work while they wait).
     let todo: Vec<(usize, usize)> = (0..n)
         .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
         .filter(|&(i, j)| !(fixed[i] && fixed[j]))
         .collect();
     step += n * (n - 1) / 2 - todo.len();
     let searched = std::sync::atomic::AtomicUsize::new(step);
-    let found: Vec<(usize, usize, Pair)> = todo
+    let searched_one = || {
+        let done = searched.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        if let Some(p) = &opts.progress {
+            p(done, steps);
+        }
+    };
+    let by_planes: Vec<Option<Pair>> = todo
         .par_iter()
         .map(|&(i, j)| {
             opts.cancel.check()?;
-            let pair = search_pair(&refs, i, j, &levels, opts.dof);
-            let done = searched.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            if let Some(p) = &opts.progress {
-                p(done, steps);
+            let pair = (clouds[i].walled() && clouds[j].walled())
+                .then(|| search_pair(&refs, i, j, &levels, opts.dof, Search::Planes))
+                .filter(|p| !matches!(p, Pair::Nothing));
+            if pair.is_some() {
+                searched_one();
             }
-            Ok((i, j, pair))
+            Ok(pair)
         })
         .collect::<Result<_>>()?;
+    let left: Vec<usize> = (0..todo.len())
+        .filter(|&k| by_planes[k].is_none())
+        .collect();
+    let mut needed = vec![false; n];
+    for &k in &left {
+        needed[todo[k].0] = true;
+        needed[todo[k].1] = true;
+    }
+    let keys: Vec<Option<fpfh::Keypoints>> = if left.is_empty() {
+        (0..n).map(|_| None).collect()
+    } else {
+        let voxel = fpfh::site_voxel(&clouds);
+        clouds
+            .par_iter()
+            .zip(&needed)
+            .map(|(c, need)| need.then(|| fpfh::keypoints(&c.fine, voxel)))
+            .collect()
+    };
+    let by_features: Vec<(usize, Pair)> = left
+        .par_iter()
+        .map(|&k| {
+            opts.cancel.check()?;
+            let (i, j) = todo[k];
+            // Every station a pair left is in has its features.
+            let pair = match (&keys[i], &keys[j]) {
+                (Some(ki), Some(kj)) => {
+                    search_pair(&refs, i, j, &levels, opts.dof, Search::Features(ki, kj))
+                }
+                _ => Pair::Nothing,
+            };
+            searched_one();
+            Ok((k, pair))
+        })
+        .collect::<Result<_>>()?;
+    let mut found: Vec<Option<Pair>> = by_planes;
+    for (k, pair) in by_features {
+        found[k] = Some(pair);
+    }
+    let found = todo
+        .iter()
+        .zip(found)
+        .map(|(&(i, j), p)| (i, j, p.unwrap_or(Pair::Nothing)));
     step += todo.len();
     let mut pairs = Vec::new();
     let mut ambiguous: Vec<(usize, usize, Vec<CandidatePose>)> = Vec::new();
@@ -719,16 +745,49 @@ enum Pair {
     Nothing,
 }
 
+/// Where a pair's hypotheses come from.
+enum Search<'a> {
+    /// The room's planes.
+    Planes,
+    /// The two stations' local features.
+    Features(&'a fpfh::Keypoints, &'a fpfh::Keypoints),
+}
+
 /// Searches the pose of `j` against `i` (`i` at its rig's levelling, yaw zero), refines the
 /// best hypotheses and judges them.
-fn search_pair(clouds: &[&Cloud], i: usize, j: usize, levels: &[DMat3], dof: Dof) -> Pair {
+fn search_pair(
+    clouds: &[&Cloud],
+    i: usize,
+    j: usize,
+    levels: &[DMat3],
+    dof: Dof,
+    by: Search,
+) -> Pair {
     let ti = Rigid {
         r: levels[i],
         t: DVec3::ZERO,
     };
     let (ci, cj) = (clouds[i], clouds[j]);
+    let starts = match by {
+        Search::Planes => coarse::candidates(ci, &ti, cj, levels[j], TRIED),
+        Search::Features(ki, kj) => fpfh::candidates(ki, &ti, kj, levels[j], dof, TRIED),
+    };
+    judge(ci, cj, ti, starts, i, j, dof)
+}
+
+/// Refines the hypotheses `starts` of station `j`'s pose against `i` (at `ti`) and judges
+/// them: none that fits, one, or several that fit as well.
+fn judge(
+    ci: &Cloud,
+    cj: &Cloud,
+    ti: Rigid,
+    starts: Vec<Rigid>,
+    i: usize,
+    j: usize,
+    dof: Dof,
+) -> Pair {
     let mut fits: Vec<(Rigid, f64, f64)> = Vec::new();
-    for start in coarse::candidates(ci, &ti, cj, levels[j], TRIED) {
+    for start in starts {
         let mut poses = [ti, start];
         let two = [ci, cj];
         let problem = icp::Problem {
