@@ -17,13 +17,22 @@ pub fn load_rig(path: Option<&Path>, cancel: &Cancel) -> Result<Rig> {
     })
 }
 
-/// One rig per input: the one `--rig` for all, or one `--rig` each.
-pub fn rigs(rigs: &[PathBuf], inputs: usize, cancel: &Cancel) -> Result<Vec<Rig>> {
-    pantilt::rigs_per_scan(rigs, inputs)
-        .context("--rig")?
+/// One rig file per input (none: the default rig): the one `--rig` for all, or one each.
+pub fn rig_paths(rigs: &[PathBuf], inputs: usize) -> Result<Vec<Option<PathBuf>>> {
+    pantilt::rigs_per_scan(rigs, inputs).context("--rig")
+}
+
+/// The rigs of `paths` ([`rig_paths`]).
+pub fn load_rigs(paths: &[Option<PathBuf>], cancel: &Cancel) -> Result<Vec<Rig>> {
+    paths
         .iter()
         .map(|p| load_rig(p.as_deref(), cancel))
         .collect()
+}
+
+/// One rig per input: the one `--rig` for all, or one `--rig` each.
+pub fn rigs(rigs: &[PathBuf], inputs: usize, cancel: &Cancel) -> Result<Vec<Rig>> {
+    load_rigs(&rig_paths(rigs, inputs)?, cancel)
 }
 
 /// What a command reads of a site file (`--site`, `--add`): the site, its stations, and the

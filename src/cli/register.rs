@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pantilt::{Cancel, Outputs, RegisterOptions, Registration, Site, Station};
 
 use super::args::Register;
-use super::inputs::{files, input_options, rigs, site};
+use super::inputs::{files, input_options, load_rigs, rig_paths, site};
 
 /// The plan's longer side, pixels.
 const PREVIEW_SIZE: u32 = 1024;
@@ -35,10 +35,13 @@ pub fn run(r: Register, cancel: &Cancel) -> Result<()> {
         outputs.claim(preview, "PNG")?;
     }
     let input = input_options(&r.read);
+    // The rig files once: the stations' rigs are loaded from them, and the site file names
+    // them.
+    let paths = rig_paths(&r.rig, r.inputs.len())?;
     let stations: Vec<Station> = r
         .inputs
         .iter()
-        .zip(rigs(&r.rig, r.inputs.len(), cancel)?)
+        .zip(load_rigs(&paths, cancel)?)
         .map(|(path, rig)| Station {
             path: path.clone(),
             rig,
@@ -75,7 +78,7 @@ pub fn run(r: Register, cancel: &Cancel) -> Result<()> {
     let new: Vec<_> = r
         .inputs
         .iter()
-        .zip(pantilt::rigs_per_scan(&r.rig, r.inputs.len()).context("--rig")?)
+        .zip(paths)
         .map(|(p, rig)| (p.clone(), rig, input.clone()))
         .collect();
     let site = Site::adding(added.site.as_ref(), &new, &reg)?;
