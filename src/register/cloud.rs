@@ -185,21 +185,29 @@ fn to_d(p: &Point) -> DVec3 {
     DVec3::new(p.x as f64, p.y as f64, p.z as f64)
 }
 
-/// The plane of a point's neighbours, if they lie on one.
-fn local_plane(near: impl Iterator<Item = DVec3>) -> Option<Patch> {
-    let (mut n, mut sum, mut outer) = (0.0, Vector3::zeros(), Matrix3::zeros());
-    for p in near {
+/// The count, mean and eigen-decomposed covariance of `points`: the plane through them is
+/// the mean and the least eigenvalue's vector.
+pub(crate) fn scatter(
+    points: impl Iterator<Item = DVec3>,
+) -> (f64, Vector3<f64>, SymmetricEigen<f64, nalgebra::U3>) {
+    let (mut n, mut sum, mut outer) = (0.0f64, Vector3::zeros(), Matrix3::zeros());
+    for p in points {
         let x = Vector3::new(p.x, p.y, p.z);
         n += 1.0;
         sum += x;
         outer += x * x.transpose();
     }
+    let mean = sum / n.max(1.0);
+    let cov = outer / n.max(1.0) - mean * mean.transpose();
+    (n, mean, SymmetricEigen::new(cov))
+}
+
+/// The plane of a point's neighbours, if they lie on one.
+fn local_plane(near: impl Iterator<Item = DVec3>) -> Option<Patch> {
+    let (n, mean, eig) = scatter(near);
     if n < 5.0 {
         return None;
     }
-    let mean = sum / n;
-    let cov = outer / n - mean * mean.transpose();
-    let eig = SymmetricEigen::new(cov);
     let k = eig.eigenvalues.imin();
     let total = eig.eigenvalues.sum();
     // NaN (points on top of each other) fails the first test too.

@@ -10,12 +10,12 @@
 
 use glam::{DMat3, DVec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
-use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::num::NonZero;
 
-use super::cloud::Cloud;
+use super::cloud::{scatter, Cloud};
 use super::coarse::same_pose;
 use super::rigid::Rigid;
 use super::Dof;
@@ -303,19 +303,10 @@ fn tree3(points: &[DVec3]) -> ImmutableKdTree<f32, 3> {
 
 /// The unit normal of the plane nearest `near` (three points at least, not on a line).
 fn normal(near: impl Iterator<Item = DVec3>) -> Option<DVec3> {
-    let (mut n, mut sum, mut outer) = (0.0, Vector3::zeros(), Matrix3::zeros());
-    for p in near {
-        let x = Vector3::new(p.x, p.y, p.z);
-        n += 1.0;
-        sum += x;
-        outer += x * x.transpose();
-    }
+    let (n, _, eig) = scatter(near);
     if n < 3.0 {
         return None;
     }
-    let mean = sum / n;
-    let cov = outer / n - mean * mean.transpose();
-    let eig = SymmetricEigen::new(cov);
     let mut order = [0, 1, 2];
     order.sort_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]));
     // Points on a line (or one point) have no plane; NaN (points on top of each other) none.

@@ -160,6 +160,20 @@ impl Problem<'_> {
             .collect()
     }
 
+    /// A match's nonzero Jacobian terms, `(parameter, ∂r/∂parameter)`, of the free stations of
+    /// its edge.
+    fn entries(&self, mt: &Match, slots: &[Option<usize>], out: &mut Vec<(usize, f64)>) {
+        let m = self.params();
+        let (s, t) = self.edges[mt.edge as usize];
+        out.clear();
+        for (station, j) in [(s, &mt.js), (t, &mt.jt)] {
+            if let Some(o) = slots[station] {
+                let j = self.pick(j);
+                out.extend((0..m).map(|k| (o + k, j[k])));
+            }
+        }
+    }
+
     /// The parameters of one station's six that the search frees.
     fn pick(&self, j: &[f64; 6]) -> [f64; 6] {
         match self.dof {
@@ -176,7 +190,6 @@ impl Problem<'_> {
         scale: f64,
         loss: Loss,
     ) -> (DMatrix<f64>, DVector<f64>, f64) {
-        let m = self.params();
         let huber = loss == Loss::Huber;
         matches
             .par_chunks(4096)
@@ -191,20 +204,8 @@ impl Problem<'_> {
                         continue;
                     }
                     cost += w * mt.r * mt.r;
-                    let (s, t) = self.edges[mt.edge as usize];
-                    entries.clear();
-                    for (station, j) in [(s, &mt.js), (t, &mt.jt)] {
-                        if let Some(o) = slots[station] {
-                            let j = self.pick(j);
-                            entries.extend((0..m).map(|k| (o + k, j[k])));
-                        }
-                    }
-                    for &(a, ja) in &entries {
-                        g[a] += w * ja * mt.r;
-                        for &(b, jb) in &entries {
-                            h[(a, b)] += w * ja * jb;
-                        }
-                    }
+                    self.entries(mt, slots, &mut entries);
+                    add_terms(&mut g, &mut h, &entries, w * mt.r, w);
                 }
                 (h, g, cost)
             })
@@ -293,7 +294,6 @@ impl Problem<'_> {
         let (h, _, _) = self.normal_equations(&matches, slots, n, scale, Loss::Tukey);
         // Per cell: the gradient and the robust cost's Hessian of its residuals (in parallel
         // over the matches, then in the cells' order, so that the sums are the same each run).
-        let m = self.params();
         let cells: Cells = matches
             .par_chunks(8192)
             .map(|chunk| {
@@ -311,20 +311,8 @@ impl Problem<'_> {
                     let (g, b) = cells
                         .entry(key)
                         .or_insert_with(|| (DVector::zeros(n), DMatrix::zeros(n, n)));
-                    let (s, t) = self.edges[mt.edge as usize];
-                    entries.clear();
-                    for (station, j) in [(s, &mt.js), (t, &mt.jt)] {
-                        if let Some(o) = slots[station] {
-                            let j = self.pick(j);
-                            entries.extend((0..m).map(|k| (o + k, j[k])));
-                        }
-                    }
-                    for &(a, ja) in &entries {
-                        g[a] += w * ja * mt.r;
-                        for &(bb, jb) in &entries {
-                            b[(a, bb)] += c * ja * jb;
-                        }
-                    }
+                    self.entries(mt, slots, &mut entries);
+                    add_terms(g, b, &entries, w * mt.r, c);
                 }
                 cells
             })
@@ -408,6 +396,22 @@ impl Problem<'_> {
             rms,
             overlap,
             reach,
+        }
+    }
+}
+
+/// Adds a match's terms: `gradient · J` to `g` and `curvature · J Jᵀ` to `h`.
+fn add_terms(
+    g: &mut DVector<f64>,
+    h: &mut DMatrix<f64>,
+    entries: &[(usize, f64)],
+    gradient: f64,
+    curvature: f64,
+) {
+    for &(a, ja) in entries {
+        g[a] += gradient * ja;
+        for &(b, jb) in entries {
+            h[(a, b)] += curvature * ja * jb;
         }
     }
 }
