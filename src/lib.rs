@@ -94,7 +94,7 @@ pub use calibrate::{
     FittedTerm, KeptTerm, PlaneFit, Term,
 };
 pub use camera::{Basis, Camera, CameraError};
-pub use cancel::{Cancel, Poll};
+pub use cancel::Cancel;
 pub use convert::{
     convert, convert_file, convert_file_on, convert_files, rigs_per_scan, ConvertOptions, Counts,
     Frame, Policy, ScanError, Station,

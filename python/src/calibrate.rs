@@ -50,8 +50,10 @@ pub(crate) fn calibrate(
             .collect::<Result<_, _>>()
             .map_err(|e: String| value_err(e))?;
     }
-    let (cal, _) = py
-        .detach(|| open().and_then(|s| pantilt::calibrate_source(s, &start, &opts)))
+    let (cal, _) = run
+        .detach(py, || {
+            open().and_then(|s| pantilt::calibrate_source(s, &start, &opts))
+        })
         .map_err(|e| run.err(e))?;
     let terms = PyList::empty(py);
     for t in &cal.terms {

@@ -305,8 +305,8 @@ pub(crate) fn read<'py>(
         r#where,
     )?;
     let run = Interruptible::new();
-    let (samples, summary) = py
-        .detach(|| pantilt::read_samples(&path, &opts, &run.cancel))
+    let (samples, summary) = run
+        .detach(py, || pantilt::read_samples(&path, &opts, &run.cancel))
         .map_err(|e| run.err(e))?;
     let counts = read_counts(&summary);
     warn_bad_lines(
@@ -487,8 +487,8 @@ pub(crate) fn convert(
             })
             .collect(),
     };
-    let counts = py
-        .detach(|| {
+    let counts = run
+        .detach(py, || {
             with_backend(kind, |b| {
                 pantilt::convert_files(&stations, &output, b, &opts)
             })

@@ -97,8 +97,8 @@ pub(crate) fn render<'py>(
     let a = samples_array(py, samples)?;
     let s: &[Sample] = bytemuck::cast_slice(a.as_slice().map_err(|e| value_err(e.to_string()))?);
     let run = Interruptible::new();
-    let image = py
-        .detach(|| {
+    let image = run
+        .detach(py, || {
             with_backend(kind, |b| {
                 let mut r = Renderer::new(b, &camera, &rig)?;
                 for part in s.chunks(4 * DEFAULT_CHUNK) {
@@ -162,8 +162,8 @@ pub(crate) fn range_image(
         tilt_step,
         cancel: run.cancel.clone(),
     };
-    let range = py
-        .detach(|| pantilt::range_image(&|| open(), &rig, &opts))
+    let range = run
+        .detach(py, || pantilt::range_image(&|| open(), &rig, &opts))
         .map_err(|e| run.err(e))?;
     let g = range.grid;
     let image = range.depth_image();

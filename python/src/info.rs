@@ -104,8 +104,8 @@ pub(crate) fn info(
     };
     let rig = rig_of(rig);
     let run = Interruptible::new();
-    let info = py
-        .detach(|| {
+    let info = run
+        .detach(py, || {
             let source = pantilt::Source::open(&path, &opts)?;
             pantilt::scan_info(source, &rig, &mut Backend::cpu(), &run.cancel)
         })

@@ -95,7 +95,7 @@ impl PyRig {
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyRig> {
         let run = Interruptible::new();
-        py.detach(|| Rig::load_with(&path, &run.cancel))
+        run.detach(py, || Rig::load_with(&path, &run.cancel))
             .map(|rig| PyRig { rig })
             .map_err(|e| run.err(e))
     }

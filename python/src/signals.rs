@@ -1,50 +1,67 @@
-//! Ctrl-C while pantilt works with the GIL released: the library's cancel token polls
-//! Python's signal handlers (the GIL taken for a moment, at most every 20 ms), and the
-//! `KeyboardInterrupt` they raise ends the run within that, its partial output removed.
+//! Ctrl-C while pantilt works with the GIL released. Python runs signal handlers on its main
+//! thread only, and the library checks its cancel token on whatever threads do the work (rayon's
+//! workers, mostly), so the work runs on a thread of its own while the calling thread waits,
+//! running the signal handlers every 20 ms. The `KeyboardInterrupt` one raises cancels the
+//! token; the run ends at its next check, its partial output removed, and the exception is
+//! what the call raises.
 
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::sync::Mutex;
+use std::time::Duration;
 
 use pantilt::Cancel;
 use pyo3::{PyErr, Python};
 
 use crate::errors::py_err;
 
-/// How often the poll takes the GIL to run the signal handlers, milliseconds.
-const EVERY_MS: u64 = 20;
+/// How often the waiting thread takes the GIL to run the signal handlers.
+const EVERY: Duration = Duration::from_millis(20);
 
 /// A cancel token for one call, and the exception a signal handler raised, if any.
+#[derive(Default)]
 pub(crate) struct Interruptible {
     pub(crate) cancel: Cancel,
-    raised: Arc<Mutex<Option<PyErr>>>,
+    raised: Mutex<Option<PyErr>>,
 }
 
 impl Interruptible {
     pub(crate) fn new() -> Interruptible {
-        let raised: Arc<Mutex<Option<PyErr>>> = Arc::default();
-        let slot = raised.clone();
-        let start = Instant::now();
-        let last = AtomicU64::new(0);
-        let poll = move || {
-            let now = start.elapsed().as_millis() as u64;
-            if now.saturating_sub(last.load(Ordering::Relaxed)) < EVERY_MS {
-                return false;
-            }
-            last.store(now, Ordering::Relaxed);
-            // Signal handlers run on the main thread only; elsewhere this returns Ok.
-            match Python::attach(|py| py.check_signals()) {
-                Ok(()) => false,
-                Err(e) => {
-                    *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some(e);
-                    true
+        Interruptible::default()
+    }
+
+    /// Runs `work` with the GIL released, on a scoped thread, while this thread runs the
+    /// signal handlers until it returns. A panic in `work` carries on here.
+    pub(crate) fn detach<T: Send>(&self, py: Python<'_>, work: impl FnOnce() -> T + Send) -> T {
+        py.detach(|| {
+            let waiting = std::thread::current();
+            std::thread::scope(|s| {
+                let worker = s.spawn(move || {
+                    // Wakes the waiting thread as soon as the work is done, not at its next poll.
+                    struct Wake(std::thread::Thread);
+                    impl Drop for Wake {
+                        fn drop(&mut self) {
+                            self.0.unpark();
+                        }
+                    }
+                    let _wake = Wake(waiting);
+                    work()
+                });
+                while !worker.is_finished() {
+                    std::thread::park_timeout(EVERY);
+                    if worker.is_finished() || self.cancel.is_cancelled() {
+                        continue;
+                    }
+                    // On a thread other than Python's main one this does nothing: a call made
+                    // from a Python thread is interrupted only by cancelling it from the main one.
+                    if let Err(e) = Python::attach(|py| py.check_signals()) {
+                        *self.raised.lock().unwrap_or_else(|e| e.into_inner()) = Some(e);
+                        self.cancel.cancel();
+                    }
                 }
-            }
-        };
-        Interruptible {
-            cancel: Cancel::with_poll(Arc::new(poll)),
-            raised,
-        }
+                worker
+                    .join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+            })
+        })
     }
 
     /// A library error as Python's: the exception the signal handler raised, for a run it

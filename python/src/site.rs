@@ -126,7 +126,7 @@ pub(crate) fn register(
     let site = add.map(crate::files::site_of).transpose()?;
     let run = Interruptible::new();
     let cancel = run.cancel.clone();
-    let result = py.detach(|| -> pantilt::Result<(Site, pantilt::Registration)> {
+    let result = run.detach(py, || -> pantilt::Result<(Site, pantilt::Registration)> {
         let known = match &site {
             Some(site) => site.stations(&cancel)?,
             None => Vec::new(),

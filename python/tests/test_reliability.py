@@ -62,6 +62,23 @@ def test_ctrl_c_stops_a_read(tmp_path):
     assert seconds < 1.0, seconds
 
 
+def test_ctrl_c_stops_a_register(tmp_path):
+    # Registration works on rayon's threads only (the stations read side by side, the pairs
+    # searched): the signal is seen on the main thread and must still stop them.
+    import numpy as np
+    from test_site import station_scan, write
+
+    rng = np.random.default_rng(5)
+    spots = [([0.0, 0.0, 0.0], 0.0), ([1.6, 1.2, 0.05], 35.0), ([-1.4, -0.9, -0.1], -120.0),
+             ([2.0, -1.0, 0.0], 80.0), ([-1.0, 1.5, 0.1], 170.0)]
+    for k, (position, yaw) in enumerate(spots):
+        write(tmp_path / f"s{k}.csv", station_scan(rng, position, yaw))
+    scans = [f"s{k}.csv" for k in range(len(spots))]
+    seconds, code, out, err = run_and_interrupt(tmp_path, f"pantilt.register({scans!r})", after=0.5)
+    assert code == 7 and "KeyboardInterrupt" in out, err
+    assert seconds < 1.0, seconds
+
+
 def test_a_read_beyond_memory_is_a_memory_error(tmp_path):
     # Under a limit on the address space (Linux overcommits otherwise), reading an endless
     # input raises MemoryError where Python code can catch it, instead of aborting.
