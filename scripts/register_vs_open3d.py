@@ -11,8 +11,11 @@ writing the site file). Open3D: the whole pipeline as its tutorial builds it, on
 clouds as PLY (written beforehand by `pantilt convert`, not timed): reading, voxel
 down-sampling, normals, FPFH, RANSAC on feature matches, point-to-plane ICP, each station
 against station 0, at voxel sizes of 5, 10 and 20 cm; the best voxel size of each site is
-the one reported. A station's error is the RMS displacement of its own points placed by the
-fitted pose against the true one. Runs are interleaved.
+the one reported. Open3D is timed twice: the pipeline's calls inside this process, and the
+whole script as a process of its own at the best voxel size (`python3`, `import open3d`, the
+same pipeline: what the issue compares with the whole `pantilt register` process). A
+station's error is the RMS displacement of its own points placed by the fitted pose against
+the true one. Runs are interleaved.
 
     python3 scripts/register_vs_open3d.py [--pantilt target/release/pantilt] [--sites 3]
     python3 scripts/register_vs_open3d.py --write-site big --stations 10 --step 0.2
@@ -181,13 +184,22 @@ def main():
                               for k, m in enumerate(poses))
                     if best is None or err < best[1]:
                         best = (voxel, err, t_o3d)
-                rows.append((n, seed, err_p, t_pantilt, *best))
+                # The whole Open3D script as a process, at the best voxel: interpreter, import,
+                # reading and registering, as a user runs it.
+                here = os.path.dirname(os.path.abspath(__file__))
+                job = (f"import sys; sys.path.insert(0, {here!r}); import open3d as o3d; "
+                       f"o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error); "
+                       f"import register_vs_open3d as r; r.open3d_register(o3d, {plys!r}, {best[0]!r})")
+                t = time.perf_counter()
+                subprocess.run([sys.executable, "-c", job], check=True)
+                t_script = time.perf_counter() - t
+                rows.append((n, seed, err_p, t_pantilt, *best, t_script))
                 print(f"{n} stations, site {seed}: pantilt {err_p * 1e3:.2f} mm in {t_pantilt:.2f} s; "
-                      f"Open3D best at {best[0] * 100:.0f} cm: {best[1] * 1e3:.2f} mm in {best[2]:.2f} s", flush=True)
-    print("\n| stations | site | pantilt worst station | pantilt time | Open3D best voxel | Open3D worst station | Open3D time | speed-up |")
-    print("|---|---|---|---|---|---|---|---|")
-    for n, seed, ep, tp, vox, eo, to in rows:
-        print(f"| {n} | {seed} | {ep * 1e3:.2f} mm | {tp:.2f} s | {vox * 100:.0f} cm | {eo * 1e3:.1f} mm | {to:.2f} s | {to / tp:.1f}× |")
+                      f"Open3D best at {best[0] * 100:.0f} cm: {best[1] * 1e3:.2f} mm in {best[2]:.2f} s (the whole script {t_script:.2f} s)", flush=True)
+    print("\n| stations | site | pantilt worst station | pantilt process | Open3D best voxel | Open3D worst station | Open3D calls | Open3D script | speed-up (script, calls) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for n, seed, ep, tp, vox, eo, to, ts in rows:
+        print(f"| {n} | {seed} | {ep * 1e3:.2f} mm | {tp:.2f} s | {vox * 100:.0f} cm | {eo * 1e3:.1f} mm | {to:.2f} s | {ts:.2f} s | {ts / tp:.1f}×, {to / tp:.1f}× |")
 
 
 if __name__ == "__main__":

@@ -103,14 +103,22 @@ pub(crate) fn find_planes(
             let n = normal.normalize();
             picks.push((n, -n.dot(pts[i])));
         }
+        // The active points' coordinates side by side, so that counting a pick's inliers is
+        // a straight pass the compiler vectorises (the same sums as `n.dot(p) + c`).
+        let (xs, ys, zs): (Vec<f64>, Vec<f64>, Vec<f64>) = idx
+            .iter()
+            .map(|&i| (pts[i].x, pts[i].y, pts[i].z))
+            .collect();
         let best = picks
             .par_iter()
             .enumerate()
             .map(|(k, &(n, c))| {
-                let count = idx
+                let count: usize = xs
                     .iter()
-                    .filter(|&&q| (n.dot(pts[q]) + c).abs() < tau)
-                    .count();
+                    .zip(&ys)
+                    .zip(&zs)
+                    .map(|((x, y), z)| ((n.x * x + n.y * y + n.z * z + c).abs() < tau) as usize)
+                    .sum();
                 (count, std::cmp::Reverse(k), n, c)
             })
             .max_by_key(|b| (b.0, b.1))

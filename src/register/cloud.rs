@@ -17,10 +17,13 @@ use super::rigid::Rigid;
 use crate::calibrate::planes::find_planes;
 use crate::sample::Point;
 
-/// Sources a station contributes to the fit, at most. With 60 k points the fit's statistical
-/// error (1 cm noise: about 0.05 mm and 0.001°) is far below what the scene's sampling leaves,
-/// and the fit's time no longer grows with the scan's size.
-pub(crate) const FINE: usize = 60_000;
+/// Sources a station contributes to the fit, at most (every k-th point; each one's local plane
+/// still fitted on the full-resolution points). With 30 k the fit's statistical error (1 cm
+/// noise: under 0.1 mm and 0.002°) is far below what the scene's sampling leaves, and the
+/// fit's time no longer grows with the scan's size. Against 60 k, over 18 hobby stations and
+/// 12 in a cave (seeds 201–206): the same errors in rooms (0.14–0.90 mm against 0.15–0.90),
+/// smaller in the cave (1.8–4.3 mm against 2.0–5.0), the prepare and the last step halved.
+pub(crate) const FINE: usize = 30_000;
 /// Neighbours of a target's local plane.
 const NEIGHBOURS: usize = 12;
 /// The largest share of a local plane's variance along its normal: beyond it the patch is an

@@ -69,8 +69,9 @@ struct Match {
 pub(crate) struct Refined {
     /// The robust sigma of the point-to-plane residuals at the end, metres.
     pub scale: f64,
-    /// The covariance of the free stations' increments, in their parameter order.
-    pub cov: DMatrix<f64>,
+    /// The covariance of the free stations' increments, in their parameter order: of a
+    /// [`Problem::one_step`] only (the end's statistics), none for a fit on the way there.
+    pub cov: Option<DMatrix<f64>>,
     /// Per station: the RMS residual of its matched points and the share of its sources
     /// within three sigmas of another station's surface.
     pub rms: Vec<f64>,
@@ -270,28 +271,15 @@ impl Problem<'_> {
         self.finish(matches, &slots, n, scale, reach)
     }
 
-    fn unpick(&self, d: &[f64]) -> (DVec3, DVec3) {
-        match self.dof {
-            Dof::Four => (DVec3::new(0.0, 0.0, d[0]), DVec3::new(d[1], d[2], d[3])),
-            Dof::Six => (DVec3::new(d[0], d[1], d[2]), DVec3::new(d[3], d[4], d[5])),
-        }
-    }
-
-    fn finish(
+    /// The covariance of the free stations' increments from the matches of the last step.
+    fn covariance(
         &self,
-        matches: Vec<Match>,
+        matches: &[Match],
         slots: &[Option<usize>],
         n: usize,
         scale: f64,
-        reach: f64,
-    ) -> Refined {
-        let r: Vec<f32> = matches.iter().map(|m| m.r as f32).collect();
-        let scale = if matches.is_empty() {
-            scale
-        } else {
-            robust_scale(&r).max(MIN_SCALE)
-        };
-        let (h, _, _) = self.normal_equations(&matches, slots, n, scale, Loss::Tukey);
+    ) -> DMatrix<f64> {
+        let (h, _, _) = self.normal_equations(matches, slots, n, scale, Loss::Tukey);
         // Per cell: the gradient and the robust cost's Hessian of its residuals (in parallel
         // over the matches, then in the cells' order, so that the sums are the same each run).
         let cells: Cells = matches
@@ -332,7 +320,7 @@ impl Problem<'_> {
         let bread: DMatrix<f64> = cells
             .iter()
             .fold(DMatrix::zeros(n, n), |acc, (_, b)| acc + b);
-        let cov = match (bread.clone().try_inverse(), h.clone().try_inverse()) {
+        match (bread.clone().try_inverse(), h.clone().try_inverse()) {
             (Some(bi), Some(hi)) => {
                 // The cluster jackknife: how far the poses would move without each cell,
                 // (B − B_g)⁻¹ g_g, their spread scaled by (G − 1)/G.
@@ -359,7 +347,34 @@ impl Problem<'_> {
                 })
             }
             _ => DMatrix::from_element(n, n, f64::INFINITY),
+        }
+    }
+
+    fn unpick(&self, d: &[f64]) -> (DVec3, DVec3) {
+        match self.dof {
+            Dof::Four => (DVec3::new(0.0, 0.0, d[0]), DVec3::new(d[1], d[2], d[3])),
+            Dof::Six => (DVec3::new(d[0], d[1], d[2]), DVec3::new(d[3], d[4], d[5])),
+        }
+    }
+
+    fn finish(
+        &self,
+        matches: Vec<Match>,
+        slots: &[Option<usize>],
+        n: usize,
+        scale: f64,
+        reach: f64,
+    ) -> Refined {
+        let r: Vec<f32> = matches.iter().map(|m| m.r as f32).collect();
+        let scale = if matches.is_empty() {
+            scale
+        } else {
+            robust_scale(&r).max(MIN_SCALE)
         };
+        // The covariance only where it is reported: the one step on every source.
+        let cov = self
+            .one_step
+            .then(|| self.covariance(&matches, slots, n, scale));
         // Per station: each source point's best residual over its edges.
         let stations = self.clouds.len();
         let mut best: Vec<Vec<f64>> = self

@@ -63,8 +63,10 @@ const MAX_CONFLICT: f64 = 0.02;
 const AMBIGUOUS: f64 = 0.5;
 /// Coarse hypotheses refined for each pair.
 const TRIED: usize = 4;
-/// Source points each pairwise refinement uses.
-const PAIR_POINTS: usize = 2000;
+/// Source points each pairwise refinement uses: it only has to land a hypothesis in the right
+/// basin and judge its overlap (to a few per cent); the joint fit refines it. 1000 gave the
+/// same final errors as 2000 to 0.01 mm on the seeds above, in half the pair search's queries.
+const PAIR_POINTS: usize = 1000;
 /// Sources a station gives the joint refinement before its last passes on all of them.
 const JOINT_POINTS: usize = 5_000;
 
@@ -646,7 +648,12 @@ fn solve(
             } else {
                 // The free stations' parameters, in order.
                 let before = fixed[..s].iter().filter(|f| !**f).count();
-                sigma_of(&refined.cov, before * m, &poses[s], opts.dof)
+                sigma_of(
+                    refined.cov.as_ref().expect("one step's covariance"),
+                    before * m,
+                    &poses[s],
+                    opts.dof,
+                )
             };
             PlacedStation {
                 pose,
