@@ -1,8 +1,8 @@
-//! A station's cloud as registration holds it: a subsample of its points (the sources of the
-//! fit), the local plane at each of them fitted on the full-resolution points (the targets:
-//! fitting on all neighbours averages the range noise out of the surface a point is held to),
-//! a k-d tree over those planes' centres, the room's planes (the coarse search's features),
-//! and the nearest range it saw in each direction (what space it saw empty).
+//! A station's cloud as registration holds it: a subsample of its points (the targets), the
+//! local plane at each fitted on the full-resolution points (fitting on all neighbours averages
+//! the range noise out of the surface a point is held to), a k-d tree over those planes'
+//! centres, every k-th target as a source of the fit, the room's planes (the coarse search's
+//! features), and the nearest range it saw in each direction (what space it saw empty).
 //!
 //! The full cloud is held only while a station is prepared: what stays is a few megabytes a
 //! station whatever the scan's size.
@@ -17,13 +17,16 @@ use super::rigid::Rigid;
 use crate::calibrate::planes::find_planes;
 use crate::sample::Point;
 
-/// Sources a station contributes to the fit, at most (every k-th point; each one's local plane
-/// still fitted on the full-resolution points). With 30 k the fit's statistical error (1 cm
-/// noise: under 0.1 mm and 0.002°) is far below what the scene's sampling leaves, and the
-/// fit's time no longer grows with the scan's size. Against 60 k, over 18 hobby stations and
-/// 12 in a cave (seeds 201–206): the same errors in rooms (0.14–0.90 mm against 0.15–0.90),
-/// smaller in the cave (1.8–4.3 mm against 2.0–5.0), the prepare and the last step halved.
+/// Sources a station contributes to the fit, at most: every k-th of its targets. With 30 k
+/// the fit's statistical error (1 cm noise: under 0.1 mm and 0.002°) is far below what the
+/// scene's sampling leaves, and the fit's time no longer grows with the scan's size; against
+/// 60 k the tests' errors were the same (seeds 201–206) and the last step's queries halve.
 pub(crate) const FINE: usize = 30_000;
+/// Targets (local planes) a station offers, at most: denser than the sources, for a far wall's
+/// targets 2° apart on a 1° scan leave its sources beyond the matching reach, and the overlap
+/// that judges a pair's hypotheses (and tells a bare room's half turn from its true pose) falls
+/// with them.
+const TARGETS: usize = 60_000;
 /// Neighbours of a target's local plane.
 const NEIGHBOURS: usize = 12;
 /// The largest share of a local plane's variance along its normal: beyond it the patch is an
@@ -53,14 +56,15 @@ pub(crate) struct Feature {
 pub(crate) struct Cloud {
     /// Valid points the scan gave.
     pub count: usize,
-    /// The sources: every point, or every k-th in scan order (an even spread).
+    /// The sources: every point, or every k-th in scan order (an even spread), at most FINE.
     pub fine: Vec<DVec3>,
     /// The normal of each source's local plane; zero where it lies on none (an edge, a
     /// corner, clutter): such a source is held to no surface, for the nearest patch of a
     /// wall beside an edge pulls it sideways by the sampling's pattern, the same way in every
     /// room, and no covariance sees it.
     pub normals: Vec<DVec3>,
-    /// The targets: the local planes at the sources that lie on a surface.
+    /// The targets: the local planes at every point (or every k-th, at most TARGETS) that
+    /// lie on a surface.
     pub patches: Vec<Patch>,
     tree: ImmutableKdTree<f32, 3>,
     pub features: Vec<Feature>,
@@ -73,10 +77,10 @@ impl Cloud {
     pub(crate) fn new(points: &[Point]) -> Cloud {
         let raw: &[[f32; 3]] = bytemuck::cast_slice(points);
         let all = ImmutableKdTree::<f32, 3>::new_from_slice(raw).expect("finite points");
-        let stride = points.len().div_ceil(FINE).max(1);
-        let fine: Vec<DVec3> = points.iter().step_by(stride).map(to_d).collect();
+        let stride = points.len().div_ceil(TARGETS).max(1);
+        let targets: Vec<DVec3> = points.iter().step_by(stride).map(to_d).collect();
         let k = NonZero::new(NEIGHBOURS.min(points.len()).max(1)).expect("non-zero");
-        let planes: Vec<Option<Patch>> = fine
+        let planes: Vec<Option<Patch>> = targets
             .par_iter()
             .map(|p| {
                 let q = [p.x as f32, p.y as f32, p.z as f32];
@@ -87,8 +91,12 @@ impl Cloud {
                 local_plane(near.iter().map(|n| to_d(&points[n.item as usize])))
             })
             .collect();
+        // The sources: every k-th target (an even spread in scan order), with its normal.
+        let every = targets.len().div_ceil(FINE).max(1);
+        let fine: Vec<DVec3> = targets.iter().step_by(every).copied().collect();
         let normals = planes
             .iter()
+            .step_by(every)
             .map(|p| p.map_or(DVec3::ZERO, |p| p.normal))
             .collect();
         let patches: Vec<Patch> = planes.into_iter().flatten().collect();
