@@ -269,11 +269,11 @@ fn hobby_site_of_four_stations() {
     let room = Furnished::workshop();
     let site = site(&mut rng, &room, 4, 1.0, 0.01, 0.0);
     let reg = register(&site, Dof::Four).unwrap_or_else(|e| panic!("seed {seed}: {}", e.chain()));
-    // Yaw within 4 sigmas, as the issue asks; position within 6, not 4: over 53 stations of
-    // 18 seeds the worst of the three axes was a median of 1.5 sigmas (an honest sigma: 1.26)
-    // and one was 4.2 (5.2 with the joint fit settling on 10 000 points), the site's two other
-    // stations off the same way along the same axis: an error of station 0's surfaces that no
-    // covariance of residuals sees. The README says so.
+    // Yaw within 4 sigmas, as the issue asks; position within 6, not 4: over 228 stations of
+    // 76 seeds the worst of the three axes was a median of 1.43 sigmas (an honest sigma: 1.26)
+    // and one was 5.1 (seed 203), the site's two other stations off the same way along the
+    // same axis: a bias station 0's range noise brings (gone with its scan noise-free), which
+    // no covariance of residuals sees. The README says so.
     check_site("hobby", 0.005, Some((6.0, 4.0)), &site, &reg, seed);
 }
 
