@@ -5,6 +5,7 @@
 //! token; the run ends at its next check, its partial output removed, and the exception is
 //! what the call raises.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 use std::time::Duration;
 
@@ -32,22 +33,26 @@ impl Interruptible {
     /// signal handlers until it returns. A panic in `work` carries on here.
     pub(crate) fn detach<T: Send>(&self, py: Python<'_>, work: impl FnOnce() -> T + Send) -> T {
         py.detach(|| {
+            let done = AtomicBool::new(false);
             let waiting = std::thread::current();
             std::thread::scope(|s| {
-                let worker = s.spawn(move || {
-                    // Wakes the waiting thread as soon as the work is done, not at its next poll.
-                    struct Wake(std::thread::Thread);
-                    impl Drop for Wake {
+                let worker = s.spawn(|| {
+                    // Says the work is over (returned or panicked) and wakes the waiting
+                    // thread at once, not at its next poll. Not the thread's own end, which
+                    // comes after: waiting for that, a quick call took a poll's 20 ms.
+                    struct Over<'a>(&'a AtomicBool, std::thread::Thread);
+                    impl Drop for Over<'_> {
                         fn drop(&mut self) {
-                            self.0.unpark();
+                            self.0.store(true, Ordering::Release);
+                            self.1.unpark();
                         }
                     }
-                    let _wake = Wake(waiting);
+                    let _over = Over(&done, waiting);
                     work()
                 });
-                while !worker.is_finished() {
+                while !done.load(Ordering::Acquire) {
                     std::thread::park_timeout(EVERY);
-                    if worker.is_finished() || self.cancel.is_cancelled() {
+                    if done.load(Ordering::Acquire) || self.cancel.is_cancelled() {
                         continue;
                     }
                     // On a thread other than Python's main one this does nothing: a call made
