@@ -576,6 +576,17 @@ fn a_line_is_at_most_a_mebibyte() {
         err.contains("read 2, written 2, dropped 0, 1 bad line"),
         "{err}"
     );
+    // A line without an end is an error once it passes the limit, not a read without end
+    // (a station's scan held whole: no chunk of samples ever came to be counted).
+    std::fs::write(d.join("s.csv"), b"distance,pan,tilt\n1,0,0\n").unwrap();
+    let t = Instant::now();
+    let (ok, _, err) = run_cli(&["register", "/dev/zero", "s.csv", "-o", "site.toml"], d);
+    assert!(
+        !ok && err.contains("/dev/zero:1: the line is longer than 1048576 bytes"),
+        "{err}"
+    );
+    assert!(t.elapsed() < Duration::from_secs(20));
+    assert!(!d.join("site.toml").exists());
 }
 
 /// Waits for `child` to end within `limit` of `since`; its status and stderr.

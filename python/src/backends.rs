@@ -5,7 +5,7 @@ use std::sync::Mutex;
 use pantilt::{Backend, BackendKind, CpuKernel, GpuOptions};
 use pyo3::PyResult;
 
-use crate::errors::{py_err, value_err};
+use crate::errors::value_err;
 
 /// The backend a `backend=` keyword names.
 pub(crate) fn backend_kind(name: &str) -> PyResult<BackendKind> {
@@ -18,16 +18,15 @@ static BACKENDS: Mutex<Vec<(BackendKind, Backend)>> = Mutex::new(Vec::new());
 pub(crate) fn with_backend<T>(
     kind: BackendKind,
     f: impl FnOnce(&mut Backend) -> pantilt::Result<T>,
-) -> PyResult<pantilt::Result<T>> {
+) -> pantilt::Result<T> {
     let mut open = BACKENDS.lock().unwrap_or_else(|e| e.into_inner());
     let at = match open.iter().position(|(k, _)| *k == kind) {
         Some(at) => at,
         None => {
-            let b = Backend::open(kind, &GpuOptions::default(), CpuKernel::default())
-                .map_err(py_err)?;
+            let b = Backend::open(kind, &GpuOptions::default(), CpuKernel::default())?;
             open.push((kind, b));
             open.len() - 1
         }
     };
-    Ok(f(&mut open[at].1))
+    f(&mut open[at].1)
 }

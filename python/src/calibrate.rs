@@ -50,11 +50,10 @@ pub(crate) fn calibrate(
             .collect::<Result<_, _>>()
             .map_err(|e: String| value_err(e))?;
     }
-    let (cal, _) = run
-        .detach(py, || {
-            open().and_then(|s| pantilt::calibrate_source(s, &start, &opts))
-        })
-        .map_err(|e| run.err(e))?;
+    let cal = run.detach(py, || {
+        open().and_then(|s| pantilt::calibrate_source(s, &start, &opts))
+    });
+    let (cal, _) = run.finish(cal)?;
     let terms = PyList::empty(py);
     for t in &cal.terms {
         let d = PyDict::new(py);

@@ -305,9 +305,8 @@ pub(crate) fn read<'py>(
         r#where,
     )?;
     let run = Interruptible::new();
-    let (samples, summary) = run
-        .detach(py, || pantilt::read_samples(&path, &opts, &run.cancel))
-        .map_err(|e| run.err(e))?;
+    let read = run.detach(py, || pantilt::read_samples(&path, &opts, &run.cancel));
+    let (samples, summary) = run.finish(read)?;
     let counts = read_counts(&summary);
     warn_bad_lines(
         py,
@@ -487,13 +486,12 @@ pub(crate) fn convert(
             })
             .collect(),
     };
-    let counts = run
-        .detach(py, || {
-            with_backend(kind, |b| {
-                pantilt::convert_files(&stations, &output, b, &opts)
-            })
-        })?
-        .map_err(|e| run.err(e))?;
+    let counts = run.detach(py, || {
+        with_backend(kind, |b| {
+            pantilt::convert_files(&stations, &output, b, &opts)
+        })
+    });
+    let counts = run.finish(counts)?;
     warn_bad_lines(py, bad_lines, counts.bad_lines, &counts.bad_line_examples)?;
     counts_of(py, &counts, &paths[0])
 }

@@ -97,18 +97,17 @@ pub(crate) fn render<'py>(
     let a = samples_array(py, samples)?;
     let s: &[Sample] = bytemuck::cast_slice(a.as_slice().map_err(|e| value_err(e.to_string()))?);
     let run = Interruptible::new();
-    let image = run
-        .detach(py, || {
-            with_backend(kind, |b| {
-                let mut r = Renderer::new(b, &camera, &rig)?;
-                for part in s.chunks(4 * DEFAULT_CHUNK) {
-                    run.cancel.check()?;
-                    r.draw(part)?;
-                }
-                r.finish()
-            })
-        })?
-        .map_err(|e| run.err(e))?;
+    let image = run.detach(py, || {
+        with_backend(kind, |b| {
+            let mut r = Renderer::new(b, &camera, &rig)?;
+            for part in s.chunks(4 * DEFAULT_CHUNK) {
+                run.cancel.check()?;
+                r.draw(part)?;
+            }
+            r.finish()
+        })
+    });
+    let image = run.finish(image)?;
     image_array(py, image.width, image.height, image.metres)
 }
 
@@ -162,9 +161,8 @@ pub(crate) fn range_image(
         tilt_step,
         cancel: run.cancel.clone(),
     };
-    let range = run
-        .detach(py, || pantilt::range_image(&|| open(), &rig, &opts))
-        .map_err(|e| run.err(e))?;
+    let range = run.detach(py, || pantilt::range_image(&|| open(), &rig, &opts));
+    let range = run.finish(range)?;
     let g = range.grid;
     let image = range.depth_image();
     let grid = PyDict::new(py);

@@ -104,12 +104,11 @@ pub(crate) fn info(
     };
     let rig = rig_of(rig);
     let run = Interruptible::new();
-    let info = run
-        .detach(py, || {
-            let source = pantilt::Source::open(&path, &opts)?;
-            pantilt::scan_info(source, &rig, &mut Backend::cpu(), &run.cancel)
-        })
-        .map_err(|e| run.err(e))?;
+    let info = run.detach(py, || {
+        let source = pantilt::Source::open(&path, &opts)?;
+        pantilt::scan_info(source, &rig, &mut Backend::cpu(), &run.cancel)
+    });
+    let info = run.finish(info)?;
     let runs = PyDict::new(py);
     let mut run_column = None;
     if let Some((column, values)) = &info.runs {

@@ -95,9 +95,8 @@ impl PyRig {
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyRig> {
         let run = Interruptible::new();
-        run.detach(py, || Rig::load_with(&path, &run.cancel))
-            .map(|rig| PyRig { rig })
-            .map_err(|e| run.err(e))
+        let rig = run.detach(py, || Rig::load_with(&path, &run.cancel));
+        run.finish(rig).map(|rig| PyRig { rig })
     }
 
     /// The rig of a rig file's text.

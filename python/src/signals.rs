@@ -10,7 +10,7 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 use pantilt::Cancel;
-use pyo3::{PyErr, Python};
+use pyo3::{PyErr, PyResult, Python};
 
 use crate::errors::py_err;
 
@@ -69,14 +69,13 @@ impl Interruptible {
         })
     }
 
-    /// A library error as Python's: the exception the signal handler raised, for a run it
-    /// stopped.
-    pub(crate) fn err(&self, e: pantilt::Error) -> PyErr {
-        if matches!(e, pantilt::Error::Interrupted) {
-            if let Some(raised) = self.raised.lock().unwrap_or_else(|e| e.into_inner()).take() {
-                return raised;
-            }
+    /// The call's result as Python's. A signal handler that raised wins over whatever the
+    /// work gave: the work may have ended without looking at the token again (its result
+    /// complete), and returning it would lose the `KeyboardInterrupt`.
+    pub(crate) fn finish<T>(&self, result: pantilt::Result<T>) -> PyResult<T> {
+        if let Some(raised) = self.raised.lock().unwrap_or_else(|e| e.into_inner()).take() {
+            return Err(raised);
         }
-        py_err(e)
+        result.map_err(py_err)
     }
 }

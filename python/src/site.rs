@@ -161,6 +161,6 @@ pub(crate) fn register(
         let placed = Site::adding(site.as_ref(), &new, &reg)?;
         Ok((placed, reg))
     });
-    let (site, reg) = result.map_err(|e| run.err(e))?;
+    let (site, reg) = run.finish(result)?;
     of_site(py, site, Some(&reg))
 }

@@ -28,7 +28,7 @@ fn transform_into(
         with_backend(kind, |b| {
             let points: &mut [Point] = bytemuck::cast_slice_mut(out);
             b.transform_into(rig, samples, points, &mut codes)
-        })?
+        })
         .map_err(py_err)?;
         Ok(want_valid.then(|| codes.par_iter().map(|&c| c == 0).collect()))
     })
@@ -122,7 +122,7 @@ pub(crate) fn _rust_transform_seconds(
         let buffers = || (vec![Point::default(); s.len()], vec![0u8; s.len()]);
         let (mut out, mut codes) = buffers();
         let run = |out: &mut Vec<Point>, codes: &mut Vec<u8>| {
-            with_backend(BackendKind::Cpu, |b| b.transform_into(&rig, s, out, codes))?
+            with_backend(BackendKind::Cpu, |b| b.transform_into(&rig, s, out, codes))
                 .map_err(py_err)
         };
         if !fresh {

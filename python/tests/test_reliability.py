@@ -79,6 +79,51 @@ def test_ctrl_c_stops_a_register(tmp_path):
     assert seconds < 1.0, seconds
 
 
+def test_a_signal_during_a_call_is_never_lost(tmp_path):
+    # The exception a handler raises while a call works is the call's, even where the work
+    # ends without looking at its cancel token again (it then returned its result, and the
+    # exception was dropped). A signal at a random moment of each of several calls: every one
+    # must raise.
+    import threading
+
+    import numpy as np
+    from test_site import TRUTH, station_scan, write
+
+    rng = np.random.default_rng(9)
+    scans = []
+    for k, (position, yaw) in enumerate(TRUTH):
+        scans.append(tmp_path / f"s{k}.csv")
+        write(scans[-1], station_scan(rng, position, yaw))
+    t = time.monotonic()
+    pantilt.register(scans)
+    seconds = time.monotonic() - t
+
+    class Stop(Exception):
+        pass
+
+    def stop(signum, frame):
+        raise Stop()
+
+    before = signal.signal(signal.SIGINT, stop)
+    lost = []
+    try:
+        for trial in range(12):
+            delay = rng.uniform(0.05, 0.95) * seconds
+            timer = threading.Timer(delay, os.kill, (os.getpid(), signal.SIGINT))
+            try:
+                timer.start()
+                pantilt.register(scans)
+                time.sleep(0.2)  # a signal that comes just after the call raises here
+                lost.append(round(delay, 3))
+            except Stop:
+                pass
+            finally:
+                timer.join()
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert not lost, f"signals lost at {lost} s into a {seconds:.2f} s call"
+
+
 def test_a_read_beyond_memory_is_a_memory_error(tmp_path):
     # Under a limit on the address space (Linux overcommits otherwise), reading an endless
     # input raises MemoryError where Python code can catch it, instead of aborting.

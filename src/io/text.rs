@@ -212,6 +212,17 @@ impl NamedBy {
 /// The longest line read, bytes (a serial log's lines are under 100).
 pub const MAX_LINE: usize = 1 << 20;
 
+/// How far a read of a line got.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Part {
+    /// To its end, consumed.
+    End,
+    /// Not to its end yet.
+    More,
+    /// To the input's end; `any`: with bytes of a last line.
+    Eof { any: bool },
+}
+
 /// Column names by position (`pan,tilt,distance,...`), for text without a header. Names other
 /// than the known ones (`distance`/`dist`/`range`/`d`, `pan`/`alpha`, `tilt`/`beta`,
 /// `intensity`/`strength`, `time`/`timestamp`/`millis`/`micros`) are columns to ignore (or to
@@ -642,6 +653,8 @@ pub(crate) struct TextSource {
     buf: Vec<u8>,
     /// The line in `buf` was longer than [`MAX_LINE`]; `buf` holds its start.
     overlong: bool,
+    /// The rest of an overlong line is still to be read past.
+    rest: bool,
     /// A data line read while looking for the header, still to be parsed.
     pending: bool,
     /// A CR ended the last line; an LF right after it ends nothing more.
@@ -665,6 +678,7 @@ impl TextSource {
             line: 0,
             buf: Vec::new(),
             overlong: false,
+            rest: false,
             pending: false,
             after_cr: false,
             report: ReadReport::default(),
@@ -783,10 +797,40 @@ impl TextSource {
 
     /// Reads the next line, ended by LF, CRLF or CR, into `self.buf` (its first
     /// [`MAX_LINE`] bytes, and `self.overlong` set if there were more); false at the end of
-    /// the input.
+    /// the input. An overlong line is given as soon as it is known to be one, its rest read
+    /// past at the next call: a line that never ends (`/dev/zero` read as text) is an error
+    /// at once, not a read without end.
     fn next_line(&mut self) -> Step<bool> {
         self.buf.clear();
         self.overlong = false;
+        if std::mem::take(&mut self.rest) {
+            while self.read_line_part(false)? == Part::More {}
+        }
+        match self.read_line_part(true)? {
+            Part::End => {
+                self.line += 1;
+                Ok(true)
+            }
+            Part::More => {
+                // Overlong: the rest of it at the next call.
+                self.line += 1;
+                self.rest = true;
+                Ok(true)
+            }
+            Part::Eof { any } => {
+                // A last line with no line end.
+                if any {
+                    self.line += 1;
+                }
+                Ok(any)
+            }
+        }
+    }
+
+    /// Reads up to a line end (consumed), into `self.buf` where `keep`, else past it. Stops
+    /// early, `More`, once the line is known to be longer than [`MAX_LINE`] (a part read
+    /// past: after one buffer).
+    fn read_line_part(&mut self, keep: bool) -> Step<Part> {
         let mut any = false;
         loop {
             let available = match self.input.fill_buf() {
@@ -795,13 +839,16 @@ impl TextSource {
                 Err(e) => return Err(Fault::Io(e)),
             };
             if available.is_empty() {
-                break;
+                return Ok(Part::Eof { any });
             }
             let mut start = 0;
             if std::mem::take(&mut self.after_cr) && available[0] == b'\n' {
                 start = 1; // the LF of a CRLF split across two reads
             }
-            let keep = |buf: &mut Vec<u8>, overlong: &mut bool, bytes: &[u8]| {
+            let take = |buf: &mut Vec<u8>, overlong: &mut bool, bytes: &[u8]| {
+                if !keep {
+                    return;
+                }
                 let room = MAX_LINE.saturating_sub(buf.len());
                 if bytes.len() > room {
                     *overlong = true;
@@ -814,7 +861,7 @@ impl TextSource {
             {
                 Some(at) => {
                     let end = start + at;
-                    keep(&mut self.buf, &mut self.overlong, &available[start..end]);
+                    take(&mut self.buf, &mut self.overlong, &available[start..end]);
                     let cr = available[end] == b'\r';
                     let consumed = if cr && available.get(end + 1) == Some(&b'\n') {
                         end + 2
@@ -823,22 +870,19 @@ impl TextSource {
                         end + 1
                     };
                     self.input.consume(consumed);
-                    self.line += 1;
-                    return Ok(true);
+                    return Ok(Part::End);
                 }
                 None => {
-                    keep(&mut self.buf, &mut self.overlong, &available[start..]);
+                    take(&mut self.buf, &mut self.overlong, &available[start..]);
                     let n = available.len();
                     self.input.consume(n);
                     any = true;
+                    if self.overlong || !keep {
+                        return Ok(Part::More);
+                    }
                 }
             }
         }
-        // A last line with no line end.
-        if any {
-            self.line += 1;
-        }
-        Ok(any)
     }
 
     /// Sets the delimiter and the columns from the first line with content. Returns whether

@@ -28,6 +28,8 @@ use super::cloud::Cloud;
 use super::rigid::Rigid;
 use super::Dof;
 use crate::calibrate::robust::{psi_prime, robust_scale, weight};
+use crate::cancel::Cancel;
+use crate::error::Result;
 
 /// The sigma of the residuals is never taken below this (metres): a perfect synthetic scan
 /// would otherwise weigh the first mismatched patch as an outlier of infinite certainty.
@@ -96,6 +98,8 @@ pub(crate) struct Problem<'a> {
     pub huber: usize,
     /// One step only, from poses already settled.
     pub one_step: bool,
+    /// Checked before each iteration: a joint fit of big stations takes seconds.
+    pub cancel: &'a Cancel,
 }
 
 impl Problem<'_> {
@@ -217,7 +221,7 @@ impl Problem<'_> {
     }
 
     /// Moves the free stations' `poses` to the least robust point-to-plane cost.
-    pub(crate) fn solve(&self, poses: &mut [Rigid]) -> Refined {
+    pub(crate) fn solve(&self, poses: &mut [Rigid]) -> Result<Refined> {
         let slots = self.slots();
         let n = slots.iter().flatten().count() * self.params();
         let mut reach = self.reach;
@@ -226,6 +230,7 @@ impl Problem<'_> {
         // The matches of a last step too small to move them: the end's, without another pass.
         let mut last = None;
         while iterations < self.max_iterations && n > 0 {
+            self.cancel.check()?;
             iterations += 1;
             let matches = self.matches(poses, reach);
             let r: Vec<f32> = matches.iter().map(|m| m.r as f32).collect();
@@ -268,7 +273,7 @@ impl Problem<'_> {
             }
         }
         let matches = last.unwrap_or_else(|| self.matches(poses, reach));
-        self.finish(matches, &slots, n, scale, reach)
+        Ok(self.finish(matches, &slots, n, scale, reach))
     }
 
     /// The covariance of the free stations' increments from the matches of the last step.

@@ -65,7 +65,8 @@ const AMBIGUOUS: f64 = 0.5;
 const TRIED: usize = 4;
 /// Source points each pairwise refinement uses: it only has to land a hypothesis in the right
 /// basin and judge its overlap (to a few per cent); the joint fit refines it. 1000 gave the
-/// same final errors as 2000 to 0.01 mm on the seeds above, in half the pair search's queries.
+/// same final errors as 2000 to 0.01 mm on the register tests' seeds 201–206, in half the
+/// pair search's queries.
 const PAIR_POINTS: usize = 1000;
 /// Sources a station gives the joint refinement before its last passes on all of them.
 const JOINT_POINTS: usize = 5_000;
@@ -485,9 +486,12 @@ fn solve(
         .par_iter()
         .map(|&(i, j)| {
             opts.cancel.check()?;
-            let pair = (clouds[i].walled() && clouds[j].walled())
-                .then(|| search_pair(&refs, i, j, &levels, opts.dof, Search::Planes))
-                .filter(|p| !matches!(p, Pair::Nothing));
+            let pair = if clouds[i].walled() && clouds[j].walled() {
+                Some(search_pair(&refs, i, j, &levels, opts, Search::Planes)?)
+                    .filter(|p| !matches!(p, Pair::Nothing))
+            } else {
+                None
+            };
             if pair.is_some() {
                 searched_one();
             }
@@ -520,7 +524,7 @@ fn solve(
             // Every station a pair left is in has its features.
             let pair = match (&keys[i], &keys[j]) {
                 (Some(ki), Some(kj)) => {
-                    search_pair(&refs, i, j, &levels, opts.dof, Search::Features(ki, kj))
+                    search_pair(&refs, i, j, &levels, opts, Search::Features(ki, kj))?
                 }
                 _ => Pair::Nothing,
             };
@@ -606,8 +610,9 @@ fn solve(
         max_iterations: 30,
         huber: 2,
         one_step: false,
+        cancel: &opts.cancel,
     };
-    let settled = settle.solve(&mut poses);
+    let settled = settle.solve(&mut poses)?;
     let problem = icp::Problem {
         stride: 1,
         reach: settled.reach,
@@ -615,7 +620,7 @@ fn solve(
         one_step: true,
         ..settle
     };
-    let refined = problem.solve(&mut poses);
+    let refined = problem.solve(&mut poses)?;
     tick(&mut step);
     // Every pair of stations, placed, must be of one scene: no pose may put points where
     // another station saw empty space (a wrong pair the tree took would).
@@ -767,9 +772,9 @@ fn search_pair(
     i: usize,
     j: usize,
     levels: &[DMat3],
-    dof: Dof,
+    opts: &RegisterOptions,
     by: Search,
-) -> Pair {
+) -> Result<Pair> {
     let ti = Rigid {
         r: levels[i],
         t: DVec3::ZERO,
@@ -777,9 +782,9 @@ fn search_pair(
     let (ci, cj) = (clouds[i], clouds[j]);
     let starts = match by {
         Search::Planes => coarse::candidates(ci, &ti, cj, levels[j], TRIED),
-        Search::Features(ki, kj) => fpfh::candidates(ki, &ti, kj, levels[j], dof, TRIED),
+        Search::Features(ki, kj) => fpfh::candidates(ki, &ti, kj, levels[j], opts.dof, TRIED),
     };
-    judge(ci, cj, ti, starts, i, j, dof)
+    judge(ci, cj, ti, starts, i, j, opts)
 }
 
 /// Refines the hypotheses `starts` of station `j`'s pose against `i` (at `ti`) and judges
@@ -791,8 +796,8 @@ fn judge(
     starts: Vec<Rigid>,
     i: usize,
     j: usize,
-    dof: Dof,
-) -> Pair {
+    opts: &RegisterOptions,
+) -> Result<Pair> {
     let mut fits: Vec<(Rigid, f64, f64)> = Vec::new();
     for start in starts {
         let mut poses = [ti, start];
@@ -801,14 +806,15 @@ fn judge(
             clouds: &two,
             edges: &[(1, 0)],
             fixed: &[true, false],
-            dof,
+            dof: opts.dof,
             stride: cj.fine.len().div_ceil(PAIR_POINTS).max(1),
             reach: 0.3,
             max_iterations: 40,
             huber: 2,
             one_step: false,
+            cancel: &opts.cancel,
         };
-        let refined = problem.solve(&mut poses);
+        let refined = problem.solve(&mut poses)?;
         if conflict(ci, &poses[0], cj, &poses[1]) > MAX_CONFLICT
             || conflict(cj, &poses[1], ci, &poses[0]) > MAX_CONFLICT
         {
@@ -824,10 +830,10 @@ fn judge(
     }
     fits.sort_by(|a, b| b.1.total_cmp(&a.1));
     let Some(&(best, overlap, _)) = fits.first() else {
-        return Pair::Nothing;
+        return Ok(Pair::Nothing);
     };
     if fits.len() > 1 && fits[1].1 >= AMBIGUOUS * overlap {
-        return Pair::Ambiguous(
+        return Ok(Pair::Ambiguous(
             fits.iter()
                 .map(|(p, o, rms)| CandidatePose {
                     pose: p.pose(),
@@ -835,14 +841,14 @@ fn judge(
                     overlap: *o,
                 })
                 .collect(),
-        );
+        ));
     }
-    Pair::Fit(PairFit {
+    Ok(Pair::Fit(PairFit {
         i,
         j,
         relative: ti.inverse().then_after(&best),
         overlap,
-    })
+    }))
 }
 
 /// The share of `b`'s points (placed by `tb`) in space `a` (placed by `ta`) saw empty.
