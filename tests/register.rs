@@ -269,12 +269,10 @@ fn hobby_site_of_four_stations() {
     let room = Furnished::workshop();
     let site = site(&mut rng, &room, 4, 1.0, 0.01, 0.0);
     let reg = register(&site, Dof::Four).unwrap_or_else(|e| panic!("seed {seed}: {}", e.chain()));
-    // Yaw within 4 sigmas, as the issue asks; position within 6, not 4: over 228 stations of
-    // 76 seeds the worst of the three axes was a median of 1.43 sigmas (an honest sigma: 1.26)
-    // and one was 5.1 (seed 203), the site's two other stations off the same way along the
-    // same axis: a bias station 0's range noise brings (gone with its scan noise-free), which
-    // no covariance of residuals sees. The README says so.
-    check_site("hobby", 0.005, Some((6.0, 4.0)), &site, &reg, seed);
+    // Position and yaw within 4 sigmas. The horizontal sigmas hold a systematic term (3 % of
+    // the residual RMS, mod.rs's SYSTEMATIC) chosen on seeds 201–206 and 301–470; on 471–620
+    // the worst of 450 stations was 3.7 sigmas.
+    check_site("hobby", 0.005, Some((4.0, 4.0)), &site, &reg, seed);
 }
 
 fn survey_site_of_three_stations() {

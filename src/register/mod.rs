@@ -61,6 +61,16 @@ const MAX_CONFLICT: f64 = 0.02;
 /// good an answer: the share itself differs between two right answers of a symmetric room
 /// (what each station's blind spots under and over it hide differs), 0.78 in one test.
 const AMBIGUOUS: f64 = 0.5;
+/// The share of a station's residual RMS that its horizontal position may be off by beyond
+/// what the covariance counts: the range noise of the scans (station 0's most: the site's
+/// frame is its surfaces) biases the surfaces' local planes the same way in every cell, and
+/// no spread of the residuals shows a shift they all share. Measured over 525 stations of
+/// simulated hobby sites (seeds 201–206 and 301–470 of the register tests), the covariance's
+/// horizontal sigmas were 1.30 times too small (the errors' RMS over them; vertical: 0.92),
+/// one station 5.1 sigmas off; with 3 % of the RMS (0.2 mm at 1 cm noise) added in
+/// quadrature, 1.01, none beyond 3.5; over 150 seeds it was not chosen on (471–620), see the
+/// README.
+const SYSTEMATIC: f64 = 0.03;
 /// Coarse hypotheses refined for each pair.
 const TRIED: usize = 4;
 /// Source points each pairwise refinement uses: it only has to land a hypothesis in the right
@@ -146,7 +156,9 @@ pub struct PoseSigma {
 pub struct PlacedStation {
     /// Its pose in the site frame (the rig file's `[pose]` keys).
     pub pose: Pose,
-    /// Its terms' one-sigma uncertainties from the fit's covariance (zero for station 0).
+    /// Its terms' one-sigma uncertainties from the fit's covariance, the horizontal position's
+    /// with a systematic term for a bias of the surfaces all residuals share, 3 % of its
+    /// residual RMS in quadrature (the README has how it was measured); zero for station 0.
     pub sigma: PoseSigma,
     /// The RMS point-to-plane distance of its matched points from the other stations'
     /// surfaces, metres.
@@ -658,6 +670,7 @@ fn solve(
                     before * m,
                     &poses[s],
                     opts.dof,
+                    refined.rms[s],
                 )
             };
             PlacedStation {
@@ -690,8 +703,15 @@ fn keep_rig_angles(mut pose: Pose, rig: &Pose, dof: Dof, first: bool) -> Pose {
     pose
 }
 
-/// A station's sigmas from the covariance of its increments `(ω, v)` (at `offset`).
-fn sigma_of(cov: &nalgebra::DMatrix<f64>, offset: usize, pose: &Rigid, dof: Dof) -> PoseSigma {
+/// A station's sigmas from the covariance of its increments `(ω, v)` (at `offset`), with
+/// `SYSTEMATIC` of its residuals' RMS `rms` added to each horizontal position axis.
+fn sigma_of(
+    cov: &nalgebra::DMatrix<f64>,
+    offset: usize,
+    pose: &Rigid,
+    dof: Dof,
+    rms: f64,
+) -> PoseSigma {
     // The position moves by ω×p + v: its covariance is G·C·Gᵀ with G = [−[p]× | I].
     let p = pose.t;
     let cross = nalgebra::Matrix3::new(0.0, -p.z, p.y, p.z, 0.0, -p.x, -p.y, p.x, 0.0);
@@ -709,7 +729,10 @@ fn sigma_of(cov: &nalgebra::DMatrix<f64>, offset: usize, pose: &Rigid, dof: Dof)
     g.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-cross));
     g.fixed_view_mut::<3, 3>(0, 3)
         .copy_from(&nalgebra::Matrix3::identity());
-    let cp = g * c6 * g.transpose();
+    let mut cp = g * c6 * g.transpose();
+    let systematic = (SYSTEMATIC * rms).powi(2);
+    cp[(0, 0)] += systematic;
+    cp[(1, 1)] += systematic;
     // Pitch and roll about the station's own turned axes.
     let yaw = pose.yaw();
     let (s, c) = yaw.sin_cos();
