@@ -70,6 +70,8 @@ pub(crate) struct Cloud {
     pub features: Vec<Feature>,
     /// The nearest range in each cell of azimuth and elevation, metres (infinite: none).
     ranges: Vec<f32>,
+    /// The farthest range in each cell, metres (negative infinity: none).
+    far: Vec<f32>,
 }
 
 impl Cloud {
@@ -108,7 +110,8 @@ impl Cloud {
         Cloud {
             count: points.len(),
             features: features(points),
-            ranges: range_grid(points),
+            ranges: range_grid(points, f32::INFINITY, f32::min),
+            far: range_grid(points, f32::NEG_INFINITY, f32::max),
             fine,
             normals,
             patches,
@@ -190,6 +193,31 @@ impl Cloud {
         }
         nearest.is_finite() && r + margin < nearest as f64
     }
+
+    /// Whether this station saw a surface at `x` (its frame): in `x`'s direction and the
+    /// neighbouring cells it saw surfaces between nearer and farther than `x`, within `margin`
+    /// metres. Unlike matching `x` to a patch, it does not depend on how densely this station
+    /// sampled that surface (a far floor, seen at grazing incidence, is sparse).
+    pub(crate) fn sees(&self, x: DVec3, margin: f64) -> bool {
+        let r = x.length();
+        if r < 1e-6 {
+            return false;
+        }
+        let (az, el) = cell(x);
+        let (mut near, mut far) = (f32::INFINITY, f32::NEG_INFINITY);
+        for de in -1i64..=1 {
+            let e = el as i64 + de;
+            if !(0..EL_CELLS as i64).contains(&e) {
+                continue;
+            }
+            for da in -1i64..=1 {
+                let a = (az as i64 + da).rem_euclid(AZ_CELLS as i64) as usize;
+                near = near.min(self.ranges[e as usize * AZ_CELLS + a]);
+                far = far.max(self.far[e as usize * AZ_CELLS + a]);
+            }
+        }
+        near as f64 - margin <= r && r <= far as f64 + margin
+    }
 }
 
 fn to_d(p: &Point) -> DVec3 {
@@ -269,15 +297,17 @@ fn cell(x: DVec3) -> (usize, usize) {
     (a, e)
 }
 
-fn range_grid(points: &[Point]) -> Vec<f32> {
-    let mut grid = vec![f32::INFINITY; AZ_CELLS * EL_CELLS];
+/// Per cell of azimuth and elevation, the ranges of `points` in it folded by `fold` from
+/// `none`.
+fn range_grid(points: &[Point], none: f32, fold: fn(f32, f32) -> f32) -> Vec<f32> {
+    let mut grid = vec![none; AZ_CELLS * EL_CELLS];
     for p in points {
         let x = to_d(p);
         let r = x.length();
         if r > 1e-6 {
             let (a, e) = cell(x);
             let g = &mut grid[e * AZ_CELLS + a];
-            *g = g.min(r as f32);
+            *g = fold(*g, r as f32);
         }
     }
     grid

@@ -57,10 +57,22 @@ const MIN_OVERLAP: f64 = 0.1;
 /// furnished room turned half a turn onto itself shows a few per cent where its furniture
 /// lands; a person walking through a scan, a per cent or so.
 const MAX_CONFLICT: f64 = 0.02;
+/// How far beyond the ranges a station saw in a direction a point may be and still be on
+/// what it saw, metres.
+const SEEN_MARGIN: f64 = 0.05;
 /// A runner-up with no conflicts and at least this share of the best's matched points is as
 /// good an answer: the share itself differs between two right answers of a symmetric room
 /// (what each station's blind spots under and over it hide differs), 0.78 in one test.
 const AMBIGUOUS: f64 = 0.5;
+/// A runner-up with no conflicts whose points lie on what the other station saw about as
+/// often as the best's (the share of each station's points, the smaller of the two) is as
+/// good an answer too. The matched share alone also counts how densely the other station
+/// sampled a surface: a bare room's half turn puts one station's near floor on the other's
+/// far floor, sparse at grazing incidence, and its matched share fell to 0.46 of the true
+/// pose's (seed 1332 of the bare-room test, 17 of 451 seeds below 0.5) while its points lay
+/// on what the other saw as often (0.998 against 0.969). In the furnished rooms' tests the
+/// runners-up that pass the conflict test are also within the matched share's bound.
+const SEEN_AMBIGUOUS: f64 = 0.9;
 /// The share of a station's residual RMS that its horizontal position may be off by beyond
 /// what the covariance counts: the range noise of the scans (station 0's most: the site's
 /// frame is its surfaces) biases the surfaces' local planes the same way in every cell, and
@@ -821,7 +833,7 @@ fn judge(
     j: usize,
     opts: &RegisterOptions,
 ) -> Result<Pair> {
-    let mut fits: Vec<(Rigid, f64, f64)> = Vec::new();
+    let mut fits: Vec<(Rigid, f64, f64, f64)> = Vec::new();
     for start in starts {
         let mut poses = [ti, start];
         let two = [ci, cj];
@@ -848,17 +860,18 @@ fn judge(
             continue;
         }
         if !fits.iter().any(|f| coarse::same_pose(&f.0, &poses[1])) {
-            fits.push((poses[1], overlap, refined.rms[1]));
+            let seen = seen(ci, &poses[0], cj, &poses[1]).min(seen(cj, &poses[1], ci, &poses[0]));
+            fits.push((poses[1], overlap, refined.rms[1], seen));
         }
     }
     fits.sort_by(|a, b| b.1.total_cmp(&a.1));
-    let Some(&(best, overlap, _)) = fits.first() else {
+    let Some(&(best, overlap, _, seen)) = fits.first() else {
         return Ok(Pair::Nothing);
     };
-    if fits.len() > 1 && fits[1].1 >= AMBIGUOUS * overlap {
+    if fits.len() > 1 && (fits[1].1 >= AMBIGUOUS * overlap || fits[1].3 >= SEEN_AMBIGUOUS * seen) {
         return Ok(Pair::Ambiguous(
             fits.iter()
-                .map(|(p, o, rms)| CandidatePose {
+                .map(|(p, o, rms, _)| CandidatePose {
                     pose: p.pose(),
                     rms: *rms,
                     overlap: *o,
@@ -872,6 +885,21 @@ fn judge(
         relative: ti.inverse().then_after(&best),
         overlap,
     }))
+}
+
+/// The share of `b`'s points (placed by `tb`) on surfaces `a` (placed by `ta`) saw.
+fn seen(a: &Cloud, ta: &Rigid, b: &Cloud, tb: &Rigid) -> f64 {
+    const POINTS: usize = 4000;
+    let to_a = ta.inverse().then_after(tb);
+    let stride = b.fine.len().div_ceil(POINTS).max(1);
+    let (mut all, mut on) = (0usize, 0usize);
+    for p in b.fine.iter().step_by(stride) {
+        all += 1;
+        if a.sees(to_a.apply(*p), SEEN_MARGIN) {
+            on += 1;
+        }
+    }
+    on as f64 / all.max(1) as f64
 }
 
 /// The share of `b`'s points (placed by `tb`) in space `a` (placed by `ta`) saw empty.
