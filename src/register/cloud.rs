@@ -175,23 +175,8 @@ impl Cloud {
     /// direction, nearer ones in none of the neighbouring cells, by more than `margin` metres.
     /// A point another station places there is in space this one saw empty.
     pub(crate) fn saw_through(&self, x: DVec3, margin: f64) -> bool {
-        let r = x.length();
-        if r < 1e-6 {
-            return false;
-        }
-        let (az, el) = cell(x);
-        let mut nearest = f32::INFINITY;
-        for de in -1i64..=1 {
-            let e = el as i64 + de;
-            if !(0..EL_CELLS as i64).contains(&e) {
-                continue;
-            }
-            for da in -1i64..=1 {
-                let a = (az as i64 + da).rem_euclid(AZ_CELLS as i64) as usize;
-                nearest = nearest.min(self.ranges[e as usize * AZ_CELLS + a]);
-            }
-        }
-        nearest.is_finite() && r + margin < nearest as f64
+        self.around(x)
+            .is_some_and(|(r, near, _)| near.is_finite() && r + margin < near)
     }
 
     /// Whether this station saw a surface at `x` (its frame): in `x`'s direction and the
@@ -199,9 +184,17 @@ impl Cloud {
     /// metres. Unlike matching `x` to a patch, it does not depend on how densely this station
     /// sampled that surface (a far floor, seen at grazing incidence, is sparse).
     pub(crate) fn sees(&self, x: DVec3, margin: f64) -> bool {
+        self.around(x)
+            .is_some_and(|(r, near, far)| near - margin <= r && r <= far + margin)
+    }
+
+    /// `x`'s range, and the nearest and farthest ranges this station saw in its direction's
+    /// cell and the neighbouring ones (infinite, negative infinite: none); `None` at the
+    /// station itself.
+    fn around(&self, x: DVec3) -> Option<(f64, f64, f64)> {
         let r = x.length();
         if r < 1e-6 {
-            return false;
+            return None;
         }
         let (az, el) = cell(x);
         let (mut near, mut far) = (f32::INFINITY, f32::NEG_INFINITY);
@@ -216,7 +209,7 @@ impl Cloud {
                 far = far.max(self.far[e as usize * AZ_CELLS + a]);
             }
         }
-        near as f64 - margin <= r && r <= far as f64 + margin
+        Some((r, near as f64, far as f64))
     }
 }
 

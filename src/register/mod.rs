@@ -889,30 +889,26 @@ fn judge(
 
 /// The share of `b`'s points (placed by `tb`) on surfaces `a` (placed by `ta`) saw.
 fn seen(a: &Cloud, ta: &Rigid, b: &Cloud, tb: &Rigid) -> f64 {
-    const POINTS: usize = 4000;
-    let to_a = ta.inverse().then_after(tb);
-    let stride = b.fine.len().div_ceil(POINTS).max(1);
-    let (mut all, mut on) = (0usize, 0usize);
-    for p in b.fine.iter().step_by(stride) {
-        all += 1;
-        if a.sees(to_a.apply(*p), SEEN_MARGIN) {
-            on += 1;
-        }
-    }
-    on as f64 / all.max(1) as f64
+    share(ta, b, tb, |x| a.sees(x, SEEN_MARGIN))
 }
 
 /// The share of `b`'s points (placed by `tb`) in space `a` (placed by `ta`) saw empty.
 fn conflict(a: &Cloud, ta: &Rigid, b: &Cloud, tb: &Rigid) -> f64 {
+    share(ta, b, tb, |x| a.saw_through(x, 0.15))
+}
+
+/// The share of (up to 4 000 of) `b`'s sources, placed by `tb` and taken into the frame of
+/// a station placed by `ta`, for which `test` holds.
+fn share(ta: &Rigid, b: &Cloud, tb: &Rigid, test: impl Fn(DVec3) -> bool) -> f64 {
     const POINTS: usize = 4000;
     let to_a = ta.inverse().then_after(tb);
     let stride = b.fine.len().div_ceil(POINTS).max(1);
-    let (mut seen, mut bad) = (0usize, 0usize);
+    let (mut all, mut hits) = (0usize, 0usize);
     for p in b.fine.iter().step_by(stride) {
-        seen += 1;
-        if a.saw_through(to_a.apply(*p), 0.15) {
-            bad += 1;
+        all += 1;
+        if test(to_a.apply(*p)) {
+            hits += 1;
         }
     }
-    bad as f64 / seen.max(1) as f64
+    hits as f64 / all.max(1) as f64
 }
