@@ -111,14 +111,17 @@ def test_a_signal_during_a_call_is_never_lost(tmp_path):
             delay = rng.uniform(0.05, 0.95) * seconds
             timer = threading.Timer(delay, os.kill, (os.getpid(), signal.SIGINT))
             try:
-                timer.start()
-                pantilt.register(scans)
-                time.sleep(0.2)  # a signal that comes just after the call raises here
-                lost.append(round(delay, 3))
+                try:
+                    timer.start()
+                    pantilt.register(scans)
+                finally:
+                    # The signal comes within the trial, whatever this call's time: one that
+                    # comes after the call raises here or in the sleep.
+                    timer.join()
+                time.sleep(0.2)
             except Stop:
-                pass
-            finally:
-                timer.join()
+                continue
+            lost.append(round(delay, 3))
     finally:
         signal.signal(signal.SIGINT, before)
     assert not lost, f"signals lost at {lost} s into a {seconds:.2f} s call"
