@@ -32,6 +32,18 @@ pub enum Error {
         source: std::io::Error,
     },
 
+    /// An input that is a file of another kind (a ROS bag, a point cloud, an archive), told by
+    /// its first bytes.
+    #[error("{}: {kind}, not a scan pantilt reads: {advice}", path.display())]
+    NotAScan {
+        /// The input.
+        path: PathBuf,
+        /// What it is.
+        kind: &'static str,
+        /// What to do instead.
+        advice: &'static str,
+    },
+
     /// A rig file that cannot be read or used.
     #[error("rig file '{}'", path.display())]
     RigFile {

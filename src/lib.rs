@@ -116,7 +116,9 @@ pub use io::source::{
     input_size, open_source, BadLine, BadLines, Chunk, Filter, InputFormat, InputOptions,
     KeyColumn, ReadReport, Source, BAD_LINE_EXAMPLES,
 };
-pub use io::text::{Columns, ColumnsError, NamedBy, Quantity, TextError, MAX_LINE};
+pub use io::text::{
+    ColumnName, ColumnRole, Columns, ColumnsError, NamedBy, Quantity, TextError, MAX_LINE,
+};
 pub use kernel::MAX_ANGLE_RAD;
 pub use pattern::{AxisPattern, PatternKind, ScanPattern};
 pub use range_image::{

@@ -188,6 +188,35 @@ pub struct Pose {
 }
 
 impl Pose {
+    /// Checks that the pose can be used, as a rig's `[pose]` and a site file's stations are
+    /// checked: its position and angles finite, in f64 and in the f32 the kernels compute with.
+    pub fn validate(&self) -> Result<()> {
+        Ok(self.check()?)
+    }
+
+    pub(crate) fn check(&self) -> std::result::Result<(), RigError> {
+        let bad = |key, value, why| Err(RigError::Value { key, value, why });
+        for v in self.position {
+            if !finite_in_f32(v) {
+                return bad(
+                    "pose.position",
+                    v,
+                    "metres must be finite, within ±3.4e38 (f32)",
+                );
+            }
+        }
+        for (key, v) in [
+            ("pose.yaw", self.yaw),
+            ("pose.pitch", self.pitch),
+            ("pose.roll", self.roll),
+        ] {
+            if !finite_in_f32(v) {
+                return bad(key, v, "degrees must be finite, within ±3.4e38 (f32)");
+            }
+        }
+        Ok(())
+    }
+
     /// Whether the pose moves nothing.
     pub fn is_identity(&self) -> bool {
         *self == Pose::default()
@@ -416,7 +445,6 @@ impl Rig {
         for (key, t) in [
             ("pan_translation", self.pan_translation),
             ("tilt_translation", self.tilt_translation),
-            ("pose.position", self.pose.position),
         ] {
             for v in t {
                 if !finite_in_f32(v) {
@@ -440,14 +468,12 @@ impl Rig {
             ("pan_offset", self.pan_offset),
             ("tilt_offset", self.tilt_offset),
             ("distance_offset", self.distance_offset),
-            ("pose.yaw", self.pose.yaw),
-            ("pose.pitch", self.pose.pitch),
-            ("pose.roll", self.pose.roll),
         ] {
             if !finite_in_f32(v) {
                 return bad(key, v, "an offset must be finite, within ±3.4e38 (f32)");
             }
         }
+        self.pose.check()?;
         for (key, v) in [
             ("pan_backlash", self.pan_backlash),
             ("tilt_backlash", self.tilt_backlash),

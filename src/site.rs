@@ -8,7 +8,7 @@
 //! rig = "rig.toml"
 //! bytes = 1843210             # the scan as registered: a changed scan is refused
 //! crc32 = "9a3c01fe"         # (both optional: a site file written by hand may leave them out)
-//! on_bad_line = "warn"        # and format, layout, columns, delimiter, decimal, where
+//! on_bad_line = "warn"        # and format, layout, columns, column, delimiter, decimal, where
 //!
 //! [station.pose]
 //! position = [2.1385, -0.4123, 0.0021] # sigma [0.0004, 0.0005, 0.0003] m
@@ -27,8 +27,9 @@ use crate::convert::Station;
 use crate::error::{Error, Result};
 use crate::io::small_file::{read_small, SmallFileError, SMALL_FILE_LIMIT};
 use crate::io::source::{BadLines, Filter, InputFormat, InputOptions};
+use crate::io::text::ColumnName;
 use crate::register::{PoseSigma, Registration};
-use crate::rig::{Pose, Rig};
+use crate::rig::{Pose, Rig, RigError};
 use crate::values::parse_text_char;
 
 /// What is wrong with a site file.
@@ -55,14 +56,14 @@ pub enum SiteError {
         message: String,
     },
     /// A station's scan that is missing.
-    #[error("station {station}: the scan '{}' cannot be read: {source}", scan.display())]
+    #[error("station {station}: the scan '{}' cannot be read: {problem}", scan.display())]
     ScanMissing {
         /// The station.
         station: usize,
         /// The scan.
         scan: PathBuf,
-        /// What the system said.
-        source: std::io::Error,
+        /// What the system said (in the message, not a cause that would print twice).
+        problem: std::io::Error,
     },
     /// A station's scan that is not the one registered.
     #[error(
@@ -77,6 +78,24 @@ pub enum SiteError {
         scan: PathBuf,
         /// Its size or checksum, then and now.
         what: String,
+    },
+    /// A station's pose that cannot be used (NaN, infinite, beyond f32), checked as a rig's.
+    #[error("station {station}: {problem}")]
+    Pose {
+        /// The station.
+        station: usize,
+        /// What is wrong with the pose (in the message, not a cause that would print twice).
+        problem: RigError,
+    },
+    /// A scan that two stations name.
+    #[error("station {station}: the scan '{}' is station {first}'s already", scan.display())]
+    ScanTwice {
+        /// The first station that names it.
+        first: usize,
+        /// The station that names it again.
+        station: usize,
+        /// The scan.
+        scan: PathBuf,
     },
     /// A station's rig file that cannot be used.
     #[error("station {station}: {source}")]
@@ -132,6 +151,9 @@ struct StationToml {
     format: Option<String>,
     layout: Option<String>,
     columns: Option<String>,
+    /// The `--column ROLE=NAME` choices.
+    #[serde(default)]
+    column: Vec<String>,
     delimiter: Option<String>,
     decimal: Option<String>,
     on_bad_line: Option<String>,
@@ -140,9 +162,15 @@ struct StationToml {
     pose: Pose,
 }
 
-/// A scan's size and CRC-32.
+/// A scan's size and CRC-32; a scan that is not a regular file (a device, a pipe: `/dev/zero`
+/// would be read for ever) has neither.
 pub(crate) fn fingerprint(path: &Path) -> std::io::Result<(u64, u32)> {
     let mut f = std::fs::File::open(path)?;
+    if !f.metadata()?.is_file() {
+        return Err(std::io::Error::other(
+            "it is not a regular file (a site file checks its scans by size and CRC-32)",
+        ));
+    }
     let mut h = crc32fast::Hasher::new();
     let mut buf = vec![0u8; 1 << 20];
     let mut bytes = 0u64;
@@ -233,7 +261,31 @@ impl Site {
             .enumerate()
             .map(|(k, s)| station(k, s, folder).map_err(err))
             .collect::<Result<_>>()?;
-        Ok(Site { stations })
+        let site = Site { stations };
+        site.check().map_err(err)?;
+        Ok(site)
+    }
+
+    /// What every site file holds, on reading and before writing: each pose usable (finite,
+    /// within f32, as a rig's `[pose]`), no scan named twice (by the file it is, however named).
+    fn check(&self) -> std::result::Result<(), SiteError> {
+        let mut seen = std::collections::HashMap::new();
+        for (k, s) in self.stations.iter().enumerate() {
+            s.pose.check().map_err(|problem| SiteError::Pose {
+                station: k,
+                problem,
+            })?;
+            let file = std::fs::canonicalize(&s.scan).unwrap_or_else(|_| absolute(&s.scan));
+            if let Some(&first) = seen.get(&file) {
+                return Err(SiteError::ScanTwice {
+                    first,
+                    station: k,
+                    scan: s.scan.clone(),
+                });
+            }
+            seen.insert(file, k);
+        }
+        Ok(())
     }
 
     /// The stations to convert: each scan with its rig (read now) whose `[pose]` is the
@@ -258,8 +310,14 @@ impl Site {
             .collect()
     }
 
-    /// The site file's text, for a file at `path` (scans and rigs relative to its folder).
-    pub fn to_toml(&self, path: &Path) -> String {
+    /// The site file's text, for a file at `path` (scans and rigs relative to its folder); a
+    /// site that no site file may hold (a pose that is not finite, a scan twice) is an error
+    /// that names `path`.
+    pub fn to_toml(&self, path: &Path) -> Result<String> {
+        self.check().map_err(|source| Error::SiteFile {
+            path: path.to_owned(),
+            source,
+        })?;
         let folder = absolute(path.parent().unwrap_or(Path::new("")));
         let rel = |p: &Path| -> String {
             let p = absolute(p);
@@ -286,6 +344,14 @@ impl Site {
             }
             if let Some(c) = &i.columns {
                 out += &format!("columns = {}\n", toml_string(&c.to_string()));
+            }
+            if !i.column_names.is_empty() {
+                let c: Vec<String> = i
+                    .column_names
+                    .iter()
+                    .map(|c| toml_string(&c.to_string()))
+                    .collect();
+                out += &format!("column = [{}]\n", c.join(", "));
             }
             if let Some(d) = i.delimiter {
                 out += &format!("delimiter = {}\n", toml_string(&char_name(d)));
@@ -339,7 +405,7 @@ impl Site {
                 }
             }
         }
-        out
+        Ok(out)
     }
 }
 
@@ -397,6 +463,11 @@ fn station(k: usize, s: StationToml, folder: &Path) -> std::result::Result<SiteS
                     .map_err(|e: crate::ColumnsError| value("columns", e.to_string()))
             })
             .transpose()?,
+        column_names: s
+            .column
+            .iter()
+            .map(|c| c.parse::<ColumnName>().map_err(|e| value("column", e)))
+            .collect::<std::result::Result<_, _>>()?,
         delimiter: s
             .delimiter
             .map(|d| parse_text_char(&d).map_err(|e| value("delimiter", e)))
@@ -417,10 +488,10 @@ fn station(k: usize, s: StationToml, folder: &Path) -> std::result::Result<SiteS
             .collect::<std::result::Result<_, _>>()?,
         ..InputOptions::default()
     };
-    let (bytes, crc) = fingerprint(&scan).map_err(|source| SiteError::ScanMissing {
+    let (bytes, crc) = fingerprint(&scan).map_err(|problem| SiteError::ScanMissing {
         station: k,
         scan: scan.clone(),
-        source,
+        problem,
     })?;
     let what = match (s.bytes, crc32) {
         (Some(then), _) if then != bytes => Some(format!("{then} bytes then, {bytes} now")),

@@ -4,9 +4,9 @@
 //! Cramér–Rao bound of a fit that knows which surface every point hit and the noise, computed
 //! here from the true geometry, independently of the library's fit.
 
-mod common;
+use crate::common;
 
-use common::{rng, run_cli};
+use crate::common::{rng, run_cli};
 use glam::DVec3;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use pantilt::hooks::scene::{scan_angles, GridScan, Plane, RasterScan, Scene};
@@ -14,8 +14,9 @@ use pantilt::{CalibrateOptions, Rig, Sample, Term};
 use rand::rngs::StdRng;
 use rand::Rng;
 
-fn main() {
-    common::main(vec![
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![
         common::cpu(
             "survey_grade_scan_recovers_the_offsets",
             survey_grade_scan_recovers_the_offsets,
@@ -53,7 +54,7 @@ fn main() {
             "the_command_line_writes_a_rig_convert_accepts",
             the_command_line_writes_a_rig_convert_accepts,
         ),
-    ]);
+    ]
 }
 
 /// A rig of the ranges: tx −4..−1.5 cm, ty 0.5..2 cm, the tilt zero off by 1–3°

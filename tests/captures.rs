@@ -4,16 +4,17 @@
 //! for viewers that read only LAS 1.2. Every point is checked against an independent f64
 //! eq. 5 (and pose) of the values the log holds, on the CPU and the GPU.
 
-mod common;
+use crate::common;
 
 use std::collections::HashMap;
 use std::path::Path;
 
-use common::{eq5, posed, promise, read_ply, rng, run_cli, run_cli_env};
+use crate::common::{eq5, posed, promise, read_ply, rng, run_cli, run_cli_env};
 use rand::rngs::StdRng;
 use rand::Rng;
 
-fn main() {
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
     let mut trials = vec![
         common::cpu(
             "a_log_with_bad_lines_fails_by_default",
@@ -86,7 +87,7 @@ fn main() {
         "stations_with_poses_merge_into_one_cloud",
         stations_with_poses_merge_into_one_cloud,
     ));
-    common::main(trials);
+    trials
 }
 
 /// One data row of a log: the run, pan and tilt in degrees, distance in cm, strength.

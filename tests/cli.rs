@@ -1,12 +1,13 @@
 //! The command line end to end, in a temporary folder: `convert` of CSV scans (degrees,
 //! centimetres) and raw scans (radians) against an independent f64 eq. 5, on every backend.
 
-mod common;
+use crate::common;
 
-use common::{eq5, promise, read_ply, rng, run_cli};
+use crate::common::{eq5, promise, read_ply, rng, run_cli};
 use rand::Rng;
 
-fn main() {
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
     let mut trials = vec![
         common::cpu(
             "demo_runs_and_says_what_it_wrote",
@@ -69,7 +70,7 @@ fn main() {
         "convert_raw_in_radians",
         convert_raw_in_radians,
     ));
-    common::main(trials);
+    trials
 }
 
 /// An unknown key in a rig file: the file, the key and the keys it could be, said once.

@@ -1,12 +1,13 @@
 //! Bad input gives a clear error naming the file, line or byte and the value; a failed run
 //! leaves no output (and an existing one as it was); invalid samples are counted by reason.
 
-mod common;
+use crate::common;
 
-use common::{read_ply, run_cli};
+use crate::common::{read_ply, run_cli};
 
-fn main() {
-    common::main(vec![
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![
         common::cpu(
             "csv_errors_name_line_field_and_value",
             csv_errors_name_line_field_and_value,
@@ -36,7 +37,11 @@ fn main() {
             "unknown_output_extension_is_an_error",
             unknown_output_extension_is_an_error,
         ),
-    ]);
+        common::cpu(
+            "files_of_other_kinds_are_named_as_such",
+            files_of_other_kinds_are_named_as_such,
+        ),
+    ]
 }
 
 fn dir_with(files: &[(&str, &[u8])]) -> tempfile::TempDir {
@@ -84,7 +89,7 @@ fn csv_errors_name_line_field_and_value() {
         "{err}"
     );
 
-    std::fs::write(dir.path().join("nohead.csv"), b"pan,tilt,range_mm\n").unwrap();
+    std::fs::write(dir.path().join("nohead.csv"), b"pan,tilt,rng_mm\n").unwrap();
     let err = fails(dir.path(), &["nohead.csv"]);
     assert!(
         err.contains("nohead.csv:1") && err.contains("no 'distance' column"),
@@ -221,4 +226,59 @@ fn unknown_output_extension_is_an_error() {
         !ok && err.contains("unknown output extension 'obj'"),
         "{err}"
     );
+}
+
+/// A file of another kind passed as a scan (a ROS 1 bag, a point cloud, a compressed log) is
+/// named as what it is, by every command that reads scans, before any is read as text; told
+/// how to read it (`--format`, `--layout`), pantilt reads it as asked.
+fn files_of_other_kinds_are_named_as_such() {
+    let dir = dir_with(&[
+        ("room.bag", b"#ROSBAG V2.0\nE\x00\x00\x00\xea\x01op=\x03"),
+        ("cloud.las", b"LASF\x00\x00\x00\x00\x01\x04"),
+        ("log.csv.gz", b"\x1f\x8b\x08\x00\x00\x00\x00\x00"),
+        (
+            "cloud.ply",
+            b"ply\nformat ascii 1.0\nelement vertex 0\nend_header\n",
+        ),
+    ]);
+    for (file, kind) in [
+        ("room.bag", "a ROS 1 bag"),
+        ("cloud.las", "a LAS or LAZ point cloud"),
+        ("log.csv.gz", "gzip-compressed"),
+        ("cloud.ply", "a PLY point cloud"),
+    ] {
+        let err = fails(dir.path(), &[file]);
+        assert!(
+            err.contains(&format!("{file}: {kind}, not a scan pantilt reads")),
+            "{err}"
+        );
+        for args in [&["info", file][..], &["range-image", file, "-o", "r.png"]] {
+            let (ok, _, err) = run_cli(args, dir.path());
+            assert!(!ok && err.contains(kind), "{args:?}: {err}");
+        }
+        assert!(!dir.path().join("r.png").exists());
+    }
+    // Raw records asked for are read as raw records, whatever their first bytes.
+    let bytes: Vec<u8> = [1.0f32, 0.0, 0.0]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let mut gz_like = b"\x1f\x8b\x08\x00".to_vec();
+    gz_like.extend_from_slice(&bytes[4..]);
+    std::fs::write(dir.path().join("odd.bin"), &gz_like).unwrap();
+    let (ok, _, err) = run_cli(
+        &[
+            "convert",
+            "odd.bin",
+            "--format",
+            "raw",
+            "-o",
+            "odd.ply",
+            "--keep-invalid",
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    assert_eq!(read_ply(&dir.path().join("odd.ply")).len(), 1);
 }

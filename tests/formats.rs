@@ -1,13 +1,14 @@
 //! Every output format, written from the same random scan, read back by an independent
 //! reader (ply-rs-bw, pcd-rs, las, plain text parsing) to the same points and fields.
 
-mod common;
+use crate::common;
 
-use common::{eq5, read_ply, rng, run_cli};
+use crate::common::{eq5, read_ply, rng, run_cli};
 use rand::Rng;
 
-fn main() {
-    common::main(vec![
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![
         common::cpu(
             "ply_binary_and_ascii_read_back_with_every_field",
             ply_binary_and_ascii_read_back_with_every_field,
@@ -41,7 +42,7 @@ fn main() {
             "mcap_stamps_come_from_a_time_column",
             mcap_stamps_come_from_a_time_column,
         ),
-    ]);
+    ]
 }
 
 const P: [f64; 3] = [0.01, 0.02, 0.05];

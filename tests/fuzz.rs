@@ -5,15 +5,17 @@
 //! run <target>` (`fuzz/`, libFuzzer); CI runs each target for a bounded time, and inputs worth
 //! keeping go into `tests/corpus/`.
 
-mod common;
+use crate::common;
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 
+#[path = "fuzz_targets/mod.rs"]
 mod fuzz_targets;
 
-fn main() {
-    common::main(vec![common::cpu("replay_corpus", replay_corpus)]);
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![common::cpu("replay_corpus", replay_corpus)]
 }
 
 fn corpus(target: &str) -> Vec<(PathBuf, Vec<u8>)> {

@@ -1,14 +1,15 @@
 //! The inputs real rigs produce: text in every separator, with or without a header, raw
 //! records of several layouts, standard input, and chunk boundaries anywhere.
 
-mod common;
+use crate::common;
 
 use std::io::Write;
 use std::process::{Command, Stdio};
 
-use common::{eq5, read_ply, run_cli};
+use crate::common::{eq5, read_ply, run_cli};
 
-fn main() {
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
     let mut trials = vec![
         common::cpu(
             "text_in_every_separator_with_comments_and_blank_lines",
@@ -31,7 +32,7 @@ fn main() {
         "raw_layouts_decode_with_the_rig_scales",
         raw_layouts_decode_with_the_rig_scales,
     ));
-    common::main(trials);
+    trials
 }
 
 /// Converts `input` (a file in `dir`) with `args` and returns the PLY's points.

@@ -4,7 +4,7 @@
 //! read is bounded (a rig file of /dev/zero, a line without end) and every wait interruptible
 //! (a rig FIFO that sends nothing, an output being finished).
 
-mod common;
+use crate::common;
 
 use std::io::Read;
 use std::os::unix::fs::FileTypeExt;
@@ -12,11 +12,12 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::run_cli;
+use crate::common::run_cli;
 use pantilt::hooks::scene::{demo_rig, RasterScan, Scene};
 
-fn main() {
-    common::main(vec![
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![
         common::cpu(
             "special_files_at_every_output_are_respected",
             special_files_at_every_output_are_respected,
@@ -48,7 +49,7 @@ fn main() {
             values_no_file_can_hold_are_refused,
         ),
         common::cpu("messages_a_user_can_act_on", messages_a_user_can_act_on),
-    ]);
+    ]
 }
 
 /// A folder with a small scan (`s.csv`, a wall ahead), a raw copy (`s.bin`), and a room scan

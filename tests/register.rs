@@ -4,9 +4,9 @@
 //! same points placed by the true one (RMS over its points: the range noise does not count),
 //! in the frame of station 0.
 
-mod common;
+use crate::common;
 
-use common::{note, rng, run_cli};
+use crate::common::{note, rng, run_cli};
 use glam::{DMat3, DVec3};
 use pantilt::hooks::scene::{scan_angles, Aabb, Furnished, Plane, RasterScan, Surfaces};
 use pantilt::{
@@ -16,8 +16,9 @@ use pantilt::{
 use rand::rngs::StdRng;
 use rand::Rng;
 
-fn main() {
-    common::main(vec![
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![
         common::cpu("hobby_site_of_four_stations", hobby_site_of_four_stations),
         common::cpu(
             "survey_site_of_three_stations",
@@ -34,7 +35,7 @@ fn main() {
             "site_file_round_trip_and_input_order",
             site_file_round_trip_and_input_order,
         ),
-    ]);
+    ]
 }
 
 /// The rig every station is scanned with (known brackets, as after `pantilt calibrate`).

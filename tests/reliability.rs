@@ -2,14 +2,14 @@
 //! failed writes and signals leave no partial file, concurrent runs, extreme numbers, and a
 //! lost GPU device.
 
-mod common;
+use crate::common;
 
 use std::io::{Read, Write};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 
-use common::{gpu, random_samples, read_ply, rng, run_cli, tolerance};
+use crate::common::{gpu, random_samples, read_ply, rng, run_cli, tolerance};
 use pantilt::cpu::reference;
 use pantilt::hooks::cpu as fast;
 use pantilt::hooks::GpuTransform;
@@ -20,7 +20,8 @@ use pantilt::{Backend, ConvertOptions, Gpu, GpuOptions, Point, Rig, Sample};
 use pantilt::{InputOptions, OutputOptions, Source};
 use rand::Rng;
 
-fn main() {
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
     let mut trials = vec![
         common::cpu(
             "a_write_that_fails_part_way_leaves_the_old_output",
@@ -52,7 +53,7 @@ fn main() {
         "extreme_numbers_are_within_the_bound_or_invalid",
         extreme_numbers_are_within_the_bound_or_invalid,
     ));
-    common::main(trials);
+    trials
 }
 
 /// The backend a test runs on, by name.

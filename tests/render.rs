@@ -1,9 +1,9 @@
 //! Depth images: the scanned scene against its analytic depth, GPU against CPU on random
 //! clouds and cameras, the camera's edge cases, and the range image.
 
-mod common;
+use crate::common;
 
-use common::{gpu, rng};
+use crate::common::{gpu, rng};
 use glam::DVec3;
 use pantilt::hooks::scene::{demo_rig, RasterScan, Scene};
 use pantilt::hooks::GpuDepth;
@@ -11,7 +11,8 @@ use pantilt::hooks::KernelParams;
 use pantilt::{Backend, Camera, DepthImage, RangeImageOptions, Renderer, Rig, Sample};
 use rand::Rng;
 
-fn main() {
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
     let mut trials = vec![
         common::gpu_test(
             "gpu_matches_cpu_on_random_clouds_and_cameras",
@@ -43,7 +44,7 @@ fn main() {
         "scanned_scene_renders_to_its_analytic_depth",
         scanned_scene_renders_to_its_analytic_depth,
     ));
-    common::main(trials);
+    trials
 }
 
 /// Both images into target/render-failures/, for a person to look at.

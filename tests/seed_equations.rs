@@ -1,13 +1,14 @@
 //! The seed's equations by value: eq. 7 and eq. 9 on hand-worked cases, the general closed
 //! form with ty and py non-zero, the eq. 8 typo, and the invariants of the geometry.
 
-mod common;
+use crate::common;
 
 use glam::{DMat4, DVec3, DVec4};
 use pantilt::{AngleUnit, Rig, Sample};
 
-fn main() {
-    common::main(vec![
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![
         common::cpu("eq7_without_translations", eq7_without_translations),
         common::cpu("eq9_with_tx_tz_px_pz", eq9_with_tx_tz_px_pz),
         common::cpu("general_form_keeps_ty_and_py", general_form_keeps_ty_and_py),
@@ -27,7 +28,7 @@ fn main() {
             "units_and_calibration_map_raw_values",
             units_and_calibration_map_raw_values,
         ),
-    ]);
+    ]
 }
 
 const EPS: f64 = 1e-12;

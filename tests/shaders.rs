@@ -3,12 +3,13 @@
 //! the same field offsets and size on both sides (naga's layouter against `offset_of!`); and
 //! the generated prelude's numbers are bit for bit the Rust constants.
 
-mod common;
+use crate::common;
 
-use common::cpu;
+use crate::common::cpu;
 
-fn main() {
-    common::main(vec![
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![
         cpu(
             "every_shader_parses_and_validates",
             every_shader_parses_and_validates,
@@ -21,7 +22,7 @@ fn main() {
             "the_prelude_holds_the_kernel_constants",
             the_prelude_holds_the_kernel_constants,
         ),
-    ]);
+    ]
 }
 
 /// Every module, with the hardware-pipeline rasterizer of the raster_choice bench (which CI

@@ -1,9 +1,9 @@
 //! The fast CPU path and the GPU path against the f64 reference, on fresh random inputs.
 
-mod common;
+use crate::common;
 
-use common::{cpu, gpu, gpu_test, random_pose, random_rig, random_samples, rng, tolerance};
-use common::{sweeps, with_backlash};
+use crate::common::{cpu, gpu, gpu_test, random_pose, random_rig, random_samples, rng, tolerance};
+use crate::common::{sweeps, with_backlash};
 use pantilt::cpu::reference;
 use pantilt::hooks::cpu as fast;
 use pantilt::hooks::GpuTransform;
@@ -11,8 +11,9 @@ use pantilt::hooks::KernelParams;
 use pantilt::CpuKernel;
 use pantilt::{AngleUnit, Point, Rig, Sample};
 
-fn main() {
-    common::main(vec![
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![
         cpu(
             "fast_matches_reference_on_random_rigs_and_samples",
             fast_matches_reference_on_random_rigs_and_samples,
@@ -42,7 +43,7 @@ fn main() {
             "backlash_follows_every_sample_through_readers_and_chunks",
             backlash_follows_every_sample_through_readers_and_chunks,
         ),
-    ]);
+    ]
 }
 
 /// Both CPU kernels that ship.

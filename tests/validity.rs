@@ -4,11 +4,11 @@
 //! `range-image` — must give its answer for every sample, above all for those on and beside
 //! each limit, for random rigs with encoder-count scales and offsets of many turns.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 
-use common::{gpu, random_rig, random_samples, rng, run_cli};
+use crate::common::{gpu, random_rig, random_samples, rng, run_cli};
 use pantilt::cpu::reference;
 use pantilt::hooks::cpu as fast;
 use pantilt::hooks::KernelParams;
@@ -17,7 +17,8 @@ use pantilt::{AngleUnit, Backend, Camera, DVec3, Point, Renderer, Rig, Sample};
 use rand::rngs::StdRng;
 use rand::Rng;
 
-fn main() {
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
     let mut trials = vec![
         common::cpu(
             "the_fast_test_classifies_exactly_as_the_f64_definition",
@@ -36,7 +37,7 @@ fn main() {
         "convert_info_render_and_range_image_agree_on_the_edge_cases",
         convert_info_render_and_range_image_agree_on_the_edge_cases,
     ));
-    common::main(trials);
+    trials
 }
 
 /// A random rig whose limits are where samples fall: encoder-count scales, angle offsets of

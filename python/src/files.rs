@@ -30,6 +30,7 @@ pub(crate) fn input_options(
     format: Option<&str>,
     layout: Option<&str>,
     columns: Option<&str>,
+    column: Option<&Bound<'_, PyDict>>,
     delimiter: Option<&str>,
     decimal: Option<&str>,
     on_bad_line: &str,
@@ -51,6 +52,7 @@ pub(crate) fn input_options(
             .map_err(|e: pantilt::ColumnsError| {
                 value_err(format!("columns '{}': {e}", columns.unwrap_or("")))
             })?,
+        column_names: column_names(column)?,
         delimiter: one_char("delimiter", delimiter)?,
         decimal: one_char("decimal", decimal)?,
         bad_lines: on_bad_line
@@ -59,6 +61,21 @@ pub(crate) fn input_options(
         filters: filters(where_)?,
         ..InputOptions::default()
     })
+}
+
+/// `column=`: a dict of role to the header's name of its column (`{"pan": "Rotation"}`).
+fn column_names(column: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<pantilt::ColumnName>> {
+    let Some(d) = column else {
+        return Ok(Vec::new());
+    };
+    d.iter()
+        .map(|(role, name)| {
+            let (role, name): (String, String) = (role.extract()?, name.extract()?);
+            format!("{role}={name}")
+                .parse()
+                .map_err(|e: String| value_err(format!("column: {e}")))
+        })
+        .collect()
 }
 
 /// `where=`: a dict of column to value, a `"COLUMN=VALUE"` string, or a list of them.
@@ -281,7 +298,7 @@ fn warn_bad_lines(
 /// how many more; Ctrl-C stops the read with `KeyboardInterrupt`; an input larger than memory
 /// raises `MemoryError`.
 #[pyfunction]
-#[pyo3(signature = (path, *, format=None, layout=None, columns=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, return_counts=false))]
+#[pyo3(signature = (path, *, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, return_counts=false))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn read<'py>(
     py: Python<'py>,
@@ -289,6 +306,7 @@ pub(crate) fn read<'py>(
     format: Option<&str>,
     layout: Option<&str>,
     columns: Option<&str>,
+    column: Option<&Bound<'_, PyDict>>,
     delimiter: Option<&str>,
     decimal: Option<&str>,
     on_bad_line: &str,
@@ -299,6 +317,7 @@ pub(crate) fn read<'py>(
         format,
         layout,
         columns,
+        column,
         delimiter,
         decimal,
         on_bad_line,
@@ -354,7 +373,7 @@ fn rigs_of(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Rig>> {
 /// does not apply to (`las_version` for a PLY) is a `ValueError`; Ctrl-C stops the run with
 /// `KeyboardInterrupt` and leaves no output.
 #[pyfunction]
-#[pyo3(signature = (inputs, output, *, rig=None, backend="auto", fields=None, frame=None, keep_invalid=false, strict=false, split_by=None, ascii=false, las_version=None, grid=None, topic=None, frame_id=None, message_samples=None, rate=None, format=None, layout=None, columns=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, site=None))]
+#[pyo3(signature = (inputs, output, *, rig=None, backend="auto", fields=None, frame=None, keep_invalid=false, strict=false, split_by=None, ascii=false, las_version=None, grid=None, topic=None, frame_id=None, message_samples=None, rate=None, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, site=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn convert(
     py: Python<'_>,
@@ -377,6 +396,7 @@ pub(crate) fn convert(
     format: Option<&str>,
     layout: Option<&str>,
     columns: Option<&str>,
+    column: Option<&Bound<'_, PyDict>>,
     delimiter: Option<&str>,
     decimal: Option<&str>,
     on_bad_line: &str,
@@ -435,6 +455,7 @@ pub(crate) fn convert(
         format,
         layout,
         columns,
+        column,
         delimiter,
         decimal,
         on_bad_line,

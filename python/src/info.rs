@@ -76,7 +76,7 @@ fn axis_dict<'py>(py: Python<'py>, a: &AxisPattern) -> PyResult<Bound<'py, PyDic
 /// Reads the scan at `path` to the end and describes it, as `pantilt info` does (bad lines
 /// counted and skipped unless `on_bad_line="error"`; the input options are `read`'s).
 #[pyfunction]
-#[pyo3(signature = (path, rig=None, *, format=None, layout=None, columns=None, delimiter=None, decimal=None, on_bad_line="skip", r#where=None))]
+#[pyo3(signature = (path, rig=None, *, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="skip", r#where=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn info(
     py: Python<'_>,
@@ -85,6 +85,7 @@ pub(crate) fn info(
     format: Option<&str>,
     layout: Option<&str>,
     columns: Option<&str>,
+    column: Option<&Bound<'_, PyDict>>,
     delimiter: Option<&str>,
     decimal: Option<&str>,
     on_bad_line: &str,
@@ -96,6 +97,7 @@ pub(crate) fn info(
             format,
             layout,
             columns,
+            column,
             delimiter,
             decimal,
             on_bad_line,

@@ -26,14 +26,14 @@ pub(crate) struct PySite {
 #[pymethods]
 impl PySite {
     /// The site file's text, for a file at `path` (scans and rigs relative to its folder).
-    fn to_toml(&self, path: PathBuf) -> String {
-        self.site.to_toml(&path)
+    fn to_toml(&self, path: PathBuf) -> PyResult<String> {
+        self.site.to_toml(&path).map_err(crate::errors::py_err)
     }
 
     /// Writes the site file at `path` (what `pantilt convert --site` reads).
     fn save(&self, path: PathBuf) -> PyResult<()> {
-        std::fs::write(&path, self.site.to_toml(&path))
-            .map_err(|e| crate::errors::py_err(pantilt::Error::io(&path, e)))
+        let text = self.site.to_toml(&path).map_err(crate::errors::py_err)?;
+        std::fs::write(&path, text).map_err(|e| crate::errors::py_err(pantilt::Error::io(&path, e)))
     }
 
     /// Reads a site file (checked: every scan there and unchanged).
@@ -95,7 +95,7 @@ fn of_site(py: Python<'_>, site: Site, reg: Option<&pantilt::Registration>) -> P
 /// file's path) to place the scans into, its stations' poses kept. A scene that looks the same
 /// under two poses, or stations that share nothing, raise `ValueError` saying so.
 #[pyfunction]
-#[pyo3(signature = (scans, rigs=None, *, dof=4, add=None, format=None, layout=None, columns=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None))]
+#[pyo3(signature = (scans, rigs=None, *, dof=4, add=None, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn register(
     py: Python<'_>,
@@ -106,6 +106,7 @@ pub(crate) fn register(
     format: Option<&str>,
     layout: Option<&str>,
     columns: Option<&str>,
+    column: Option<&Bound<'_, PyDict>>,
     delimiter: Option<&str>,
     decimal: Option<&str>,
     on_bad_line: &str,
@@ -116,6 +117,7 @@ pub(crate) fn register(
         format,
         layout,
         columns,
+        column,
         delimiter,
         decimal,
         on_bad_line,

@@ -34,14 +34,26 @@ fn transform_into(
     })
 }
 
-/// A fresh buffer of `n` floats, or `MemoryError`.
+/// A fresh buffer of `n` zeros, or `MemoryError`: zeroed by the allocator (large ones are fresh
+/// pages from the kernel, zero until first touched), so that no pass writes it before the
+/// transform does. Filling it here (`resize`) touched every page on one thread first: 0.08 s
+/// of 16 Mi samples' 0.2 s.
 fn fresh(n: usize) -> PyResult<Vec<f32>> {
-    let mut v: Vec<f32> = Vec::new();
-    v.try_reserve_exact(n).map_err(|_| {
-        PyMemoryError::new_err(format!("cannot allocate {n} floats for the points"))
-    })?;
-    v.resize(n, 0.0);
-    Ok(v)
+    let too_big = || PyMemoryError::new_err(format!("cannot allocate {n} floats for the points"));
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let layout = std::alloc::Layout::array::<f32>(n).map_err(|_| too_big())?;
+    // SAFETY: `layout` has a non-zero size; a non-null result is `n` zeroed f32s (zero bits are
+    // 0.0), allocated by the global allocator with `Vec<f32>`'s layout, which `from_raw_parts`
+    // takes over with length and capacity `n`.
+    unsafe {
+        let ptr = std::alloc::alloc_zeroed(layout).cast::<f32>();
+        if ptr.is_null() {
+            return Err(too_big());
+        }
+        Ok(Vec::from_raw_parts(ptr, n, n))
+    }
 }
 
 /// Transforms raw samples into points, in metres, in the seed frame (x forward, y right,
@@ -119,11 +131,16 @@ pub(crate) fn _rust_transform_seconds(
     let s: &[Sample] = bytemuck::cast_slice(a.as_slice().map_err(|e| value_err(e.to_string()))?);
     let rig = rig_of(rig);
     py.detach(|| {
-        let buffers = || (vec![Point::default(); s.len()], vec![0u8; s.len()]);
-        let (mut out, mut codes) = buffers();
-        let run = |out: &mut Vec<Point>, codes: &mut Vec<u8>| {
-            with_backend(BackendKind::Cpu, |b| b.transform_into(&rig, s, out, codes))
-                .map_err(py_err)
+        // Fresh buffers as `transform` makes them (zeroed by the allocator, untouched): a
+        // `vec![Point::default(); n]` writes every point first, which `transform` never pays.
+        let buffers = || Ok::<_, PyErr>((self::fresh(s.len() * 3)?, vec![0u8; s.len()]));
+        let (mut out, mut codes) = buffers()?;
+        let run = |out: &mut Vec<f32>, codes: &mut Vec<u8>| {
+            let points: &mut [Point] = bytemuck::cast_slice_mut(out);
+            with_backend(BackendKind::Cpu, |b| {
+                b.transform_into(&rig, s, points, codes)
+            })
+            .map_err(py_err)
         };
         if !fresh {
             run(&mut out, &mut codes)?; // the buffers' first touch, untimed
@@ -132,7 +149,7 @@ pub(crate) fn _rust_transform_seconds(
             .map(|_| {
                 let t = std::time::Instant::now();
                 if fresh {
-                    (out, codes) = buffers();
+                    (out, codes) = buffers()?;
                 }
                 run(&mut out, &mut codes).map(|_| t.elapsed().as_secs_f64())
             })

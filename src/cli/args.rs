@@ -9,7 +9,7 @@ use clap::{Args, Parser, Subcommand};
 
 use pantilt::{
     parse_size, parse_text_char, parse_vec3, BackendKind, BadLines, CalibrateOptions, Camera,
-    Columns, DVec3, Dof, Field, Filter, Frame, InputFormat, LasVersion, Layout,
+    ColumnName, Columns, DVec3, Dof, Field, Filter, Frame, InputFormat, LasVersion, Layout,
 };
 
 /// Pan/tilt lidar samples to point clouds and depth images, on the GPU or the CPU.
@@ -22,7 +22,8 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Convert a scan (raw binary or text) to a point cloud (.ply, .pcd, .las, .xyz).
+    /// Convert a scan (raw binary or text) to a point cloud (.ply .pcd .las .laz .copc.laz .e57
+    /// .xyz .mcap).
     Convert(Convert),
     /// Describe a scan: sample counts, invalid samples by reason, ranges, bounding box.
     Info(Info),
@@ -53,6 +54,10 @@ where
 
 fn parse_layout(s: &str) -> Result<Layout, String> {
     s.parse::<Layout>().map_err(|e| e.to_string())
+}
+
+fn parse_column_name(s: &str) -> Result<ColumnName, String> {
+    s.parse::<ColumnName>()
 }
 
 fn parse_columns(s: &str) -> Result<Columns, String> {
@@ -100,6 +105,13 @@ pub struct Read {
     /// (a first line that names columns must name these).
     #[arg(long, value_parser = parse_columns)]
     pub columns: Option<Columns>,
+
+    /// Text: the header's column that holds a role, where the owner named it their own way,
+    /// e.g. `--column pan=Rotation --column "tilt=Angle (degrees)"` (repeatable; roles:
+    /// distance, pan, tilt, intensity, time; the name with or without its unit; the header's
+    /// units still count).
+    #[arg(long = "column", value_name = "ROLE=NAME", value_parser = parse_column_name)]
+    pub column_names: Vec<ColumnName>,
 
     /// Text: the field separator (a character, `tab` or `space`); default: detected.
     #[arg(long, value_parser = parse_text_char)]
@@ -160,7 +172,8 @@ pub struct Convert {
     #[command(flatten)]
     pub read: Read,
 
-    /// The point cloud to write; its extension picks the format (.ply .pcd .las .xyz .mcap).
+    /// The point cloud to write; its extension picks the format (.ply .pcd .las .laz .copc.laz
+    /// .e57 .xyz .mcap).
     #[arg(short, long, value_name = "OUTPUT")]
     pub output: PathBuf,
 

@@ -80,8 +80,20 @@ impl Context {
                 TextError::Columns(ColumnsError::Missing { .. }) if self.columns => {
                     "--columns must name pan, tilt and distance".into()
                 }
+                TextError::Columns(ColumnsError::Missing { missing, .. }) if !self.columns => {
+                    format!(
+                        "say which column holds it: --column {missing}=NAME (the header's own name; \
+                         repeatable for pan, tilt and distance)"
+                    )
+                }
+                TextError::Columns(ColumnsError::NotThere { .. }) => {
+                    "--column ROLE=NAME takes a column's name as the header spells it, with or \
+                     without its unit"
+                        .into()
+                }
                 TextError::Columns(_) if !self.columns => {
-                    "rename the header's columns, or give --columns".into()
+                    "rename the header's columns, or say which is which with --column ROLE=NAME"
+                        .into()
                 }
                 _ => return None,
             },

@@ -70,6 +70,7 @@ pub fn input_options(r: &Read) -> InputOptions {
         format: r.format,
         layout: r.layout.clone(),
         columns: r.columns.clone(),
+        column_names: r.column_names.clone(),
         delimiter: r.delimiter,
         decimal: r.decimal,
         bad_lines: r.on_bad_line,

@@ -82,7 +82,7 @@ pub fn run(r: Register, cancel: &Cancel) -> Result<()> {
         .map(|(p, rig)| (p.clone(), rig, input.clone()))
         .collect();
     let site = Site::adding(added.site.as_ref(), &new, &reg)?;
-    outputs.put(&r.output, site.to_toml(&r.output).into_bytes())?;
+    outputs.put(&r.output, site.to_toml(&r.output)?.into_bytes())?;
     if let Some(report) = &r.report {
         let json = serde_json::to_string_pretty(&report_json(&reg, &scans))?;
         outputs.put(report, json.into_bytes())?;

@@ -271,11 +271,10 @@ impl Gpu {
         mode: wgpu::MapMode,
         after: Option<wgpu::SubmissionIndex>,
     ) -> Result<()> {
-        let status = Arc::new(Mutex::new(None));
-        let s = status.clone();
+        let (done, called) = std::sync::mpsc::channel();
         buffer
             .slice(..len as u64)
-            .map_async(mode, move |r| *s.lock().unwrap() = Some(r));
+            .map_async(mode, move |r| drop(done.send(r)));
         if let Some(index) = after {
             self.wait_for(Some(index))?;
         }
@@ -283,13 +282,27 @@ impl Gpu {
         // stall behind whatever else is in flight. So does one whose last submission was
         // already done before the wait (a second buffer of the same piece): the wait may
         // return at once, its callback not run yet.
-        if status.lock().unwrap().is_none() {
-            let _ = self.device.poll(wgpu::PollType::Poll);
-        }
-        if status.lock().unwrap().is_none() {
+        let _ = self.device.poll(wgpu::PollType::Poll);
+        // The callback runs in whichever thread's poll finds the mapping done: where threads
+        // share this context, another thread's poll may have taken it and be about to call
+        // back when our wait returns (seen on lavapipe's Vulkan: "never completed").
+        let deadline = std::time::Instant::now() + WAIT_LIMIT;
+        let result = loop {
+            match called.try_recv() {
+                Ok(r) => break Some(r),
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => break None,
+                Err(std::sync::mpsc::TryRecvError::Empty) => {}
+            }
+            if std::time::Instant::now() >= deadline {
+                break None;
+            }
             self.wait()?;
-        }
-        let result = status.lock().unwrap().take();
+            match called.recv_timeout(Duration::from_millis(1)) {
+                Ok(r) => break Some(r),
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break None,
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            }
+        };
         match result {
             Some(Ok(())) => Ok(()),
             Some(Err(e)) => Err(self.error(format!("map failed: {e}"))),

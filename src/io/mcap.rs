@@ -429,7 +429,8 @@ impl PointSink for McapSink {
                 return Err(Error::write(
                     &self.dest,
                     WriteError::McapOption(format!(
-                        "a message of more than {limit} points is more than the 4 GiB a                          PointCloud2 holds: give fewer samples per message"
+                        "a message of more than {limit} points is more than the 4 GiB a \
+                         PointCloud2 holds: give fewer samples per message"
                     )),
                 ));
             }

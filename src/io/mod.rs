@@ -10,6 +10,7 @@ pub(crate) mod copc;
 pub(crate) mod e57;
 pub(crate) mod encode;
 pub(crate) mod image;
+pub(crate) mod kind;
 pub(crate) mod las;
 pub(crate) mod mcap;
 pub(crate) mod output;

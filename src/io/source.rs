@@ -3,14 +3,14 @@
 //! them ([`InputOptions`]) and what the reader saw besides samples ([`ReadReport`]).
 
 use std::fs::File;
-use std::io::{BufReader, Read};
+use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::io::raw::{Layout, RawSource};
-use crate::io::text::{Columns, TextSource};
+use crate::io::text::{ColumnName, Columns, TextSource};
 use crate::kernel::{PackedRecords, RecordLayout};
 use crate::rig::HeaderUnits;
 use crate::sample::{Place, Sample, Sweep, SweepTracker};
@@ -170,7 +170,19 @@ impl Source {
         self
     }
 
-    fn from_bytes(bytes: Input, path: &Path, opts: &InputOptions) -> Result<Source> {
+    fn from_bytes(mut bytes: Input, path: &Path, opts: &InputOptions) -> Result<Source> {
+        // A file of another kind, unless the user said how to read it: its first bytes, read
+        // into the buffer and left there for the reader.
+        if opts.format.is_none() && opts.layout.is_none() {
+            let head = bytes.fill_buf().map_err(|e| Error::io(path, e))?;
+            if let Some(k) = crate::io::kind::sniff(head) {
+                return Err(Error::NotAScan {
+                    path: path.to_owned(),
+                    kind: k.kind,
+                    advice: k.advice,
+                });
+            }
+        }
         let format = opts.format.unwrap_or(if opts.layout.is_some() {
             InputFormat::Raw
         } else if path == Path::new("-") {
@@ -320,6 +332,9 @@ pub struct InputOptions {
     /// Column names for text without a header (a first line that names columns must name
     /// these).
     pub columns: Option<Columns>,
+    /// Text: the header's columns that hold the distance, the angles, the intensity or the
+    /// time where the owner named them their own way (`pan=Rotation`); every one must be there.
+    pub column_names: Vec<ColumnName>,
     /// Text: the field separator (`' '` for runs of blanks); `None`: detected from the first
     /// line (`,`, `;`, tab, else blanks). See [`crate::parse_text_char`].
     pub delimiter: Option<char>,

@@ -157,6 +157,16 @@ pub enum ColumnsError {
         /// The columns there are, joined with ", ".
         columns: String,
     },
+    /// A column named for a role ([`ColumnName`]) that the header does not hold.
+    #[error("no column '{name}' for the {role} (columns: {columns})")]
+    NotThere {
+        /// The name given.
+        name: String,
+        /// The role it was to fill.
+        role: &'static str,
+        /// The columns there are, joined with ", ".
+        columns: String,
+    },
     /// Two columns name the same role (`d` and `range` are both the distance).
     #[error("columns '{first}' and '{name}' both name the {role}")]
     Twice {
@@ -241,7 +251,7 @@ impl FromStr for Columns {
     type Err = ColumnsError;
     fn from_str(s: &str) -> std::result::Result<Columns, ColumnsError> {
         let names: Vec<String> = s.split(',').map(|n| n.trim().to_owned()).collect();
-        Mapping::from_names(&names)?;
+        Mapping::from_names(&names, &[])?;
         Ok(Columns(names))
     }
 }
@@ -256,17 +266,29 @@ struct Mapping {
     time: Option<usize>,
 }
 
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Known {
+/// What a text column holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ColumnRole {
+    /// The distance.
     Distance,
+    /// The pan angle.
     Pan,
+    /// The tilt angle.
     Tilt,
+    /// The return's strength.
     Intensity,
+    /// The sample's time.
     Time,
 }
 
-impl Known {
-    fn name(self) -> &'static str {
+use ColumnRole as Known;
+
+impl ColumnRole {
+    /// The names [`ColumnName`]'s text takes before its `=`.
+    pub const NAMES: [&'static str; 5] = ["distance", "pan", "tilt", "intensity", "time"];
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
         match self {
             Known::Distance => "distance",
             Known::Pan => "pan",
@@ -277,8 +299,71 @@ impl Known {
     }
 }
 
+/// A header's column chosen for a role, where the owner named it their own way
+/// (`pan=Rotation`, `tilt=Angle (degrees)`): that column holds the role (its unit, in brackets
+/// or as a suffix, still read), and a column that would hold it by its own name does not.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ColumnName {
+    /// The role.
+    pub role: ColumnRole,
+    /// The header's name of the column: the whole name (`Angle (degrees)`) or the name
+    /// without its unit (`Angle`), in any case.
+    pub name: String,
+}
+
+impl ColumnName {
+    /// Whether `column`, a header's name, is this one.
+    fn names(&self, column: &str) -> bool {
+        let (want, column) = (self.name.trim(), unquote(column.trim()));
+        column.eq_ignore_ascii_case(want) || name_and_unit(column).0.eq_ignore_ascii_case(want)
+    }
+}
+
+impl std::fmt::Display for ColumnName {
+    /// `role=name` (what [`ColumnName::from_str`] reads back).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}={}", self.role.name(), self.name)
+    }
+}
+
+impl FromStr for ColumnName {
+    type Err = String;
+    /// `role=name`: `pan=Rotation`, `distance=Distance (mm)`.
+    fn from_str(s: &str) -> std::result::Result<ColumnName, String> {
+        let Some((role, name)) = s.split_once('=') else {
+            return Err(format!(
+                "'{s}' is not ROLE=NAME (a role of {} and a column's name)",
+                ColumnRole::NAMES.join(", ")
+            ));
+        };
+        let role = match role.trim().to_ascii_lowercase().as_str() {
+            "distance" => ColumnRole::Distance,
+            "pan" => ColumnRole::Pan,
+            "tilt" => ColumnRole::Tilt,
+            "intensity" => ColumnRole::Intensity,
+            "time" => ColumnRole::Time,
+            other => {
+                return Err(format!(
+                    "'{other}' is not a role (one of {})",
+                    ColumnRole::NAMES.join(", ")
+                ))
+            }
+        };
+        if name.trim().is_empty() {
+            return Err(format!("'{s}' names no column"));
+        }
+        Ok(ColumnName {
+            role,
+            name: name.trim().to_owned(),
+        })
+    }
+}
+
+/// The unit suffixes a column's name may end with (`distance_cm`, `z_angle_deg`).
+const UNIT_SUFFIXES: [&str; 9] = ["m", "cm", "mm", "deg", "rad", "s", "ms", "us", "ns"];
+
 /// A column name without quotes, and the unit in brackets after it (`Distance (cm)`,
-/// `tilt[deg]`), if any.
+/// `tilt[deg]`) or as its suffix (`distance_cm`, `pan_deg`), if any.
 fn name_and_unit(name: &str) -> (String, Option<String>) {
     let name = unquote(name.trim());
     match name.find(['(', '[']) {
@@ -289,8 +374,26 @@ fn name_and_unit(name: &str) -> (String, Option<String>) {
                 .to_owned();
             (name[..at].trim().to_owned(), Some(unit))
         }
-        None => (name.trim().to_owned(), None),
+        None => {
+            let name = name.trim();
+            let suffix = name.rsplit_once('_').filter(|(bare, unit)| {
+                !bare.is_empty() && UNIT_SUFFIXES.contains(&unit.to_ascii_lowercase().as_str())
+            });
+            match suffix {
+                Some((bare, unit)) => (bare.to_owned(), Some(unit.to_ascii_lowercase())),
+                None => (name.to_owned(), None),
+            }
+        }
     }
+}
+
+/// The role of the column named `name`: the one `given` names it for, else the one its own
+/// name says unless `given` names another column for that role.
+fn role_of(name: &str, given: &[ColumnName]) -> Option<Known> {
+    if let Some(g) = given.iter().find(|g| g.names(name)) {
+        return Some(g.role);
+    }
+    known(name).filter(|r| !given.iter().any(|g| g.role == *r))
 }
 
 fn known(name: &str) -> Option<Known> {
@@ -331,7 +434,28 @@ fn time_scale(name: &str) -> std::result::Result<f64, TextError> {
 }
 
 impl Mapping {
-    fn from_names<S: AsRef<str>>(names: &[S]) -> std::result::Result<Mapping, ColumnsError> {
+    /// Which field holds what, by the names of the fields and the names `given` for roles.
+    fn from_names<S: AsRef<str>>(
+        names: &[S],
+        given: &[ColumnName],
+    ) -> std::result::Result<Mapping, ColumnsError> {
+        let columns = || {
+            names
+                .iter()
+                .map(|n| n.as_ref())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        if let Some(g) = given
+            .iter()
+            .find(|g| !names.iter().any(|n| g.names(n.as_ref())))
+        {
+            return Err(ColumnsError::NotThere {
+                name: g.name.clone(),
+                role: g.role.name(),
+                columns: columns(),
+            });
+        }
         let mut slots: [Option<usize>; 5] = [None; 5];
         let roles = [
             Known::Distance,
@@ -341,7 +465,7 @@ impl Mapping {
             Known::Time,
         ];
         for (k, name) in names.iter().enumerate() {
-            let Some(role) = known(name.as_ref()) else {
+            let Some(role) = role_of(name.as_ref(), given) else {
                 continue;
             };
             let slot = &mut slots[roles.iter().position(|&r| r == role).unwrap()];
@@ -360,11 +484,7 @@ impl Mapping {
         let need = |v: Option<usize>, missing: &'static str| {
             v.ok_or_else(|| ColumnsError::Missing {
                 missing,
-                columns: names
-                    .iter()
-                    .map(|n| n.as_ref())
-                    .collect::<Vec<_>>()
-                    .join(", "),
+                columns: columns(),
             })
         };
         Ok(Mapping {
@@ -407,6 +527,23 @@ impl Mapping {
             }
         }
         Ok(units)
+    }
+
+    /// Whether both put each role in the same field.
+    fn same_roles(&self, other: &Mapping) -> bool {
+        (
+            self.distance,
+            self.pan,
+            self.tilt,
+            self.intensity,
+            self.time,
+        ) == (
+            other.distance,
+            other.pan,
+            other.tilt,
+            other.intensity,
+            other.time,
+        )
     }
 
     fn last(&self) -> usize {
@@ -759,7 +896,9 @@ impl TextSource {
     /// intensity and their other names): a banner, not a header.
     fn names_no_column(&self, content: &str) -> bool {
         let (_, tokens) = self.first_fields(content);
-        !tokens.iter().any(|t| known(t).is_some())
+        !tokens
+            .iter()
+            .any(|t| role_of(t, &self.opts.column_names).is_some())
     }
 
     /// A line before the format is known: the delimiter given or the one it shows, and its
@@ -891,24 +1030,35 @@ impl TextSource {
         let (delimiter, tokens) = self.first_fields(content);
         let numeric = |t: &String| number(t, delimiter != Delimiter::Char(',')).is_ok();
         let is_header = tokens.iter().any(|t| !numeric(t));
+        let given = &self.opts.column_names;
         let names = match &self.opts.columns {
             Some(c) => {
-                // A first line that names the columns must name the same ones.
-                if is_header && Mapping::from_names(&tokens).is_ok() {
-                    let same = tokens.len() == c.0.len()
-                        && tokens
-                            .iter()
-                            .zip(&c.0)
-                            .all(|(a, b)| a.trim().eq_ignore_ascii_case(b.trim()));
-                    if !same {
-                        return Err(TextError::ColumnsDisagree {
-                            header: tokens.join(","),
-                            columns: c.0.join(","),
+                // A first line that names the columns must give them the same roles.
+                if is_header {
+                    if let Ok(header) = Mapping::from_names(&tokens, given) {
+                        if !header.same_roles(&Mapping::from_names(&c.0, given)?) {
+                            return Err(TextError::ColumnsDisagree {
+                                header: tokens.join(","),
+                                columns: c.0.join(","),
+                            }
+                            .into());
                         }
-                        .into());
                     }
                 }
-                c.0.clone()
+                if is_header && tokens.len() == c.0.len() {
+                    // The header, in the owner's own names: its units still count.
+                    c.0.iter()
+                        .zip(&tokens)
+                        .map(|(name, token)| {
+                            match (name_and_unit(name).1, name_and_unit(token).1) {
+                                (None, Some(unit)) => format!("{} ({unit})", name.trim()),
+                                _ => name.clone(),
+                            }
+                        })
+                        .collect()
+                } else {
+                    c.0.clone()
+                }
             }
             None if is_header => tokens.clone(),
             None => {
@@ -918,7 +1068,7 @@ impl TextSource {
                 .into())
             }
         };
-        let mapping = Mapping::from_names(&names)?;
+        let mapping = Mapping::from_names(&names, given)?;
         let units = mapping.units(&names)?;
         let time_scale = match mapping.time {
             Some(k) => time_scale(&names[k])?,
@@ -945,7 +1095,11 @@ impl TextSource {
             KeyColumn::Named(name) => Some((column(name)?, name.trim().to_owned())),
             KeyColumn::RunLike => run_like(&names, &mapping).map(|k| (k, names[k].clone())),
         };
-        let header_here = is_header && (self.opts.columns.is_none() || mapping_ok(&tokens));
+        let header_here = is_header
+            && match &self.opts.columns {
+                None => true,
+                Some(c) => tokens.len() == c.0.len() || self.mapping_ok(&tokens),
+            };
         self.format = Some(Format {
             delimiter,
             delimiter_known: self.opts.delimiter.is_some() || !is_header || header_here,
@@ -971,6 +1125,11 @@ impl TextSource {
         Ok(is_header)
     }
 
+    /// Whether `tokens` name the columns a scan needs (with the names given for roles).
+    fn mapping_ok(&self, tokens: &[String]) -> bool {
+        Mapping::from_names(tokens, &self.opts.column_names).is_ok()
+    }
+
     /// Counts a bad line, or fails on it (as the options say).
     fn bad_line(&mut self, reason: TextError, content: &str) -> Step<()> {
         if self.opts.bad_lines == BadLines::Fail {
@@ -991,10 +1150,6 @@ impl TextSource {
         }
         Ok(())
     }
-}
-
-fn mapping_ok(tokens: &[String]) -> bool {
-    Mapping::from_names(tokens).is_ok()
 }
 
 /// The first column that looks like a run id (`run`, `runId`, `scan`, `pass`, `sweep`,
@@ -1238,7 +1393,7 @@ impl TextSource {
         let names: Vec<String> = tokens.iter().map(|t| t.to_string()).collect();
         let f = self.format.as_ref()?;
         let text = names.iter().all(|t| number(t, false).is_err());
-        (text && mapping_ok(&names)).then(|| {
+        (text && self.mapping_ok(&names)).then(|| {
             TextError::OtherHeader {
                 header: names.join(","),
                 first: f.names.join(","),
@@ -1246,5 +1401,65 @@ impl TextSource {
             }
             .into()
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn units_in_brackets_and_suffixes() {
+        let split = |n: &str| name_and_unit(n);
+        assert_eq!(
+            split("Distance (mm)"),
+            ("Distance".into(), Some("mm".into()))
+        );
+        assert_eq!(split("tilt[deg]"), ("tilt".into(), Some("deg".into())));
+        assert_eq!(split("distance_cm"), ("distance".into(), Some("cm".into())));
+        assert_eq!(split("z_angle_DEG"), ("z_angle".into(), Some("deg".into())));
+        assert_eq!(split("time_ms"), ("time".into(), Some("ms".into())));
+        // Not a unit: kept whole. A bare unit is a name, not an empty name with a unit.
+        assert_eq!(split("beam_index"), ("beam_index".into(), None));
+        assert_eq!(split("_m"), ("_m".into(), None));
+        assert_eq!(split("\"Range (m)\""), ("Range".into(), Some("m".into())));
+    }
+
+    #[test]
+    fn column_names_parse_and_match() {
+        let c: ColumnName = "tilt=Angle (degrees)".parse().unwrap();
+        assert_eq!(
+            (c.role, c.name.as_str()),
+            (ColumnRole::Tilt, "Angle (degrees)")
+        );
+        assert_eq!(c.to_string(), "tilt=Angle (degrees)");
+        assert!(c.names("Angle (degrees)") && c.names("angle (DEGREES)"));
+        let bare: ColumnName = " pan = rotation ".parse().unwrap();
+        assert!(bare.names("Rotation") && bare.names("\"Rotation (deg)\""));
+        assert!(!bare.names("Rotations"));
+        for bad in ["pan", "heading=x", "pan=", "=x"] {
+            assert!(bad.parse::<ColumnName>().is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_named_column_takes_its_role_from_the_one_named_so() {
+        let names = ["slice", "tilt_deg", "beam_angle_deg", "range_m"];
+        let given: Vec<ColumnName> = ["pan=tilt_deg", "tilt=beam_angle_deg"]
+            .iter()
+            .map(|g| g.parse().unwrap())
+            .collect();
+        let m = Mapping::from_names(&names, &given).unwrap();
+        assert_eq!((m.distance, m.pan, m.tilt), (3, 1, 2));
+        // Without the names the stand's angle is the tilt, and no column is the pan.
+        assert!(matches!(
+            Mapping::from_names(&names, &[]),
+            Err(ColumnsError::Missing { missing: "pan", .. })
+        ));
+        let absent: Vec<ColumnName> = vec!["pan=turn".parse().unwrap()];
+        assert!(matches!(
+            Mapping::from_names(&names, &absent),
+            Err(ColumnsError::NotThere { role: "pan", .. })
+        ));
     }
 }

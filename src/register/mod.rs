@@ -245,7 +245,10 @@ pub enum RegisterError {
     /// Stations that, placed together, put points where another saw empty space: no set of
     /// poses fits them all.
     #[error(
-        "station {station} ('{scan}'), placed, puts {:.1}% of its points where station {against}          saw empty space: no poses fit all the stations together (a scene that changed between          scans, or one that looks alike from several spots); register fewer stations at a time,          or give poses in the rigs", conflict * 100.0)]
+        "station {station} ('{scan}'), placed, puts {:.1}% of its points where station {against} \
+         saw empty space: no poses fit all the stations together (a scene that changed between \
+         scans, or one that looks alike from several spots); register fewer stations at a time, \
+         or give poses in the rigs", conflict * 100.0)]
     Inconsistent {
         /// Which station.
         station: usize,

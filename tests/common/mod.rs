@@ -7,7 +7,8 @@ use std::cell::RefCell;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, OnceLock};
 
-use libtest_mimic::{Arguments, Failed, Trial};
+pub use libtest_mimic::Trial;
+use libtest_mimic::{Arguments, Failed};
 use pantilt::{AngleUnit, DistanceUnit, Gpu, GpuOptions, Rig, Sample, Sweep, SweepTracker};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -43,19 +44,35 @@ fn guarded(f: impl FnOnce()) -> Result<(), Failed> {
     })
 }
 
+/// A test's full name: the file that declares it, then its own (`register::corridor`), so
+/// that one file's tests can be chosen by a filter and names need be unique only in a file.
+#[track_caller]
+fn named(name: &str) -> String {
+    let file = std::panic::Location::caller().file();
+    let stem = std::path::Path::new(file)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("tests");
+    format!("{stem}::{name}")
+}
+
 /// A test that needs no GPU.
+#[track_caller]
 pub fn cpu(name: &str, f: fn()) -> Trial {
-    Trial::test(name, move || guarded(f))
+    Trial::test(named(name), move || guarded(f))
 }
 
 /// A test that needs a GPU adapter: reported as ignored where there is none, unless
 /// `PANTILT_REQUIRE_GPU=1` (CI), where it runs and fails.
+#[track_caller]
 pub fn gpu_test(name: &str, f: fn()) -> Trial {
-    Trial::test(name, move || guarded(f)).with_ignored_flag(!gpu_runs())
+    Trial::test(named(name), move || guarded(f)).with_ignored_flag(!gpu_runs())
 }
 
 /// A test run once per backend, `name [cpu]` and `name [gpu]`; the GPU one as [`gpu_test`].
+#[track_caller]
 pub fn both(name: &str, f: fn(&'static str)) -> Vec<Trial> {
+    let name = named(name);
     vec![
         Trial::test(format!("{name} [cpu]"), move || guarded(|| f("cpu"))),
         Trial::test(format!("{name} [gpu]"), move || guarded(|| f("gpu")))
@@ -64,8 +81,9 @@ pub fn both(name: &str, f: fn(&'static str)) -> Vec<Trial> {
 }
 
 /// A test that the default run skips (`--ignored` runs it), such as bounded fuzzing.
+#[track_caller]
 pub fn ignored(name: &str, f: fn()) -> Trial {
-    Trial::test(name, move || guarded(f)).with_ignored_flag(true)
+    Trial::test(named(name), move || guarded(f)).with_ignored_flag(true)
 }
 
 /// The harness: runs the trials as `cargo test` runs tests (filters, `--ignored`,
