@@ -387,9 +387,9 @@ pub fn convert_files(
             None => input.clone(),
         };
         input.sweeps |= station.rig.has_backlash();
-        let path = station.path.clone();
+        let (path, rig) = (station.path.clone(), station.rig.clone());
         Chunks::open(
-            Box::new(move || Source::open(&path, &input)),
+            Box::new(move || Source::open_for(&path, &input, &rig)),
             chunk_len(opts),
             &opts.cancel,
         )

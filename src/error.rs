@@ -44,6 +44,16 @@ pub enum Error {
         advice: &'static str,
     },
 
+    /// A schedule that cannot serve an input.
+    #[error("{}", path.display())]
+    Schedule {
+        /// The input.
+        path: PathBuf,
+        /// What is wrong with the schedule.
+        #[source]
+        source: crate::schedule::ScheduleError,
+    },
+
     /// A rig file that cannot be read or used.
     #[error("rig file '{}'", path.display())]
     RigFile {

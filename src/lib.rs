@@ -84,6 +84,7 @@ mod rig;
 mod sample;
 #[cfg(feature = "bench")]
 mod scene;
+mod schedule;
 mod site;
 mod stream;
 mod values;
@@ -131,6 +132,7 @@ pub use register::{
 pub use render::{render, render_stations, Renderer};
 pub use rig::{AngleUnit, DistanceUnit, HeaderUnits, Pose, Rig, RigError, UnitSource, UnitsUsed};
 pub use sample::{Invalid, Place, Point, Sample, Sweep, SweepTracker};
+pub use schedule::{Axis, Schedule, ScheduleError, Steps};
 pub use site::{Site, SiteError, SiteStation};
 pub use stream::{read_samples, InputSummary, Progress, ProgressFn, DEFAULT_CHUNK};
 pub use values::{parse_size, parse_text_char, parse_vec3};

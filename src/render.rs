@@ -162,7 +162,7 @@ pub fn render_stations(
     let mut merged: Option<DepthImage> = None;
     let mut reads = Vec::with_capacity(stations.len());
     for s in stations {
-        let source = Source::open(&s.path, s.input.as_ref().unwrap_or(input))?;
+        let source = Source::open_for(&s.path, s.input.as_ref().unwrap_or(input), &s.rig)?;
         let (image, read) = render(source, &s.rig, camera, backend, cancel)?;
         reads.push(read);
         merged = Some(match merged {

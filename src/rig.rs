@@ -16,6 +16,7 @@ use crate::cancel::Cancel;
 use crate::error::{Error, Result};
 use crate::io::small_file::{read_small, SmallFileError, SMALL_FILE_LIMIT};
 use crate::sample::{Sample, Sweep};
+use crate::schedule::{Schedule, ScheduleError};
 
 /// The unit of the raw pan and tilt values (and of `pan_offset`, `tilt_offset`). Read the
 /// same way from a rig file and a header, in any case: `deg` (`degree`, `degrees`, `°`) or
@@ -297,6 +298,10 @@ pub struct Rig {
     pub min_range: f64,
     /// Samples farther than this (metres) are dropped.
     pub max_range: f64,
+    /// The angles of a log that prints the distance alone: the grid the firmware steps
+    /// through (see [`Schedule`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub schedule: Option<Schedule>,
     /// The rangefinder's model ("LIDAR-Lite v3"), for the formats that record it (E57).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sensor_model: Option<String>,
@@ -326,6 +331,7 @@ impl Default for Rig {
             sensor_model: None,
             sensor_serial: None,
             pose: Pose::default(),
+            schedule: None,
         }
     }
 }
@@ -352,6 +358,9 @@ pub enum RigError {
         /// What is allowed.
         why: &'static str,
     },
+    /// A `[schedule]` that describes no grid.
+    #[error(transparent)]
+    Schedule(ScheduleError),
     /// The rig sets a unit and the input's header names another.
     #[error("the rig sets {key} = \"{rig}\" but the header's column '{column}' says {header}")]
     UnitConflict {
@@ -474,6 +483,9 @@ impl Rig {
             }
         }
         self.pose.check()?;
+        if let Some(s) = &self.schedule {
+            s.check().map_err(RigError::Schedule)?;
+        }
         for (key, v) in [
             ("pan_backlash", self.pan_backlash),
             ("tilt_backlash", self.tilt_backlash),

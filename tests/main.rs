@@ -18,6 +18,7 @@ mod owner_columns;
 mod register;
 mod reliability;
 mod render;
+mod schedules;
 mod seed_equations;
 mod shaders;
 mod site_files;
@@ -38,6 +39,7 @@ fn main() {
         register::trials,
         reliability::trials,
         render::trials,
+        schedules::trials,
         seed_equations::trials,
         shaders::trials,
         site_files::trials,

@@ -36,8 +36,8 @@ pub(crate) fn calibrate(
     rig: Option<&PyRig>,
     fit: Option<Vec<String>>,
 ) -> PyResult<PyCalibration> {
-    let open = source_of(py, scan)?;
     let start = rig_of(rig);
+    let open = source_of(py, scan, &start)?;
     let run = Interruptible::new();
     let mut opts = CalibrateOptions {
         cancel: run.cancel.clone(),

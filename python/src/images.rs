@@ -116,11 +116,17 @@ pub(crate) type Opener = Box<dyn Fn() -> pantilt::Result<Source> + Send + Sync>;
 
 /// A scan's samples as a source the streaming jobs read: a file, or an array (shared by
 /// every pass, not copied again).
-pub(crate) fn source_of(py: Python<'_>, scan: &Bound<'_, PyAny>) -> PyResult<Opener> {
+/// A file is read as `rig` has it read (its `[schedule]`).
+pub(crate) fn source_of(
+    py: Python<'_>,
+    scan: &Bound<'_, PyAny>,
+    rig: &pantilt::Rig,
+) -> PyResult<Opener> {
     if let Ok(path) = scan.extract::<PathBuf>() {
         if scan.cast::<PyString>().is_ok() || scan.hasattr("__fspath__")? {
+            let rig = rig.clone();
             return Ok(Box::new(move || {
-                Source::open(&path, &InputOptions::default())
+                Source::open_for(&path, &InputOptions::default(), &rig)
             }));
         }
     }
@@ -153,8 +159,8 @@ pub(crate) fn range_image(
     pan_step: Option<f64>,
     tilt_step: Option<f64>,
 ) -> PyResult<PyRangeImage> {
-    let open = source_of(py, scan)?;
     let rig = rig_of(rig);
+    let open = source_of(py, scan, &rig)?;
     let run = Interruptible::new();
     let opts = RangeImageOptions {
         pan_step,

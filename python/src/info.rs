@@ -107,7 +107,7 @@ pub(crate) fn info(
     let rig = rig_of(rig);
     let run = Interruptible::new();
     let info = run.detach(py, || {
-        let source = pantilt::Source::open(&path, &opts)?;
+        let source = pantilt::Source::open_for(&path, &opts, &rig)?;
         pantilt::scan_info(source, &rig, &mut Backend::cpu(), &run.cancel)
     });
     let info = run.finish(info)?;

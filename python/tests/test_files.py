@@ -260,3 +260,53 @@ def test_keywords_take_what_a_user_writes(tmp_path, log):
     with pytest.raises(ValueError, match="the option 'grid' does not apply to PLY"):
         pantilt.convert(log, tmp_path / "d.ply", on_bad_line="skip", grid=(5, 1))
     assert not (tmp_path / "d.ply").exists()
+
+
+def test_columns_by_the_owners_names(tmp_path):
+    """A header in the owner's own names (a YDLidar's), read with column= and the header's
+    units kept; a column the header lacks is a ValueError naming the header's columns."""
+    rng = np.random.default_rng()
+    n = 100
+    pan, tilt = rng.integers(-180, 180, n), rng.integers(-90, 90, n)
+    mm = rng.integers(50, 12000, n)
+    log = tmp_path / "yd.csv"
+    rows = "".join(f"47,{t},{d},{p}\n" for p, t, d in zip(pan, tilt, mm))
+    log.write_text("Quality,Angle (degrees),Distance (mm),Rotation\n" + rows)
+    column = {"pan": "Rotation", "tilt": "Angle (degrees)"}
+    samples, counts = pantilt.read(log, column=column, return_counts=True)
+    np.testing.assert_array_equal(samples, np.stack([mm, pan, tilt], 1).astype(np.float32))
+    out = tmp_path / "yd.xyz"
+    pantilt.convert([log], out, column=column, backend="cpu")
+    want = eq5((0, 0, 0), (0, 0, 0), mm / 1000.0, np.radians(pan), np.radians(tilt))
+    got = np.loadtxt(out)
+    assert np.all(np.linalg.norm(got - want, axis=1) <= bound((0, 0, 0), (0, 0, 0), mm / 1000.0) + 1e-6)
+    with pytest.raises(ValueError, match=r"no column 'Turn' for the pan \(columns: Quality, Angle"):
+        pantilt.read(log, column={"pan": "Turn"})
+
+
+def test_a_schedule_gives_the_angles_of_distances_alone(tmp_path):
+    """A rig's schedule (a dict, as the rig file's [schedule] table) gives a log of one distance
+    a line its angles: a 4 x 3 serpentine, the firmware moving before it measures."""
+    rng = np.random.default_rng()
+    cm = rng.integers(20, 900, 12)
+    log = tmp_path / "LengthData.txt"
+    log.write_text("".join(f"{d}\n" for d in cm))
+    rig = pantilt.Rig(
+        distance_unit="cm",
+        schedule={
+            "fast": "tilt",
+            "tilt": {"start": 30.0, "step": -10.0, "count": 4},
+            "pan": {"start": 0.0, "step": 5.0, "count": 3},
+            "serpentine": True,
+        },
+    )
+    out = tmp_path / "out.xyz"
+    pantilt.convert([log], out, rig=rig, backend="cpu")
+    tilt = np.array([20, 10, 0, -10, 0, 10, 20, 30, 20, 10, 0, -10], dtype=float)
+    pan = np.repeat([5.0, 10.0, 15.0], 4)
+    want = eq5((0, 0, 0), (0, 0, 0), cm / 100.0, np.radians(pan), np.radians(tilt))
+    got = np.loadtxt(out)
+    assert np.all(np.linalg.norm(got - want, axis=1) <= bound((0, 0, 0), (0, 0, 0), cm / 100.0) + 1e-6)
+    with pytest.raises(ValueError, match=r"schedule\.pan\.count = 0"):
+        pantilt.Rig(schedule={"fast": "pan", "pan": {"start": 0.0, "step": 1.0, "count": 0},
+                              "tilt": {"start": 0.0, "step": 1.0, "count": 1}})

@@ -24,7 +24,7 @@ pub fn run(c: Calibrate, cancel: &Cancel) -> Result<()> {
         outputs.claim(report, "JSON")?;
     }
     let start = load_rig(c.input.rig.as_deref(), cancel)?;
-    let source = pantilt::Source::open(&c.input.input, &input_options(&c.input.read))?;
+    let source = pantilt::Source::open_for(&c.input.input, &input_options(&c.input.read), &start)?;
     let bar = progress::bar(&c.input.input, c.quiet);
     let opts = CalibrateOptions {
         fit: c.fit.clone().unwrap_or_else(|| Term::ALL.to_vec()),

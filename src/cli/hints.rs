@@ -35,6 +35,18 @@ impl Context {
         let error = e.chain().find_map(|c| c.downcast_ref::<Error>())?;
         Some(match error {
             Error::Text { source, .. } => match source {
+                // One number a line: a log of distances alone, its angles the firmware's.
+                TextError::NoHeader { line }
+                    if line
+                        .split([',', ';', '\t', ' '])
+                        .filter(|t| !t.is_empty())
+                        .count()
+                        == 1 =>
+                {
+                    "a log of distances alone? give the rig file a [schedule] of the angles the \
+                     firmware steps through (README: The rig file)"
+                        .into()
+                }
                 TextError::NoHeader { .. } => "add a header row naming the columns, or give \
                      --columns (e.g. --columns pan,tilt,distance)"
                     .into(),

@@ -24,7 +24,7 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
         key_column: KeyColumn::RunLike,
         ..input_options(&i.input.read)
     };
-    let source = pantilt::Source::open(&i.input.input, &opts)?;
+    let source = pantilt::Source::open_for(&i.input.input, &opts, &rig)?;
     // The CPU, as a conversion on a machine without a GPU: the same counts on any backend.
     let mut backend = pantilt::Backend::cpu_with(env.cpu_kernel);
     let info = pantilt::scan_info(source, &rig, &mut backend, cancel)?;

@@ -26,7 +26,7 @@ pub fn run(r: RangeImage, cancel: &Cancel) -> Result<()> {
     )?;
     let rig = load_rig(r.input.rig.as_deref(), cancel)?;
     let opts = input_options(&r.input.read);
-    let open = || pantilt::Source::open(&r.input.input, &opts);
+    let open = || pantilt::Source::open_for(&r.input.input, &opts, &rig);
     let range = pantilt::range_image(
         &open,
         &rig,

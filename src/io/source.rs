@@ -13,7 +13,9 @@ use crate::io::raw::{Layout, RawSource};
 use crate::io::text::{ColumnName, Columns, TextSource};
 use crate::kernel::{PackedRecords, RecordLayout};
 use crate::rig::HeaderUnits;
+use crate::rig::Rig;
 use crate::sample::{Place, Sample, Sweep, SweepTracker};
+use crate::schedule::{Schedule, ScheduleError};
 
 /// A chunk of samples as read, with the columns that came with them.
 #[derive(Default, Debug)]
@@ -142,6 +144,21 @@ impl Source {
         Source::from_bytes(open_bytes(path)?, path, opts)
     }
 
+    /// [`Source::open`] as `rig` has it read: its `[schedule]` gives the angles of a log that
+    /// prints none, unless `opts` has a schedule of its own.
+    pub fn open_for(path: &Path, opts: &InputOptions, rig: &Rig) -> Result<Source> {
+        match (&opts.schedule, &rig.schedule) {
+            (None, Some(s)) => {
+                let opts = InputOptions {
+                    schedule: Some(*s),
+                    ..opts.clone()
+                };
+                Source::open(path, &opts)
+            }
+            _ => Source::open(path, opts),
+        }
+    }
+
     /// Reads any byte stream as a file of that name would be read (`name` picks raw or text
     /// by its extension, and names the input in messages).
     pub fn from_reader(
@@ -190,6 +207,18 @@ impl Source {
         } else {
             InputFormat::from_path(path)
         });
+        if let Some(schedule) = &opts.schedule {
+            schedule.check().map_err(|e| Error::Schedule {
+                path: path.to_owned(),
+                source: e,
+            })?;
+            if format == InputFormat::Raw {
+                return Err(Error::Schedule {
+                    path: path.to_owned(),
+                    source: ScheduleError::NotText,
+                });
+            }
+        }
         Ok(Source(match format {
             InputFormat::Raw => Box::new(RawSource::new(bytes, path.to_owned(), opts)?),
             InputFormat::Text => Box::new(TextSource::new(bytes, path.to_owned(), opts)?),
@@ -335,6 +364,9 @@ pub struct InputOptions {
     /// Text: the header's columns that hold the distance, the angles, the intensity or the
     /// time where the owner named them their own way (`pan=Rotation`); every one must be there.
     pub column_names: Vec<ColumnName>,
+    /// Text: the angles of a log that prints none (the distance alone, one reading a line),
+    /// from the grid the firmware steps through; a rig file's `[schedule]` where not given.
+    pub schedule: Option<Schedule>,
     /// Text: the field separator (`' '` for runs of blanks); `None`: detected from the first
     /// line (`,`, `;`, tab, else blanks). See [`crate::parse_text_char`].
     pub delimiter: Option<char>,

@@ -48,6 +48,15 @@ pub enum TextError {
         /// The number as written.
         value: String,
     },
+    /// A reading past the end of the schedule's grid, which does not repeat.
+    #[error(
+        "the log goes on past the schedule's grid of {grid} samples (repeat = true in the \
+         schedule reads each grid as a run)"
+    )]
+    PastSchedule {
+        /// Samples in the grid.
+        grid: u64,
+    },
     /// More fields than there are columns.
     #[error("the line holds {count} fields, but {} {expected} columns", named_by.names())]
     FieldCount {
@@ -167,6 +176,14 @@ pub enum ColumnsError {
         /// The columns there are, joined with ", ".
         columns: String,
     },
+    /// A column for an angle that the schedule gives.
+    #[error("the column '{column}' holds the {role}, which the schedule gives: drop one")]
+    Scheduled {
+        /// The column.
+        column: String,
+        /// `pan` or `tilt`.
+        role: &'static str,
+    },
     /// Two columns name the same role (`d` and `range` are both the distance).
     #[error("columns '{first}' and '{name}' both name the {role}")]
     Twice {
@@ -251,7 +268,7 @@ impl FromStr for Columns {
     type Err = ColumnsError;
     fn from_str(s: &str) -> std::result::Result<Columns, ColumnsError> {
         let names: Vec<String> = s.split(',').map(|n| n.trim().to_owned()).collect();
-        Mapping::from_names(&names, &[])?;
+        Mapping::from_names(&names, &[], false)?;
         Ok(Columns(names))
     }
 }
@@ -260,8 +277,9 @@ impl FromStr for Columns {
 #[derive(Clone, Copy, Debug)]
 struct Mapping {
     distance: usize,
-    pan: usize,
-    tilt: usize,
+    /// `None` where a schedule gives the angle.
+    pan: Option<usize>,
+    tilt: Option<usize>,
     intensity: Option<usize>,
     time: Option<usize>,
 }
@@ -438,6 +456,7 @@ impl Mapping {
     fn from_names<S: AsRef<str>>(
         names: &[S],
         given: &[ColumnName],
+        scheduled: bool,
     ) -> std::result::Result<Mapping, ColumnsError> {
         let columns = || {
             names
@@ -487,10 +506,19 @@ impl Mapping {
                 columns: columns(),
             })
         };
+        // An angle comes from its column, or from the schedule where the log has none.
+        let angle = |v: Option<usize>, role: &'static str| match (v, scheduled) {
+            (Some(k), true) => Err(ColumnsError::Scheduled {
+                column: names[k].as_ref().to_owned(),
+                role,
+            }),
+            (None, true) => Ok(None),
+            (v, false) => need(v, role).map(Some),
+        };
         Ok(Mapping {
             distance: need(slots[0], "distance")?,
-            pan: need(slots[1], "pan")?,
-            tilt: need(slots[2], "tilt")?,
+            pan: angle(slots[1], "pan")?,
+            tilt: angle(slots[2], "tilt")?,
             intensity: slots[3],
             time: slots[4],
         })
@@ -508,7 +536,7 @@ impl Mapping {
             })?;
             units.distance = Some((names[self.distance].clone(), d));
         }
-        for k in [self.pan, self.tilt] {
+        for k in [self.pan, self.tilt].into_iter().flatten() {
             let Some(u) = unit(k) else { continue };
             let a = AngleUnit::from_header(&u).ok_or_else(|| TextError::UnknownUnit {
                 column: names[k].clone(),
@@ -547,8 +575,9 @@ impl Mapping {
     }
 
     fn last(&self) -> usize {
-        [self.distance, self.pan, self.tilt]
+        [Some(self.distance), self.pan, self.tilt]
             .into_iter()
+            .flatten()
             .chain(self.intensity)
             .chain(self.time)
             .max()
@@ -800,6 +829,9 @@ pub(crate) struct TextSource {
     keys: Keys,
     /// Follows the servos' sweeps over every row (filtered ones too), when asked for.
     sweeps: Option<SweepTracker>,
+    /// The lines that held a reading so far, bad ones too: the next one's place in the
+    /// schedule's grid.
+    position: u64,
 }
 
 impl TextSource {
@@ -821,6 +853,7 @@ impl TextSource {
             report: ReadReport::default(),
             keys: Keys::default(),
             sweeps: opts.sweeps.then(SweepTracker::default),
+            position: 0,
         };
         s.find_header().map_err(|f| s.wrap(f))?;
         Ok(s)
@@ -1031,12 +1064,13 @@ impl TextSource {
         let numeric = |t: &String| number(t, delimiter != Delimiter::Char(',')).is_ok();
         let is_header = tokens.iter().any(|t| !numeric(t));
         let given = &self.opts.column_names;
+        let scheduled = self.opts.schedule.is_some();
         let names = match &self.opts.columns {
             Some(c) => {
                 // A first line that names the columns must give them the same roles.
                 if is_header {
-                    if let Ok(header) = Mapping::from_names(&tokens, given) {
-                        if !header.same_roles(&Mapping::from_names(&c.0, given)?) {
+                    if let Ok(header) = Mapping::from_names(&tokens, given, scheduled) {
+                        if !header.same_roles(&Mapping::from_names(&c.0, given, scheduled)?) {
                             return Err(TextError::ColumnsDisagree {
                                 header: tokens.join(","),
                                 columns: c.0.join(","),
@@ -1061,6 +1095,8 @@ impl TextSource {
                 }
             }
             None if is_header => tokens.clone(),
+            // A log of one number a line, the angles the schedule's.
+            None if scheduled && tokens.len() == 1 => vec!["distance".to_owned()],
             None => {
                 return Err(TextError::NoHeader {
                     line: content.to_owned(),
@@ -1068,7 +1104,7 @@ impl TextSource {
                 .into())
             }
         };
-        let mapping = Mapping::from_names(&names, given)?;
+        let mapping = Mapping::from_names(&names, given, scheduled)?;
         let units = mapping.units(&names)?;
         let time_scale = match mapping.time {
             Some(k) => time_scale(&names[k])?,
@@ -1127,7 +1163,12 @@ impl TextSource {
 
     /// Whether `tokens` name the columns a scan needs (with the names given for roles).
     fn mapping_ok(&self, tokens: &[String]) -> bool {
-        Mapping::from_names(tokens, &self.opts.column_names).is_ok()
+        Mapping::from_names(
+            tokens,
+            &self.opts.column_names,
+            self.opts.schedule.is_some(),
+        )
+        .is_ok()
     }
 
     /// Counts a bad line, or fails on it (as the options say).
@@ -1155,13 +1196,7 @@ impl TextSource {
 /// The first column that looks like a run id (`run`, `runId`, `scan`, `pass`, `sweep`,
 /// `station`, `id`), other than the ones the transform uses.
 fn run_like(names: &[String], m: &Mapping) -> Option<usize> {
-    let used = [
-        Some(m.distance),
-        Some(m.pan),
-        Some(m.tilt),
-        m.intensity,
-        m.time,
-    ];
+    let used = [Some(m.distance), m.pan, m.tilt, m.intensity, m.time];
     names.iter().enumerate().position(|(k, n)| {
         let n = name_and_unit(n).0.to_ascii_lowercase();
         !used.contains(&Some(k))
@@ -1268,6 +1303,7 @@ impl TextSource {
     /// (blank, a comment, the header again, a bad line skipped, a row the filters leave out).
     fn parse(&mut self, buf: &[u8]) -> Step<Option<Row>> {
         if self.overlong {
+            self.position += 1;
             let start = String::from_utf8_lossy(&buf[..buf.len().min(QUOTED)]).into_owned();
             self.bad_line(TextError::LineTooLong { limit: MAX_LINE }, &start)?;
             return Ok(None);
@@ -1292,6 +1328,9 @@ impl TextSource {
                 return Ok(None);
             }
         }
+        // A line with a reading, a bad one too: the servos moved for it.
+        let position = self.position;
+        self.position += 1;
         let m = f.mapping;
         let expected = f.names.len();
         if tokens.len() != expected {
@@ -1323,15 +1362,16 @@ impl TextSource {
             // line.
             None => {
                 let c = f.delimiter != Delimiter::Char(',')
-                    && [m.distance, m.pan, m.tilt]
+                    && [Some(m.distance), m.pan, m.tilt]
                         .iter()
+                        .flatten()
                         .any(|&k| tokens[k].contains(','));
                 self.comma = Some(c);
                 c
             }
         };
         let mut vals = [f32::NAN; 4];
-        for (slot, k) in [Some(m.distance), Some(m.pan), Some(m.tilt), m.intensity]
+        for (slot, k) in [Some(m.distance), m.pan, m.tilt, m.intensity]
             .into_iter()
             .enumerate()
         {
@@ -1359,6 +1399,15 @@ impl TextSource {
                     return Ok(None);
                 }
             }
+        }
+        if let Some(schedule) = &self.opts.schedule {
+            let Some((pan, tilt)) = schedule.angles(position) else {
+                return Err(TextError::PastSchedule {
+                    grid: schedule.grid(),
+                }
+                .into());
+            };
+            (vals[1], vals[2]) = (pan as f32, tilt as f32);
         }
         // Every row moves the servos, the ones the filters leave out too.
         let sweep = self
@@ -1449,16 +1498,16 @@ mod tests {
             .iter()
             .map(|g| g.parse().unwrap())
             .collect();
-        let m = Mapping::from_names(&names, &given).unwrap();
-        assert_eq!((m.distance, m.pan, m.tilt), (3, 1, 2));
+        let m = Mapping::from_names(&names, &given, false).unwrap();
+        assert_eq!((m.distance, m.pan, m.tilt), (3, Some(1), Some(2)));
         // Without the names the stand's angle is the tilt, and no column is the pan.
         assert!(matches!(
-            Mapping::from_names(&names, &[]),
+            Mapping::from_names(&names, &[], false),
             Err(ColumnsError::Missing { missing: "pan", .. })
         ));
         let absent: Vec<ColumnName> = vec!["pan=turn".parse().unwrap()];
         assert!(matches!(
-            Mapping::from_names(&names, &absent),
+            Mapping::from_names(&names, &absent, false),
             Err(ColumnsError::NotThere { role: "pan", .. })
         ));
     }

@@ -396,7 +396,7 @@ fn steps(stations: usize) -> usize {
 /// The valid points of a station's scan, in its scanner's frame.
 fn read_points(s: &Station, opts: &RegisterOptions) -> Result<Vec<Point>> {
     let input = s.input.clone().unwrap_or_else(|| opts.input.clone());
-    let source = Source::open(&s.path, &input)?.with_sweeps();
+    let source = Source::open_for(&s.path, &input, &s.rig)?.with_sweeps();
     let mut chunks = Chunks::new(source, DEFAULT_CHUNK, &opts.cancel);
     let (rig, _) = chunks.rig_for(&s.rig)?;
     let most = opts.max_samples.unwrap_or(MAX_SAMPLES);

@@ -1,0 +1,231 @@
+//! Logs of distances alone, the angles the firmware's order: a rig file's `[schedule]`. Logs
+//! in the shapes real rigs print (a TFMini on two steppers, 178 × 178 serpentine, move then
+//! measure; a LIDAR-Lite on a 400-step pan stepper with a tilt servo up 1° a turn, banners,
+//! blank lines and a mangled reading among them) against the f64 reference (seed eq. 5) fed
+//! the angles the firmware moved to, worked out here from its loops, not from the schedule.
+
+use rand::Rng;
+
+use crate::common;
+use crate::common::{eq5, read_ply, rng, run_cli};
+
+/// This file's tests, for the suite's one harness (`tests/main.rs`).
+pub fn trials() -> Vec<common::Trial> {
+    vec![
+        common::cpu(
+            "a_serpentine_stepper_log_of_distances_alone",
+            a_serpentine_stepper_log_of_distances_alone,
+        ),
+        common::cpu(
+            "a_one_way_turn_log_counts_every_reading",
+            a_one_way_turn_log_counts_every_reading,
+        ),
+        common::cpu(
+            "schedules_that_do_not_fit_are_refused",
+            schedules_that_do_not_fit_are_refused,
+        ),
+    ]
+}
+
+/// Each point of `got` (x, y, z) within the f32 kernel's bound of eq. 5 at (pan°, tilt°, d m)
+/// (16 u·d, tests/common's `tolerance`), plus the angle's own rounding to f32 (u·|angle| rad
+/// times d) and the PLY's f32 rounding (u·d).
+fn near_reference(got: &[[f64; 3]], want: &[(f64, f64, f64)], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}: points");
+    for (i, (g, &(p, t, d))) in got.iter().zip(want).enumerate() {
+        let w = eq5([0.0; 3], [0.0; 3], d, p.to_radians(), t.to_radians());
+        let e = (0..3).map(|k| (g[k] - w[k]).powi(2)).sum::<f64>().sqrt();
+        let angles = (p.abs() + t.abs()).to_radians();
+        let bound = common::U * d * (17.0 + angles);
+        assert!(
+            e <= bound,
+            "{what}: sample {i} at pan {p}, tilt {t}: {g:?} vs {w:?}, {e:e} m"
+        );
+    }
+}
+
+fn points(dir: &std::path::Path) -> Vec<[f64; 3]> {
+    read_ply(&dir.join("out.ply"))
+        .iter()
+        .map(|v| [v["x"], v["y"], v["z"]])
+        .collect()
+}
+
+fn a_serpentine_stepper_log_of_distances_alone() {
+    let (mut rng, _) = rng("schedule-tfmini");
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("rig.toml"),
+        "distance_unit = \"cm\"\n\n[schedule]\nfast = \"tilt\"\n\
+         tilt = { start = 90.0, step = -1.011236, count = 178 }\n\
+         pan = { start = 0.0, step = 1.011236, count = 178 }\nserpentine = true\n",
+    )
+    .unwrap();
+    // The firmware: for each column, the pan steps once; then the tilt steps and the TFMini
+    // measures, 178 times, down from 90° in even columns, back up from where it ended in odd.
+    let s = 1.011236;
+    let (mut log, mut want) = (String::new(), Vec::new());
+    let mut tilt = 90.0;
+    for column in 0..178 {
+        let pan = (column + 1) as f64 * s;
+        let dir = if column % 2 == 0 { -1.0 } else { 1.0 };
+        for _ in 0..178 {
+            tilt += dir * s;
+            let cm: u32 = rng.random_range(31..1200);
+            log += &format!("{cm}\n");
+            want.push((pan, tilt, cm as f64 / 100.0));
+        }
+    }
+    std::fs::write(dir.path().join("LengthData.txt"), log).unwrap();
+    let (ok, _, err) = run_cli(
+        &[
+            "convert",
+            "LengthData.txt",
+            "--rig",
+            "rig.toml",
+            "-o",
+            "out.ply",
+            "--backend",
+            "cpu",
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    near_reference(&points(dir.path()), &want, "TFMini serpentine");
+    // info sees the scheduled angles as logged ones.
+    let (ok, out, err) = run_cli(&["info", "LengthData.txt", "--rig", "rig.toml"], dir.path());
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("samples:  31684") && out.contains("serpentine"),
+        "{out}"
+    );
+}
+
+fn a_one_way_turn_log_counts_every_reading() {
+    let (mut rng, _) = rng("schedule-turns");
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("rig.toml"),
+        "distance_unit = \"cm\"\nmin_range = 0.05\n\n[schedule]\nfast = \"pan\"\n\
+         pan = { start = -0.9, step = 0.9, count = 400 }\n\
+         tilt = { start = 9.0, step = 1.0, count = 5 }\n",
+    )
+    .unwrap();
+    // A banner and blank lines hold no reading; a mangled reading still moved the stepper;
+    // `1` is the LIDAR-Lite's no return. The log stops part-way through its last turn.
+    let (mut log, mut want) = ("LIDAR scanner v2\nready\n\n".to_owned(), Vec::new());
+    for n in 0..(4 * 400 + 123) {
+        let (pan, tilt) = ((n % 400) as f64 * 0.9, 10.0 + (n / 400) as f64);
+        match n {
+            777 => log += "52.7.1\n",
+            900 => log += "1\n",
+            _ => {
+                let cm: u32 = rng.random_range(20..4000);
+                log += &format!("{cm}\n");
+                want.push((pan, tilt, cm as f64 / 100.0));
+            }
+        }
+        if n % 400 == 399 {
+            log += "\n";
+        }
+    }
+    std::fs::write(dir.path().join("turns.log"), log).unwrap();
+    let (ok, _, err) = run_cli(
+        &[
+            "convert",
+            "turns.log",
+            "--rig",
+            "rig.toml",
+            "-o",
+            "out.ply",
+            "--backend",
+            "cpu",
+            "--on-bad-line",
+            "skip",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("dropped 1 (below min_range 1), 1 bad line"),
+        "{err}"
+    );
+    near_reference(&points(dir.path()), &want, "one-way turns");
+}
+
+fn schedules_that_do_not_fit_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = |schedule: &str| format!("[schedule]\n{schedule}\n");
+    let grid = "fast = \"pan\"\npan = { start = 0.0, step = 1.0, count = 3 }\n\
+                tilt = { start = 0.0, step = 1.0, count = 2 }";
+    std::fs::write(dir.path().join("six.txt"), "1\n2\n3\n4\n5\n6\n").unwrap();
+    std::fs::write(dir.path().join("seven.txt"), "1\n2\n3\n4\n5\n6\n7\n").unwrap();
+    std::fs::write(dir.path().join("angles.csv"), "pan,distance\n1,2\n2,2\n").unwrap();
+    for (schedule, input, words) in [
+        (
+            grid.replace("count = 3", "count = 0"),
+            "six.txt",
+            &["schedule.pan.count = 0", "rig file 'rig.toml'"][..],
+        ),
+        (
+            grid.replace("step = 1.0, count = 2", "step = 0.0, count = 2"),
+            "six.txt",
+            &["schedule.tilt.step = 0"],
+        ),
+        (
+            format!("{grid}\nfast = \"tilt\""),
+            "six.txt",
+            &["rig file 'rig.toml'", "fast"],
+        ),
+        (
+            grid.to_owned(),
+            "seven.txt",
+            &["seven.txt:7", "past the schedule's grid of 6 samples"],
+        ),
+        (
+            grid.to_owned(),
+            "angles.csv",
+            &["column 'pan' holds the pan, which the schedule gives"],
+        ),
+    ] {
+        std::fs::write(dir.path().join("rig.toml"), rig(&schedule)).unwrap();
+        let (ok, _, err) = run_cli(
+            &["convert", input, "--rig", "rig.toml", "-o", "out.ply"],
+            dir.path(),
+        );
+        assert!(!ok, "{schedule} {input}: converted");
+        for w in words {
+            assert!(err.contains(w), "'{w}' not in: {err}");
+        }
+        assert!(!dir.path().join("out.ply").exists());
+    }
+    // Repeated, the seventh reading starts the grid again.
+    std::fs::write(
+        dir.path().join("rig.toml"),
+        rig(&format!("{grid}\nrepeat = true")),
+    )
+    .unwrap();
+    let (ok, _, err) = run_cli(
+        &[
+            "convert",
+            "seven.txt",
+            "--rig",
+            "rig.toml",
+            "-o",
+            "out.xyz",
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    let xyz = std::fs::read_to_string(dir.path().join("out.xyz")).unwrap();
+    let lines: Vec<&str> = xyz.lines().collect();
+    assert_eq!(lines.len(), 7);
+    // Sample 7 at the first sample's angles (pan 1°, tilt 1°), 7 m away where it was 1 m.
+    let p = |l: &str| -> Vec<f64> { l.split(' ').map(|v| v.parse().unwrap()).collect() };
+    let (a, b) = (p(lines[0]), p(lines[6]));
+    for k in 0..3 {
+        assert!((b[k] - 7.0 * a[k]).abs() < 1e-5, "{a:?} {b:?}");
+    }
+}
