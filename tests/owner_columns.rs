@@ -45,6 +45,17 @@ fn samples(n: usize) -> Vec<(f64, f64, f64)> {
         .collect()
 }
 
+/// `yd.csv` in `dir`: `samples` as a YDLidar X2 on a stepper logs them, the scan angle (tilt
+/// here) in degrees, the distance in whole mm, the stepper's rotation as pan, the quality a
+/// column to ignore.
+fn ydlidar_log(dir: &std::path::Path, samples: &[(f64, f64, f64)]) {
+    let mut yd = String::from("Quality,Angle (degrees),Distance (mm),Rotation\n");
+    for &(p, t, d) in samples {
+        yd += &format!("47,{t},{},{p}\n", (d * 1000.0).round());
+    }
+    std::fs::write(dir.join("yd.csv"), yd).unwrap();
+}
+
 /// `convert input -o out.ply args...` in `dir`, the points.
 fn convert(dir: &std::path::Path, input: &str, args: &[&str]) -> Vec<[f64; 3]> {
     let mut all = vec!["convert", input, "-o", "out.ply", "--backend", "cpu", "-q"];
@@ -75,13 +86,7 @@ fn near_reference(got: &[[f64; 3]], want: &[(f64, f64, f64)], what: &str) {
 fn owners_names_convert_with_their_units() {
     let dir = tempfile::tempdir().unwrap();
     let s = samples(200);
-    // A YDLidar X2 on a stepper: the scan angle (tilt here) in degrees, the distance in mm, the
-    // stepper's rotation as pan; the quality a column to ignore.
-    let mut yd = String::from("Quality,Angle (degrees),Distance (mm),Rotation\n");
-    for &(p, t, d) in &s {
-        yd += &format!("47,{t},{},{p}\n", (d * 1000.0).round());
-    }
-    std::fs::write(dir.path().join("yd.csv"), yd).unwrap();
+    ydlidar_log(dir.path(), &s);
     let got = convert(
         dir.path(),
         "yd.csv",
@@ -137,11 +142,7 @@ fn owners_names_convert_with_their_units() {
 fn columns_by_position_keep_the_headers_units() {
     let dir = tempfile::tempdir().unwrap();
     let s = samples(50);
-    let mut yd = String::from("Quality,Angle (degrees),Distance (mm),Rotation\n");
-    for &(p, t, d) in &s {
-        yd += &format!("47,{t},{},{p}\n", (d * 1000.0).round());
-    }
-    std::fs::write(dir.path().join("yd.csv"), yd).unwrap();
+    ydlidar_log(dir.path(), &s);
     // The header is recognised as one (not a bad line, which `error` would stop at) and its
     // `(mm)` is kept: a distance read as metres would be 1000 times too far.
     let got = convert(
@@ -208,11 +209,7 @@ fn a_column_the_header_lacks_is_refused() {
 fn the_site_file_keeps_the_column_names() {
     let dir = tempfile::tempdir().unwrap();
     let s = samples(30);
-    let mut yd = String::from("Quality,Angle (degrees),Distance (mm),Rotation\n");
-    for &(p, t, d) in &s {
-        yd += &format!("47,{t},{},{p}\n", (d * 1000.0).round());
-    }
-    std::fs::write(dir.path().join("yd.csv"), yd).unwrap();
+    ydlidar_log(dir.path(), &s);
     std::fs::write(
         dir.path().join("site.toml"),
         "[[station]]\nscan = \"yd.csv\"\ncolumn = [\"pan=Rotation\", \"tilt=Angle (degrees)\"]\n\

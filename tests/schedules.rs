@@ -228,4 +228,34 @@ fn schedules_that_do_not_fit_are_refused() {
     for k in 0..3 {
         assert!((b[k] - 7.0 * a[k]).abs() < 1e-5, "{a:?} {b:?}");
     }
+    // A reading and its strength a line, named by position: the schedule gives the angles.
+    std::fs::write(
+        dir.path().join("strength.txt"),
+        "1 90\n2 80\n3 70\n4 60\n5 50\n6 40\n",
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("rig.toml"), rig(grid)).unwrap();
+    let (ok, _, err) = run_cli(
+        &[
+            "convert",
+            "strength.txt",
+            "--rig",
+            "rig.toml",
+            "--columns",
+            "distance,intensity",
+            "-o",
+            "out.xyz",
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    // The same points, each with its intensity after them.
+    let again = std::fs::read_to_string(dir.path().join("out.xyz")).unwrap();
+    let xyz: Vec<String> = again
+        .lines()
+        .map(|l| l.split(' ').take(3).collect::<Vec<_>>().join(" "))
+        .collect();
+    assert_eq!(xyz, lines[..6]);
+    assert!(again.lines().next().unwrap().ends_with(" 90"), "{again}");
 }

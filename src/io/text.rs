@@ -268,7 +268,10 @@ impl FromStr for Columns {
     type Err = ColumnsError;
     fn from_str(s: &str) -> std::result::Result<Columns, ColumnsError> {
         let names: Vec<String> = s.split(',').map(|n| n.trim().to_owned()).collect();
-        Mapping::from_names(&names, &[], false)?;
+        // Pan and tilt, or neither where a schedule gives them: which one, the input says.
+        if let Err(e) = Mapping::from_names(&names, &[], false) {
+            Mapping::from_names(&names, &[], true).map_err(|_| e)?;
+        }
         Ok(Columns(names))
     }
 }
