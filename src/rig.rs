@@ -191,10 +191,6 @@ pub struct Pose {
 impl Pose {
     /// Checks that the pose can be used, as a rig's `[pose]` and a site file's stations are
     /// checked: its position and angles finite, in f64 and in the f32 the kernels compute with.
-    pub fn validate(&self) -> Result<()> {
-        Ok(self.check()?)
-    }
-
     pub(crate) fn check(&self) -> std::result::Result<(), RigError> {
         let bad = |key, value, why| Err(RigError::Value { key, value, why });
         for v in self.position {
