@@ -7,7 +7,7 @@
 // are reduced by quarter turns (Cody–Waite, exact for quarter counts below 2^16) and evaluated
 // with the minimax polynomials of Cephes' sinf/cosf on [-π/4, π/4].
 
-// Keep in sync with `RawLimits` in src/kernel/validity.rs (24 bytes).
+// Keep in sync with `RawLimits` in src/kernel/validity.rs (32 bytes).
 struct RawLimits {
     distance_lo: f32,
     distance_hi: f32,
@@ -15,6 +15,9 @@ struct RawLimits {
     pan_hi: f32,
     tilt_lo: f32,
     tilt_hi: f32,
+    // The sensor's sentinels as raw distances; NaN: none.
+    sentinel0: f32,
+    sentinel1: f32,
 }
 
 // Keep in sync with `KernelParams` in src/kernel/mod.rs (208 bytes).
@@ -174,6 +177,9 @@ fn reason_code(d_raw: f32, pan: f32, tilt: f32, l: RawLimits) -> u32 {
     code = select(REASON_BELOW_MIN_RANGE, code, d >= order_key(l.distance_lo));
     let angles = within(pan, l.pan_lo, l.pan_hi) & within(tilt, l.tilt_lo, l.tilt_hi);
     code = select(REASON_ANGLE_OUT_OF_RANGE, code, angles);
+    // Compared as order keys, exactly; a NaN sentinel's key is no finite distance's.
+    let sentinel = (d == order_key(l.sentinel0)) | (d == order_key(l.sentinel1));
+    code = select(code, REASON_SENTINEL, sentinel);
     // A return is a positive distance, subnormals included: above +0 in key order.
     code = select(REASON_NO_RETURN, code, d > order_key(0.0));
     return select(REASON_NON_FINITE, code, finite);

@@ -206,7 +206,7 @@ pub struct Counts {
     /// Of `written`, the invalid samples kept as NaN points ([`Policy::Keep`]).
     pub kept_nan: u64,
     /// Dropped samples, by reason, in the order of [`Invalid::ALL`] (index: reason code − 1).
-    pub dropped: [u64; 5],
+    pub dropped: [u64; Invalid::ALL.len()],
     /// Bad lines skipped ([`crate::BadLines`]).
     pub bad_lines: u64,
     /// The first of them.
@@ -511,7 +511,9 @@ fn run(
                         .file_name()
                         .map_or_else(|| "scan".into(), |n| n.to_string_lossy().into_owned()),
                     pose: std::mem::take(&mut rig.pose),
-                    sensor_model: rig.sensor_model.clone(),
+                    // The rig's `sensor` where it names no model of its own.
+                    sensor_model: (rig.sensor_model.clone())
+                        .or_else(|| rig.sensor.map(|s| s.name().to_owned())),
                     sensor_serial: rig.sensor_serial.clone(),
                 };
                 if to_writer.send(ToWriter::Station(meta)).is_err() {

@@ -17,6 +17,7 @@ use crate::error::{Error, Result};
 use crate::io::small_file::{read_small, SmallFileError, SMALL_FILE_LIMIT};
 use crate::sample::{Sample, Sweep};
 use crate::schedule::{Schedule, ScheduleError};
+use crate::sensor::{Sensor, MAX_SENTINELS};
 
 /// The unit of the raw pan and tilt values (and of `pan_offset`, `tilt_offset`). Read the
 /// same way from a rig file and a header, in any case: `deg` (`degree`, `degrees`, `°`) or
@@ -253,6 +254,7 @@ impl Pose {
 /// tilt_translation = [0.02, 0.0, 0.03] # t = (tx, ty, tz), metres
 /// angle_unit = "deg"                   # or "rad"
 /// distance_unit = "cm"                 # "m", "cm" or "mm"
+/// sensor = "TFMini"                    # its range, and its 65535 and 30 cm invalid
 ///
 /// [pose]                               # where this station stands in a shared frame
 /// position = [4.0, 1.5, 0.0]           # metres
@@ -290,10 +292,17 @@ pub struct Rig {
     pub pan_backlash: f64,
     /// The tilt servo's dead band, in `angle_unit`, as [`Rig::pan_backlash`].
     pub tilt_backlash: f64,
-    /// Samples nearer than this (metres) are dropped.
+    /// Samples nearer than this (metres) are dropped (and those nearer than the sensor's
+    /// range: see [`Rig::range`]).
     pub min_range: f64,
-    /// Samples farther than this (metres) are dropped.
+    /// Samples farther than this (metres) are dropped (and those farther than the sensor's
+    /// range).
     pub max_range: f64,
+    /// The rangefinder, where pantilt knows its limits: its datasheet's range narrows
+    /// `min_range`..`max_range`, and the values it prints for no reading are invalid
+    /// ([`crate::Invalid::Sentinel`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor: Option<Sensor>,
     /// The angles of a log that prints the distance alone: the grid the firmware steps
     /// through (see [`Schedule`]).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -324,6 +333,7 @@ impl Default for Rig {
             tilt_backlash: 0.0,
             min_range: 0.0,
             max_range: f64::INFINITY,
+            sensor: None,
             sensor_model: None,
             sensor_serial: None,
             pose: Pose::default(),
@@ -627,6 +637,31 @@ impl Rig {
     /// The distance in metres for a raw distance value.
     pub fn distance_m(&self, raw: f64) -> f64 {
         raw * self.distance_unit().to_m() + self.distance_offset
+    }
+
+    /// The distances a sample may have, metres: `min_range`..`max_range`, narrowed to the
+    /// sensor's range where the rig names one.
+    pub fn range(&self) -> (f64, f64) {
+        match self.sensor {
+            Some(s) => {
+                let (lo, hi) = s.range();
+                (self.min_range.max(lo), self.max_range.min(hi))
+            }
+            None => (self.min_range, self.max_range),
+        }
+    }
+
+    /// The sensor's sentinels as raw distances of this rig's unit (the f32 a reader parses
+    /// them to), NaN where there is none: a sample is a sentinel when its raw distance
+    /// equals one of them. Before `distance_offset`: a sentinel is what the sensor prints.
+    pub fn sentinels(&self) -> [f32; MAX_SENTINELS] {
+        let mut raw = [f32::NAN; MAX_SENTINELS];
+        if let Some(s) = self.sensor {
+            for (r, t) in raw.iter_mut().zip(s.sentinels()) {
+                *r = t.raw(self.distance_unit());
+            }
+        }
+        raw
     }
 
     /// `M_pan(α)`, seed eq. 3: rotation by α about z, then the translation `p`.

@@ -61,19 +61,23 @@ pub enum Invalid {
     NonFinite = 1,
     /// The raw distance is zero or negative: the sensor saw no return.
     NoReturn = 2,
+    /// The raw distance is a value the rig's sensor prints for no reading
+    /// ([`crate::Rig::sentinels`]: a TFMini's 65535).
+    Sentinel = 3,
     /// An angle's magnitude exceeds [`crate::MAX_ANGLE_RAD`].
-    AngleOutOfRange = 3,
-    /// Nearer than `min_range`.
-    BelowMinRange = 4,
-    /// Farther than `max_range`.
-    AboveMaxRange = 5,
+    AngleOutOfRange = 4,
+    /// Nearer than `min_range` (or the sensor's range).
+    BelowMinRange = 5,
+    /// Farther than `max_range` (or the sensor's range).
+    AboveMaxRange = 6,
 }
 
 impl Invalid {
     /// Every reason, in the order of the checks (reason code − 1).
-    pub const ALL: [Invalid; 5] = [
+    pub const ALL: [Invalid; 6] = [
         Invalid::NonFinite,
         Invalid::NoReturn,
+        Invalid::Sentinel,
         Invalid::AngleOutOfRange,
         Invalid::BelowMinRange,
         Invalid::AboveMaxRange,
@@ -96,6 +100,7 @@ impl Invalid {
         match self {
             Invalid::NonFinite => "REASON_NON_FINITE",
             Invalid::NoReturn => "REASON_NO_RETURN",
+            Invalid::Sentinel => "REASON_SENTINEL",
             Invalid::AngleOutOfRange => "REASON_ANGLE_OUT_OF_RANGE",
             Invalid::BelowMinRange => "REASON_BELOW_MIN_RANGE",
             Invalid::AboveMaxRange => "REASON_ABOVE_MAX_RANGE",
@@ -107,6 +112,7 @@ impl Invalid {
         match self {
             Invalid::NonFinite => "non-finite",
             Invalid::NoReturn => "no return",
+            Invalid::Sentinel => "the sensor's sentinel",
             Invalid::AngleOutOfRange => "angle out of range",
             Invalid::BelowMinRange => "below min_range",
             Invalid::AboveMaxRange => "above max_range",

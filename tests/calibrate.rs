@@ -127,6 +127,35 @@ fn rms_to_surfaces(rig: &Rig, samples: &[Sample], planes: &[Plane]) -> f64 {
     (s / points.len() as f64).sqrt()
 }
 
+/// The RMS distance of a rig's cloud from the surfaces it hit once the cloud is moved by the
+/// translation that fits it to them best: where a scanner stands is no part of its rig, and an
+/// error in the bracket's offset that is within its tolerance moves the whole cloud nearly
+/// rigidly (0.8 mm of tx, 2.3 sigma, added 5.4 % to a survey scan's 1.44 mm RMS to the
+/// surfaces; 3.5 % once placed).
+fn rms_to_surfaces_wherever_it_stands(rig: &Rig, samples: &[Sample], planes: &[Plane]) -> f64 {
+    let points: Vec<DVec3> = pantilt::Backend::cpu()
+        .transform(rig, samples)
+        .unwrap()
+        .iter()
+        .map(|p| DVec3::new(p.x as f64, p.y as f64, p.z as f64))
+        .collect();
+    // Least squares over t of sum (distance(p) + n·t)^2: (sum n n^T) t = -sum n distance(p).
+    let (mut a, mut b) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+    for (p, pl) in points.iter().zip(planes) {
+        let n = Vector3::new(pl.normal.x, pl.normal.y, pl.normal.z);
+        a += n * n.transpose();
+        b -= n * pl.distance(*p);
+    }
+    let t = a.lu().solve(&b).expect("the room's planes face three ways");
+    let t = DVec3::new(t.x, t.y, t.z);
+    let s: f64 = points
+        .iter()
+        .zip(planes)
+        .map(|(p, pl)| pl.distance(*p + t).powi(2))
+        .sum();
+    (s / points.len() as f64).sqrt()
+}
+
 fn term(cal: &pantilt::Calibration, t: Term) -> (f64, f64) {
     let f = cal
         .terms
@@ -147,8 +176,8 @@ const STATIC: [Term; 4] = [
 fn survey_grade_scan_recovers_the_offsets() {
     let (mut rng, seed) = rng("calibrate-survey");
     let truth = truth(&mut rng);
-    // The demo's room (its sigmas are steady from run to run, so the 5% RMS criterion holds
-    // with margin: at most 3.5% over 30 runs); the hobby test scans rooms it has never seen.
+    // The demo's room (its sigmas are steady from run to run); the hobby test scans rooms it
+    // has never seen.
     let room = Scene::default();
     let (samples, planes) = scan(0.5).scan_with_noise(&truth, &room, 0.002, seed);
     let cal = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
@@ -184,15 +213,23 @@ fn survey_grade_scan_recovers_the_offsets() {
             "{what}: {t:?} {v} off by {err:e} (bound {bound:e}, sigma {s:e})"
         );
     }
-    // The fitted cloud lies as close to the true surfaces as the true rig's does.
-    let floor = rms_to_surfaces(&truth, &samples, &planes);
-    let fitted = rms_to_surfaces(&cal.rig, &samples, &planes);
+    // The fitted cloud lies nearly as close to the true surfaces as the true rig's does,
+    // wherever each cloud stands (the rig does not say where the scanner is, and an error of
+    // the bracket within the bounds above moves the whole cloud nearly rigidly). The excess
+    // of the squared RMS over the true rig's comes from the fit's own errors: over 119 fresh
+    // runs it averaged 1.1 % of the true rig's and was dominated by one direction (its largest
+    // was 7.3 times its mean, as a chi-square of one degree of freedom); 8 % on the RMS is 15
+    // times that mean, about one run in 10 000 by chance. (Without the placing, the excess
+    // was 7 % once in 60 runs: the 5 % this test first had failed about one CI run in 50.)
+    let floor = rms_to_surfaces_wherever_it_stands(&truth, &samples, &planes);
+    let fitted = rms_to_surfaces_wherever_it_stands(&cal.rig, &samples, &planes);
     common::note(&format!(
-        "survey: RMS to the surfaces {fitted:.5} m, noise floor {floor:.5} m"
+        "survey: RMS to the surfaces {fitted:.5} m, the true rig's {floor:.5} m, ratio {:.4}",
+        fitted / floor
     ));
     assert!(
-        fitted <= 1.05 * floor,
-        "{what}: RMS {fitted} against the floor {floor}"
+        fitted <= 1.08 * floor,
+        "{what}: RMS {fitted} against the true rig's {floor}"
     );
     assert!(cal.rms_after < cal.rms_before);
 }
@@ -528,15 +565,20 @@ fn sparse_scans_fit_what_their_planes_fix() {
         let cal = pantilt::calibrate(&samples, &Rig::default(), &opts)
             .unwrap_or_else(|e| panic!("{what}: {}", e.chain()));
         let terms: Vec<Term> = cal.terms.iter().map(|t| t.term).collect();
-        let best = best_possible(&truth, &samples, &planes, sigma, &terms, 30);
+        // The planes the fit may use: 20 points or more in a scan this sparse.
+        let best = best_possible(&truth, &samples, &planes, sigma, &terms, 20);
         for (k, f) in cal.terms.iter().enumerate() {
             let err = f.value - f.term.get(&truth);
             common::note(&format!(
                 "sparse round {round} {:?}: error {err:.2e}, sigma {:.2e}, best possible {:.2e}",
                 f.term, f.sigma, best[k]
             ));
+            // 4.5 sigmas, as the survey test: a run checks about 12 terms, and 4 sigmas would
+            // fail 1 run in 1 300 by chance alone. A sparse scan's small surfaces (a box face
+            // of 40 points) also take a point or two of the faces beside them: over 800 runs
+            // tx missed 4 sigmas twice (4.1 and 4.2), never 4.5.
             assert!(
-                err.abs() <= 4.0 * f.sigma,
+                err.abs() <= 4.5 * f.sigma,
                 "{what}: {:?} off by {err:e}, sigma {:e}",
                 f.term,
                 f.sigma

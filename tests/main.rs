@@ -20,6 +20,7 @@ mod reliability;
 mod render;
 mod schedules;
 mod seed_equations;
+mod sensors;
 mod shaders;
 mod site_files;
 mod transform;
@@ -41,6 +42,7 @@ fn main() {
         render::trials,
         schedules::trials,
         seed_equations::trials,
+        sensors::trials,
         shaders::trials,
         site_files::trials,
         transform::trials,

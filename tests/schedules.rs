@@ -7,7 +7,7 @@
 use rand::Rng;
 
 use crate::common;
-use crate::common::{eq5, read_ply, rng, run_cli};
+use crate::common::{near_reference, ply_points as points, rng, run_cli};
 
 /// This file's tests, for the suite's one harness (`tests/main.rs`).
 pub fn trials() -> Vec<common::Trial> {
@@ -25,30 +25,6 @@ pub fn trials() -> Vec<common::Trial> {
             schedules_that_do_not_fit_are_refused,
         ),
     ]
-}
-
-/// Each point of `got` (x, y, z) within the f32 kernel's bound of eq. 5 at (pan°, tilt°, d m)
-/// (16 u·d, tests/common's `tolerance`), plus the angle's own rounding to f32 (u·|angle| rad
-/// times d) and the PLY's f32 rounding (u·d).
-fn near_reference(got: &[[f64; 3]], want: &[(f64, f64, f64)], what: &str) {
-    assert_eq!(got.len(), want.len(), "{what}: points");
-    for (i, (g, &(p, t, d))) in got.iter().zip(want).enumerate() {
-        let w = eq5([0.0; 3], [0.0; 3], d, p.to_radians(), t.to_radians());
-        let e = (0..3).map(|k| (g[k] - w[k]).powi(2)).sum::<f64>().sqrt();
-        let angles = (p.abs() + t.abs()).to_radians();
-        let bound = common::U * d * (17.0 + angles);
-        assert!(
-            e <= bound,
-            "{what}: sample {i} at pan {p}, tilt {t}: {g:?} vs {w:?}, {e:e} m"
-        );
-    }
-}
-
-fn points(dir: &std::path::Path) -> Vec<[f64; 3]> {
-    read_ply(&dir.join("out.ply"))
-        .iter()
-        .map(|v| [v["x"], v["y"], v["z"]])
-        .collect()
 }
 
 fn a_serpentine_stepper_log_of_distances_alone() {

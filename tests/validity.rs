@@ -13,7 +13,7 @@ use pantilt::cpu::reference;
 use pantilt::hooks::cpu as fast;
 use pantilt::hooks::KernelParams;
 use pantilt::CpuKernel;
-use pantilt::{AngleUnit, Backend, Camera, DVec3, Point, Renderer, Rig, Sample};
+use pantilt::{AngleUnit, Backend, Camera, DVec3, Point, Renderer, Rig, Sample, Sensor};
 use rand::rngs::StdRng;
 use rand::Rng;
 
@@ -64,6 +64,10 @@ fn edge_rig(rng: &mut StdRng, round: usize) -> Rig {
     } else {
         f64::INFINITY
     };
+    // A sensor now and then: its range narrows the rig's, its sentinels are tested alone.
+    if rng.random_bool(0.5) {
+        rig.sensor = Some(Sensor::ALL[rng.random_range(0..Sensor::ALL.len())]);
+    }
     rig
 }
 
@@ -79,6 +83,7 @@ fn edge_samples(rng: &mut StdRng, rig: &Rig, random: usize, mixed: usize) -> Vec
         l.tilt_lo,
         l.tilt_hi,
     ];
+    let mut samples_at_zero = Vec::new();
     let mut values = vec![
         0.0,
         -0.0,
@@ -93,6 +98,16 @@ fn edge_samples(rng: &mut StdRng, rig: &Rig, random: usize, mixed: usize) -> Vec
     ];
     for e in ends.into_iter().filter(|e| e.is_finite()) {
         values.extend([e, e.next_up(), e.next_down(), -e]);
+    }
+    // Each sentinel and its neighbours, with valid angles too.
+    for e in [l.sentinel0, l.sentinel1]
+        .into_iter()
+        .filter(|e| e.is_finite())
+    {
+        for d in [e, e.next_up(), e.next_down()] {
+            values.push(d);
+            samples_at_zero.push(d);
+        }
     }
     let mut samples = random_samples(rng, rig, random);
     for _ in 0..mixed {
@@ -114,6 +129,11 @@ fn edge_samples(rng: &mut StdRng, rig: &Rig, random: usize, mixed: usize) -> Vec
             samples.push(Sample::new(d, 0.0, 0.0));
         }
     }
+    samples.extend(
+        samples_at_zero
+            .into_iter()
+            .map(|d| Sample::new(d, 0.0, 0.0)),
+    );
     samples
 }
 

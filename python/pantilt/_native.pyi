@@ -21,8 +21,8 @@ class BadLineWarning(UserWarning):
 class Rig:
     """A rig: the rig file's keys (`pan_translation`, `tilt_translation`, `angle_unit`,
     `distance_unit`, `pan_offset`, `tilt_offset`, `pan_scale`, `tilt_scale`,
-    `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, `sensor_model`,
-    `sensor_serial`, `pose`),
+    `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, `sensor`,
+    `sensor_model`, `sensor_serial`, `pose`, `schedule`),
     checked as the rig file's are, and read back as attributes."""
 
     pan_translation: list[float]
@@ -38,9 +38,11 @@ class Rig:
     tilt_backlash: float
     min_range: float
     max_range: float
+    sensor: Optional[str]
     sensor_model: Optional[str]
     sensor_serial: Optional[str]
     pose: dict[str, object]
+    schedule: Optional[dict[str, object]]
 
     def __init__(self, **keys: _RigValue) -> None: ...
     @staticmethod
@@ -264,7 +266,9 @@ class Info:
     """What a scan holds, as `pantilt info` prints it: counts, the ranges of its valid
     samples (metres, degrees; None when none is valid), their points' box, its columns and
     runs, and how the servos moved: `pattern["pan"]["kind"]` is "serpentine", "one-way",
-    "irregular" or "still"."""
+    "irregular" or "still"; `piles` lists raw distances that pass as valid yet look like a
+    sensor's floor or sentinel (`raw`, `distance`, `samples`, `share`, `integer_max`, `end`):
+    a rig's `sensor` or `min_range`/`max_range` makes them invalid."""
 
     counts: Counts
     distance: Optional[Tuple[float, float]]
@@ -275,6 +279,7 @@ class Info:
     run_column: Optional[str]
     runs: dict[str, int]
     pattern: dict[str, dict[str, object]]
+    piles: list[dict[str, object]]
 
 def info(
     path: _Path,

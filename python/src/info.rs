@@ -20,7 +20,10 @@ type Xyz = (f64, f64, f64);
 /// pair of (x, y, z)), its `columns`, the values of its run column with their samples
 /// (`runs`, a dict, and `run_column`), and `pattern`: for "pan" and "tilt", a dict of `kind`
 /// ("serpentine", "one-way", "irregular", "still"), `sweeps`, `positions` (least, median,
-/// most), `step` (degrees), `turns`, `fly_backs`.
+/// most), `step` (degrees), `turns`, `fly_backs`; and `piles`: raw distances that pass as
+/// valid yet look like a sensor's floor or sentinel, each a dict of `raw` (the log's unit),
+/// `distance` (metres), `samples`, `share` (of the valid samples), `integer_max` (65535 or
+/// 32767) and `end` ("least", "greatest" or None).
 #[pyclass(name = "Info", module = "pantilt", frozen, get_all)]
 pub(crate) struct PyInfo {
     counts: Py<PyCounts>,
@@ -32,6 +35,7 @@ pub(crate) struct PyInfo {
     run_column: Option<String>,
     runs: Py<PyDict>,
     pattern: Py<PyDict>,
+    piles: Vec<Py<PyDict>>,
 }
 
 #[pymethods]
@@ -127,6 +131,26 @@ pub(crate) fn info(
         (b[0].min, b[1].min, b[2].min),
         (b[0].max, b[1].max, b[2].max),
     ));
+    let piles = info
+        .piles
+        .iter()
+        .map(|p| {
+            let d = PyDict::new(py);
+            d.set_item("raw", p.raw)?;
+            d.set_item("distance", p.distance)?;
+            d.set_item("samples", p.samples)?;
+            d.set_item("share", p.share)?;
+            d.set_item("integer_max", p.integer_max)?;
+            d.set_item(
+                "end",
+                p.end.map(|e| match e {
+                    pantilt::End::Least => "least",
+                    pantilt::End::Greatest => "greatest",
+                }),
+            )?;
+            Ok(d.unbind())
+        })
+        .collect::<PyResult<Vec<_>>>()?;
     Ok(PyInfo {
         counts: Py::new(py, counts_of(py, &info.counts, &path)?)?,
         distance: span(&info.distance),
@@ -137,5 +161,6 @@ pub(crate) fn info(
         run_column,
         runs: runs.unbind(),
         pattern: pattern.unbind(),
+        piles,
     })
 }

@@ -13,8 +13,9 @@ use crate::signals::Interruptible;
 
 /// A rig: its keys are those of the rig file (`pan_translation`, `tilt_translation`,
 /// `angle_unit`, `distance_unit`, `pan_offset`, `tilt_offset`, `pan_scale`, `tilt_scale`,
-/// `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, and `pose`
-/// as a dict), checked as the rig file's are.
+/// `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, `sensor`,
+/// `sensor_model`, `sensor_serial`, `pose` and `schedule` as dicts), checked as the rig
+/// file's are.
 #[pyclass(name = "Rig", module = "pantilt", frozen, eq)]
 #[derive(Clone, PartialEq)]
 pub(crate) struct PyRig {
@@ -123,14 +124,23 @@ impl PyRig {
         Ok(d)
     }
 
-    /// A key's value (`rig.tilt_translation`, `rig.pose["yaw"]`); `angle_unit` and
-    /// `distance_unit` are None where the rig sets none.
+    /// A key's value (`rig.tilt_translation`, `rig.pose["yaw"]`); the optional keys
+    /// (`angle_unit`, `distance_unit`, `sensor`, `sensor_model`, `sensor_serial`, `schedule`)
+    /// are None where the rig sets none.
     fn __getattr__<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
         let d = self.to_dict(py)?;
         if let Some(v) = d.get_item(name)? {
             return Ok(v);
         }
-        if name == "angle_unit" || name == "distance_unit" {
+        const OPTIONAL: [&str; 6] = [
+            "angle_unit",
+            "distance_unit",
+            "sensor",
+            "sensor_model",
+            "sensor_serial",
+            "schedule",
+        ];
+        if OPTIONAL.contains(&name) {
             return Ok(py.None().into_bound(py));
         }
         Err(pyo3::exceptions::PyAttributeError::new_err(format!(

@@ -310,3 +310,32 @@ def test_a_schedule_gives_the_angles_of_distances_alone(tmp_path):
     with pytest.raises(ValueError, match=r"schedule\.pan\.count = 0"):
         pantilt.Rig(schedule={"fast": "pan", "pan": {"start": 0.0, "step": 1.0, "count": 0},
                               "tilt": {"start": 0.0, "step": 1.0, "count": 1}})
+
+
+def test_a_sensor_drops_its_sentinels_and_info_names_a_pile(tmp_path):
+    """A TFMini's 65535 (no signal) and 30 cm floor pass as ranges until the rig names the
+    sensor; `info` names the pile-up at 30 cm and the 16-bit maximum, with their counts."""
+    rng = np.random.default_rng()
+    cm = rng.integers(31, 1200, 400)
+    cm[rng.random(400) < 0.25] = 30
+    cm[rng.random(400) < 0.05] = 65535
+    floor, no_signal = int((cm == 30).sum()), int((cm == 65535).sum())
+    log = tmp_path / "LengthData.txt"
+    log.write_text("".join(f"{d}\n" for d in cm))
+    schedule = {"fast": "tilt", "tilt": {"start": 0.0, "step": 1.0, "count": 20},
+                "pan": {"start": 0.0, "step": 1.0, "count": 20}}
+    bare = pantilt.Rig(distance_unit="cm", schedule=schedule)
+    assert bare.sensor is None
+    info = pantilt.info(log, bare)
+    piles = {p["raw"]: p for p in info.piles}
+    assert piles[30.0]["samples"] == floor and piles[30.0]["end"] == "least"
+    assert piles[65535.0]["samples"] == no_signal and piles[65535.0]["integer_max"]
+    rig = pantilt.Rig(distance_unit="cm", schedule=schedule, sensor="tfmini")
+    assert rig.sensor == "TFMini"
+    out = tmp_path / "out.xyz"
+    counts = pantilt.convert([log], out, rig=rig, backend="cpu")
+    assert counts.dropped == [("the sensor's sentinel", floor + no_signal)]
+    assert len(np.loadtxt(out)) == 400 - floor - no_signal
+    assert pantilt.info(log, rig).piles == []
+    with pytest.raises(ValueError, match=r"'HC-SR04' is not a sensor pantilt knows \(TFMini"):
+        pantilt.Rig(sensor="HC-SR04")

@@ -55,7 +55,7 @@ pub(crate) fn find_planes(
         .map(|p| DVec3::new(p.x as f64, p.y as f64, p.z as f64))
         .filter(|p| p.is_finite())
         .collect();
-    let need = (min_points / stride).max(30);
+    let need = (min_points / stride).max(super::fit::MIN_PLANE_POINTS);
     let mut active = vec![true; pts.len()];
     let mut rng = SplitMix(0x5eed_1234_abcd);
     let mut planes = Vec::new();

@@ -16,6 +16,40 @@ fn show(span: &Span, unit: &str) -> String {
     }
 }
 
+/// One [`pantilt::Pile`] in words: the value, its share, and the rig key that would make it
+/// invalid.
+fn pile(p: &pantilt::Pile, rig: &pantilt::Rig, units: &[pantilt::UnitsUsed]) -> String {
+    let unit = units.first().map_or(rig.distance_unit(), |u| u.distance.0);
+    let what = match (p.integer_max, p.end) {
+        (true, _) => ", the largest 16-bit integer: a sensor's \"no reading\"?",
+        (false, Some(pantilt::End::Least)) => ", the least distance: a sensor's floor?",
+        (false, Some(pantilt::End::Greatest)) => ", the greatest distance: a sensor's ceiling?",
+        (false, None) => ": a sentinel?",
+    };
+    let mut keys: Vec<String> = pantilt::Sensor::printing(p.raw, unit)
+        .into_iter()
+        .map(|(s, means)| format!("sensor = \"{s}\" ({means})"))
+        .collect();
+    match p.end {
+        Some(pantilt::End::Least) => keys.push(format!("min_range above {:.4} m", p.distance)),
+        Some(pantilt::End::Greatest) => keys.push(format!("max_range below {:.4} m", p.distance)),
+        None => {}
+    }
+    let fix = if keys.is_empty() {
+        String::new()
+    } else {
+        format!(" {} in the rig file makes it invalid", keys.join(" or "))
+    };
+    format!(
+        "{} {} ({:.4} m) in {:.1} % of the valid samples ({}){what}{fix}",
+        p.raw,
+        unit.name(),
+        p.distance,
+        100.0 * p.share,
+        p.samples
+    )
+}
+
 pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
     let rig = load_rig(i.input.rig.as_deref(), cancel)?;
     // A report: bad lines are counted and shown, not fatal; a run-id column is tallied.
@@ -80,6 +114,9 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
         println!("rows:     {} left out by --where", c.unselected);
     }
     println!("distance: {}", show(&info.distance, "m"));
+    for p in &info.piles {
+        println!("piles:    {}", pile(p, &rig, &info.counts.units));
+    }
     println!("pan:      {}", show(&info.pan, "deg"));
     println!("tilt:     {}", show(&info.tilt, "deg"));
     let [pan, tilt] = info.pattern.describe();

@@ -92,10 +92,9 @@ pub struct KernelParams {
     pub has_backlash: u32,
     /// To the 16-byte boundary where WGSL puts `limits` (it has no member for this).
     pub pad0: [u32; 2],
-    /// Which raw samples are valid: the one validity test of every path.
+    /// Which raw samples are valid: the one validity test of every path (32 bytes: it ends
+    /// on the 16-byte boundary where WGSL puts `pan_offsets`).
     pub limits: RawLimits,
-    /// To the 16-byte boundary where WGSL puts `pan_offsets` (it has no member for this).
-    pub pad: [u32; 2],
     /// The pan offset by the pan's sweep code (still, rose, fell; the fourth unused), each
     /// reduced to within half a turn.
     pub pan_offsets: [f32; 4],
@@ -157,7 +156,6 @@ impl KernelParams {
             has_backlash: rig.has_backlash() as u32,
             pad0: [0; 2],
             limits: RawLimits::new(rig),
-            pad: [0; 2],
             pan_offsets: swept(rig.pan_offset, rig.pan_scale, rig.pan_backlash),
             tilt_offsets: swept(rig.tilt_offset, rig.tilt_scale, rig.tilt_backlash),
         }
@@ -318,7 +316,16 @@ pub fn host_layouts() -> Vec<HostLayout> {
         host_layout!(
             RawLimits,
             "RawLimits",
-            [distance_lo, distance_hi, pan_lo, pan_hi, tilt_lo, tilt_hi,]
+            [
+                distance_lo,
+                distance_hi,
+                pan_lo,
+                pan_hi,
+                tilt_lo,
+                tilt_hi,
+                sentinel0,
+                sentinel1,
+            ]
         ),
         host_layout!(
             RecordLayout,

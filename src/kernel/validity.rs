@@ -31,15 +31,18 @@ impl Rig {
         let finite = s.distance.is_finite() & s.pan.is_finite() & s.tilt.is_finite();
         let (d, a, b) = self.physical(s);
         let angles = (a.abs() <= MAX_ANGLE_RAD) & (b.abs() <= MAX_ANGLE_RAD);
+        let (min_range, max_range) = self.range();
         let why = if !finite {
             Invalid::NonFinite
         } else if s.distance <= 0.0 {
             Invalid::NoReturn
+        } else if self.sentinels().contains(&s.distance) {
+            Invalid::Sentinel
         } else if !angles {
             Invalid::AngleOutOfRange
-        } else if d < self.min_range {
+        } else if d < min_range {
             Invalid::BelowMinRange
-        } else if d > self.max_range {
+        } else if d > max_range {
             Invalid::AboveMaxRange
         } else {
             return 0;
@@ -49,10 +52,10 @@ impl Rig {
 }
 
 /// [`Rig::reason_code`] with every test on raw f32 values: a raw sample is valid when each of
-/// its values lies in its interval (ends included). Infinite ends stand for "no limit" or,
-/// reversed, "nothing passes".
+/// its values lies in its interval (ends included) and its distance is no sentinel. Infinite
+/// ends stand for "no limit" or, reversed, "nothing passes"; a NaN sentinel for none.
 ///
-/// Keep in sync with `RawLimits` in `shaders/transform.wgsl` (24 bytes).
+/// Keep in sync with `RawLimits` in `shaders/transform.wgsl` (32 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct RawLimits {
@@ -68,6 +71,10 @@ pub struct RawLimits {
     pub tilt_lo: f32,
     /// The greatest raw tilt within ±[`MAX_ANGLE_RAD`].
     pub tilt_hi: f32,
+    /// The sensor's sentinels as raw distances ([`Rig::sentinels`]; NaN: none).
+    pub sentinel0: f32,
+    /// The second, as `sentinel0`.
+    pub sentinel1: f32,
 }
 
 impl RawLimits {
@@ -87,13 +94,17 @@ impl RawLimits {
         };
         let (pan_lo, pan_hi) = angle(rig.pan_scale, &|x| rig.pan_rad(x as f64));
         let (tilt_lo, tilt_hi) = angle(rig.tilt_scale, &|x| rig.tilt_rad(x as f64));
+        let (min_range, max_range) = rig.range();
+        let [sentinel0, sentinel1] = rig.sentinels();
         RawLimits {
-            distance_lo: first_true(&|x| rig.distance_m(x as f64) >= rig.min_range),
-            distance_hi: last_true(&|x| rig.distance_m(x as f64) <= rig.max_range),
+            distance_lo: first_true(&|x| rig.distance_m(x as f64) >= min_range),
+            distance_hi: last_true(&|x| rig.distance_m(x as f64) <= max_range),
             pan_lo,
             pan_hi,
             tilt_lo,
             tilt_hi,
+            sentinel0,
+            sentinel1,
         }
     }
 
@@ -123,6 +134,11 @@ impl RawLimits {
             code
         } else {
             Invalid::AngleOutOfRange.code()
+        };
+        code = if (s.distance != self.sentinel0) & (s.distance != self.sentinel1) {
+            code
+        } else {
+            Invalid::Sentinel.code()
         };
         code = if s.distance > 0.0 {
             code

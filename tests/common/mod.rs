@@ -378,3 +378,28 @@ pub fn read_ply(path: &std::path::Path) -> Vec<std::collections::HashMap<String,
         })
         .unwrap_or_default()
 }
+
+/// Each point of `got` (x, y, z), of a rig without brackets, within the f32 kernel's bound of
+/// eq. 5 at (pan°, tilt°, d m) (16 u·d, [`tolerance`]), plus the angle's own rounding to f32
+/// (u·|angle| rad times d) and the PLY's f32 rounding (u·d).
+pub fn near_reference(got: &[[f64; 3]], want: &[(f64, f64, f64)], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}: points");
+    for (i, (g, &(p, t, d))) in got.iter().zip(want).enumerate() {
+        let w = eq5([0.0; 3], [0.0; 3], d, p.to_radians(), t.to_radians());
+        let e = (0..3).map(|k| (g[k] - w[k]).powi(2)).sum::<f64>().sqrt();
+        let angles = (p.abs() + t.abs()).to_radians();
+        let bound = U * d * (17.0 + angles);
+        assert!(
+            e <= bound,
+            "{what}: sample {i} at pan {p}, tilt {t}: {g:?} vs {w:?}, {e:e} m"
+        );
+    }
+}
+
+/// The points of `dir/out.ply`.
+pub fn ply_points(dir: &std::path::Path) -> Vec<[f64; 3]> {
+    read_ply(&dir.join("out.ply"))
+        .iter()
+        .map(|v| [v["x"], v["y"], v["z"]])
+        .collect()
+}

@@ -234,6 +234,12 @@ pub(crate) fn reason_codes(l: &RawLimits, (d, pan, tilt): (__m256, __m256, __m25
         Invalid::BelowMinRange,
     );
     code = keep(code, angles, Invalid::AngleOutOfRange);
+    // Unordered not-equal: a NaN sentinel (none) lets every distance pass.
+    let no_sentinel = _mm256_and_ps(
+        _mm256_cmp_ps::<_CMP_NEQ_UQ>(d, splat(l.sentinel0)),
+        _mm256_cmp_ps::<_CMP_NEQ_UQ>(d, splat(l.sentinel1)),
+    );
+    code = keep(code, no_sentinel, Invalid::Sentinel);
     let positive = _mm256_cmp_ps::<_CMP_GT_OQ>(d, splat(0.0));
     code = keep(code, positive, Invalid::NoReturn);
     keep(code, _mm256_castsi256_ps(all_finite), Invalid::NonFinite)
