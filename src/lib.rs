@@ -122,7 +122,7 @@ pub use io::text::{
     ColumnName, ColumnRole, Columns, ColumnsError, NamedBy, Quantity, TextError, MAX_LINE,
 };
 pub use kernel::MAX_ANGLE_RAD;
-pub use pattern::{AxisPattern, PatternKind, ScanPattern};
+pub use pattern::{row_period, AxisPattern, PatternKind, RowPeriod, ScanPattern};
 pub use range_image::{
     range_image, Grid, RangeImage, RangeImageError, RangeImageOptions, RangeStats,
 };
@@ -131,7 +131,9 @@ pub use register::{
     RegisterError, RegisterOptions, RegisterProgress, Registration, StationPoints, MAX_SAMPLES,
 };
 pub use render::{render, render_stations, Renderer};
-pub use rig::{AngleUnit, DistanceUnit, HeaderUnits, Pose, Rig, RigError, UnitSource, UnitsUsed};
+pub use rig::{
+    AngleUnit, ColumnNames, DistanceUnit, HeaderUnits, Pose, Rig, RigError, UnitSource, UnitsUsed,
+};
 pub use sample::{Invalid, Place, Point, Sample, Sweep, SweepTracker};
 pub use schedule::{Axis, Schedule, ScheduleError, Steps};
 pub use sensor::{Sensor, Sentinel, MAX_SENTINELS};

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::cancel::Cancel;
 use crate::error::{Error, Result};
 use crate::io::small_file::{read_small, SmallFileError, SMALL_FILE_LIMIT};
+use crate::io::text::{ColumnName, ColumnRole};
 use crate::sample::{Sample, Sweep};
 use crate::schedule::{Schedule, ScheduleError};
 use crate::sensor::{Sensor, MAX_SENTINELS};
@@ -256,6 +257,10 @@ impl Pose {
 /// distance_unit = "cm"                 # "m", "cm" or "mm"
 /// sensor = "TFMini"                    # its range, and its 65535 and 30 cm invalid
 ///
+/// [columns]                            # the log's header names them its own way
+/// pan = "Rotation"
+/// tilt = "Angle (degrees)"
+///
 /// [pose]                               # where this station stands in a shared frame
 /// position = [4.0, 1.5, 0.0]           # metres
 /// yaw = 90.0                           # degrees about z, then pitch about y, roll about x
@@ -307,6 +312,10 @@ pub struct Rig {
     /// through (see [`Schedule`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub schedule: Option<Schedule>,
+    /// The columns of the rig's logs by the names its firmware prints (`[columns]`, as the
+    /// command line's `--column`, which overrides a role it names).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub columns: Option<ColumnNames>,
     /// The rangefinder's model ("LIDAR-Lite v3"), for the formats that record it (E57).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sensor_model: Option<String>,
@@ -338,7 +347,52 @@ impl Default for Rig {
             sensor_serial: None,
             pose: Pose::default(),
             schedule: None,
+            columns: None,
         }
+    }
+}
+
+/// A rig file's `[columns]`: the header's name of the column that holds each role, where the
+/// firmware names it its own way (`pan = "Rotation"`, `distance = "Distance (mm)"`; a unit in
+/// the name is still read).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ColumnNames {
+    /// The distance's column.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distance: Option<String>,
+    /// The pan's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan: Option<String>,
+    /// The tilt's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt: Option<String>,
+    /// The intensity's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub intensity: Option<String>,
+    /// The time's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time: Option<String>,
+}
+
+impl ColumnNames {
+    /// Each role it names, as the command line's `--column` would.
+    pub fn to_list(&self) -> Vec<ColumnName> {
+        [
+            (ColumnRole::Distance, &self.distance),
+            (ColumnRole::Pan, &self.pan),
+            (ColumnRole::Tilt, &self.tilt),
+            (ColumnRole::Intensity, &self.intensity),
+            (ColumnRole::Time, &self.time),
+        ]
+        .into_iter()
+        .filter_map(|(role, name)| {
+            name.as_ref().map(|name| ColumnName {
+                role,
+                name: name.clone(),
+            })
+        })
+        .collect()
     }
 }
 

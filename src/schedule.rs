@@ -87,6 +87,56 @@ pub enum ScheduleError {
     },
 }
 
+impl std::str::FromStr for Schedule {
+    type Err = String;
+
+    /// The `[schedule]` table's keys on one line, as the command line's `--schedule` takes
+    /// them: `fast = "tilt", tilt = { start = 90, step = -1.011236, count = 178 }, pan = {
+    /// start = 0, step = 1.011236, count = 178 }, serpentine = true` (TOML, braces optional).
+    fn from_str(text: &str) -> Result<Schedule, String> {
+        #[derive(Deserialize)]
+        struct Wrapper {
+            schedule: Schedule,
+        }
+        let body = text.trim();
+        let table = if body.starts_with('{') {
+            body.to_owned()
+        } else {
+            format!("{{ {body} }}")
+        };
+        let s = toml::from_str::<Wrapper>(&format!("schedule = {table}"))
+            .map_err(|e| format!("'{text}' is not a schedule: {}", e.message()))?
+            .schedule;
+        s.check().map_err(|e| e.to_string())?;
+        Ok(s)
+    }
+}
+
+impl std::fmt::Display for Schedule {
+    /// The keys on one line, as [`Schedule::from_str`] reads them back (a site file's and the
+    /// command line's form).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let steps = |s: &Steps| {
+            format!(
+                "{{ start = {:?}, step = {:?}, count = {} }}",
+                s.start, s.step, s.count
+            )
+        };
+        let fast = match self.fast {
+            Axis::Pan => "pan",
+            Axis::Tilt => "tilt",
+        };
+        write!(
+            f,
+            "{{ fast = \"{fast}\", pan = {}, tilt = {}, serpentine = {}, repeat = {} }}",
+            steps(&self.pan),
+            steps(&self.tilt),
+            self.serpentine,
+            self.repeat
+        )
+    }
+}
+
 impl Schedule {
     /// The fast axis's steps and the slow one's.
     fn axes(&self) -> (&Steps, &Steps) {
@@ -189,6 +239,23 @@ mod tests {
             serpentine: true,
             repeat: false,
         }
+    }
+
+    #[test]
+    fn the_command_lines_form_reads_back() {
+        let given: Schedule = "fast = \"tilt\", tilt = { start = 90, step = -1.011236, count = \
+                               178 }, pan = { start = 0, step = 1.011236, count = 178 }, \
+                               serpentine = true"
+            .parse()
+            .unwrap();
+        assert_eq!(given, tfmini());
+        assert_eq!(given.to_string().parse::<Schedule>(), Ok(given));
+        let zero = "fast = \"pan\", pan = { start = 0, step = 1, count = 0 }, \
+                    tilt = { start = 0, step = 1, count = 2 }";
+        let e = zero.parse::<Schedule>().unwrap_err();
+        assert!(e.contains("schedule.pan.count = 0"), "{e}");
+        let e = "fast = \"roll\"".parse::<Schedule>().unwrap_err();
+        assert!(e.contains("is not a schedule") && e.contains("roll"), "{e}");
     }
 
     #[test]

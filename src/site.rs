@@ -8,7 +8,8 @@
 //! rig = "rig.toml"
 //! bytes = 1843210             # the scan as registered: a changed scan is refused
 //! crc32 = "9a3c01fe"         # (both optional: a site file written by hand may leave them out)
-//! on_bad_line = "warn"        # and format, layout, columns, column, delimiter, decimal, where
+//! on_bad_line = "warn"        # and format, layout, columns, column, delimiter, decimal, where,
+//!                              # schedule (as --schedule takes it)
 //!
 //! [station.pose]
 //! position = [2.1385, -0.4123, 0.0021] # sigma [0.0004, 0.0005, 0.0003] m
@@ -30,6 +31,7 @@ use crate::io::source::{BadLines, Filter, InputFormat, InputOptions};
 use crate::io::text::ColumnName;
 use crate::register::{PoseSigma, Registration};
 use crate::rig::{Pose, Rig, RigError};
+use crate::schedule::Schedule;
 use crate::values::parse_text_char;
 
 /// What is wrong with a site file.
@@ -159,6 +161,7 @@ struct StationToml {
     on_bad_line: Option<String>,
     #[serde(rename = "where", default)]
     filters: Vec<String>,
+    schedule: Option<String>,
     pose: Pose,
 }
 
@@ -370,6 +373,9 @@ impl Site {
                     .collect();
                 out += &format!("where = [{}]\n", f.join(", "));
             }
+            if let Some(schedule) = &i.schedule {
+                out += &format!("schedule = {}\n", toml_string(&schedule.to_string()));
+            }
             let p = &s.pose;
             let sg = s.sigma.unwrap_or_default();
             let lines = [
@@ -486,6 +492,10 @@ fn station(k: usize, s: StationToml, folder: &Path) -> std::result::Result<SiteS
             .iter()
             .map(|f| f.parse::<Filter>().map_err(|e| value("where", e)))
             .collect::<std::result::Result<_, _>>()?,
+        schedule: s
+            .schedule
+            .map(|t| t.parse::<Schedule>().map_err(|e| value("schedule", e)))
+            .transpose()?,
         ..InputOptions::default()
     };
     let (bytes, crc) = fingerprint(&scan).map_err(|problem| SiteError::ScanMissing {

@@ -7,7 +7,7 @@
 use rand::Rng;
 
 use crate::common;
-use crate::common::{eq5, read_ply, rng, run_cli};
+use crate::common::{near_reference, read_ply, rng, run_cli};
 
 /// This file's tests, for the suite's one harness (`tests/main.rs`).
 pub fn trials() -> Vec<common::Trial> {
@@ -68,21 +68,6 @@ fn convert(dir: &std::path::Path, input: &str, args: &[&str]) -> Vec<[f64; 3]> {
         .collect()
 }
 
-/// Each point within the f32 kernel's bound of the f64 reference: 16 u·d (tests/common's
-/// `tolerance` for the default rig) plus the f32 PLY's own rounding, u·d a coordinate.
-fn near_reference(got: &[[f64; 3]], want: &[(f64, f64, f64)], what: &str) {
-    assert_eq!(got.len(), want.len(), "{what}: points");
-    for (i, (g, &(p, t, d))) in got.iter().zip(want).enumerate() {
-        let w = eq5([0.0; 3], [0.0; 3], d, p.to_radians(), t.to_radians());
-        let e = (0..3).map(|k| (g[k] - w[k]).powi(2)).sum::<f64>().sqrt();
-        let bound = 18.0 * common::U * d;
-        assert!(
-            e <= bound,
-            "{what}: point {i}: {g:?} vs {w:?}, {e:e} m > {bound:e}"
-        );
-    }
-}
-
 fn owners_names_convert_with_their_units() {
     let dir = tempfile::tempdir().unwrap();
     let s = samples(200);
@@ -105,6 +90,19 @@ fn owners_names_convert_with_their_units() {
         &["--column", "pan=rotation", "--column", "tilt=Angle"],
     );
     near_reference(&got, &s, "names without units");
+    // The same names in the rig file's [columns]; the command line's --column overrides a
+    // role the rig names.
+    std::fs::write(
+        dir.path().join("yd.toml"),
+        "[columns]\npan = \"Rotation\"\ntilt = \"Quality\"\n",
+    )
+    .unwrap();
+    let got = convert(
+        dir.path(),
+        "yd.csv",
+        &["--rig", "yd.toml", "--column", "tilt=Angle (degrees)"],
+    );
+    near_reference(&got, &s, "the rig's [columns]");
 
     // Units as suffixes: `distance_cm` is the distance by its name; the angles are named.
     let mut xy = String::from("xy_angle_deg,z_angle_deg,distance_cm\n");

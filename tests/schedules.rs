@@ -69,6 +69,34 @@ fn a_serpentine_stepper_log_of_distances_alone() {
     );
     assert!(ok, "{err}");
     near_reference(&points(dir.path()), &want, "TFMini serpentine");
+    // The command line's --schedule overrides the rig file's (here one of another grid).
+    std::fs::write(
+        dir.path().join("other.toml"),
+        "distance_unit = \"cm\"\n\n[schedule]\nfast = \"pan\"\n\
+         pan = { start = 0.0, step = 1.0, count = 100 }\n\
+         tilt = { start = 0.0, step = 1.0, count = 100 }\n",
+    )
+    .unwrap();
+    let schedule = "fast = \"tilt\", tilt = { start = 90, step = -1.011236, count = 178 }, \
+                    pan = { start = 0, step = 1.011236, count = 178 }, serpentine = true";
+    let (ok, _, err) = run_cli(
+        &[
+            "convert",
+            "LengthData.txt",
+            "--rig",
+            "other.toml",
+            "--schedule",
+            schedule,
+            "-o",
+            "out.ply",
+            "--backend",
+            "cpu",
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    near_reference(&points(dir.path()), &want, "--schedule");
     // info sees the scheduled angles as logged ones.
     let (ok, out, err) = run_cli(&["info", "LengthData.txt", "--rig", "rig.toml"], dir.path());
     assert!(ok, "{err}");
@@ -137,7 +165,7 @@ fn schedules_that_do_not_fit_are_refused() {
                 tilt = { start = 0.0, step = 1.0, count = 2 }";
     std::fs::write(dir.path().join("six.txt"), "1\n2\n3\n4\n5\n6\n").unwrap();
     std::fs::write(dir.path().join("seven.txt"), "1\n2\n3\n4\n5\n6\n7\n").unwrap();
-    std::fs::write(dir.path().join("angles.csv"), "pan,distance\n1,2\n2,2\n").unwrap();
+    std::fs::write(dir.path().join("angles.csv"), "tilt,distance\n1,2\n2,2\n").unwrap();
     for (schedule, input, words) in [
         (
             grid.replace("count = 3", "count = 0"),
@@ -162,7 +190,7 @@ fn schedules_that_do_not_fit_are_refused() {
         (
             grid.to_owned(),
             "angles.csv",
-            &["column 'pan' holds the pan, which the schedule gives"],
+            &["column 'tilt' holds the tilt, which the schedule gives as its slow axis"],
         ),
     ] {
         std::fs::write(dir.path().join("rig.toml"), rig(&schedule)).unwrap();
@@ -204,6 +232,69 @@ fn schedules_that_do_not_fit_are_refused() {
     for k in 0..3 {
         assert!((b[k] - 7.0 * a[k]).abs() < 1e-5, "{a:?} {b:?}");
     }
+    // A log of the fast axis's angle and the distance: the rows are the schedule's.
+    std::fs::write(
+        dir.path().join("sweeps.csv"),
+        "pan,distance\n0.5,2\n1.5,2\n2.5,3\n0.25,4\n",
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("rig.toml"), rig(grid)).unwrap();
+    let (ok, _, err) = run_cli(
+        &[
+            "convert",
+            "sweeps.csv",
+            "--rig",
+            "rig.toml",
+            "-o",
+            "out.ply",
+            "--backend",
+            "cpu",
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    let want = [
+        (0.5, 1.0, 2.0),
+        (1.5, 1.0, 2.0),
+        (2.5, 1.0, 3.0),
+        (0.25, 2.0, 4.0),
+    ];
+    near_reference(&points(dir.path()), &want, "a logged fast axis");
+    std::fs::write(
+        dir.path().join("rig.toml"),
+        rig(&format!("{grid}\nrepeat = true")),
+    )
+    .unwrap();
+    // Each grid is a run: `run` (1, 2, ...), a column no line prints, splits and selects.
+    let (ok, _, err) = run_cli(
+        &[
+            "convert",
+            "seven.txt",
+            "--rig",
+            "rig.toml",
+            "--split-by",
+            "run",
+            "-o",
+            "grid.xyz",
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    let count = |name: &str| {
+        std::fs::read_to_string(dir.path().join(name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .lines()
+            .count()
+    };
+    assert_eq!((count("grid-1.xyz"), count("grid-2.xyz")), (6, 1));
+    let (ok, out, err) = run_cli(&["info", "seven.txt", "--rig", "rig.toml"], dir.path());
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("runs:     2 values of 'run'") && out.contains("run=2: 1 samples"),
+        "{out}"
+    );
     // A reading and its strength a line, named by position: the schedule gives the angles.
     std::fs::write(
         dir.path().join("strength.txt"),

@@ -22,7 +22,7 @@ class Rig:
     """A rig: the rig file's keys (`pan_translation`, `tilt_translation`, `angle_unit`,
     `distance_unit`, `pan_offset`, `tilt_offset`, `pan_scale`, `tilt_scale`,
     `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, `sensor`,
-    `sensor_model`, `sensor_serial`, `pose`, `schedule`),
+    `sensor_model`, `sensor_serial`, `pose`, `schedule`, `columns`),
     checked as the rig file's are, and read back as attributes."""
 
     pan_translation: list[float]
@@ -43,6 +43,7 @@ class Rig:
     sensor_serial: Optional[str]
     pose: dict[str, object]
     schedule: Optional[dict[str, object]]
+    columns: Optional[dict[str, str]]
 
     def __init__(self, **keys: _RigValue) -> None: ...
     @staticmethod

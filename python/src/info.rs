@@ -20,7 +20,7 @@ type Xyz = (f64, f64, f64);
 /// pair of (x, y, z)), its `columns`, the values of its run column with their samples
 /// (`runs`, a dict, and `run_column`), and `pattern`: for "pan" and "tilt", a dict of `kind`
 /// ("serpentine", "one-way", "irregular", "still"), `sweeps`, `positions` (least, median,
-/// most), `step` (degrees), `turns`, `fly_backs`; and `piles`: raw distances that pass as
+/// most), `step` (degrees, the commonest move), `turns`, `fly_backs`, `wraps`; and `piles`: raw distances that pass as
 /// valid yet look like a sensor's floor or sentinel, each a dict of `raw` (the log's unit),
 /// `distance` (metres), `samples`, `share` (of the valid samples), `integer_max` (65535 or
 /// 32767) and `end` ("least", "greatest" or None).
@@ -74,6 +74,7 @@ fn axis_dict<'py>(py: Python<'py>, a: &AxisPattern) -> PyResult<Bound<'py, PyDic
     d.set_item("step", a.step)?;
     d.set_item("turns", a.turns)?;
     d.set_item("fly_backs", a.fly_backs)?;
+    d.set_item("wraps", a.wraps)?;
     Ok(d)
 }
 

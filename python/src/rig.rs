@@ -14,7 +14,7 @@ use crate::signals::Interruptible;
 /// A rig: its keys are those of the rig file (`pan_translation`, `tilt_translation`,
 /// `angle_unit`, `distance_unit`, `pan_offset`, `tilt_offset`, `pan_scale`, `tilt_scale`,
 /// `distance_offset`, `pan_backlash`, `tilt_backlash`, `min_range`, `max_range`, `sensor`,
-/// `sensor_model`, `sensor_serial`, `pose` and `schedule` as dicts), checked as the rig
+/// `sensor_model`, `sensor_serial`, `pose`, `schedule` and `columns` as dicts), checked as the rig
 /// file's are.
 #[pyclass(name = "Rig", module = "pantilt", frozen, eq)]
 #[derive(Clone, PartialEq)]
@@ -125,20 +125,22 @@ impl PyRig {
     }
 
     /// A key's value (`rig.tilt_translation`, `rig.pose["yaw"]`); the optional keys
-    /// (`angle_unit`, `distance_unit`, `sensor`, `sensor_model`, `sensor_serial`, `schedule`)
+    /// (`angle_unit`, `distance_unit`, `sensor`, `sensor_model`, `sensor_serial`, `schedule`,
+    /// `columns`)
     /// are None where the rig sets none.
     fn __getattr__<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
         let d = self.to_dict(py)?;
         if let Some(v) = d.get_item(name)? {
             return Ok(v);
         }
-        const OPTIONAL: [&str; 6] = [
+        const OPTIONAL: [&str; 7] = [
             "angle_unit",
             "distance_unit",
             "sensor",
             "sensor_model",
             "sensor_serial",
             "schedule",
+            "columns",
         ];
         if OPTIONAL.contains(&name) {
             return Ok(py.None().into_bound(py));

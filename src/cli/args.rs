@@ -10,6 +10,7 @@ use clap::{Args, Parser, Subcommand};
 use pantilt::{
     parse_size, parse_text_char, parse_vec3, BackendKind, BadLines, CalibrateOptions, Camera,
     ColumnName, Columns, DVec3, Dof, Field, Filter, Frame, InputFormat, LasVersion, Layout,
+    Schedule,
 };
 
 /// Pan/tilt lidar samples to point clouds and depth images, on the GPU or the CPU.
@@ -58,6 +59,10 @@ fn parse_layout(s: &str) -> Result<Layout, String> {
 
 fn parse_column_name(s: &str) -> Result<ColumnName, String> {
     s.parse::<ColumnName>()
+}
+
+fn parse_schedule(s: &str) -> Result<Schedule, String> {
+    s.parse::<Schedule>()
 }
 
 fn parse_columns(s: &str) -> Result<Columns, String> {
@@ -112,6 +117,13 @@ pub struct Read {
     /// units still count).
     #[arg(long = "column", value_name = "ROLE=NAME", value_parser = parse_column_name)]
     pub column_names: Vec<ColumnName>,
+
+    /// Text of distances alone: the angles the firmware steps through, the rig file's
+    /// [schedule] keys on one line (it overrides the rig's), e.g. `--schedule 'fast = "tilt",
+    /// tilt = { start = 90, step = -1.011236, count = 178 }, pan = { start = 0, step =
+    /// 1.011236, count = 178 }, serpentine = true'`.
+    #[arg(long, value_name = "TOML", value_parser = parse_schedule)]
+    pub schedule: Option<Schedule>,
 
     /// Text: the field separator (a character, `tab` or `space`); default: detected.
     #[arg(long, value_parser = parse_text_char)]

@@ -8,6 +8,23 @@ use pantilt::{
 
 use super::args::Command;
 
+/// The numbers of a file of one number a line (the first 4 MiB of it; other lines skipped),
+/// for [`pantilt::row_period`]; `None` for a file that cannot be read again (standard input).
+fn distances_alone(path: &std::path::Path) -> Option<Vec<f64>> {
+    use std::io::Read;
+    let mut text = Vec::new();
+    let file = std::fs::File::open(path).ok()?;
+    if !file.metadata().ok()?.is_file() {
+        return None;
+    }
+    file.take(4 << 20).read_to_end(&mut text).ok()?;
+    let numbers: Vec<f64> = String::from_utf8_lossy(&text)
+        .lines()
+        .filter_map(|l| l.trim().parse().ok())
+        .collect();
+    Some(numbers)
+}
+
 /// What the hints need to know of the command line.
 pub struct Context {
     /// `--columns` was given.
@@ -34,7 +51,7 @@ impl Context {
     pub fn hint(&self, e: &anyhow::Error) -> Option<String> {
         let error = e.chain().find_map(|c| c.downcast_ref::<Error>())?;
         Some(match error {
-            Error::Text { source, .. } => match source {
+            Error::Text { source, path, .. } => match source {
                 // One number a line: a log of distances alone, its angles the firmware's.
                 TextError::NoHeader { line }
                     if line
@@ -43,9 +60,24 @@ impl Context {
                         .count()
                         == 1 =>
                 {
-                    "a log of distances alone? give the rig file a [schedule] of the angles the \
-                     firmware steps through (README: The rig file)"
-                        .into()
+                    let mut hint = "a log of distances alone? give the rig file a [schedule] of \
+                                    the angles the firmware steps through (README: The rig file)"
+                        .to_owned();
+                    if let Some(p) = distances_alone(path).and_then(|d| pantilt::row_period(&d)) {
+                        hint +=
+                            &format!(
+                            "; its ranges repeat every {n} samples{}: count = {n} for the fast \
+                             axis{}",
+                            if p.serpentine {
+                                ", each row the reverse of the one before"
+                            } else {
+                                ""
+                            },
+                            if p.serpentine { ", serpentine = true" } else { "" },
+                            n = p.samples
+                        );
+                    }
+                    hint
                 }
                 TextError::NoHeader { .. } => "add a header row naming the columns, or give \
                      --columns (e.g. --columns pan,tilt,distance)"

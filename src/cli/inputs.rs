@@ -71,8 +71,8 @@ pub fn input_options(r: &Read) -> InputOptions {
         layout: r.layout.clone(),
         columns: r.columns.clone(),
         column_names: r.column_names.clone(),
-        // The rig file's [schedule] (Source::open_for).
-        schedule: None,
+        // Else the rig file's [schedule] (Source::open_for).
+        schedule: r.schedule,
         delimiter: r.delimiter,
         decimal: r.decimal,
         bad_lines: r.on_bad_line,

@@ -145,18 +145,22 @@ impl Source {
     }
 
     /// [`Source::open`] as `rig` has it read: its `[schedule]` gives the angles of a log that
-    /// prints none, unless `opts` has a schedule of its own.
+    /// prints none, unless `opts` has a schedule of its own, and its `[columns]` name the
+    /// columns `opts.column_names` do not.
     pub fn open_for(path: &Path, opts: &InputOptions, rig: &Rig) -> Result<Source> {
-        match (&opts.schedule, &rig.schedule) {
-            (None, Some(s)) => {
-                let opts = InputOptions {
-                    schedule: Some(*s),
-                    ..opts.clone()
-                };
-                Source::open(path, &opts)
-            }
-            _ => Source::open(path, opts),
+        if rig.schedule.is_none() && rig.columns.is_none() {
+            return Source::open(path, opts);
         }
+        let mut opts = opts.clone();
+        if opts.schedule.is_none() {
+            opts.schedule = rig.schedule;
+        }
+        for c in rig.columns.iter().flat_map(|c| c.to_list()) {
+            if !opts.column_names.iter().any(|given| given.role == c.role) {
+                opts.column_names.push(c);
+            }
+        }
+        Source::open(path, &opts)
     }
 
     /// Reads any byte stream as a file of that name would be read (`name` picks raw or text

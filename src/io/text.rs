@@ -22,6 +22,7 @@ use crate::io::source::{SampleSource, BAD_LINE_EXAMPLES};
 use crate::rig::{AngleUnit, DistanceUnit, HeaderUnits};
 use crate::sample::Sample;
 use crate::sample::{Place, Sweep, SweepTracker};
+use crate::schedule::Axis;
 
 /// What is wrong with a line of a text scan.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -177,7 +178,10 @@ pub enum ColumnsError {
         columns: String,
     },
     /// A column for an angle that the schedule gives.
-    #[error("the column '{column}' holds the {role}, which the schedule gives: drop one")]
+    #[error(
+        "the column '{column}' holds the {role}, which the schedule gives as its slow axis: \
+         drop one (only the fast axis may be logged)"
+    )]
     Scheduled {
         /// The column.
         column: String,
@@ -268,9 +272,14 @@ impl FromStr for Columns {
     type Err = ColumnsError;
     fn from_str(s: &str) -> std::result::Result<Columns, ColumnsError> {
         let names: Vec<String> = s.split(',').map(|n| n.trim().to_owned()).collect();
-        // Pan and tilt, or neither where a schedule gives them: which one, the input says.
-        if let Err(e) = Mapping::from_names(&names, &[], false) {
-            Mapping::from_names(&names, &[], true).map_err(|_| e)?;
+        // Pan and tilt, or neither or one where a schedule gives them: which one, the input
+        // says.
+        if let Err(e) = Mapping::from_names(&names, &[], None) {
+            let scheduled =
+                [Axis::Pan, Axis::Tilt].map(|a| Mapping::from_names(&names, &[], Some(a)));
+            if scheduled.iter().all(|m| m.is_err()) {
+                return Err(e);
+            }
         }
         Ok(Columns(names))
     }
@@ -459,7 +468,7 @@ impl Mapping {
     fn from_names<S: AsRef<str>>(
         names: &[S],
         given: &[ColumnName],
-        scheduled: bool,
+        scheduled: Option<Axis>,
     ) -> std::result::Result<Mapping, ColumnsError> {
         let columns = || {
             names
@@ -509,19 +518,21 @@ impl Mapping {
                 columns: columns(),
             })
         };
-        // An angle comes from its column, or from the schedule where the log has none.
-        let angle = |v: Option<usize>, role: &'static str| match (v, scheduled) {
-            (Some(k), true) => Err(ColumnsError::Scheduled {
+        // An angle comes from its column, or from the schedule where the log has none; a
+        // schedule's fast axis may be logged (a sweep's angle printed, the rows the
+        // firmware's), its slow one not.
+        let angle = |v: Option<usize>, role: &'static str, axis: Axis| match (v, scheduled) {
+            (Some(k), Some(fast)) if fast != axis => Err(ColumnsError::Scheduled {
                 column: names[k].as_ref().to_owned(),
                 role,
             }),
-            (None, true) => Ok(None),
-            (v, false) => need(v, role).map(Some),
+            (v, Some(_)) => Ok(v),
+            (v, None) => need(v, role).map(Some),
         };
         Ok(Mapping {
             distance: need(slots[0], "distance")?,
-            pan: angle(slots[1], "pan")?,
-            tilt: angle(slots[2], "tilt")?,
+            pan: angle(slots[1], "pan", Axis::Pan)?,
+            tilt: angle(slots[2], "tilt", Axis::Tilt)?,
             intensity: slots[3],
             time: slots[4],
         })
@@ -774,6 +785,8 @@ struct Format {
     units: HeaderUnits,
     /// Seconds per unit of the time column, when there is one.
     time_scale: f64,
+    /// The last column is `run`, the grid of a repeated schedule, which no line prints.
+    virtual_run: bool,
 }
 
 /// The most banner lines skipped before a header: past them the file is not a scan.
@@ -1067,8 +1080,8 @@ impl TextSource {
         let numeric = |t: &String| number(t, delimiter != Delimiter::Char(',')).is_ok();
         let is_header = tokens.iter().any(|t| !numeric(t));
         let given = &self.opts.column_names;
-        let scheduled = self.opts.schedule.is_some();
-        let names = match &self.opts.columns {
+        let scheduled = self.opts.schedule.map(|s| s.fast);
+        let mut names = match &self.opts.columns {
             Some(c) => {
                 // A first line that names the columns must give them the same roles.
                 if is_header {
@@ -1099,7 +1112,7 @@ impl TextSource {
             }
             None if is_header => tokens.clone(),
             // A log of one number a line, the angles the schedule's.
-            None if scheduled && tokens.len() == 1 => vec!["distance".to_owned()],
+            None if scheduled.is_some() && tokens.len() == 1 => vec!["distance".to_owned()],
             None => {
                 return Err(TextError::NoHeader {
                     line: content.to_owned(),
@@ -1107,6 +1120,15 @@ impl TextSource {
                 .into())
             }
         };
+        // A repeated schedule's grids are its runs: a column `run` (1, 2, ...) that the log
+        // does not print, for --split-by, --where and info.
+        let virtual_run = self.opts.schedule.is_some_and(|s| s.repeat)
+            && !names
+                .iter()
+                .any(|n| name_and_unit(n).0.eq_ignore_ascii_case("run"));
+        if virtual_run {
+            names.push("run".to_owned());
+        }
         let mapping = Mapping::from_names(&names, given, scheduled)?;
         let units = mapping.units(&names)?;
         let time_scale = match mapping.time {
@@ -1156,6 +1178,7 @@ impl TextSource {
             key,
             units,
             time_scale,
+            virtual_run,
         });
         if is_header && !header_here {
             // With --columns, a first line that is text but no header is a bad line.
@@ -1169,7 +1192,7 @@ impl TextSource {
         Mapping::from_names(
             tokens,
             &self.opts.column_names,
-            self.opts.schedule.is_some(),
+            self.opts.schedule.map(|s| s.fast),
         )
         .is_ok()
     }
@@ -1334,6 +1357,11 @@ impl TextSource {
         // A line with a reading, a bad one too: the servos moved for it.
         let position = self.position;
         self.position += 1;
+        if let Some(s) = self.opts.schedule.filter(|_| f.virtual_run) {
+            tokens.push(std::borrow::Cow::Owned(
+                (position / s.grid() + 1).to_string(),
+            ));
+        }
         let m = f.mapping;
         let expected = f.names.len();
         if tokens.len() != expected {
@@ -1410,7 +1438,13 @@ impl TextSource {
                 }
                 .into());
             };
-            (vals[1], vals[2]) = (pan as f32, tilt as f32);
+            // A logged fast axis keeps its column's value.
+            if m.pan.is_none() {
+                vals[1] = pan as f32;
+            }
+            if m.tilt.is_none() {
+                vals[2] = tilt as f32;
+            }
         }
         // Every row moves the servos, the ones the filters leave out too.
         let sweep = self
@@ -1501,16 +1535,16 @@ mod tests {
             .iter()
             .map(|g| g.parse().unwrap())
             .collect();
-        let m = Mapping::from_names(&names, &given, false).unwrap();
+        let m = Mapping::from_names(&names, &given, None).unwrap();
         assert_eq!((m.distance, m.pan, m.tilt), (3, Some(1), Some(2)));
         // Without the names the stand's angle is the tilt, and no column is the pan.
         assert!(matches!(
-            Mapping::from_names(&names, &[], false),
+            Mapping::from_names(&names, &[], None),
             Err(ColumnsError::Missing { missing: "pan", .. })
         ));
         let absent: Vec<ColumnName> = vec!["pan=turn".parse().unwrap()];
         assert!(matches!(
-            Mapping::from_names(&names, &absent, false),
+            Mapping::from_names(&names, &absent, None),
             Err(ColumnsError::NotThere { role: "pan", .. })
         ));
     }
