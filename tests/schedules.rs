@@ -24,7 +24,42 @@ pub fn trials() -> Vec<common::Trial> {
             "schedules_that_do_not_fit_are_refused",
             schedules_that_do_not_fit_are_refused,
         ),
+        common::cpu(
+            "a_log_without_its_schedule_is_hinted_its_row",
+            a_log_without_its_schedule_is_hinted_its_row,
+        ),
     ]
+}
+
+/// A log of distances alone and no schedule: the error says what it is, and the hint gives
+/// the row its ranges repeat with (a stepper's 400 steps a turn through a box room).
+fn a_log_without_its_schedule_is_hinted_its_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let room = |p: f64, t: f64| {
+        let (p, t) = (p.to_radians(), t.to_radians());
+        let dir = [t.cos() * p.cos(), t.cos() * p.sin(), t.sin()];
+        let (lo, hi) = ([-3.0, -2.5, -1.0], [4.0, 3.0, 1.5]);
+        (0..3)
+            .filter(|&k| dir[k] != 0.0)
+            .map(|k| if dir[k] > 0.0 { hi[k] } else { lo[k] } / dir[k])
+            .fold(f64::INFINITY, f64::min)
+    };
+    let log: String = (0..400 * 12)
+        .map(|n| {
+            format!(
+                "{}\n",
+                (room((n % 400) as f64 * 0.9, (n / 400) as f64) * 100.0).round()
+            )
+        })
+        .collect();
+    std::fs::write(dir.path().join("turns.log"), log).unwrap();
+    let (ok, _, err) = run_cli(&["info", "turns.log"], dir.path());
+    assert!(!ok);
+    assert!(
+        err.contains("a log of distances alone?")
+            && err.contains("its ranges repeat every 400 samples: count = 400 for the fast axis"),
+        "{err}"
+    );
 }
 
 fn a_serpentine_stepper_log_of_distances_alone() {
