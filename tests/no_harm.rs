@@ -499,6 +499,17 @@ fn outputs_are_checked_before_the_work() {
             assert!(!d.join(out).exists(), "{argv:?} wrote {out}");
         }
     }
+    // A file where the folder should be (`-o scan.csv/site.toml`) is said to be one.
+    for argv in [
+        &["convert", "s.bin", "-o", "s.bin/out.ply"][..],
+        &["convert", "s.bin", "-o", "s.bin/deeper/out.ply"][..],
+    ] {
+        let (ok, _, err) = run_cli(argv, d);
+        assert!(
+            !ok && err.contains("'s.bin' is a file, not a folder"),
+            "{argv:?}: {err}"
+        );
+    }
     // A folder that takes no file (as a user who is not root: root writes anywhere).
     let ro = d.join("ro");
     std::fs::create_dir(&ro).unwrap();

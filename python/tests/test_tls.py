@@ -237,3 +237,18 @@ def test_copc_split_outputs_keep_their_double_extension(tmp_path):
     for k in [1, 2]:
         with CopcReader.open(str(tmp_path / f"scan-{k}.copc.laz")) as r:
             assert len(r.query()) == 20
+
+
+def test_a_copc_of_no_points_has_the_root_its_readers_expect(tmp_path):
+    """Every sample invalid: the COPC holds no point, and its hierarchy the root node (of no
+    points), which laspy and copc-lib both find."""
+    np.array([[0.0, 10.0, 5.0], [-1.0, 20.0, 5.0]], np.float32).tofile(tmp_path / "none.bin")
+    counts = pantilt.convert(tmp_path / "none.bin", tmp_path / "none.copc.laz")
+    assert counts.written == 0
+    with CopcReader.open(str(tmp_path / "none.copc.laz")) as r:
+        keys = [(k.level, k.x, k.y, k.z) for k in r.root_page.entries]
+        assert keys == [(0, 0, 0, 0)]
+        assert len(r.query(level=0)) == 0
+    f = copclib.FileReader(str(tmp_path / "none.copc.laz"))
+    assert f.copc_config.las_header.point_count == 0
+    assert f.FindNode(copclib.VoxelKey.RootKey()).point_count == 0

@@ -589,6 +589,17 @@ fn write_file(
     // The chunk table (with an empty last chunk: every node's chunk is finished above).
     compressor.done()?;
     drop(compressor);
+    // A cloud of no points still has its root, as readers expect (a node of no points: no
+    // chunk).
+    if entries.is_empty() {
+        entries.push(Entry {
+            level: 0,
+            xyz: [0; 3],
+            offset: 0,
+            bytes: 0,
+            points: 0,
+        });
+    }
     let evlr_at = out.seek(SeekFrom::End(0))?;
     let hierarchy: Vec<u8> = entries
         .iter()

@@ -251,12 +251,17 @@ fn special(m: &std::fs::Metadata) -> Kind {
 fn check_folder(shown: &Path, dest: &Path) -> Result<()> {
     let dir = folder_of(dest);
     if !dir.is_dir() {
-        return Err(Error::write(
-            shown,
-            WriteError::NoFolder {
+        // The nearest folder above that is there: a file where a folder should be is said.
+        let file = dir.ancestors().find(|a| a.exists()).filter(|a| !a.is_dir());
+        let why = match file {
+            Some(file) => WriteError::FolderIsAFile {
+                file: file.to_owned(),
+            },
+            None => WriteError::NoFolder {
                 folder: dir.clone(),
             },
-        ));
+        };
+        return Err(Error::write(shown, why));
     }
     tempfile::Builder::new()
         .prefix(".pantilt-check.")

@@ -527,6 +527,12 @@ pub enum WriteError {
         /// The folder.
         folder: PathBuf,
     },
+    /// An output whose folder is a file (`-o scan.csv/site.toml`).
+    #[error("'{}' is a file, not a folder", file.display())]
+    FolderIsAFile {
+        /// The file, the output folder or one above it.
+        file: PathBuf,
+    },
     /// A grid given for an organized cloud that does not hold its points.
     #[error("a grid of {width}x{height} does not hold the {points} points written")]
     GridMismatch {

@@ -235,7 +235,7 @@ pub enum RegisterError {
         need: usize,
     },
     /// Stations that share nothing with the others.
-    #[error("the stations are not all of one scene: they fall into groups that share nothing: {}", describe_groups(.groups, .scans))]
+    #[error("the stations are not all of one scene: they fall into {}", describe_groups(.groups, .scans))]
     Disconnected {
         /// The groups, by station index.
         groups: Vec<Vec<usize>>,
@@ -277,15 +277,39 @@ pub enum RegisterError {
     },
 }
 
+/// The groups in words, bounded: a site of 10 000 stations is not 10 000 names in a message.
 fn describe_groups(groups: &[Vec<usize>], scans: &[String]) -> String {
-    groups
+    const GROUPS: usize = 6;
+    const NAMES: usize = 4;
+    let more = |n: usize, what: &str| {
+        if n > 0 {
+            format!(", and {n} more {what}{}", if n == 1 { "" } else { "s" })
+        } else {
+            String::new()
+        }
+    };
+    let shown: Vec<String> = groups
         .iter()
+        .take(GROUPS)
         .map(|g| {
-            let names: Vec<String> = g.iter().map(|&s| format!("{s} '{}'", scans[s])).collect();
-            format!("[{}]", names.join(", "))
+            let names: Vec<String> = g
+                .iter()
+                .take(NAMES)
+                .map(|&s| format!("{s} '{}'", scans[s]))
+                .collect();
+            format!(
+                "[{}{}]",
+                names.join(", "),
+                more(g.len().saturating_sub(NAMES), "station")
+            )
         })
-        .collect::<Vec<_>>()
-        .join(" and ")
+        .collect();
+    format!(
+        "{} groups that share nothing: {}{}",
+        groups.len(),
+        shown.join(" and "),
+        more(groups.len().saturating_sub(GROUPS), "group")
+    )
 }
 
 fn describe_candidates(c: &[CandidatePose]) -> String {
@@ -914,4 +938,29 @@ fn share(ta: &Rigid, b: &Cloud, tb: &Rigid, test: impl Fn(DVec3) -> bool) -> f64
         }
     }
     hits as f64 / all.max(1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_message_of_many_groups_stays_short() {
+        let scans: Vec<String> = (0..10_000).map(|k| format!("scan{k}.csv")).collect();
+        let each: Vec<Vec<usize>> = (0..10_000).map(|k| vec![k]).collect();
+        let m = describe_groups(&each, &scans);
+        assert!(m.len() < 300, "{} characters: {m}", m.len());
+        assert!(
+            m.starts_with("10000 groups that share nothing: [0 'scan0.csv'] and"),
+            "{m}"
+        );
+        assert!(m.ends_with(", and 9994 more groups"), "{m}");
+        let two = vec![(0..9_999).collect(), vec![9_999]];
+        let m = describe_groups(&two, &scans);
+        assert!(m.len() < 200, "{m}");
+        assert!(
+            m.contains(", and 9995 more stations] and [9999 'scan9999.csv']"),
+            "{m}"
+        );
+    }
 }
