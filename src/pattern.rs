@@ -315,7 +315,9 @@ pub struct RowPeriod {
 /// correlation 0.1 above the one-way correlation half a row away (a smooth profile is alike
 /// at small lags, and more so at half of them; a row's two halves are not); the row is the
 /// most alike such length, or its shortest whole fraction within 0.02 of it (a row's
-/// multiples repeat as well). `None` where no length reaches a correlation of 0.5.
+/// multiples repeat as well). `None` where no length reaches a correlation of 0.5. A guess:
+/// a mirror-symmetric room turned through whole turns makes each turn's halves mirror images,
+/// which the ranges alone cannot tell from a serpentine of half turns.
 pub fn row_period(ranges: &[f64]) -> Option<RowPeriod> {
     const PAIRS: usize = 2000;
     let n = ranges.len();

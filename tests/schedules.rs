@@ -32,17 +32,27 @@ pub fn trials() -> Vec<common::Trial> {
 }
 
 /// A log of distances alone and no schedule: the error says what it is, and the hint gives
-/// the row its ranges repeat with (a stepper's 400 steps a turn through a box room).
+/// the row its ranges repeat with (a stepper's 400 steps a turn through a furnished room).
 fn a_log_without_its_schedule_is_hinted_its_row() {
     let dir = tempfile::tempdir().unwrap();
+    // A room with a box beside the scanner, by ray casting: not mirror-symmetric, or its
+    // turn's two halves would be mirror images of each other, which the ranges alone cannot
+    // tell from a serpentine of half turns.
+    use pantilt::hooks::scene::{Aabb, Scene};
+    let scene = Scene {
+        room: Aabb {
+            min: pantilt::DVec3::new(-3.0, -2.5, -1.0),
+            max: pantilt::DVec3::new(4.0, 3.2, 1.5),
+        },
+        obstacle: Aabb {
+            min: pantilt::DVec3::new(1.8, 0.3, -1.0),
+            max: pantilt::DVec3::new(2.4, 1.1, 0.2),
+        },
+    };
     let room = |p: f64, t: f64| {
         let (p, t) = (p.to_radians(), t.to_radians());
-        let dir = [t.cos() * p.cos(), t.cos() * p.sin(), t.sin()];
-        let (lo, hi) = ([-3.0, -2.5, -1.0], [4.0, 3.0, 1.5]);
-        (0..3)
-            .filter(|&k| dir[k] != 0.0)
-            .map(|k| if dir[k] > 0.0 { hi[k] } else { lo[k] } / dir[k])
-            .fold(f64::INFINITY, f64::min)
+        let dir = pantilt::DVec3::new(t.cos() * p.cos(), t.cos() * p.sin(), t.sin());
+        scene.cast(pantilt::DVec3::ZERO, dir)
     };
     let log: String = (0..400 * 12)
         .map(|n| {
@@ -57,7 +67,10 @@ fn a_log_without_its_schedule_is_hinted_its_row() {
     assert!(!ok);
     assert!(
         err.contains("a log of distances alone?")
-            && err.contains("its ranges repeat every 400 samples: count = 400 for the fast axis"),
+            && err.contains(
+                "its ranges repeat every 400 samples (a guess from the ranges alone): count = \
+                 400 for the fast axis",
+            ),
         "{err}"
     );
 }

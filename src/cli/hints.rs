@@ -64,16 +64,19 @@ impl Context {
                                     the angles the firmware steps through (README: The rig file)"
                         .to_owned();
                     if let Some(p) = distances_alone(path).and_then(|d| pantilt::row_period(&d)) {
-                        hint +=
-                            &format!(
-                            "; its ranges repeat every {n} samples{}: count = {n} for the fast \
-                             axis{}",
+                        hint += &format!(
+                            "; its ranges repeat every {n} samples{} (a guess from the ranges \
+                             alone): count = {n} for the fast axis{}",
                             if p.serpentine {
                                 ", each row the reverse of the one before"
                             } else {
                                 ""
                             },
-                            if p.serpentine { ", serpentine = true" } else { "" },
+                            if p.serpentine {
+                                ", serpentine = true"
+                            } else {
+                                ""
+                            },
                             n = p.samples
                         );
                     }
