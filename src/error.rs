@@ -11,6 +11,7 @@ use crate::camera::CameraError;
 use crate::convert::ScanError;
 use crate::gpu::GpuError;
 use crate::io::raw::{LayoutError, RawError};
+use crate::io::ros2::Ros2Error;
 use crate::io::sink::WriteError;
 use crate::io::text::TextError;
 use crate::range_image::RangeImageError;
@@ -88,6 +89,16 @@ pub enum Error {
         /// What is wrong with it.
         #[source]
         source: TextError,
+    },
+
+    /// A ROS 2 recording that cannot be read as a tilting lidar's samples.
+    #[error("{}", path.display())]
+    Ros2 {
+        /// The file or bag folder.
+        path: PathBuf,
+        /// What is wrong with it.
+        #[source]
+        source: Ros2Error,
     },
 
     /// Raw records that cannot be read.

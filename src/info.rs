@@ -109,6 +109,8 @@ pub enum End {
 pub const PILE_SHARE: f64 = 0.01;
 /// See [`PILE_SHARE`].
 pub const PILE_RATIO: f64 = 4.0;
+/// The fewest valid samples, of at least 8 distinct distances, in which a share is judged.
+const PILE_LEAST_SAMPLES: u64 = 200;
 
 /// The values a stream holds most often, by Misra–Gries: with `K` counters every value
 /// held by more than a `K + 1`th of the stream is among them, each counted short by at most
@@ -163,8 +165,14 @@ fn piles(frequent: &Frequent, exact: &[(f32, u64)], rig: &Rig, span: &Span) -> V
     };
     let mut counts: Vec<u64> = frequent.counters.values().copied().collect();
     counts.sort_unstable_by(|a, b| b.cmp(a));
-    let background = counts.get(7).copied().unwrap_or(0) as f64;
-    let least = (PILE_SHARE * valid as f64).max(PILE_RATIO * background);
+    // Shares mean little in a handful of samples or of values (a test pattern of five
+    // distances): there only the 16-bit maxima are named.
+    let least = match counts.get(7) {
+        Some(&background) if valid >= PILE_LEAST_SAMPLES => {
+            (PILE_SHARE * valid as f64).max(PILE_RATIO * background as f64)
+        }
+        _ => f64::INFINITY,
+    };
     let mut piles: Vec<Pile> = exact
         .iter()
         .filter(|(_, n)| *n > 0)

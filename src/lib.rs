@@ -110,6 +110,7 @@ pub use info::{scan_info, End, Pile, ScanInfo, Span, MAX_RUNS, PILE_RATIO, PILE_
 pub use io::mcap::McapOptions;
 pub use io::output::{remove_unfinished_outputs, Files, Outputs, Writes};
 pub use io::raw::{Layout, LayoutError, RawError};
+pub use io::ros2::Ros2Error;
 pub use io::sink::{
     open_sink, Field, LasVersion, OutputFormat, OutputOption, OutputOptions, Sink, WriteError,
 };

@@ -124,13 +124,17 @@ impl TryFrom<String> for DistanceUnit {
     }
 }
 
-/// The units a text input's header names, with the column that names each.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+/// The units a text input's header names, with the column that names each (or a recording's
+/// message type).
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct HeaderUnits {
     /// The distance column's name and unit.
     pub distance: Option<(String, DistanceUnit)>,
     /// An angle column's name and unit (pan and tilt must agree).
     pub angle: Option<(String, AngleUnit)>,
+    /// The distances the input's sensor says it measures, metres (a ROS LaserScan's
+    /// `range_min`..`range_max`): they narrow the rig's `min_range`..`max_range`.
+    pub range: Option<(f64, f64)>,
 }
 
 /// Where a unit an input was read with came from.
@@ -612,6 +616,10 @@ impl Rig {
                 }
                 _ => rig.angle_unit = Some(*unit),
             }
+        }
+        if let Some((lo, hi)) = header.range {
+            rig.min_range = rig.min_range.max(lo);
+            rig.max_range = rig.max_range.min(hi).max(rig.min_range);
         }
         Ok(rig)
     }

@@ -113,7 +113,7 @@ impl std::str::FromStr for Schedule {
 }
 
 impl std::fmt::Display for Schedule {
-    /// The keys on one line, as [`Schedule::from_str`] reads them back (a site file's and the
+    /// The keys on one line, as `str::parse` reads them back (a site file's and the
     /// command line's form).
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let steps = |s: &Steps| {

@@ -18,6 +18,7 @@ mod owner_columns;
 mod register;
 mod reliability;
 mod render;
+mod ros2_input;
 mod schedules;
 mod seed_equations;
 mod sensors;
@@ -39,6 +40,7 @@ fn main() {
         owner_columns::trials,
         register::trials,
         reliability::trials,
+        ros2_input::trials,
         render::trials,
         schedules::trials,
         seed_equations::trials,

@@ -218,6 +218,8 @@ fn header_of(u: Option<&UnitsUsed>) -> HeaderUnits {
             UnitSource::Header(c) => Some((c.clone(), u.angle.0)),
             _ => None,
         },
+        // A recording's own range is read with it again (Python's read() then transform).
+        range: None,
     }
 }
 

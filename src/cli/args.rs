@@ -78,12 +78,14 @@ fn parse_grid(s: &str) -> Result<(u64, u64), String> {
     Ok((w as u64, h as u64))
 }
 
-/// The scan: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
-/// standard input (text unless --layout or --format raw is given).
+/// The scan: `.bin`/`.raw` (raw records, see --layout), an MCAP file or ROS 2 bag folder
+/// (LaserScan and JointState), other names text, or `-` for standard input (text unless
+/// --layout or --format raw is given).
 #[derive(Args, Debug, Clone)]
 pub struct Input {
-    /// The scan: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
-    /// standard input (text unless --layout or --format raw is given).
+    /// The scan: `.bin`/`.raw` (raw records, see --layout), an MCAP file or ROS 2 bag folder
+    /// (LaserScan and JointState), other names text, or `-` for standard input (text unless
+    /// --layout or --format raw is given).
     pub input: PathBuf,
 
     /// The rig file (TOML): translations, units, offsets, scales, range limits, pose.
@@ -125,6 +127,17 @@ pub struct Read {
     #[arg(long, value_name = "TOML", value_parser = parse_schedule)]
     pub schedule: Option<Schedule>,
 
+    /// A ROS 2 recording (an MCAP file or a bag folder of sensor_msgs/msg/LaserScan and
+    /// JointState): the LaserScan topic, where it has several (`--topic` names an MCAP
+    /// output's).
+    #[arg(long = "scan-topic", value_name = "TOPIC")]
+    pub scan_topic: Option<String>,
+
+    /// A ROS 2 recording: the joint (of its JointState messages) that turns the lidar, whose
+    /// position is the pan, where they name several. The beam angle is the tilt.
+    #[arg(long, value_name = "NAME")]
+    pub joint: Option<String>,
+
     /// Text: the field separator (a character, `tab` or `space`); default: detected.
     #[arg(long, value_parser = parse_text_char)]
     pub delimiter: Option<char>,
@@ -161,8 +174,8 @@ pub struct Where {
 
 #[derive(Args, Debug)]
 pub struct Convert {
-    /// The scans: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
-    /// standard input. Several scans (stations, each with its rig's pose) merge into one
+    /// The scans: `.bin`/`.raw` (raw records, see --layout), MCAP files or ROS 2 bag folders
+    /// (LaserScan and JointState), other names text, or `-` for standard input. Several scans (stations, each with its rig's pose) merge into one
     /// cloud.
     #[arg(
         required_unless_present = "site",
@@ -280,8 +293,9 @@ pub struct Demo {
 
 #[derive(Args, Debug)]
 pub struct Render {
-    /// The scan: `.bin`/`.raw` (raw records, see --layout), other names text, or `-` for
-    /// standard input (text unless --layout or --format raw is given).
+    /// The scan: `.bin`/`.raw` (raw records, see --layout), an MCAP file or ROS 2 bag folder
+    /// (LaserScan and JointState), other names text, or `-` for standard input (text unless
+    /// --layout or --format raw is given).
     #[arg(required_unless_present = "site", conflicts_with = "site")]
     pub input: Option<PathBuf>,
 

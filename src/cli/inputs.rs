@@ -79,6 +79,8 @@ pub fn input_options(r: &Read) -> InputOptions {
         filters: r.filters.clone(),
         key_column: KeyColumn::None,
         sweeps: false,
+        topic: r.scan_topic.clone(),
+        joint: r.joint.clone(),
     }
 }
 

@@ -25,8 +25,8 @@ const KINDS: [(&[u8], FileKind); 16] = [
         b"\x89MCAP0\r\n",
         FileKind {
             kind: "an MCAP file",
-            advice: "pantilt writes MCAP (-o scan.mcap) but reads scans as text or raw records: \
-                     export the samples as CSV",
+            advice: "pantilt reads a ROS 2 recording of LaserScan and JointState from a file \
+                     or bag folder by its name, not from standard input",
         },
     ),
     (

@@ -17,6 +17,7 @@ pub(crate) mod output;
 pub(crate) mod pcd;
 pub(crate) mod ply;
 pub(crate) mod raw;
+pub(crate) mod ros2;
 pub(crate) mod sink;
 pub(crate) mod small_file;
 pub(crate) mod source;

@@ -141,6 +141,10 @@ impl Source {
     /// Opens `path` (`-`: standard input, read as text unless a format or a layout is
     /// given); the extension picks raw or text unless `opts.format` says.
     pub fn open(path: &Path, opts: &InputOptions) -> Result<Source> {
+        // A ROS 2 recording (an MCAP file or a bag folder), unless told how to read it.
+        if opts.format.is_none() && opts.layout.is_none() && crate::io::ros2::is_recording(path) {
+            return crate::io::ros2::open(path, opts);
+        }
         Source::from_bytes(open_bytes(path)?, path, opts)
     }
 
@@ -386,6 +390,10 @@ pub struct InputOptions {
     /// Each sample also carries its sweep, which way each servo last moved (what servo
     /// backlash depends on): the jobs ask for it where the rig has backlash.
     pub sweeps: bool,
+    /// A ROS 2 recording: the `sensor_msgs/msg/LaserScan` topic (where it has several).
+    pub topic: Option<String>,
+    /// A ROS 2 recording: the JointState joint whose position is the pan (where several).
+    pub joint: Option<String>,
 }
 
 /// What a bad line does: a text line whose field count differs from the header's, or whose
