@@ -9,7 +9,7 @@
 //! bytes = 1843210             # the scan as registered: a changed scan is refused
 //! crc32 = "9a3c01fe"         # (both optional: a site file written by hand may leave them out)
 //! on_bad_line = "warn"        # and format, layout, columns, column, delimiter, decimal, where,
-//!                              # schedule (as --schedule takes it)
+//!                              # schedule (as --schedule takes it), scan_topic, joint
 //!
 //! [station.pose]
 //! position = [2.1385, -0.4123, 0.0021] # sigma [0.0004, 0.0005, 0.0003] m
@@ -162,6 +162,8 @@ struct StationToml {
     #[serde(rename = "where", default)]
     filters: Vec<String>,
     schedule: Option<String>,
+    scan_topic: Option<String>,
+    joint: Option<String>,
     pose: Pose,
 }
 
@@ -376,6 +378,12 @@ impl Site {
             if let Some(schedule) = &i.schedule {
                 out += &format!("schedule = {}\n", toml_string(&schedule.to_string()));
             }
+            if let Some(t) = &i.topic {
+                out += &format!("scan_topic = {}\n", toml_string(t));
+            }
+            if let Some(j) = &i.joint {
+                out += &format!("joint = {}\n", toml_string(j));
+            }
             let p = &s.pose;
             let sg = s.sigma.unwrap_or_default();
             let lines = [
@@ -496,6 +504,8 @@ fn station(k: usize, s: StationToml, folder: &Path) -> std::result::Result<SiteS
             .schedule
             .map(|t| t.parse::<Schedule>().map_err(|e| value("schedule", e)))
             .transpose()?,
+        topic: s.scan_topic,
+        joint: s.joint,
         ..InputOptions::default()
     };
     let (bytes, crc) = fingerprint(&scan).map_err(|problem| SiteError::ScanMissing {

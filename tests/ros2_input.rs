@@ -299,4 +299,23 @@ fn a_recording_that_leaves_a_choice_is_refused_with_the_choices() {
         dir.path(),
     );
     assert!(ok, "{err}");
+    // A site file keeps the choices with its station, and writes them back.
+    std::fs::write(
+        dir.path().join("site.toml"),
+        "[[station]]\nscan = \"two.mcap\"\nscan_topic = \"/scan_low\"\njoint = \"stand\"\n\
+         [station.pose]\n",
+    )
+    .unwrap();
+    let (ok, _, err) = run_cli(
+        &["convert", "--site", "site.toml", "-o", "site.ply", "-q"],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    let site =
+        pantilt::Site::load(&dir.path().join("site.toml"), &pantilt::Cancel::default()).unwrap();
+    let text = site.to_toml(&dir.path().join("again.toml")).unwrap();
+    assert!(
+        text.contains("scan_topic = \"/scan_low\"\njoint = \"stand\"\n"),
+        "{text}"
+    );
 }

@@ -149,7 +149,9 @@ fn a_serpentine_stepper_log_of_distances_alone() {
     let (ok, out, err) = run_cli(&["info", "LengthData.txt", "--rig", "rig.toml"], dir.path());
     assert!(ok, "{err}");
     assert!(
-        out.contains("samples:  31684") && out.contains("serpentine"),
+        out.contains("samples:  31684")
+            && out.contains("serpentine, 178 sweeps of 178 positions")
+            && out.contains("schedule: 31684 positions, the whole grid of 31684"),
         "{out}"
     );
 }
@@ -204,6 +206,26 @@ fn a_one_way_turn_log_counts_every_reading() {
         "{err}"
     );
     near_reference(&points(dir.path()), &want, "one-way turns");
+    // info says how much of the grid the log covered: the bad line was a position too.
+    let (ok, out, err) = run_cli(
+        &[
+            "info",
+            "turns.log",
+            "--rig",
+            "rig.toml",
+            "--on-bad-line",
+            "skip",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    assert!(
+        out.contains(
+            "schedule: 1723 positions, 1723 of a grid's 2000 positions: a partial scan of 4 \
+             whole rows and 123 of 400 in the next"
+        ),
+        "{out}"
+    );
 }
 
 fn schedules_that_do_not_fit_are_refused() {

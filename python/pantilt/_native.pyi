@@ -139,10 +139,14 @@ def read(
     decimal: Optional[str] = None,
     on_bad_line: Literal["error", "warn", "skip"] = "error",
     where: Optional[_Where] = None,
+    scan_topic: Optional[str] = None,
+    joint: Optional[str] = None,
     return_counts: Literal[False] = False,
 ) -> NDArray[np.float32]:
     """A scan file's raw samples, (N, 3) float32 (distance, pan, tilt), in the units the
-    scan was recorded in (a header's units are not applied: see `return_counts`)."""
+    scan was recorded in (a header's units are not applied: see `return_counts`). A ROS 2
+    recording (an MCAP file or bag folder of LaserScan and JointState) gives each beam:
+    `scan_topic` and `joint` choose where it has several."""
 
 @overload
 def read(
@@ -156,6 +160,8 @@ def read(
     decimal: Optional[str] = None,
     on_bad_line: Literal["error", "warn", "skip"] = "error",
     where: Optional[_Where] = None,
+    scan_topic: Optional[str] = None,
+    joint: Optional[str] = None,
     return_counts: Literal[True],
 ) -> Tuple[NDArray[np.float32], Counts]:
     """The samples and what was read: bad lines, banners, the units the header names."""
@@ -191,6 +197,8 @@ def register(
     decimal: Optional[str] = None,
     on_bad_line: Literal["error", "warn", "skip"] = "error",
     where: Optional[_Where] = None,
+    scan_topic: Optional[str] = None,
+    joint: Optional[str] = None,
 ) -> Site:
     """Places the stations of one site from their scans alone, as `pantilt register`: rig
     files one for all or one per scan; station 0's world frame is the site's. `add`: a site
@@ -224,6 +232,8 @@ def convert(
     decimal: Optional[str] = None,
     on_bad_line: Literal["error", "warn", "skip"] = "error",
     where: Optional[_Where] = None,
+    scan_topic: Optional[str] = None,
+    joint: Optional[str] = None,
     site: Union[Site, _Path, None] = None,
 ) -> Counts:
     """Scans to a point cloud file (.ply .pcd .las .laz .copc.laz .e57 .xyz .mcap), as
@@ -294,5 +304,7 @@ def info(
     decimal: Optional[str] = None,
     on_bad_line: Literal["error", "warn", "skip"] = "skip",
     where: Optional[_Where] = None,
+    scan_topic: Optional[str] = None,
+    joint: Optional[str] = None,
 ) -> Info:
     """Reads the scan to the end and describes it."""

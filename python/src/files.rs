@@ -300,7 +300,7 @@ fn warn_bad_lines(
 /// how many more; Ctrl-C stops the read with `KeyboardInterrupt`; an input larger than memory
 /// raises `MemoryError`.
 #[pyfunction]
-#[pyo3(signature = (path, *, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, return_counts=false))]
+#[pyo3(signature = (path, *, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, scan_topic=None, joint=None, return_counts=false))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn read<'py>(
     py: Python<'py>,
@@ -313,18 +313,24 @@ pub(crate) fn read<'py>(
     decimal: Option<&str>,
     on_bad_line: &str,
     r#where: Option<&Bound<'py, PyAny>>,
+    scan_topic: Option<String>,
+    joint: Option<String>,
     return_counts: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let opts = input_options(
-        format,
-        layout,
-        columns,
-        column,
-        delimiter,
-        decimal,
-        on_bad_line,
-        r#where,
-    )?;
+    let opts = InputOptions {
+        topic: scan_topic,
+        joint,
+        ..input_options(
+            format,
+            layout,
+            columns,
+            column,
+            delimiter,
+            decimal,
+            on_bad_line,
+            r#where,
+        )?
+    };
     let run = Interruptible::new();
     let read = run.detach(py, || pantilt::read_samples(&path, &opts, &run.cancel));
     let (samples, summary) = run.finish(read)?;
@@ -375,7 +381,7 @@ fn rigs_of(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Rig>> {
 /// does not apply to (`las_version` for a PLY) is a `ValueError`; Ctrl-C stops the run with
 /// `KeyboardInterrupt` and leaves no output.
 #[pyfunction]
-#[pyo3(signature = (inputs, output, *, rig=None, backend="auto", fields=None, frame=None, keep_invalid=false, strict=false, split_by=None, ascii=false, las_version=None, grid=None, topic=None, frame_id=None, message_samples=None, rate=None, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, site=None))]
+#[pyo3(signature = (inputs, output, *, rig=None, backend="auto", fields=None, frame=None, keep_invalid=false, strict=false, split_by=None, ascii=false, las_version=None, grid=None, topic=None, frame_id=None, message_samples=None, rate=None, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, scan_topic=None, joint=None, site=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn convert(
     py: Python<'_>,
@@ -403,6 +409,8 @@ pub(crate) fn convert(
     decimal: Option<&str>,
     on_bad_line: &str,
     r#where: Option<&Bound<'_, PyAny>>,
+    scan_topic: Option<String>,
+    joint: Option<String>,
     site: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyCounts> {
     // A site (a pantilt.Site, or a site file's path) gives the stations: as `site=`, or as
@@ -453,16 +461,20 @@ pub(crate) fn convert(
         .map(|f| f.parse::<Frame>().map_err(value_err))
         .transpose()?;
     let frame = Frame::for_output(asked, &output);
-    let input = input_options(
-        format,
-        layout,
-        columns,
-        column,
-        delimiter,
-        decimal,
-        on_bad_line,
-        r#where,
-    )?;
+    let input = InputOptions {
+        topic: scan_topic,
+        joint,
+        ..input_options(
+            format,
+            layout,
+            columns,
+            column,
+            delimiter,
+            decimal,
+            on_bad_line,
+            r#where,
+        )?
+    };
     let bad_lines = input.bad_lines;
     let run = Interruptible::new();
     let opts = ConvertOptions {

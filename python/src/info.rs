@@ -81,7 +81,7 @@ fn axis_dict<'py>(py: Python<'py>, a: &AxisPattern) -> PyResult<Bound<'py, PyDic
 /// Reads the scan at `path` to the end and describes it, as `pantilt info` does (bad lines
 /// counted and skipped unless `on_bad_line="error"`; the input options are `read`'s).
 #[pyfunction]
-#[pyo3(signature = (path, rig=None, *, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="skip", r#where=None))]
+#[pyo3(signature = (path, rig=None, *, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="skip", r#where=None, scan_topic=None, joint=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn info(
     py: Python<'_>,
@@ -95,9 +95,13 @@ pub(crate) fn info(
     decimal: Option<&str>,
     on_bad_line: &str,
     r#where: Option<&Bound<'_, PyAny>>,
+    scan_topic: Option<String>,
+    joint: Option<String>,
 ) -> PyResult<PyInfo> {
     let opts = InputOptions {
         key_column: KeyColumn::RunLike,
+        topic: scan_topic,
+        joint,
         ..input_options(
             format,
             layout,

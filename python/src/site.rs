@@ -95,7 +95,7 @@ fn of_site(py: Python<'_>, site: Site, reg: Option<&pantilt::Registration>) -> P
 /// file's path) to place the scans into, its stations' poses kept. A scene that looks the same
 /// under two poses, or stations that share nothing, raise `ValueError` saying so.
 #[pyfunction]
-#[pyo3(signature = (scans, rigs=None, *, dof=4, add=None, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None))]
+#[pyo3(signature = (scans, rigs=None, *, dof=4, add=None, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, scan_topic=None, joint=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn register(
     py: Python<'_>,
@@ -111,18 +111,24 @@ pub(crate) fn register(
     decimal: Option<&str>,
     on_bad_line: &str,
     r#where: Option<&Bound<'_, PyAny>>,
+    scan_topic: Option<String>,
+    joint: Option<String>,
 ) -> PyResult<PySite> {
     let dof: pantilt::Dof = dof.to_string().parse().map_err(value_err)?;
-    let input = input_options(
-        format,
-        layout,
-        columns,
-        column,
-        delimiter,
-        decimal,
-        on_bad_line,
-        r#where,
-    )?;
+    let input = pantilt::InputOptions {
+        topic: scan_topic,
+        joint,
+        ..input_options(
+            format,
+            layout,
+            columns,
+            column,
+            delimiter,
+            decimal,
+            on_bad_line,
+            r#where,
+        )?
+    };
     let rig_files = pantilt::rigs_per_scan(&rigs.unwrap_or_default(), scans.len())
         .map_err(crate::errors::py_err)?;
     let site = add.map(crate::files::site_of).transpose()?;

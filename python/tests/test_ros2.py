@@ -56,3 +56,10 @@ def test_a_rosbags_bag_of_a_tilting_lidar_converts_beam_by_beam(tmp_path):
     assert np.all(np.linalg.norm(got - want, axis=1) <= bound((0, 0, 0), (0, 0, 0), d) + 2 * 2**-24 * d * 2 + 1e-6)
     info = pantilt.info(bag)
     assert info.columns == ["range", "stand (joint position)", "beam angle", "time"]
+    # The choices a recording leaves open, by keyword as on the command line.
+    samples = pantilt.read(bag, scan_topic="/scan", joint="stand")
+    assert samples.shape == (len(b), 3)
+    with pytest.raises(ValueError, match=r"no sensor_msgs/msg/LaserScan topic '/nothing'.*'/scan'"):
+        pantilt.read(bag, scan_topic="/nothing")
+    with pytest.raises(ValueError, match=r"no joint 'wheel'.*'stand'"):
+        pantilt.convert(bag, tmp_path / "x.ply", joint="wheel")

@@ -50,6 +50,37 @@ fn pile(p: &pantilt::Pile, rig: &pantilt::Rig, units: &[pantilt::UnitsUsed]) -> 
     )
 }
 
+/// How much of a schedule's grid `positions` lines covered, in words.
+fn coverage(s: &pantilt::Schedule, positions: u64) -> String {
+    let grid = s.grid();
+    let row = match s.fast {
+        pantilt::Axis::Pan => s.pan.count,
+        pantilt::Axis::Tilt => s.tilt.count,
+    };
+    let (grids, rest) = (positions / grid, positions % grid);
+    let whole = match (grids, s.repeat) {
+        (0, _) => String::new(),
+        (1, false) => "the whole grid".to_owned(),
+        (n, _) => format!("{n} whole grid{}", summary::plural(n)),
+    };
+    let partial = (rest > 0).then(|| {
+        let rows = rest / row;
+        let last = match rest % row {
+            0 => String::new(),
+            n => format!(" and {n} of {row} in the next"),
+        };
+        format!(
+            "{rest} of a grid's {grid} positions: a partial scan of {rows} whole row{}{last}",
+            summary::plural(rows)
+        )
+    });
+    match (whole.is_empty(), partial) {
+        (_, None) => format!("{positions} positions, {whole} of {grid}"),
+        (true, Some(p)) => format!("{positions} positions, {p}"),
+        (false, Some(p)) => format!("{positions} positions, {whole} and {p}"),
+    }
+}
+
 pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
     let rig = load_rig(i.input.rig.as_deref(), cancel)?;
     // A report: bad lines are counted and shown, not fatal; a run-id column is tallied.
@@ -112,6 +143,14 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
     }
     if c.unselected > 0 {
         println!("rows:     {} left out by --where", c.unselected);
+    }
+    if let Some(s) = opts.schedule.or(rig.schedule) {
+        // Every line that holds a reading is a position: the bad ones and those --where left
+        // out moved the servos too.
+        println!(
+            "schedule: {}",
+            coverage(&s, c.read + c.bad_lines + c.unselected)
+        );
     }
     println!("distance: {}", show(&info.distance, "m"));
     for p in &info.piles {
