@@ -215,9 +215,10 @@ pub(crate) fn open(path: &Path, opts: &InputOptions) -> Result<Source> {
     let mut counts: std::collections::HashMap<String, u64> = Default::default();
     for file in &files {
         let f = std::fs::File::open(file).map_err(|e| Error::io(file, e))?;
-        // SAFETY: the map is read only while the file is open here; a file changed under a
-        // running conversion may give wrong values, never unsafety in this reader, which
-        // checks every length against the bytes.
+        // SAFETY: the map is read only, and every length in it is checked against the bytes.
+        // Were another process to shorten the file while it is mapped, reading the lost pages
+        // would stop this one (SIGBUS), as for a mapped raw file; a recorder still appending
+        // is safe.
         let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| Error::io(file, e))?;
         let stream =
             mcap::MessageStream::new(&map).map_err(|e| fail(Ros2Error::Mcap(e.to_string())))?;
