@@ -306,6 +306,19 @@ fn a_recording_that_leaves_a_choice_is_refused_with_the_choices() {
          [station.pose]\n",
     )
     .unwrap();
+    // A bag folder stored as sqlite3 is named as such.
+    std::fs::create_dir(dir.path().join("db3")).unwrap();
+    std::fs::write(
+        dir.path().join("db3/metadata.yaml"),
+        "rosbag2_bagfile_information:\n",
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("db3/db3_0.db3"), "SQLite format 3\0").unwrap();
+    let (ok, _, err) = run_cli(&["convert", "db3", "-o", "out.ply"], dir.path());
+    assert!(
+        !ok && err.contains("a bag folder without MCAP files") && err.contains("ros2 bag convert"),
+        "{err}"
+    );
     let (ok, _, err) = run_cli(
         &["convert", "--site", "site.toml", "-o", "site.ply", "-q"],
         dir.path(),

@@ -29,6 +29,12 @@ pub enum Ros2Error {
     /// The MCAP file cannot be read.
     #[error("not a readable MCAP file: {0}")]
     Mcap(String),
+    /// A bag folder without MCAP files (a sqlite3 bag).
+    #[error(
+        "a bag folder without MCAP files: pantilt reads ROS 2 bags stored as MCAP (a sqlite3 \
+         bag's .db3: `ros2 bag convert` it, or record with `-s mcap`)"
+    )]
+    NoMcap,
     /// No LaserScan topic, or the one asked for is not there.
     #[error("no {LASER_SCAN} topic{}; its topics: {topics}", .asked.as_ref().map(|t| format!(" '{t}'")).unwrap_or_default())]
     NoScan {
@@ -209,6 +215,9 @@ pub(crate) fn open(path: &Path, opts: &InputOptions) -> Result<Source> {
     } else {
         vec![path.to_owned()]
     };
+    if files.is_empty() {
+        return Err(fail(Ros2Error::NoMcap));
+    }
     let mut scans: Vec<(String, Scan)> = Vec::new();
     let mut joints: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     let mut topics: Vec<(String, String)> = Vec::new();
@@ -260,11 +269,12 @@ pub(crate) fn open(path: &Path, opts: &InputOptions) -> Result<Source> {
         }
     }
     let listed = || {
-        topics
-            .iter()
-            .map(|(t, k)| format!("'{t}' ({k})"))
-            .collect::<Vec<_>>()
-            .join(", ")
+        let t: Vec<String> = topics.iter().map(|(t, k)| format!("'{t}' ({k})")).collect();
+        if t.is_empty() {
+            "none".to_owned()
+        } else {
+            t.join(", ")
+        }
     };
     let mut scan_topics: Vec<&str> = scans.iter().map(|(t, _)| t.as_str()).collect();
     scan_topics.dedup();
