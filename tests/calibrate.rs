@@ -54,6 +54,10 @@ pub fn trials() -> Vec<common::Trial> {
             "the_command_line_writes_a_rig_convert_accepts",
             the_command_line_writes_a_rig_convert_accepts,
         ),
+        common::cpu(
+            "steered_fits_are_right_or_refused",
+            steered_fits_are_right_or_refused,
+        ),
     ]
 }
 
@@ -830,4 +834,125 @@ fn far_starts_recover_or_are_refused_never_wrong() {
         }
     }
     common::note(&format!("far starts: {refused} of 4 beyond 50° refused"));
+}
+
+/// Fits steered with `--fit` to what the scan cannot tell, or with the other terms wrong:
+/// each is refused by name, or its terms are within four sigmas of the truth. Never a rig
+/// the checks would refuse. The shapes are what real rigs showed: a floor-like scene (its
+/// planes within 2° of one another) fitted for tx and ty; a range bias fitted with the tilt
+/// zero on a scan whose 4° pan backlash the start rig leaves out; a 5 cm noise sensor (a
+/// TFMini's 4 cm, and more) fitted for its tilt zero alone.
+fn steered_fits_are_right_or_refused() {
+    let (mut rng, seed) = rng("calibrate-steered");
+    let judge = |what: &str, truth: &Rig, got: pantilt::Result<pantilt::Calibration>| match got {
+        Ok(cal) => {
+            for f in &cal.terms {
+                let err = f.value - f.term.get(truth);
+                assert!(
+                    err.abs() <= 4.0 * f.sigma,
+                    "{what}: {:?} = {} off by {err:e}, sigma {:e}: a wrong rig written",
+                    f.term,
+                    f.value,
+                    f.sigma
+                );
+            }
+            common::note(&format!("{what}: fitted {:?}", cal.terms));
+            true
+        }
+        Err(e) => {
+            common::note(&format!("{what}: refused: {}", e.chain()));
+            false
+        }
+    };
+    // A floor and two planes within 2° of it.
+    let truth = truth(&mut rng);
+    let planes = [
+        DVec3::new(0.0, 0.0, 1.0),
+        DVec3::new(2f64.to_radians().sin(), 0.0, 2f64.to_radians().cos()),
+        DVec3::new(0.0, -1.5f64.to_radians().sin(), 1.5f64.to_radians().cos()),
+    ];
+    let mut samples = Vec::new();
+    for (pan, tilt) in scan(0.5).angles() {
+        let (a, b) = (pan.to_radians(), tilt.to_radians());
+        let o = truth.pivot(a);
+        let dir = Rig::beam_direction(a, b);
+        // Each plane over its own third of the pan range, 1 m below the pivot.
+        let n = planes[((pan + 90.0) / 60.1) as usize % 3];
+        let s = (-1.0 - n.dot(o)) / n.dot(dir);
+        if !(s > 0.0 && s < 10.0) {
+            continue;
+        }
+        let d = s + 0.003 * rng.random_range(-1.0..1.0);
+        samples.push(Sample::new(
+            (d - truth.distance_offset) as f32,
+            pan as f32,
+            (tilt - truth.tilt_offset) as f32,
+        ));
+    }
+    let opts = |fit: &[Term]| CalibrateOptions {
+        fit: fit.to_vec(),
+        ..CalibrateOptions::default()
+    };
+    let floor = pantilt::calibrate(
+        &samples,
+        &Rig::default(),
+        &opts(&[Term::TiltX, Term::TiltY]),
+    );
+    if let Err(e) = &floor {
+        // Refused: for what the figures show (the terms left at the start's values), not for
+        // a guess.
+        let text = e.chain();
+        assert!(
+            !text.contains("tens of degrees")
+                && (!text.contains("did not converge") || text.contains("tilt_offset = 0")),
+            "PANTILT_SEED={seed}: {text}"
+        );
+    }
+    judge(
+        &format!("PANTILT_SEED={seed} floor-like, --fit tx,ty"),
+        &truth,
+        floor,
+    );
+    // The same with the other terms right in the start rig.
+    let start = Rig {
+        tilt_translation: [0.0, 0.0, 0.0],
+        ..truth.clone()
+    };
+    judge(
+        &format!("PANTILT_SEED={seed} floor-like, --fit tx,ty from the true others"),
+        &truth,
+        pantilt::calibrate(&samples, &start, &opts(&[Term::TiltX, Term::TiltY])),
+    );
+    // A 4° pan backlash the start rig leaves out, fitted for the tilt zero and range bias.
+    let backlashed = Rig {
+        pan_backlash: 4.0,
+        ..truth.clone()
+    };
+    let (samples, _) =
+        serpentine(1.0, 1.0).scan_with_noise(&backlashed, &random_room(&mut rng), 0.01, seed);
+    judge(
+        &format!("PANTILT_SEED={seed} 4° backlash, --fit tilt_offset,distance_offset"),
+        &backlashed,
+        pantilt::calibrate(
+            &samples,
+            &Rig::default(),
+            &opts(&[Term::TiltOffset, Term::DistanceOffset]),
+        ),
+    );
+    // A 5 cm noise sensor, its tilt zero alone (the other terms right in the start rig): its
+    // points lie over 3 cm from their planes, and that is its noise, not a bent scan.
+    let (samples, _) = scan(1.0).scan_with_noise(&truth, &random_room(&mut rng), 0.05, seed);
+    let start = Rig {
+        tilt_offset: 0.0,
+        ..truth.clone()
+    };
+    let fitted = judge(
+        &format!("PANTILT_SEED={seed} 5 cm noise, --fit tilt_offset"),
+        &truth,
+        pantilt::calibrate(&samples, &start, &opts(&[Term::TiltOffset])),
+    );
+    assert!(
+        fitted,
+        "PANTILT_SEED={seed}: a noisy sensor's tilt zero was refused"
+    );
 }

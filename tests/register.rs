@@ -30,6 +30,14 @@ pub fn trials() -> Vec<common::Trial> {
             "stations_of_two_rooms_are_refused",
             stations_of_two_rooms_are_refused,
         ),
+        common::cpu(
+            "scenes_back_to_back_are_refused_in_every_order",
+            scenes_back_to_back_are_refused_in_every_order,
+        ),
+        common::cpu(
+            "rooms_sharing_a_wall_are_refused_in_every_order",
+            rooms_sharing_a_wall_are_refused_in_every_order,
+        ),
         common::cpu("a_cave_without_planes", a_cave_without_planes),
         common::cpu(
             "site_file_round_trip_and_input_order",
@@ -50,7 +58,13 @@ fn rig() -> Rig {
 /// one another; any yaw; pitch and roll up to `tilt` degrees.
 fn spots(rng: &mut StdRng, room: &Furnished, n: usize, tilt: f64) -> Vec<Pose> {
     let mut out: Vec<Pose> = Vec::new();
+    let mut tries = 0;
     while out.len() < n {
+        // The first spots can leave no room for the rest: start again.
+        tries += 1;
+        if tries % 10_000 == 0 {
+            out.clear();
+        }
         let p = DVec3::new(
             rng.random_range(room.room.min.x + 1.0..room.room.max.x - 1.0),
             rng.random_range(room.room.min.y + 1.0..room.room.max.y - 1.0),
@@ -354,6 +368,112 @@ fn stations_of_two_rooms_are_refused() {
     }
 }
 
+/// A corridor 20 × 2.4 × 2.6 m, somewhere else than the workshop: its long walls are as flat
+/// as the workshop's, so that one of them fits the back of a workshop wall.
+fn corridor() -> Furnished {
+    let b = |min: [f64; 3], max: [f64; 3]| Aabb {
+        min: DVec3::from(min),
+        max: DVec3::from(max),
+    };
+    Furnished {
+        room: b([-10.0, -1.2, -1.2], [10.0, 1.2, 1.4]),
+        boxes: vec![
+            b([-6.0, 0.7, -1.2], [-5.2, 1.2, 0.4]),  // a cabinet
+            b([2.0, -1.2, -1.2], [2.6, -0.8, -0.3]), // a crate
+            b([7.0, 0.9, -1.2], [7.3, 1.2, 1.4]),    // a pillar
+        ],
+    }
+}
+
+/// The room next door to the workshop, through its east wall (15 cm thick): its west wall is
+/// the other face of the workshop's east one.
+fn next_door() -> Furnished {
+    let b = |min: [f64; 3], max: [f64; 3]| Aabb {
+        min: DVec3::from(min),
+        max: DVec3::from(max),
+    };
+    Furnished {
+        room: b([5.15, -3.0, -1.2], [11.0, 4.0, 1.4]),
+        boxes: vec![
+            b([9.5, -3.0, -1.2], [11.0, -1.8, 0.6]), // a wardrobe in a corner
+            b([6.5, 2.6, -1.2], [8.0, 4.0, -0.4]),   // a bed
+            b([8.2, 0.2, -1.2], [8.8, 0.9, -0.5]),   // a box
+        ],
+    }
+}
+
+/// Two stations of the workshop and one of `other` (a scene that shares nothing the scanner
+/// sees with it), scanned on a 1.5° grid, registered in every order of the three inputs: each
+/// is refused as not one scene, and no group it names joins the two. (Before surfaces had a
+/// side, 5 of 16 seeds joined them in some order.) A lidar sees no wall from behind, so a pose that
+/// puts one station's wall on the back of another's is no fit, however well the faces match.
+fn refused_as_two_scenes(name: &str, other: &Furnished) {
+    let (mut rng, seed) = rng(name);
+    let room = Furnished::workshop();
+    let here = site(&mut rng, &room, 2, 1.5, 0.01, 0.0);
+    let there = site(&mut rng, other, 1, 1.5, 0.01, 0.0);
+    let all = Site {
+        truth: [here.truth, there.truth].concat(),
+        clouds: [here.clouds, there.clouds].concat(),
+    };
+    let orders = [
+        [0, 1, 2],
+        [0, 2, 1],
+        [1, 0, 2],
+        [1, 2, 0],
+        [2, 0, 1],
+        [2, 1, 0],
+    ];
+    for order in orders {
+        let site = Site {
+            truth: order.iter().map(|&k| all.truth[k]).collect(),
+            clouds: order.iter().map(|&k| all.clouds[k].clone()).collect(),
+        };
+        // Station k of this order is station order[k] of the scene: 0 and 1 the workshop's.
+        // No group may hold both scenes (the workshop's two stations may fail to pair, on
+        // a 1.5° grid now and then: a refusal too, not a wrong answer).
+        let workshop = |k: usize| order[k] < 2;
+        match register(&site, Dof::Four) {
+            Err(pantilt::Error::Register(RegisterError::Disconnected { groups, .. })) => {
+                assert!(
+                    groups
+                        .iter()
+                        .all(|g| g.iter().all(|&k| workshop(k) == workshop(g[0]))),
+                    "seed {seed}: {name}, order {order:?}: a group of both scenes: {groups:?}"
+                );
+            }
+            Err(e) => panic!(
+                "seed {seed}: {name}, order {order:?}: refused, but not as two scenes: {}",
+                e.chain()
+            ),
+            Ok(reg) => {
+                let placed: Vec<String> = reg
+                    .stations
+                    .iter()
+                    .map(|s| format!("{:?} overlap {:.2}", s.pose, s.overlap))
+                    .collect();
+                panic!(
+                    "seed {seed}: {name}, order {order:?}: two scenes registered as one: {placed:#?}"
+                )
+            }
+        }
+    }
+}
+
+fn scenes_back_to_back_are_refused_in_every_order() {
+    refused_as_two_scenes(
+        "scenes_back_to_back_are_refused_in_every_order",
+        &corridor(),
+    );
+}
+
+fn rooms_sharing_a_wall_are_refused_in_every_order() {
+    refused_as_two_scenes(
+        "rooms_sharing_a_wall_are_refused_in_every_order",
+        &next_door(),
+    );
+}
+
 /// A cave's chamber: no plane anywhere. An ellipsoid of 10 × 7 × 3.6 m whose rock bulges and
 /// recedes by up to half a metre in lumps a metre or two across, leaning one way (no turn maps
 /// it onto itself).
@@ -423,7 +543,14 @@ fn a_cave_without_planes() {
     let (mut rng, seed) = rng("a_cave_without_planes");
     let cave = Cave;
     let mut truth: Vec<Pose> = Vec::new();
+    let mut tries = 0;
     while truth.len() < 3 {
+        // Two spots can leave no room for a third (1.2 m either side of the middle, seed
+        // 29 once): start again.
+        tries += 1;
+        if tries % 1000 == 0 {
+            truth.clear();
+        }
         let p = DVec3::new(
             rng.random_range(-2.5..2.5),
             rng.random_range(-1.2..1.2),

@@ -49,6 +49,32 @@ struct Equations {
 /// rooms were refused as not converging or fitted tx 8 sigmas off; with 20, 1 of 400.
 pub(super) const MIN_PLANE_POINTS: usize = 20;
 
+/// The most the points may lie from their planes after a fit, metres (RMS), or [`FLAT`]
+/// times the noise neighbouring samples show where that is more: beyond both the surfaces are
+/// not flat, or the fit did not find them.
+const POOR_FIT: f64 = 0.03;
+const FLAT: f64 = 2.5;
+/// The most range noise a sensor calibrated here may have, metres: the flatness bound grows
+/// with a noise up to it (a TFMini's is 4 cm), never with a scan of random ranges' metres.
+const MAX_NOISE: f64 = 0.1;
+/// The most a fit may move the range bias from the start rig, metres: no rangefinder is off by
+/// more (a LIDAR-Lite's is a few centimetres); a fit that moves it further took up an error
+/// it does not model.
+pub(super) const MAX_RANGE_BIAS: f64 = 0.2;
+/// The largest share of the samples a fitted rig may make invalid: a range bias that puts a
+/// quarter of the scan below the sensor's least range is no calibration.
+const MAX_NEWLY_INVALID: f64 = 0.02;
+/// A fit's gain is judged once it moves its terms this many sigmas (Mahalanobis) from the
+/// start; below, the move is within the noise and needs no gain.
+const MIN_MOVE: f64 = 5.0;
+/// How much less than its sigmas explain a fit's gain may be. A model that holds gains about
+/// what they explain: over 271 fits of the calibration tests (seeds 1–15) that moved their
+/// terms 5 sigmas or more, 0.77 to 2.2 times (median 1.15; 0.77 where a start far off makes
+/// the model's curvature change along the way); the random ranges of
+/// `calibrate::the_command_line_writes_a_rig_convert_accepts`, whose chance planes a fit bends,
+/// 0.28.
+const SHORTFALL: f64 = 2.0;
+
 /// The valid samples of a calibration and what does not change between iterations.
 struct Scan {
     samples: Vec<Sample>,
@@ -138,8 +164,19 @@ pub(super) fn run(
             }
             .into());
         }
+        // Every observable term free, or kept for want of information (so moving the points
+        // little).
+        let all_free = observable
+            .iter()
+            .all(|t| terms.contains(t) || unseen.contains(t));
         let mut fit = Fit::new(&scan, &start_frame, &terms)?;
-        let blind = fit.passes(opts)?;
+        let blind = fit.passes(opts).map_err(|e| {
+            if all_free {
+                e
+            } else {
+                subset_hint(e, &observable, &terms, start)
+            }
+        })?;
         // The term least pinned down, if any is beyond what is trusted, is kept and the
         // others fitted without it: a term the planes cannot see wanders (beyond any bracket,
         // even) and bends the others' values.
@@ -163,13 +200,16 @@ pub(super) fn run(
                 .map(|(k, _)| k)
         });
         let Some(k) = worst else {
-            // Every observable term free, or kept for want of information (so moving the
-            // points little): the fit must leave no more than the noise.
-            let all_free = observable
-                .iter()
-                .all(|t| terms.contains(t) || unseen.contains(t));
-            fit.check_converged(all_free.then_some(local))?;
-            return fit.report(start, kept);
+            // With every term free the fit must leave no more than the noise.
+            fit.check_converged(all_free.then_some(local))
+                .map_err(|e| {
+                    if all_free {
+                        e
+                    } else {
+                        subset_hint(e, &observable, &terms, start)
+                    }
+                })?;
+            return fit.report(start, kept, local);
         };
         let (nplanes, spread) = (fit.nplanes, spread(&fit.planes));
         drop(fit);
@@ -193,6 +233,35 @@ pub(super) fn run(
                 spread
             ),
         });
+    }
+}
+
+/// A refusal of a fit of some terms (`--fit`), told what to do next: the terms left out keep
+/// the start rig's values, and when those are wrong the fitted ones cannot settle.
+fn subset_hint(e: crate::Error, observable: &[Term], terms: &[Term], start: &Rig) -> crate::Error {
+    match e {
+        crate::Error::Calibration(CalibrationError::NotConverged {
+            why, used, samples, ..
+        }) => {
+            let fixed: Vec<String> = observable
+                .iter()
+                .filter(|t| !terms.contains(t))
+                .map(|t| format!("{} = {:.6}", t.key(), t.get(start)))
+                .collect();
+            CalibrationError::NotConverged {
+                why,
+                used,
+                samples,
+                next: format!(
+                    "the terms not fitted keep the start rig's values ({}); if one is wrong, \
+                     the fitted ones take up its error and cannot settle: fit it too, or \
+                     give its value in the start rig",
+                    fixed.join(", ")
+                ),
+            }
+            .into()
+        }
+        e => e,
     }
 }
 
@@ -338,8 +407,20 @@ impl<'a> Fit<'a> {
                     break;
                 }
                 if pass + 1 == PASSES {
+                    let side_by_side: Vec<String> = self
+                        .terms
+                        .iter()
+                        .zip(before.iter().zip(&self.theta))
+                        .map(|(t, (a, b))| {
+                            format!("{} {a:.4} then {b:.4} {}", t.key(), t.unit(self.start))
+                        })
+                        .collect();
                     return Err(self.not_converged(format!(
-                        "two passes of plane search and fit still disagree by {moved:.1} sigma"
+                        "two passes of plane search and fit still disagree by {moved:.1} sigma \
+                         ({}; {} planes, the points {:.1} mm from them)",
+                        side_by_side.join(", "),
+                        self.nplanes,
+                        self.noise * 1e3
                     )));
                 }
             }
@@ -572,6 +653,24 @@ impl<'a> Fit<'a> {
             .fold(0.0, f64::max)
     }
 
+    /// The summed squared residuals (range errors, as the fit weighs them) of the samples the
+    /// fit weighs, with the rig of `theta` and `planes`.
+    fn squares(&self, theta: &[f64], planes: &[(Vector3<f64>, f64)]) -> f64 {
+        let shifts = self.shifts(theta);
+        self.blocks(theta, |first, points| {
+            points
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| self.weight_of(first + j, Weights::Used) > 0.0)
+                .map(|(j, p)| self.residual(first + j, p, planes, &shifts))
+                .filter(|r| r.is_finite())
+                .map(|r| r * r)
+                .sum::<f64>()
+        })
+        .into_iter()
+        .sum()
+    }
+
     /// The refusal of a fit that did not converge, with what it used.
     fn not_converged(&self, why: String) -> crate::Error {
         let used = self.weights.iter().filter(|&&w| w > 0.0).count();
@@ -579,6 +678,9 @@ impl<'a> Fit<'a> {
             why,
             used,
             samples: self.scan.samples.len(),
+            next: "the start rig is too far off for its planes to be found: start from a nearer \
+                   one"
+            .into(),
         }
         .into()
     }
@@ -719,6 +821,17 @@ impl<'a> Fit<'a> {
     /// eliminated) of the points the fit weighs.
     fn covariance(&self, m: usize) -> DMatrix<f64> {
         let eq = self.normal_equations(Weights::Used);
+        let factor = self.variance_factor(m);
+        eq.s.try_inverse().map_or_else(
+            || DMatrix::from_element(m, m, f64::INFINITY),
+            |i| i * factor,
+        )
+    }
+
+    /// The variance a unit of the normal matrix of the samples the fit weighs stands for (an
+    /// M-estimator's sandwich, with `m` terms): `S⁻¹ ×` it is the terms' covariance, and a move
+    /// `Δθ` lowers their summed squared residuals by `Δθᵀ S Δθ`, that is by `d²` times it.
+    fn variance_factor(&self, m: usize) -> f64 {
         let s = self.noise;
         let (psi2, dpsi, n) = self
             .residuals
@@ -732,11 +845,7 @@ impl<'a> Fit<'a> {
             })
             .reduce(|| (0.0, 0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
         let dof = (n - m as f64 - 3.0 * self.nplanes as f64).max(1.0);
-        let factor = s * s * (psi2 / dof) / (dpsi / n).powi(2);
-        eq.s.try_inverse().map_or_else(
-            || DMatrix::from_element(m, m, f64::INFINITY),
-            |i| i * factor,
-        )
+        s * s * (psi2 / dof) / (dpsi / n).powi(2)
     }
 
     /// The normal equations of the residuals at the current values, weighed `how`: the
@@ -889,7 +998,10 @@ impl<'a> Fit<'a> {
         ((sum / n.max(1) as f64).sqrt(), n)
     }
 
-    fn report(&self, start: &Rig, kept: Vec<KeptTerm>) -> Result<Calibration> {
+    /// The calibration, once the fitted rig passes what a rig must: points on flat surfaces
+    /// (against `local`, the noise neighbouring samples show), plausible values, and a gain
+    /// that bears its sigmas out.
+    fn report(&self, start: &Rig, kept: Vec<KeptTerm>, local: f64) -> Result<Calibration> {
         let planes = self.planes.clone();
         let (rms_after, used) = self.rms(&self.theta, &planes);
         let before_theta: Vec<f64> = self.terms.iter().map(|t| t.get(start)).collect();
@@ -912,8 +1024,21 @@ impl<'a> Fit<'a> {
                 rms: (sum / count.max(1) as f64).sqrt(),
             })
             .collect();
-        if rms_after > 0.03 {
-            return Err(CalibrationError::PoorFit { rms: rms_after }.into());
+        // Flat surfaces leave the range noise: 3 cm, or 2.5 times what neighbouring samples
+        // show for a noisier sensor (a TFMini's 4 cm) of at most 10 cm; neighbours that
+        // disagree by more are no scan of surfaces (random ranges' are metres apart).
+        let flat = if local <= MAX_NOISE {
+            POOR_FIT.max(FLAT * local)
+        } else {
+            POOR_FIT
+        };
+        if rms_after > flat {
+            return Err(CalibrationError::PoorFit {
+                rms: rms_after,
+                local,
+                limit: flat,
+            }
+            .into());
         }
         let terms: Vec<FittedTerm> = self
             .terms
@@ -931,6 +1056,9 @@ impl<'a> Fit<'a> {
         for t in &terms {
             t.term.set(&mut rig, t.value);
         }
+        self.check_plausible(&terms, &rig)?;
+        let gain = self.squares(&before_theta, &before_planes) - self.squares(&self.theta, &planes);
+        self.check_gain(&terms, gain, (rms_before, rms_after))?;
         Ok(Calibration {
             rig,
             terms,
@@ -943,6 +1071,88 @@ impl<'a> Fit<'a> {
             kept,
             not_observable: NOT_OBSERVABLE.to_vec(),
         })
+    }
+}
+
+impl Fit<'_> {
+    /// Refuses a rig no sensor has: a range bias moved by more than [`MAX_RANGE_BIAS`], or
+    /// values that make more than [`MAX_NEWLY_INVALID`] of the samples the fit used invalid (a
+    /// range bias that puts them below the sensor's least range): the fit bent the scan onto
+    /// the wrong surfaces, whatever its sigmas say.
+    fn check_plausible(&self, terms: &[FittedTerm], rig: &Rig) -> Result<()> {
+        let figures = || {
+            terms
+                .iter()
+                .map(|t| format!("{} = {:.6} ± {:.6}", t.term.key(), t.value, t.sigma))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        if let Some(t) = terms
+            .iter()
+            .find(|t| t.term == Term::DistanceOffset && (t.value - t.start).abs() > MAX_RANGE_BIAS)
+        {
+            return Err(CalibrationError::Implausible {
+                why: format!(
+                    "{} moved {:.3} m from the start rig's {:.3} m, where no rangefinder's bias \
+                     is {MAX_RANGE_BIAS} m",
+                    t.term.key(),
+                    t.value - t.start,
+                    t.start
+                ),
+                terms: figures(),
+            }
+            .into());
+        }
+        let limits = KernelParams::new(rig).limits;
+        let invalid = self
+            .scan
+            .samples
+            .par_iter()
+            .filter(|s| limits.code(s) != 0)
+            .count();
+        let n = self.scan.samples.len();
+        if invalid as f64 > MAX_NEWLY_INVALID * n as f64 {
+            return Err(CalibrationError::Implausible {
+                why: format!(
+                    "the fitted rig makes {invalid} of the {n} valid samples invalid (outside \
+                     the range limits {:?} m)",
+                    rig.range()
+                ),
+                terms: figures(),
+            }
+            .into());
+        }
+        Ok(())
+    }
+
+    /// Refuses a fit whose gain does not bear out its sigmas. With the model right, moving the
+    /// terms from the start to the fit by `d` sigmas (Mahalanobis, through the covariance)
+    /// lowers the summed squared residuals by about `d²` times the variance the covariance
+    /// stands on ([`variance_factor`](Self::variance_factor)); far
+    /// less means the points did not come nearer their planes for what the sigmas claim:
+    /// the terms took up an error they do not model (a term left out, a backlash), along a
+    /// direction the planes barely see.
+    fn check_gain(&self, terms: &[FittedTerm], fall: f64, rms: (f64, f64)) -> Result<()> {
+        let Some(c) = &self.covariance else {
+            return Ok(());
+        };
+        let Some(inverse) = c.clone().try_inverse() else {
+            return Ok(());
+        };
+        let step = DVector::from_iterator(terms.len(), terms.iter().map(|t| t.value - t.start));
+        let d2 = (step.transpose() * inverse * &step)[(0, 0)];
+        let gain = fall / self.variance_factor(terms.len());
+        if d2 > MIN_MOVE * MIN_MOVE && gain < d2 / SHORTFALL {
+            return Err(CalibrationError::NoGain {
+                sigmas: d2.sqrt(),
+                before: rms.0,
+                after: rms.1,
+                gain,
+                explained: d2,
+            }
+            .into());
+        }
+        Ok(())
     }
 }
 

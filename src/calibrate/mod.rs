@@ -378,12 +378,50 @@ pub enum CalibrationError {
     },
     /// The planes found do not fit as planes.
     #[error(
-        "the points lie {rms:.3} m from their planes after the fit: the surfaces are not flat \
-         enough to calibrate against"
+        "the points lie {:.1} mm from their planes after the fit (RMS), more than {:.1} mm \
+         where neighbouring samples agree to {:.1} mm: the surfaces are not flat enough to \
+         calibrate against, or the terms left out bend them (fit them too)",
+        rms * 1e3, limit * 1e3, local * 1e3
     )]
     PoorFit {
         /// RMS distance, metres.
         rms: f64,
+        /// The range noise neighbouring samples show, metres.
+        local: f64,
+        /// The most that is accepted, metres.
+        limit: f64,
+    },
+    /// A fitted rig no sensor has.
+    #[error(
+        "the fit is not plausible: {why} ({terms}): it bent the scan onto the wrong \
+             surfaces; fix that term at a value you trust, fit the backlash too, or limit the \
+             range"
+    )]
+    Implausible {
+        /// What is implausible, with its figures.
+        why: String,
+        /// The fitted terms and their sigmas.
+        terms: String,
+    },
+    /// A fit whose gain does not bear out its sigmas.
+    #[error(
+        "the fit moved its terms {sigmas:.1} sigmas from the start rig, which would lower \
+         the squared residuals by {explained:.0} noise variances, but they fell by {gain:.0} \
+         (the points' RMS from their planes {:.2} → {:.2} mm): the terms took up an error they do not model (a term \
+         left out or fixed wrong, a backlash); fit more terms, or none of these",
+        before * 1e3, after * 1e3
+    )]
+    NoGain {
+        /// The move from the start, in sigmas (Mahalanobis).
+        sigmas: f64,
+        /// RMS distance from the planes with the start rig, metres.
+        before: f64,
+        /// RMS distance with the fitted rig, metres.
+        after: f64,
+        /// The fall in squared distances, in noise variances.
+        gain: f64,
+        /// The fall the sigmas explain.
+        explained: f64,
     },
     /// A term the planes cannot pin down.
     #[error(
@@ -413,18 +451,17 @@ pub enum CalibrationError {
         /// Each term and why, in words.
         why: String,
     },
-    /// A fit that did not converge: the start rig too far off.
-    #[error(
-        "the fit did not converge: {why} ({used} of {samples} samples on planes): the start \
-         rig is too far off (a tilt zero tens of degrees away?): start from a nearer one"
-    )]
+    /// A fit that did not converge: the start rig too far off, or the terms not fitted.
+    #[error("the fit did not converge: {why} ({used} of {samples} samples on planes): {next}")]
     NotConverged {
-        /// What shows it.
+        /// What shows it, with its figures.
         why: String,
         /// Samples the fit weighed.
         used: usize,
         /// Valid samples.
         samples: usize,
+        /// What to try next, as the figures suggest.
+        next: String,
     },
     /// A term asked for twice.
     #[error("the term {name} is asked for twice")]

@@ -32,16 +32,34 @@ const NEIGHBOURS: usize = 12;
 /// The largest share of a local plane's variance along its normal: beyond it the patch is an
 /// edge or a corner, whose normal means nothing.
 const CURVED: f64 = 0.08;
+/// How much nearer than the surface a station saw in a direction a point must lie to be in
+/// space it saw empty, metres: beyond the range noise of a hobby rig and the cells' spread.
+pub(crate) const FREE_MARGIN: f64 = 0.15;
+/// How near (metres, to a patch's centre) and how far off its plane a point seen from the other
+/// side may lie to be on the back of that patch: a wall's two faces are its thickness apart
+/// (10 cm and more), two stations' views of one face a few noise widths.
+const BACK_REACH: f64 = 0.1;
+const BACK_GAP: f64 = 0.05;
+/// The cosine below which two surfaces' normals, each toward its own station, face each
+/// other's backs.
+const FACING_AWAY: f64 = -0.5;
+/// The least cosine between a patch's normal and its station's line of sight for the side it
+/// was seen from to be known: nearer grazing (the station near the surface's plane, or a far
+/// floor), range noise can turn the fitted normal over.
+const SIDED: f64 = 0.2;
 /// Degrees a cell of the range grid spans, both ways.
 const GRID_DEG: f64 = 1.0;
 const AZ_CELLS: usize = (360.0 / GRID_DEG) as usize;
 const EL_CELLS: usize = (180.0 / GRID_DEG) as usize;
 
-/// A local plane: its centre and unit normal, in the station's frame.
+/// A local plane: its centre and unit normal, in the station's frame, the normal toward the
+/// station (the side a lidar saw it from: no lidar sees a wall from behind).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Patch {
     pub centre: DVec3,
     pub normal: DVec3,
+    /// Whether the side it was seen from is known (it was not seen near grazing).
+    pub sided: bool,
 }
 
 /// A plane of the room, in the station's frame: `normal · x + offset = 0`, the normal toward
@@ -58,11 +76,13 @@ pub(crate) struct Cloud {
     pub count: usize,
     /// The sources: every point, or every k-th in scan order (an even spread), at most FINE.
     pub fine: Vec<DVec3>,
-    /// The normal of each source's local plane; zero where it lies on none (an edge, a
+    /// The normal of each source's local plane, toward the station; zero where it lies on none (an edge, a
     /// corner, clutter): such a source is held to no surface, for the nearest patch of a
     /// wall beside an edge pulls it sideways by the sampling's pattern, the same way in every
     /// room, and no covariance sees it.
     pub normals: Vec<DVec3>,
+    /// Whether each source's side is known ([`Patch::sided`]).
+    pub sided: Vec<bool>,
     /// The targets: the local planes at every point (or every k-th, at most TARGETS) that
     /// lie on a surface.
     pub patches: Vec<Patch>,
@@ -101,6 +121,11 @@ impl Cloud {
             .step_by(every)
             .map(|p| p.map_or(DVec3::ZERO, |p| p.normal))
             .collect();
+        let sided = planes
+            .iter()
+            .step_by(every)
+            .map(|p| p.is_some_and(|p| p.sided))
+            .collect();
         let patches: Vec<Patch> = planes.into_iter().flatten().collect();
         let centres: Vec<[f32; 3]> = patches
             .iter()
@@ -114,6 +139,7 @@ impl Cloud {
             far: range_grid(points, f32::NEG_INFINITY, f32::max),
             fine,
             normals,
+            sided,
             patches,
             tree,
         }
@@ -177,6 +203,34 @@ impl Cloud {
     pub(crate) fn saw_through(&self, x: DVec3, margin: f64) -> bool {
         self.around(x)
             .is_some_and(|(r, near, _)| near.is_finite() && r + margin < near)
+    }
+
+    /// Source `k`'s normal where the side it was seen from is known, else zero: what
+    /// [`contradicts`](Self::contradicts) takes.
+    pub(crate) fn side(&self, k: usize) -> DVec3 {
+        if self.sided[k] {
+            self.normals[k]
+        } else {
+            DVec3::ZERO
+        }
+    }
+
+    /// Whether a point at `x` of a surface seen from the side `normal` faces (both in this
+    /// station's frame; `normal` zero where the side is not known) contradicts what this
+    /// station saw: it lies in space seen empty, or on the back of a surface seen, facing away
+    /// from it (two scenes joined back to back, or the rooms on the two sides of one wall).
+    pub(crate) fn contradicts(&self, x: DVec3, normal: DVec3) -> bool {
+        self.saw_through(x, FREE_MARGIN) || (normal != DVec3::ZERO && self.backs(x, normal))
+    }
+
+    /// Whether `x`, on a surface facing `normal`, lies on the back of a patch this station saw
+    /// from a known side.
+    fn backs(&self, x: DVec3, normal: DVec3) -> bool {
+        self.nearest(x, BACK_REACH).is_some_and(|(p, _)| {
+            p.sided
+                && p.normal.dot(normal) < FACING_AWAY
+                && p.normal.dot(x - p.centre).abs() < BACK_GAP
+        })
     }
 
     /// Whether this station saw a surface at `x` (its frame): in `x`'s direction and the
@@ -247,9 +301,14 @@ fn local_plane(near: impl Iterator<Item = DVec3>) -> Option<Patch> {
         return None;
     }
     let normal = eig.eigenvectors.column(k);
+    let centre = DVec3::new(mean.x, mean.y, mean.z);
+    let normal = DVec3::new(normal.x, normal.y, normal.z).normalize();
+    // Toward the station, at the frame's origin: the side the surface was seen from.
+    let facing = normal.dot(centre);
     Some(Patch {
-        centre: DVec3::new(mean.x, mean.y, mean.z),
-        normal: DVec3::new(normal.x, normal.y, normal.z).normalize(),
+        centre,
+        normal: if facing > 0.0 { -normal } else { normal },
+        sided: facing.abs() > SIDED * centre.length(),
     })
 }
 

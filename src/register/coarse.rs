@@ -186,17 +186,18 @@ fn plane_score(a: &[SitePlane], b: &[SitePlane], t: DVec3) -> f64 {
         .sum()
 }
 
-/// Points of `j` placed by `tj` on a surface of `i`, less three for each in space `i` saw
-/// empty.
+/// Points of `j` placed by `tj` on a surface of `i`, less three for each that contradicts
+/// what `i` saw (in space it saw empty, on the back of a surface).
 fn point_score(ci: &Cloud, ti: &Rigid, cj: &Cloud, tj: &Rigid) -> f64 {
-    let to_i = ti.inverse();
+    let to_i = ti.inverse().then_after(tj);
     let stride = cj.fine.len().div_ceil(SCORE_POINTS).max(1);
     cj.fine
         .par_iter()
+        .enumerate()
         .step_by(stride)
-        .map(|p| {
-            let y = to_i.apply(tj.apply(*p));
-            if ci.saw_through(y, 0.15) {
+        .map(|(k, p)| {
+            let y = to_i.apply(*p);
+            if ci.contradicts(y, to_i.r * cj.side(k)) {
                 return -3.0;
             }
             match ci.nearest(y, 0.25) {

@@ -39,7 +39,8 @@ const SETTLED: f64 = 0.5;
 /// The side of the cells the covariance sums gradients over, metres.
 const CELL: f64 = 1.5;
 /// The cosine of the largest angle between a source's own normal and its target's: beyond
-/// it the two are different surfaces (the wall beside an edge, the far side of a jump).
+/// it the two are different surfaces (the wall beside an edge, the far side of a jump, the
+/// other face of a wall).
 const SAME_SURFACE: f64 = 0.9;
 
 /// The loss a set of normal equations is of.
@@ -146,7 +147,12 @@ impl Problem<'_> {
                         let x = ps.apply(*p);
                         let (patch, _) = tgt.nearest(to_t.apply(x), reach)?;
                         let n = pt.r * patch.normal;
-                        if (ps.r * *ns).dot(n).abs() < SAME_SURFACE {
+                        // Both normals face their own stations: one facing away is the
+                        // back of the target's surface, never the same surface (where
+                        // both sides are known).
+                        let facing = (ps.r * *ns).dot(n);
+                        let sided = src.sided[i] && patch.sided;
+                        if (if sided { facing } else { facing.abs() }) < SAME_SURFACE {
                             return None;
                         }
                         let c = pt.apply(patch.centre);

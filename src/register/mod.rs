@@ -246,7 +246,7 @@ pub enum RegisterError {
     /// poses fits them all.
     #[error(
         "station {station} ('{scan}'), placed, puts {:.1}% of its points where station {against} \
-         saw empty space: no poses fit all the stations together (a scene that changed between \
+         saw empty space or on the back of a surface it saw: no poses fit all the stations together (a scene that changed between \
          scans, or one that looks alike from several spots); register fewer stations at a time, \
          or give poses in the rigs", conflict * 100.0)]
     Inconsistent {
@@ -674,7 +674,8 @@ fn solve(
     let refined = problem.solve(&mut poses)?;
     tick(&mut step);
     // Every pair of stations, placed, must be of one scene: no pose may put points where
-    // another station saw empty space (a wrong pair the tree took would).
+    // another station saw empty space, or on the back of what it saw (a wrong pair the tree
+    // took would).
     for a in 0..n {
         for b in 0..n {
             if a == b {
@@ -916,24 +917,26 @@ fn judge(
 
 /// The share of `b`'s points (placed by `tb`) on surfaces `a` (placed by `ta`) saw.
 fn seen(a: &Cloud, ta: &Rigid, b: &Cloud, tb: &Rigid) -> f64 {
-    share(ta, b, tb, |x| a.sees(x, SEEN_MARGIN))
+    share(ta, b, tb, |x, _| a.sees(x, SEEN_MARGIN))
 }
 
-/// The share of `b`'s points (placed by `tb`) in space `a` (placed by `ta`) saw empty.
+/// The share of `b`'s points (placed by `tb`) that contradict what `a` (placed by `ta`) saw:
+/// in space it saw empty, or on the back of a surface it saw.
 fn conflict(a: &Cloud, ta: &Rigid, b: &Cloud, tb: &Rigid) -> f64 {
-    share(ta, b, tb, |x| a.saw_through(x, 0.15))
+    share(ta, b, tb, |x, n| a.contradicts(x, n))
 }
 
 /// The share of (up to 4 000 of) `b`'s sources, placed by `tb` and taken into the frame of
-/// a station placed by `ta`, for which `test` holds.
-fn share(ta: &Rigid, b: &Cloud, tb: &Rigid, test: impl Fn(DVec3) -> bool) -> f64 {
+/// a station placed by `ta`, for which `test` holds of the point and the side it was seen
+/// from (its normal; zero where not known).
+fn share(ta: &Rigid, b: &Cloud, tb: &Rigid, test: impl Fn(DVec3, DVec3) -> bool) -> f64 {
     const POINTS: usize = 4000;
     let to_a = ta.inverse().then_after(tb);
     let stride = b.fine.len().div_ceil(POINTS).max(1);
     let (mut all, mut hits) = (0usize, 0usize);
-    for p in b.fine.iter().step_by(stride) {
+    for (k, p) in b.fine.iter().enumerate().step_by(stride) {
         all += 1;
-        if test(to_a.apply(*p)) {
+        if test(to_a.apply(*p), to_a.r * b.side(k)) {
             hits += 1;
         }
     }
