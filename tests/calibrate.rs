@@ -757,8 +757,31 @@ fn the_command_line_writes_a_rig_convert_accepts() {
         .map(|s| Sample::new(rng.random_range(0.5..20.0), s.pan, s.tilt))
         .collect();
     std::fs::write(d.join("noise.bin"), bytemuck::cast_slice(&noise)).unwrap();
-    let (ok, _, err) = run_cli(&["calibrate", "noise.bin", "-o", "no.toml"], d);
+    let (ok, _, err) = run_cli(
+        &[
+            "calibrate",
+            "noise.bin",
+            "-o",
+            "no.toml",
+            "--report",
+            "no.json",
+        ],
+        d,
+    );
     assert!(!ok && !d.join("no.toml").exists(), "{err}");
+    // The refusal's report holds what failed, with its figures.
+    let refused: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("no.json")).unwrap()).unwrap();
+    let why = refused["why"]["refusal"].as_str().unwrap_or_default();
+    assert!(
+        !why.is_empty() && err.contains(refused["refused"].as_str().unwrap()),
+        "{refused}\n{err}"
+    );
+    assert_eq!(
+        refused["fit"].as_array().map(Vec::len),
+        Some(6),
+        "{refused}"
+    );
     // A rangefinder with no bias: the other three terms alone.
     let unbiased = Rig {
         distance_offset: 0.0,

@@ -99,8 +99,17 @@ def test_calibrate_finds_the_offsets_of_a_room_scan(rng):
     assert np.isfinite(points).all()
     fitted = cal.rig.to_toml()
     assert "tilt_offset" in fitted and "distance_offset" in fitted
-    only = pantilt.calibrate(s, start, fit=["tx", "ty"])
+    # A subset from a start whose other terms are right fits as the whole did; from one whose
+    # tilt zero is 2° off it is refused (tx and ty would take up that error), naming them.
+    right = pantilt.Rig(
+        pan_translation=[0, 0, 0.1], tilt_translation=[0, 0, 0.05], tilt_offset=2.0, distance_offset=0.03
+    )
+    only = pantilt.calibrate(s, right, fit=["tx", "ty"])
     assert [t["key"] for t in only.terms] == ["tilt_translation_x", "tilt_translation_y"]
+    for term in only.terms:
+        assert abs(term["value"] - truth[term["key"]]) <= max(5 * term["sigma"], 1e-4), term
+    with pytest.raises(ValueError, match="tilt_offset = 0"):
+        pantilt.calibrate(s, start, fit=["tx", "ty"])
     with pytest.raises(ValueError, match="not a term"):
         pantilt.calibrate(s, start, fit=["pan_offset"])
 

@@ -200,15 +200,16 @@ pub(super) fn run(
                 .map(|(k, _)| k)
         });
         let Some(k) = worst else {
-            // With every term free the fit must leave no more than the noise.
-            fit.check_converged(all_free.then_some(local))
-                .map_err(|e| {
-                    if all_free {
-                        e
-                    } else {
-                        subset_hint(e, &observable, &terms, start)
-                    }
-                })?;
+            // The fit must leave no more than the noise, a subset's too: terms fixed wrong
+            // leave their bending, which the fitted ones take up (a floor's ty 30 cm off,
+            // its sigma 9 mm from points 58 mm off their planes that agree to 3 mm).
+            fit.check_converged(local).map_err(|e| {
+                if all_free {
+                    e
+                } else {
+                    subset_hint(e, &observable, &terms, start)
+                }
+            })?;
             return fit.report(start, kept, local);
         };
         let (nplanes, spread) = (fit.nplanes, spread(&fit.planes));
@@ -687,11 +688,10 @@ impl<'a> Fit<'a> {
 
     /// Refuses a fit that converged on the wrong surfaces: points farther from their planes
     /// than neighbouring samples are from each other (the fit's noise against `local`, the
-    /// noise the scan itself shows, where every observable term is free: a subset leaves
-    /// what the others bend, which is the user's choice), or a term outside any physical
-    /// bracket.
-    fn check_converged(&self, local: Option<f64>) -> Result<()> {
-        if let Some(local) = local.filter(|&local| self.noise > 2.5 * local) {
+    /// noise the scan itself shows; in a subset, what the terms not fitted bend), or a term
+    /// outside any physical bracket.
+    fn check_converged(&self, local: f64) -> Result<()> {
+        if self.noise > 2.5 * local {
             return Err(self.not_converged(format!(
                 "its points lie {:.1} mm from their planes (robust sigma) where neighbouring \
                  samples agree to {:.1} mm",

@@ -350,8 +350,10 @@ impl Calibration {
     }
 }
 
-/// Why a calibration refuses.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+/// Why a calibration refuses. It serializes as its figures under `"refusal"`, the variant's
+/// name in snake case (what `--report` writes of a refusal).
+#[derive(Debug, Clone, PartialEq, thiserror::Error, serde::Serialize)]
+#[serde(tag = "refusal", rename_all = "snake_case")]
 #[non_exhaustive]
 pub enum CalibrationError {
     /// Too few valid samples to find planes in.

@@ -38,8 +38,30 @@ pub fn run(c: Calibrate, cancel: &Cancel) -> Result<()> {
     if let Some((bar, _)) = bar {
         bar.finish_and_clear();
     }
-    let (cal, read) =
-        result.with_context(|| format!("calibrating from '{}'", c.input.input.display()))?;
+    let context = || format!("calibrating from '{}'", c.input.input.display());
+    let (cal, read) = match (result, &c.report) {
+        (Ok(done), _) => done,
+        (Err(pantilt::Error::Calibration(refusal)), Some(report)) => {
+            // A refusal's report: what failed, its figures and what was asked, for the owner
+            // or a program to read; no rig file.
+            let json = serde_json::json!({
+                "refused": refusal.to_string(),
+                "why": refusal,
+                "fit": opts.fit.iter().map(|t| t.key()).collect::<Vec<_>>(),
+                "start": start.to_toml(),
+            });
+            outputs.put(report, serde_json::to_string_pretty(&json)?.into_bytes())?;
+            outputs.commit()?;
+            if !c.quiet {
+                eprintln!(
+                    "pantilt: wrote the refusal and its figures to '{}'",
+                    report.display()
+                );
+            }
+            return Err(pantilt::Error::Calibration(refusal)).with_context(context);
+        }
+        (Err(e), _) => return Err(e).with_context(context),
+    };
     let seconds = t.elapsed().as_secs_f64();
     outputs.put(&c.output, cal.rig_file(&start).into_bytes())?;
     if let Some(report) = &c.report {
