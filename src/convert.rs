@@ -14,9 +14,10 @@ use crate::cancel::Cancel;
 use crate::cpu::transform::CpuKernel;
 use crate::error::{Error, Result};
 use crate::gpu::GpuOptions;
-use crate::io::output::{commit_all, AtomicOutput, Files, Staged};
+use crate::io::output::{commit_all, AtomicOutput, Files, Staged, Target};
 use crate::io::sink::{
-    self, Batch, Field, OutputOptions, PointSink, Sink, SinkReport, StationMeta, WriteError,
+    self, Batch, Field, OutputFormat, OutputOptions, PointSink, Sink, SinkReport, StationMeta,
+    WriteError,
 };
 use crate::io::source::{
     BadLine, Chunk, InputOptions, KeyColumn, ReadReport, Source, BAD_LINE_EXAMPLES,
@@ -24,7 +25,7 @@ use crate::io::source::{
 use crate::kernel::KernelParams;
 use crate::rig::{Rig, UnitsUsed};
 use crate::sample::{Invalid, Place, Point, Sample, Sweep};
-use crate::stream::{Chunks, ProgressFn, SourceInfo, DEFAULT_CHUNK};
+use crate::stream::{Chunks, Opener, Progress, ProgressFn, SourceInfo, DEFAULT_CHUNK};
 
 /// Why a scan cannot be converted as asked.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -151,6 +152,9 @@ pub struct ConvertOptions {
     pub cancel: Cancel,
     /// Told after each chunk.
     pub progress: Option<ProgressFn>,
+    /// Shown each chunk's samples and the points written of them, as they are converted (a
+    /// live view of a capture).
+    pub observe: Option<ObserveFn>,
     /// Files the run reads besides its scans (rig and site files), which no output may be
     /// ([`convert_files`]).
     pub also_reads: Vec<PathBuf>,
@@ -171,6 +175,21 @@ impl fmt::Debug for ConvertOptions {
             .finish_non_exhaustive()
     }
 }
+
+/// What [`ConvertOptions::observe`] is shown after each chunk.
+#[derive(Clone, Copy, Debug)]
+pub struct Observed<'a> {
+    /// The chunk's samples, as read.
+    pub samples: &'a [Sample],
+    /// The points written of them, in the output's frame (the invalid samples' left out, or
+    /// NaN where they are kept).
+    pub points: &'a [Point],
+    /// Where the run is after the chunk.
+    pub progress: Progress,
+}
+
+/// A [`ConvertOptions::observe`] callback. Shared, so options holding one can be cloned.
+pub type ObserveFn = std::sync::Arc<dyn Fn(&Observed<'_>) + Send + Sync>;
 
 /// The rig file of each of `scans` scans from the rig files given: none (the default rig),
 /// one for all, or one each; any other count is an error.
@@ -350,9 +369,27 @@ pub fn convert_files(
     backend: &mut Backend,
     opts: &ConvertOptions,
 ) -> Result<Counts> {
+    convert_stations(stations, output, backend, opts, |station, input, rig| {
+        let (path, input, rig) = (station.path.clone(), input.clone(), rig.clone());
+        Box::new(move || Source::open_for(&path, &input, &rig))
+    })
+}
+
+/// Checks, before any work, what [`convert_files`] checks before it reads: that `output`'s
+/// format holds what `opts` asks, and that it is none of the inputs nor a file it may not
+/// replace. Nothing is written. (A capture checks so before it opens its port.)
+pub fn check_output(stations: &[Station], output: &Path, opts: &ConvertOptions) -> Result<()> {
+    claim(stations, output, opts).map(|_| ())
+}
+
+/// The output's format, the run's files with the inputs known, and the output claimed (a
+/// split's outputs are claimed as their names appear).
+fn claim(
+    stations: &[Station],
+    output: &Path,
+    opts: &ConvertOptions,
+) -> Result<(OutputFormat, Files, Option<Target>)> {
     assert!(!stations.is_empty(), "at least one input");
-    // What the output can hold, and that it is none of the inputs, is checked before any
-    // work.
     let format = sink::check(output, &opts.output, opts.fields.as_deref().unwrap_or(&[]))?;
     if opts.policy == Policy::Keep && !format.holds_nan() {
         return Err(Error::write(
@@ -366,16 +403,29 @@ pub fn convert_files(
     for path in stations.iter().map(|s| &s.path).chain(&opts.also_reads) {
         files.input(path);
     }
+    let claimed = match &opts.split_by {
+        Some(_) => None,
+        None => Some(files.claim_target(output, format.writes(&opts.output), format.name())?),
+    };
+    Ok((format, files, claimed))
+}
+
+/// [`convert_files`], each station's source opened by `open` (given the station, the
+/// options it is read with, and its rig) on the reader thread: a file, or a live capture's
+/// stream ([`crate::capture`]).
+pub(crate) fn convert_stations(
+    stations: &[Station],
+    output: &Path,
+    backend: &mut Backend,
+    opts: &ConvertOptions,
+    open_source: impl Fn(&Station, &InputOptions, &Rig) -> Opener,
+) -> Result<Counts> {
+    let (format, files, claimed) = claim(stations, output, opts)?;
     let mut input = opts.input.clone();
     if let Some(column) = &opts.split_by {
         input.key_column = KeyColumn::Named(column.clone());
     }
     input.sweeps |= stations.iter().any(|s| s.rig.has_backlash());
-    // A split's outputs are claimed as their names appear; a single output now.
-    let claimed = match &opts.split_by {
-        Some(_) => None,
-        None => Some(files.claim_target(output, format.writes(&opts.output), format.name())?),
-    };
     let open = |station: &Station| {
         let mut input = match &station.input {
             // A station's own options, with what this run asks of every input.
@@ -387,9 +437,8 @@ pub fn convert_files(
             None => input.clone(),
         };
         input.sweeps |= station.rig.has_backlash();
-        let (path, rig) = (station.path.clone(), station.rig.clone());
         Chunks::open(
-            Box::new(move || Source::open_for(&path, &input, &rig)),
+            open_source(station, &input, &station.rig),
             chunk_len(opts),
             &opts.cancel,
         )
@@ -630,6 +679,13 @@ impl Job<'_> {
             let why = any_invalid.then_some(&why[..]);
             self.fill_batch(&mut batch, counts, &chunk, why, first);
             counts.read += n as u64;
+            if let Some(observe) = &self.opts.observe {
+                observe(&Observed {
+                    samples: &chunk.samples,
+                    points: &batch.points,
+                    progress,
+                });
+            }
             if to_writer.send(ToWriter::Batch(batch)).is_err() {
                 break; // the writer failed; its error is reported at the end
             }

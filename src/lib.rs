@@ -68,6 +68,7 @@ mod backend;
 mod calibrate;
 mod camera;
 mod cancel;
+mod capture;
 mod convert;
 pub mod cpu;
 mod depth_image;
@@ -97,9 +98,13 @@ pub use calibrate::{
 };
 pub use camera::{Basis, Camera, CameraError};
 pub use cancel::Cancel;
+pub use capture::{
+    capture, CaptureOptions, Captured, Ended, Framing, LiveReader, Port, PortFn, Reopen, Tap,
+    TapStatus, Until, LIVE_CHUNK,
+};
 pub use convert::{
-    convert, convert_file, convert_file_on, convert_files, rigs_per_scan, ConvertOptions, Counts,
-    Frame, Policy, ScanError, Station,
+    check_output, convert, convert_file, convert_file_on, convert_files, rigs_per_scan,
+    ConvertOptions, Counts, Frame, ObserveFn, Observed, Policy, ScanError, Station,
 };
 pub use cpu::transform::CpuKernel;
 pub use depth_image::{DepthFormat, DepthImage};

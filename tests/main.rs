@@ -13,6 +13,7 @@ mod faults;
 mod formats;
 mod fuzz;
 mod inputs;
+mod live;
 mod no_harm;
 mod owner_columns;
 mod register;
@@ -36,6 +37,7 @@ fn main() {
         formats::trials,
         fuzz::trials,
         inputs::trials,
+        live::trials,
         no_harm::trials,
         owner_columns::trials,
         register::trials,

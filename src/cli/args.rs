@@ -26,6 +26,9 @@ pub enum Command {
     /// Convert a scan (raw binary or text) to a point cloud (.ply .pcd .las .laz .copc.laz .e57
     /// .xyz .mcap).
     Convert(Convert),
+    /// Capture a scan from the rig's serial port as it is taken: the raw log written as bytes
+    /// arrive, the point cloud when it ends (Ctrl-C, --until, or the port going away).
+    Capture(Capture),
     /// Describe a scan: sample counts, invalid samples by reason, ranges, bounding box.
     Info(Info),
     /// Render a depth image of a scan from any viewpoint (offscreen, GPU or CPU).
@@ -149,14 +152,22 @@ pub struct Read {
 
     /// What a bad line does (a line the serial link mangled, a number beyond a 32-bit float):
     /// error stops at the first, naming its file, line, field and value; warn skips and
-    /// lists them (the first 20); skip only counts them.
-    #[arg(long, value_parser = named::<BadLines>(&BadLines::NAMES), default_value = "error")]
-    pub on_bad_line: BadLines,
+    /// lists them (the first 20); skip only counts them. Default: error (capture: warn, so
+    /// that one mangled line does not end a scan).
+    #[arg(long, value_parser = named::<BadLines>(&BadLines::NAMES))]
+    pub on_bad_line: Option<BadLines>,
 
     /// Keep only rows where COLUMN holds VALUE (repeatable; all must hold; numbers compare as
     /// numbers, so `runId=21` matches 21 and 21.0). Text columns, or named raw fields.
     #[arg(long = "where", value_name = "COLUMN=VALUE", value_parser = parse_filter)]
     pub filters: Vec<Filter>,
+}
+
+impl Read {
+    /// What a bad line does: as given, else stop at the first.
+    pub fn bad_lines(&self) -> BadLines {
+        self.on_bad_line.unwrap_or(BadLines::Fail)
+    }
 }
 
 /// Where a job runs.
@@ -172,31 +183,9 @@ pub struct Where {
     pub verbose: bool,
 }
 
-#[derive(Args, Debug)]
-pub struct Convert {
-    /// The scans: `.bin`/`.raw` (raw records, see --layout), MCAP files or ROS 2 bag folders
-    /// (LaserScan and JointState), other names text, or `-` for standard input. Several scans (stations, each with its rig's pose) merge into one
-    /// cloud.
-    #[arg(
-        required_unless_present = "site",
-        conflicts_with = "site",
-        value_name = "INPUT"
-    )]
-    pub inputs: Vec<PathBuf>,
-
-    /// A site file (`pantilt register`): its stations' scans, rigs, read options and poses,
-    /// instead of inputs and --rig.
-    #[arg(long, value_name = "SITE.toml", conflicts_with = "rig")]
-    pub site: Option<PathBuf>,
-
-    /// The rig file (TOML): translations, units, offsets, scales, range limits, pose. One for
-    /// all inputs, or one per input, in order.
-    #[arg(long, value_name = "RIG.toml")]
-    pub rig: Vec<PathBuf>,
-
-    #[command(flatten)]
-    pub read: Read,
-
+/// What to write, and how: the point cloud and its format's options (convert, capture).
+#[derive(Args, Debug, Clone)]
+pub struct Write {
     /// The point cloud to write; its extension picks the format (.ply .pcd .las .laz .copc.laz
     /// .e57 .xyz .mcap).
     #[arg(short, long, value_name = "OUTPUT")]
@@ -206,9 +195,6 @@ pub struct Convert {
     /// (`-o scan.ply --split-by runId` writes scan-21.ply, scan-22.ply, ...).
     #[arg(long, value_name = "COLUMN")]
     pub split_by: Option<String>,
-
-    #[command(flatten)]
-    pub run: Where,
 
     /// Per-point fields to write besides x, y, z (intensity is written by default when the
     /// input has it; station is the input's position among several). Comma separated.
@@ -261,6 +247,38 @@ pub struct Convert {
     /// (a PCD of a raster scan is written organized).
     #[arg(long)]
     pub keep_invalid: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct Convert {
+    /// The scans: `.bin`/`.raw` (raw records, see --layout), MCAP files or ROS 2 bag folders
+    /// (LaserScan and JointState), other names text, or `-` for standard input. Several scans (stations, each with its rig's pose) merge into one
+    /// cloud.
+    #[arg(
+        required_unless_present = "site",
+        conflicts_with = "site",
+        value_name = "INPUT"
+    )]
+    pub inputs: Vec<PathBuf>,
+
+    /// A site file (`pantilt register`): its stations' scans, rigs, read options and poses,
+    /// instead of inputs and --rig.
+    #[arg(long, value_name = "SITE.toml", conflicts_with = "rig")]
+    pub site: Option<PathBuf>,
+
+    /// The rig file (TOML): translations, units, offsets, scales, range limits, pose. One for
+    /// all inputs, or one per input, in order.
+    #[arg(long, value_name = "RIG.toml")]
+    pub rig: Vec<PathBuf>,
+
+    #[command(flatten)]
+    pub read: Read,
+
+    #[command(flatten)]
+    pub write: Write,
+
+    #[command(flatten)]
+    pub run: Where,
 
     /// No progress bar and no summary.
     #[arg(short, long)]
@@ -269,6 +287,82 @@ pub struct Convert {
     /// Samples per chunk (memory per chunk is about 40 bytes a sample).
     #[arg(long, default_value_t = pantilt::DEFAULT_CHUNK, hide = true)]
     pub chunk: usize,
+}
+
+/// What ends a capture: `samples=N` or `idle=SECONDS`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum UntilArg {
+    Samples(u64),
+    Idle(f64),
+}
+
+fn parse_until(s: &str) -> Result<UntilArg, String> {
+    let bad = || format!("'{s}' is not samples=N or idle=SECONDS");
+    let (what, value) = s.split_once('=').ok_or_else(bad)?;
+    match what.trim() {
+        "samples" => value
+            .trim()
+            .parse()
+            .map(UntilArg::Samples)
+            .map_err(|_| bad()),
+        "idle" => match value.trim().trim_end_matches('s').parse::<f64>() {
+            Ok(v) if v.is_finite() && v > 0.0 && v < 1e9 => Ok(UntilArg::Idle(v)),
+            _ => Err(bad()),
+        },
+        _ => Err(bad()),
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct Capture {
+    /// The rig's port: a serial port (/dev/ttyUSB0, /dev/ttyACM0, COM3), or any character
+    /// device or FIFO (a pseudo-terminal is one).
+    pub port: PathBuf,
+
+    /// The serial port's speed, bits per second (8N1, raw). Ignored by a FIFO.
+    #[arg(long, default_value_t = 115_200)]
+    pub baud: u32,
+
+    /// The rig file (TOML): translations, units, offsets, scales, range limits, pose.
+    #[arg(long, value_name = "RIG.toml")]
+    pub rig: Option<PathBuf>,
+
+    #[command(flatten)]
+    pub read: Read,
+
+    #[command(flatten)]
+    pub write: Write,
+
+    /// The raw log: every byte the port sends, written as it arrives (`pantilt convert` of
+    /// it gives the same outputs). Default: OUTPUT's stem with `.log`; never over a file.
+    #[arg(long, value_name = "RAW", conflicts_with = "no_log")]
+    pub log: Option<PathBuf>,
+
+    /// Keep no raw log.
+    #[arg(long)]
+    pub no_log: bool,
+
+    /// End the capture once this many samples are read (`samples=N`) or the port has been
+    /// silent this long (`idle=SECONDS`); repeatable, the first to come ends it. Ctrl-C and
+    /// the port going away end it too.
+    #[arg(long, value_name = "samples=N|idle=SECONDS", value_parser = parse_until)]
+    pub until: Vec<UntilArg>,
+
+    /// Text to send once the port is open (a sketch that waits for a start command); `\n`
+    /// and `\r` are line ends.
+    #[arg(long, value_name = "TEXT")]
+    pub send: Option<String>,
+
+    /// When the port goes away (a USB unplug), wait for it to come back and go on.
+    #[arg(long)]
+    pub reconnect: bool,
+
+    #[command(flatten)]
+    pub run: Where,
+
+    /// No live status line and no summary.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug)]

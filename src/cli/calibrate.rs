@@ -82,7 +82,7 @@ pub fn run(c: Calibrate, cancel: &Cancel) -> Result<()> {
         );
     }
     if !c.quiet {
-        summary::input(c.input.read.on_bad_line, &read);
+        summary::input(c.input.read.bad_lines(), &read);
         eprint!("{}", cal.summary(&start));
         eprintln!("pantilt: calibrated in {seconds:.2} s");
         eprintln!("pantilt: wrote the fitted rig to '{}'", c.output.display());

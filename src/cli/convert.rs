@@ -1,13 +1,14 @@
 //! `pantilt convert`.
 
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use pantilt::{
-    Backend, Cancel, ConvertOptions, Frame, McapOptions, OutputOptions, Policy, Station,
+    Backend, Cancel, ConvertOptions, Counts, Frame, McapOptions, OutputOptions, Policy, Station,
 };
 
-use super::args::{Convert, Where};
+use super::args::{Convert, Read, Where, Write};
 use super::env::Env;
 use super::inputs::{input_options, rigs, site};
 use super::{progress, summary};
@@ -22,10 +23,43 @@ pub fn open_backend(run: &Where, env: &Env) -> Result<Backend> {
     Ok(backend)
 }
 
+/// The conversion the flags ask for (convert, capture): how to read, what to write.
+pub fn options(read: &Read, w: &Write, reads: Vec<PathBuf>, cancel: &Cancel) -> ConvertOptions {
+    let frame = Frame::for_output(w.frame, &w.output);
+    ConvertOptions {
+        input: input_options(read),
+        output: OutputOptions {
+            ascii: w.ascii,
+            comment: frame.describe().into(),
+            las_version: w.las_version,
+            grid: w.grid,
+            mcap: McapOptions {
+                topic: w.topic.clone(),
+                frame_id: w.frame_id.clone(),
+                message_samples: w.message_samples,
+                rate: w.rate,
+            },
+        },
+        fields: w.fields.clone(),
+        split_by: w.split_by.clone(),
+        policy: if w.strict {
+            Policy::Strict
+        } else if w.keep_invalid {
+            Policy::Keep
+        } else {
+            Policy::Drop
+        },
+        frame,
+        cancel: cancel.clone(),
+        also_reads: reads,
+        ..ConvertOptions::default()
+    }
+}
+
 pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
     let site = site(c.site.as_ref(), cancel)?;
     // Every file the run reads, which no output may be.
-    let reads: Vec<std::path::PathBuf> = c.rig.iter().chain(&site.reads).cloned().collect();
+    let reads: Vec<PathBuf> = c.rig.iter().chain(&site.reads).cloned().collect();
     let stations: Vec<Station> = match site.site {
         Some(_) => site.stations,
         None => c
@@ -39,42 +73,16 @@ pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
             })
             .collect(),
     };
-    let inputs: Vec<std::path::PathBuf> = stations.iter().map(|s| s.path.clone()).collect();
+    let inputs: Vec<PathBuf> = stations.iter().map(|s| s.path.clone()).collect();
     let bar = progress::bar(&inputs[0], c.quiet || inputs.len() > 1);
-    let frame = Frame::for_output(c.frame, &c.output);
     let opts = ConvertOptions {
-        input: input_options(&c.read),
-        output: OutputOptions {
-            ascii: c.ascii,
-            comment: frame.describe().into(),
-            las_version: c.las_version,
-            grid: c.grid,
-            mcap: McapOptions {
-                topic: c.topic.clone(),
-                frame_id: c.frame_id.clone(),
-                message_samples: c.message_samples,
-                rate: c.rate,
-            },
-        },
-        fields: c.fields.clone(),
-        split_by: c.split_by.clone(),
-        policy: if c.strict {
-            Policy::Strict
-        } else if c.keep_invalid {
-            Policy::Keep
-        } else {
-            Policy::Drop
-        },
-        frame,
         chunk: c.chunk,
-        cancel: cancel.clone(),
         progress: bar.as_ref().map(|(_, report)| report.clone()),
-        also_reads: reads,
-        ..ConvertOptions::default()
+        ..options(&c.read, &c.write, reads, cancel)
     };
     let mut backend = open_backend(&c.run, env)?;
     let t = Instant::now();
-    let counts = pantilt::convert_files(&stations, &c.output, &mut backend, &opts);
+    let counts = pantilt::convert_files(&stations, &c.write.output, &mut backend, &opts);
     if let Some((bar, _)) = bar {
         bar.finish_and_clear();
     }
@@ -86,24 +94,36 @@ pub fn run(c: Convert, env: &Env, cancel: &Cancel) -> Result<()> {
         format!(
             "converting {} to '{}'",
             inputs.join(", "),
-            c.output.display()
+            c.write.output.display()
         )
     })?;
-    if !c.quiet {
+    report(&counts, &c.read, &c.write, c.quiet, t, &backend)
+}
+
+/// The summary of a conversion (convert, capture): bad lines, units, what was written where.
+pub fn report(
+    counts: &Counts,
+    read: &Read,
+    w: &Write,
+    quiet: bool,
+    t: Instant,
+    backend: &Backend,
+) -> Result<()> {
+    if !quiet {
         summary::bad_lines(
-            c.read.on_bad_line,
+            read.bad_lines(),
             counts.bad_lines,
             &counts.bad_line_examples,
         );
     }
     if counts.written == 0 {
         let why = summary::why_empty(counts.read, counts.unselected, counts.bad_lines);
-        if c.strict {
+        if w.strict {
             anyhow::bail!("no points written: {why}");
         }
         eprintln!("pantilt: warning: no points written: {why}");
     }
-    if !c.quiet {
+    if !quiet {
         summary::units(&counts.units);
         let files = match counts.outputs.len() {
             1 => format!("'{}'", counts.outputs[0].0.display()),

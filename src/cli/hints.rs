@@ -35,6 +35,7 @@ impl Context {
     pub fn of(command: &Command) -> Context {
         let read = match command {
             Command::Convert(c) => Some(&c.read),
+            Command::Capture(c) => Some(&c.read),
             Command::Info(i) => Some(&i.input.read),
             Command::Render(r) => Some(&r.read),
             Command::RangeImage(r) => Some(&r.input.read),

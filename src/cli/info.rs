@@ -166,7 +166,7 @@ pub fn run(i: Info, env: &Env, cancel: &Cancel) -> Result<()> {
         show(&info.bbox[1], "m"),
         show(&info.bbox[2], "m")
     );
-    let bad = match i.input.read.on_bad_line {
+    let bad = match i.input.read.bad_lines() {
         BadLines::Fail if c.bad_lines > 0 => format!(
             " (it fails at the first of the {} bad lines unless --on-bad-line skip or warn)",
             c.bad_lines

@@ -75,7 +75,7 @@ pub fn input_options(r: &Read) -> InputOptions {
         schedule: r.schedule,
         delimiter: r.delimiter,
         decimal: r.decimal,
-        bad_lines: r.on_bad_line,
+        bad_lines: r.bad_lines(),
         filters: r.filters.clone(),
         key_column: KeyColumn::None,
         sweeps: false,

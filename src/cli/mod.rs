@@ -4,6 +4,7 @@ mod adapters;
 mod args;
 mod bench;
 mod calibrate;
+mod capture;
 mod convert;
 mod demo;
 mod env;
@@ -38,10 +39,13 @@ pub fn main() -> ExitCode {
     env::quiet_mesa();
     let env = Env::read();
     let cancel = pantilt::Cancel::new();
-    watch_signals(&cancel);
+    // A capture's first signal ends it as the port's end would (its outputs written).
+    let stop = matches!(cli.command, Command::Capture(_)).then(pantilt::Cancel::new);
+    watch_signals(&cancel, stop.clone());
     let hints = hints::Context::of(&cli.command);
     let result = match cli.command {
         Command::Convert(c) => convert::run(c, &env, &cancel),
+        Command::Capture(c) => capture::run(c, &env, &cancel, &stop.unwrap_or_default()),
         Command::Info(i) => info::run(i, &env, &cancel),
         Command::Render(r) => render::run(r, &env, &cancel),
         Command::RangeImage(r) => range_image::run(r, &cancel),
@@ -69,11 +73,23 @@ pub fn main() -> ExitCode {
 /// SIGINT and SIGTERM cancel the run at its next chunk, and its unfinished outputs are
 /// removed as it unwinds. Should it not have stopped within [`STOP_WITHIN`] (a read blocked
 /// on a pipe that sends nothing, a PNG encoder), or on a second signal, the process removes
-/// every unfinished output itself and exits.
-fn watch_signals(cancel: &pantilt::Cancel) {
+/// every unfinished output itself and exits. With `stop` (a capture), the first signal sets
+/// it instead, and the run writes what it read, taking the time that needs; a second signal
+/// cancels.
+fn watch_signals(cancel: &pantilt::Cancel, stop: Option<pantilt::Cancel>) {
     static SIGNALLED: AtomicBool = AtomicBool::new(false);
+    static STOPPED: AtomicBool = AtomicBool::new(false);
     let on_signal = cancel.clone();
     let _ = ctrlc::set_handler(move || {
+        if let Some(stop) = &stop {
+            if !STOPPED.swap(true, Ordering::SeqCst) {
+                stop.cancel();
+                eprintln!(
+                    "\npantilt: ending the capture, writing what arrived (again to abandon it)"
+                );
+                return;
+            }
+        }
         on_signal.cancel();
         if SIGNALLED.swap(true, Ordering::SeqCst) {
             stop_now();

@@ -48,7 +48,7 @@ pub fn run(r: RangeImage, cancel: &Cancel) -> Result<()> {
     if r.quiet {
         return Ok(());
     }
-    summary::input(r.input.read.on_bad_line, &range.input);
+    summary::input(r.input.read.bad_lines(), &range.input);
     let (g, s) = (&range.grid, &range.stats);
     eprintln!(
         "pantilt: wrote a {}x{} range image to '{}' (pan {:.4}..{:.4} deg step {}, tilt \

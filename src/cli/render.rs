@@ -64,7 +64,7 @@ pub fn run(r: Render, env: &Env, cancel: &Cancel) -> Result<()> {
     outputs.commit()?;
     if !r.quiet {
         for read in &reads {
-            summary::input(r.read.on_bad_line, read);
+            summary::input(r.read.bad_lines(), read);
         }
         eprintln!(
             "pantilt: wrote a {}x{} depth image to '{}' ({} pixels filled) in {:.2} s on {}",

@@ -425,6 +425,13 @@ impl RawSource {
                 Ok(0) => break,
                 Ok(n) => filled += n,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                // A live input's pause ([`crate::capture`]): the whole records so far go out
+                // as a chunk; within a record, or before any, the read waits on.
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    if filled > 0 && filled % self.layout.record_len() == 0 {
+                        break;
+                    }
+                }
                 Err(e) => return Err(Error::io(&self.path, e)),
             }
         }

@@ -148,23 +148,9 @@ impl Source {
         Source::from_bytes(open_bytes(path)?, path, opts)
     }
 
-    /// [`Source::open`] as `rig` has it read: its `[schedule]` gives the angles of a log that
-    /// prints none, unless `opts` has a schedule of its own, and its `[columns]` name the
-    /// columns `opts.column_names` do not.
+    /// [`Source::open`] as `rig` has it read ([`InputOptions::for_rig`]).
     pub fn open_for(path: &Path, opts: &InputOptions, rig: &Rig) -> Result<Source> {
-        if rig.schedule.is_none() && rig.columns.is_none() {
-            return Source::open(path, opts);
-        }
-        let mut opts = opts.clone();
-        if opts.schedule.is_none() {
-            opts.schedule = rig.schedule;
-        }
-        for c in rig.columns.iter().flat_map(|c| c.to_list()) {
-            if !opts.column_names.iter().any(|given| given.role == c.role) {
-                opts.column_names.push(c);
-            }
-        }
-        Source::open(path, &opts)
+        Source::open(path, &opts.for_rig(rig))
     }
 
     /// Reads any byte stream as a file of that name would be read (`name` picks raw or text
@@ -208,13 +194,7 @@ impl Source {
                 });
             }
         }
-        let format = opts.format.unwrap_or(if opts.layout.is_some() {
-            InputFormat::Raw
-        } else if path == Path::new("-") {
-            InputFormat::Text
-        } else {
-            InputFormat::from_path(path)
-        });
+        let format = opts.resolved_format(path);
         if let Some(schedule) = &opts.schedule {
             schedule.check().map_err(|e| Error::Schedule {
                 path: path.to_owned(),
@@ -394,6 +374,36 @@ pub struct InputOptions {
     pub topic: Option<String>,
     /// A ROS 2 recording: the JointState joint whose position is the pan (where several).
     pub joint: Option<String>,
+}
+
+impl InputOptions {
+    /// These options as `rig` has its scans read: its `[schedule]` gives the angles of a log
+    /// that prints none, unless these have a schedule of their own, and its `[columns]` name
+    /// the columns `column_names` do not.
+    pub fn for_rig(&self, rig: &Rig) -> InputOptions {
+        let mut opts = self.clone();
+        if opts.schedule.is_none() {
+            opts.schedule = rig.schedule;
+        }
+        for c in rig.columns.iter().flat_map(|c| c.to_list()) {
+            if !opts.column_names.iter().any(|given| given.role == c.role) {
+                opts.column_names.push(c);
+            }
+        }
+        opts
+    }
+
+    /// How an input named `path` is read: as [`InputOptions::format`] says, else raw where a
+    /// layout is given, else as the extension says (standard input: text).
+    pub fn resolved_format(&self, path: &Path) -> InputFormat {
+        self.format.unwrap_or(if self.layout.is_some() {
+            InputFormat::Raw
+        } else if path == Path::new("-") {
+            InputFormat::Text
+        } else {
+            InputFormat::from_path(path)
+        })
+    }
 }
 
 /// What a bad line does: a text line whose field count differs from the header's, or whose

@@ -252,6 +252,9 @@ enum Part {
     More,
     /// To the input's end; `any`: with bytes of a last line.
     Eof { any: bool },
+    /// Nothing more for now, at a line's start: a live input ([`crate::capture`]) has handed
+    /// out all it holds, and the chunk so far is to go out.
+    Stall,
 }
 
 /// Column names by position (`pan,tilt,distance,...`), for text without a header. Names other
@@ -848,6 +851,9 @@ pub(crate) struct TextSource {
     /// The lines that held a reading so far, bad ones too: the next one's place in the
     /// schedule's grid.
     position: u64,
+    /// A live input's "nothing more for now" ends the chunk (it holds samples); otherwise the
+    /// read waits on.
+    may_stall: bool,
 }
 
 impl TextSource {
@@ -865,6 +871,7 @@ impl TextSource {
             overlong: false,
             rest: false,
             pending: false,
+            may_stall: false,
             after_cr: false,
             report: ReadReport::default(),
             keys: Keys::default(),
@@ -888,7 +895,19 @@ impl TextSource {
             let buf = std::mem::take(&mut self.buf);
             let content = self.content(&buf).map(|c| c.map(str::to_owned));
             self.buf = buf;
-            let Some(content) = content? else { continue };
+            let content = match content {
+                // Noise before the header (a board's reset, a wrong baud's first bytes): a
+                // banner, as long as a header follows.
+                Err(Fault::Line(e @ TextError::NotText { .. }))
+                    if self.report.banner_lines < MAX_BANNER_LINES =>
+                {
+                    self.report.banner_lines += 1;
+                    banner = Some((self.line, e));
+                    continue;
+                }
+                other => other?,
+            };
+            let Some(content) = content else { continue };
             match self.start(&content) {
                 Ok(header) => {
                     self.pending = !header;
@@ -1012,6 +1031,8 @@ impl TextSource {
                 }
                 Ok(any)
             }
+            // No line, for now: the chunk goes out as it is, and the next one reads on.
+            Part::Stall => Ok(false),
         }
     }
 
@@ -1024,6 +1045,14 @@ impl TextSource {
             let available = match self.input.fill_buf() {
                 Ok(b) => b,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                // A live input's pause. Only at a line's start (a live input hands out whole
+                // lines), and only where a chunk waits to go out: else read on, which waits.
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    if self.may_stall && keep && !any && self.buf.is_empty() {
+                        return Ok(Part::Stall);
+                    }
+                    continue;
+                }
                 Err(e) => return Err(Fault::Io(e)),
             };
             if available.is_empty() {
@@ -1253,9 +1282,14 @@ impl SampleSource for TextSource {
         let mut keys = chunk.keys.take().unwrap_or_default();
         let mut lines = chunk.lines.take().unwrap_or_default();
         let mut sweeps = chunk.sweeps.take().unwrap_or_default();
-        while chunk.samples.len() < max
-            && (std::mem::take(&mut self.pending) || self.next_line().map_err(|f| self.wrap(f))?)
-        {
+        loop {
+            if chunk.samples.len() >= max {
+                break;
+            }
+            self.may_stall = !chunk.samples.is_empty();
+            if !(std::mem::take(&mut self.pending) || self.next_line().map_err(|f| self.wrap(f))?) {
+                break;
+            }
             let buf = std::mem::take(&mut self.buf);
             let parsed = self.parse(&buf);
             self.buf = buf;
@@ -1334,7 +1368,17 @@ impl TextSource {
             self.bad_line(TextError::LineTooLong { limit: MAX_LINE }, &start)?;
             return Ok(None);
         }
-        let Some(content) = self.content(buf)? else {
+        let content = match self.content(buf) {
+            // Bytes that are not text (a wrong baud, a glitch on the link): a bad line.
+            Err(Fault::Line(e @ TextError::NotText { .. })) => {
+                self.position += 1;
+                let start = String::from_utf8_lossy(&buf[..buf.len().min(QUOTED)]).into_owned();
+                self.bad_line(e, &start)?;
+                return Ok(None);
+            }
+            other => other?,
+        };
+        let Some(content) = content else {
             return Ok(None);
         };
         let f = self

@@ -1,0 +1,391 @@
+//! `pantilt capture`: opens the port (the library takes any byte stream), names the log,
+//! shows the scan's progress as it goes, and says how it ended.
+
+use std::fs::File;
+use std::io::{IsTerminal, Read, Write as _};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use pantilt::{BadLines, Cancel, CaptureOptions, Ended, Observed, Station, Until};
+
+use super::args::{Capture, UntilArg};
+use super::convert::{open_backend, options, report};
+use super::env::Env;
+use super::inputs::load_rig;
+
+/// How long a read of the serial port waits before it looks whether the capture ended.
+const PORT_TIMEOUT: Duration = Duration::from_millis(100);
+
+/// How long a non-blocking FIFO's read waits when it has nothing.
+const FIFO_WAIT: Duration = Duration::from_millis(1);
+
+pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> {
+    let rig = load_rig(c.rig.as_deref(), cancel)?;
+    let mut read = c.read.clone();
+    // A capture keeps going over a mangled line (the log holds it, and the summary lists it).
+    read.on_bad_line.get_or_insert(BadLines::Warn);
+    let mut opts = options(&read, &c.write, c.rig.iter().cloned().collect(), cancel);
+    opts.rig = rig.clone();
+    let output = &c.write.output;
+    let station = Station {
+        path: c.port.clone(),
+        rig,
+        input: None,
+    };
+    // Everything that can be refused is, before the port is opened and the log created.
+    pantilt::check_output(std::slice::from_ref(&station), output, &opts)
+        .with_context(|| format!("capturing '{}' to '{}'", c.port.display(), output.display()))?;
+    let log_path = (!c.no_log).then(|| c.log.clone().unwrap_or_else(|| default_log(output)));
+    if let Some(log) = &log_path {
+        if same_file(log, output) || same_file(log, &c.port) {
+            bail!("--log '{}' is the output or the port", log.display());
+        }
+    }
+    let send = c.send.as_deref().map(unescape);
+    let mut backend = open_backend(&c.run, env)?;
+    let port = open_port(&c.port, c.baud, send.as_deref())?;
+    let log = match &log_path {
+        Some(path) => Some((create_log(path)?, path.clone())),
+        None => None,
+    };
+    let (name, baud) = (c.port.clone(), c.baud);
+    let reopen: pantilt::Reopen = Box::new(move || {
+        open_port(&name, baud, send.as_deref()).map_err(|e| std::io::Error::other(format!("{e:#}")))
+    });
+    let until = Until {
+        samples: c.until.iter().find_map(|u| match u {
+            UntilArg::Samples(n) => Some(*n),
+            UntilArg::Idle(_) => None,
+        }),
+        idle: c.until.iter().find_map(|u| match u {
+            UntilArg::Idle(s) => Some(Duration::from_secs_f64(*s)),
+            UntilArg::Samples(_) => None,
+        }),
+    };
+    let status = Status::new(&c.port, c.quiet);
+    opts.observe = status.as_ref().map(Status::observer);
+    if !c.quiet {
+        match &log_path {
+            Some(log) => eprintln!(
+                "pantilt: capturing '{}' at {} baud, every byte to '{}'; Ctrl-C ends it",
+                c.port.display(),
+                c.baud,
+                log.display()
+            ),
+            None => eprintln!(
+                "pantilt: capturing '{}' at {} baud, no raw log; Ctrl-C ends it",
+                c.port.display(),
+                c.baud
+            ),
+        }
+    }
+    let t = Instant::now();
+    let port = pantilt::Port {
+        reader: port,
+        name: c.port.clone(),
+        reopen: Some(reopen),
+        log,
+    };
+    let captured = pantilt::capture(
+        port,
+        output,
+        &mut backend,
+        &opts,
+        &CaptureOptions {
+            until,
+            stop: stop.clone(),
+            reconnect: c.reconnect,
+            on_port: Some(port_news(&c.port, status.clone())),
+        },
+    );
+    if let Some(status) = &status {
+        status.bar.finish_and_clear();
+    }
+    let captured = captured
+        .with_context(|| format!("capturing '{}' to '{}'", c.port.display(), output.display()))?;
+    if !c.quiet {
+        let reconnects = match captured.reconnects {
+            0 => String::new(),
+            n => format!(", the port back {n} times"),
+        };
+        eprintln!(
+            "pantilt: capture ended: {}; {} bytes in {:.1} s{reconnects}",
+            captured.ended.describe(),
+            captured.bytes,
+            t.elapsed().as_secs_f64()
+        );
+    }
+    report(&captured.counts, &read, &c.write, c.quiet, t, &backend)?;
+    if !c.quiet {
+        if let Some(log) = &log_path {
+            eprintln!(
+                "pantilt: the raw log is '{}' (`pantilt convert` of it gives the same cloud)",
+                log.display()
+            );
+        }
+    }
+    match captured.ended {
+        Ended::PortGone { .. } => bail!(
+            "{}: the outputs hold what arrived before",
+            captured.ended.describe()
+        ),
+        _ => Ok(()),
+    }
+}
+
+/// What a reconnecting capture says when its port goes and comes back (above the status
+/// line, where there is one).
+fn port_news(port: &Path, status: Option<Arc<Status>>) -> pantilt::PortFn {
+    let port = port.display().to_string();
+    Arc::new(move |back: bool, why: &str| {
+        let line = if back {
+            format!("pantilt: the port '{port}' is back; capturing on")
+        } else {
+            format!("pantilt: the port '{port}' went away ({why}); waiting for it to come back")
+        };
+        match &status {
+            Some(s) => s.bar.println(line),
+            None => eprintln!("{line}"),
+        }
+    })
+}
+
+/// `scan.ply` → `scan.log` (`scan.copc.laz` → `scan.log`).
+fn default_log(output: &Path) -> PathBuf {
+    let name = output
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let lower = name.to_lowercase();
+    let stem = match lower.strip_suffix(".copc.laz") {
+        Some(s) => &name[..s.len()],
+        None => output
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("capture"),
+    };
+    output.with_file_name(format!("{stem}.log"))
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    let canon = |p: &Path| {
+        std::fs::canonicalize(p).ok().or_else(|| {
+            let parent = p.parent().filter(|p| !p.as_os_str().is_empty())?;
+            Some(std::fs::canonicalize(parent).ok()?.join(p.file_name()?))
+        })
+    };
+    a == b || canon(a).is_some_and(|x| Some(x) == canon(b))
+}
+
+/// The log, new: never over a file (an earlier capture's log is the only copy of its scan).
+fn create_log(path: &Path) -> Result<File> {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(path)
+        .map_err(|e| match e.kind() {
+            std::io::ErrorKind::AlreadyExists => anyhow::anyhow!(
+                "the raw log '{}' exists (an earlier capture's?): name another with --log, \
+                 move it, or give --no-log",
+                path.display()
+            ),
+            _ => {
+                anyhow::Error::new(e).context(format!("creating the raw log '{}'", path.display()))
+            }
+        })
+}
+
+/// `\n`, `\r`, `\t` and `\\` in `--send`'s text.
+fn unescape(text: &str) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut chars = text.chars();
+    while let Some(ch) = chars.next() {
+        let mapped = match ch {
+            '\\' => match chars.next() {
+                Some('n') => '\n',
+                Some('r') => '\r',
+                Some('t') => '\t',
+                Some(other) => {
+                    out.push(b'\\');
+                    other
+                }
+                None => '\\',
+            },
+            other => other,
+        };
+        let mut buf = [0; 4];
+        out.extend_from_slice(mapped.encode_utf8(&mut buf).as_bytes());
+    }
+    out
+}
+
+/// Opens the rig's port: a serial port (raw, 8N1, at `baud`; opened exclusively), else a
+/// character device or a FIFO as a file; and sends `send` to it.
+fn open_port(path: &Path, baud: u32, send: Option<&[u8]>) -> Result<Box<dyn Read + Send>> {
+    let shown = path.display();
+    let meta = std::fs::metadata(path).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => {
+            anyhow::anyhow!("the port '{shown}' does not exist (is the rig plugged in?)")
+        }
+        _ => anyhow::Error::new(e).context(format!("the port '{shown}'")),
+    })?;
+    if meta.is_dir() || meta.is_file() {
+        let what = if meta.is_dir() {
+            "a folder"
+        } else {
+            "a regular file"
+        };
+        bail!(
+            "the port '{shown}' is {what}, not a serial port, character device or FIFO{}",
+            if meta.is_file() {
+                " (a recorded log converts with `pantilt convert`)"
+            } else {
+                ""
+            }
+        );
+    }
+    #[cfg(unix)]
+    if std::os::unix::fs::FileTypeExt::is_fifo(&meta.file_type()) {
+        if send.is_some() {
+            bail!("--send: the port '{shown}' is a FIFO, which is only read");
+        }
+        return open_fifo(path);
+    }
+    match serialport::new(path.to_string_lossy(), baud)
+        .timeout(PORT_TIMEOUT)
+        .open_native()
+    {
+        Ok(mut port) => {
+            if let Some(text) = send {
+                port.write_all(text)
+                    .and_then(|()| port.flush())
+                    .with_context(|| format!("--send: writing to the port '{shown}'"))?;
+            }
+            Ok(Box::new(port))
+        }
+        Err(e) => {
+            let os = match e.kind() {
+                serialport::ErrorKind::Io(kind) => Some(kind),
+                _ => None,
+            };
+            let text = e.to_string();
+            if text.contains("Inappropriate ioctl") || text.contains("Not a typewriter") {
+                // Not a terminal: a character device read as a file.
+                if send.is_some() {
+                    bail!("--send: the port '{shown}' is not a serial port");
+                }
+                let file = File::open(path).with_context(|| format!("the port '{shown}'"))?;
+                return Ok(Box::new(file));
+            }
+            if text.contains("busy")
+                || text.contains("exclusive lock")
+                || text.contains("Resource temporarily unavailable")
+            {
+                bail!(
+                    "the port '{shown}' is busy: another program has it open (a serial monitor?)"
+                );
+            }
+            if matches!(e.kind(), serialport::ErrorKind::InvalidInput) {
+                bail!("the port '{shown}' refuses {baud} baud ({text})");
+            }
+            if os == Some(std::io::ErrorKind::PermissionDenied) || text.contains("ermission") {
+                bail!(
+                    "the port '{shown}' cannot be opened: {text} (on Linux, join the group that \
+                     owns it: `sudo usermod -aG dialout $USER`, then log in again)"
+                );
+            }
+            bail!("the port '{shown}' cannot be opened: {text}")
+        }
+    }
+}
+
+/// A FIFO, opened without waiting for a writer (there must be one already), read without
+/// blocking so that the capture can end while its writer is silent.
+#[cfg(unix)]
+fn open_fifo(path: &Path) -> Result<Box<dyn Read + Send>> {
+    let shown = path.display();
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    // O_NONBLOCK (Linux's value): elsewhere the open waits for a writer, and reads block.
+    #[cfg(target_os = "linux")]
+    std::os::unix::fs::OpenOptionsExt::custom_flags(&mut options, 0o4000);
+    let mut file = options
+        .open(path)
+        .with_context(|| format!("the port '{shown}'"))?;
+    let mut first = vec![0u8; 64 << 10];
+    let n = match file.read(&mut first) {
+        Ok(0) => {
+            bail!("the FIFO '{shown}' has no writer: start the program that writes to it first")
+        }
+        Ok(n) => n,
+        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => 0,
+        Err(e) => return Err(anyhow::Error::new(e).context(format!("the port '{shown}'"))),
+    };
+    first.truncate(n);
+    Ok(Box::new(std::io::Cursor::new(first).chain(Fifo(file))))
+}
+
+/// A non-blocking FIFO whose empty reads wait a moment (the tap reads again).
+#[cfg(unix)]
+struct Fifo(File);
+
+#[cfg(unix)]
+impl Read for Fifo {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        match self.0.read(buf) {
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(FIFO_WAIT);
+                Err(e)
+            }
+            other => other,
+        }
+    }
+}
+
+/// The live status line: samples, their rate, the newest sample's angles and distance.
+struct Status {
+    bar: ProgressBar,
+    start: Instant,
+    shown: Mutex<Instant>,
+}
+
+impl Status {
+    fn new(port: &Path, quiet: bool) -> Option<Arc<Status>> {
+        if quiet || !std::io::stderr().is_terminal() {
+            return None;
+        }
+        let bar = ProgressBar::new_spinner().with_style(
+            ProgressStyle::with_template("{spinner} {prefix} {msg} ({elapsed})").unwrap(),
+        );
+        bar.set_prefix(port.display().to_string());
+        bar.set_message("waiting for the rig's first line");
+        bar.enable_steady_tick(Duration::from_millis(120));
+        Some(Arc::new(Status {
+            bar,
+            start: Instant::now(),
+            shown: Mutex::new(Instant::now() - Duration::from_secs(1)),
+        }))
+    }
+
+    fn observer(self: &Arc<Status>) -> pantilt::ObserveFn {
+        let status = self.clone();
+        Arc::new(move |o: &Observed<'_>| status.show(o))
+    }
+
+    fn show(&self, o: &Observed<'_>) {
+        let mut shown = self.shown.lock().unwrap_or_else(|p| p.into_inner());
+        if shown.elapsed() < Duration::from_millis(100) {
+            return;
+        }
+        *shown = Instant::now();
+        let Some(s) = o.samples.last() else { return };
+        let rate = o.progress.samples as f64 / self.start.elapsed().as_secs_f64().max(1e-3);
+        self.bar.set_message(format!(
+            "{} samples ({rate:.0}/s), {} bytes; now pan {:.2} tilt {:.2} distance {}",
+            o.progress.samples, o.progress.bytes, s.pan, s.tilt, s.distance
+        ));
+    }
+}
