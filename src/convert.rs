@@ -184,6 +184,8 @@ pub struct Observed<'a> {
     /// The points written of them, in the output's frame (the invalid samples' left out, or
     /// NaN where they are kept).
     pub points: &'a [Point],
+    /// The samples' intensity, where the input has one.
+    pub intensity: Option<&'a [f32]>,
     /// Where the run is after the chunk.
     pub progress: Progress,
 }
@@ -683,6 +685,7 @@ impl Job<'_> {
                 observe(&Observed {
                     samples: &chunk.samples,
                     points: &batch.points,
+                    intensity: chunk.intensity.as_deref(),
                     progress,
                 });
             }

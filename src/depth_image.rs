@@ -137,6 +137,12 @@ impl DepthImage {
     /// An 8-bit colour PNG of the depth: turbo from near (blue) to far (red), black where
     /// there is no point.
     pub fn encode_preview(&self) -> std::result::Result<Vec<u8>, WriteError> {
+        image::rgb_png(self.width, self.height, self.preview_rgb())
+    }
+
+    /// The preview's pixels, RGB row by row: turbo from near (blue) to far (red), black where
+    /// there is no point.
+    pub fn preview_rgb(&self) -> Vec<u8> {
         let (lo, hi) = self
             .metres
             .iter()
@@ -145,8 +151,7 @@ impl DepthImage {
                 (lo.min(m), hi.max(m))
             });
         let span = (hi - lo).max(1e-6);
-        let rgb: Vec<u8> = self
-            .metres
+        self.metres
             .par_iter()
             .flat_map_iter(|&m| {
                 if m > 0.0 {
@@ -156,8 +161,7 @@ impl DepthImage {
                     [0, 0, 0]
                 }
             })
-            .collect();
-        image::rgb_png(self.width, self.height, rgb)
+            .collect()
     }
 
     /// Writes the image in the format `path`'s extension names ([`DepthFormat`]), and a

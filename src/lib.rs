@@ -99,8 +99,8 @@ pub use calibrate::{
 pub use camera::{Basis, Camera, CameraError};
 pub use cancel::Cancel;
 pub use capture::{
-    capture, CaptureOptions, Captured, Ended, Framing, LiveReader, Port, PortFn, Reopen, Tap,
-    TapStatus, Until, LIVE_CHUNK,
+    capture, CaptureOptions, Captured, Ended, Framing, LivePoint, LiveReader, LiveView, Newest,
+    Port, PortFn, Reopen, Tap, TapStatus, Until, LIVE_CHUNK, LIVE_VOXEL, MAX_LIVE_POINTS,
 };
 pub use convert::{
     check_output, convert, convert_file, convert_file_on, convert_files, rigs_per_scan,

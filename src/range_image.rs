@@ -143,6 +143,17 @@ impl AngleGrid {
         }
     }
 
+    /// A pair of angles, degrees, quantized as the grid tells angles apart: a key for a bin.
+    pub(crate) fn key(pan_deg: f64, tilt_deg: f64) -> (i64, i64) {
+        let q = |deg: f64| (deg / QUANTUM_DEG).round() as i64;
+        (q(pan_deg), q(tilt_deg))
+    }
+
+    /// The angles, degrees, of a [`AngleGrid::key`].
+    pub(crate) fn angles(key: (i64, i64)) -> (f64, f64) {
+        (key.0 as f64 * QUANTUM_DEG, key.1 as f64 * QUANTUM_DEG)
+    }
+
     /// Takes a valid sample's angles, degrees.
     pub(crate) fn add(&mut self, pan_deg: f64, tilt_deg: f64) {
         self.pan.add(pan_deg);

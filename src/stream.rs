@@ -30,6 +30,8 @@ pub struct Progress {
     pub samples: u64,
     /// Input bytes consumed.
     pub bytes: u64,
+    /// Bad lines (raw records) skipped so far.
+    pub bad_lines: u64,
 }
 
 /// What a job read from its input besides the samples it used: how many, what the reader saw
@@ -86,7 +88,8 @@ impl SourceInfo {
 
 enum Msg {
     Open(SourceInfo),
-    Chunk(Chunk, u64),
+    /// A chunk, the bytes consumed and the bad lines skipped after it.
+    Chunk(Chunk, u64, u64),
     /// The input is done; what the source saw besides samples.
     Done(ReadReport),
     Failed(Error),
@@ -149,7 +152,11 @@ impl Chunks {
                         return;
                     }
                     Ok(_) => {
-                        if tx.send(Msg::Chunk(chunk, source.bytes_read())).is_err() {
+                        let bad = source.report().bad_lines;
+                        if tx
+                            .send(Msg::Chunk(chunk, source.bytes_read(), bad))
+                            .is_err()
+                        {
                             return;
                         }
                     }
@@ -226,11 +233,12 @@ impl Chunks {
     pub(crate) fn next_chunk(&mut self) -> Result<Option<(Chunk, Progress)>> {
         self.info()?;
         match self.recv()? {
-            Some(Msg::Chunk(chunk, bytes)) => {
+            Some(Msg::Chunk(chunk, bytes, bad_lines)) => {
                 self.read += chunk.samples.len() as u64;
                 let progress = Progress {
                     samples: self.read,
                     bytes,
+                    bad_lines,
                 };
                 Ok(Some((chunk, progress)))
             }

@@ -619,6 +619,15 @@ fn bad_ports() {
     assert!(!ok && err.contains("is busy"), "{err}");
     nothing_written("a busy port");
     drop(held);
+    // The live view's address in use.
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let (ok, _, err) = run_cli(&["capture", p, "-o", "scan.ply", "--live", &addr], d);
+    assert!(
+        !ok && err.contains(&format!("--live {addr}: the address is in use")),
+        "{err}"
+    );
+    nothing_written("an address in use");
     // An earlier capture's log is never written over.
     std::fs::write(d.join("scan.log"), "earlier\n").unwrap();
     let (ok, _, err) = run_cli(&["capture", p, "-o", "scan.ply"], d);

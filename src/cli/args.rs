@@ -357,6 +357,12 @@ pub struct Capture {
     #[arg(long)]
     pub reconnect: bool,
 
+    /// Serve the room as it is scanned to Foxglove (its WebSocket protocol) at ADDR (default
+    /// 127.0.0.1:8765; 0.0.0.0:8765 shares it on the network): the points so far, the beam,
+    /// the range image, the scanner's frame and a status topic. It only publishes.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub live: Option<String>,
+
     #[command(flatten)]
     pub run: Where,
 

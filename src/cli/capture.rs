@@ -15,6 +15,7 @@ use super::args::{Capture, UntilArg};
 use super::convert::{open_backend, options, report};
 use super::env::Env;
 use super::inputs::load_rig;
+use super::live::Live;
 
 /// How long a read of the serial port waits before it looks whether the capture ended.
 const PORT_TIMEOUT: Duration = Duration::from_millis(100);
@@ -46,6 +47,10 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
     }
     let send = c.send.as_deref().map(unescape);
     let mut backend = open_backend(&c.run, env)?;
+    let live = match &c.live {
+        Some(addr) => Some(Live::start(addr, &opts.rig, opts.frame)?),
+        None => None,
+    };
     let port = open_port(&c.port, c.baud, send.as_deref())?;
     let log = match &log_path {
         Some(path) => Some((create_log(path)?, path.clone())),
@@ -66,7 +71,10 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
         }),
     };
     let status = Status::new(&c.port, c.quiet);
-    opts.observe = status.as_ref().map(Status::observer);
+    opts.observe = observers(
+        status.as_ref().map(Status::observer),
+        live.as_ref().map(Live::observer),
+    );
     if !c.quiet {
         match &log_path {
             Some(log) => eprintln!(
@@ -81,6 +89,16 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
                 c.baud
             ),
         }
+    }
+    if let Some(live) = &live {
+        // Said even when quiet: it is where to look.
+        eprintln!(
+            "pantilt: live view at {}: in Foxglove, Open connection > Foxglove WebSocket \
+             (topics {} and more, frame '{}')",
+            live.url(),
+            super::live::POINTS,
+            super::live::SITE_FRAME
+        );
     }
     let t = Instant::now();
     let port = pantilt::Port {
@@ -98,11 +116,18 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
             until,
             stop: stop.clone(),
             reconnect: c.reconnect,
-            on_port: Some(port_news(&c.port, status.clone())),
+            on_port: Some(port_news(
+                &c.port,
+                status.clone(),
+                live.as_ref().map(Live::port_fn),
+            )),
         },
     );
     if let Some(status) = &status {
         status.bar.finish_and_clear();
+    }
+    if let Some(live) = live {
+        live.finish();
     }
     let captured = captured
         .with_context(|| format!("capturing '{}' to '{}'", c.port.display(), output.display()))?;
@@ -138,9 +163,16 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
 
 /// What a reconnecting capture says when its port goes and comes back (above the status
 /// line, where there is one).
-fn port_news(port: &Path, status: Option<Arc<Status>>) -> pantilt::PortFn {
+fn port_news(
+    port: &Path,
+    status: Option<Arc<Status>>,
+    live: Option<Arc<dyn Fn(&'static str) + Send + Sync>>,
+) -> pantilt::PortFn {
     let port = port.display().to_string();
     Arc::new(move |back: bool, why: &str| {
+        if let Some(live) = &live {
+            live(if back { "open" } else { "waiting" });
+        }
         let line = if back {
             format!("pantilt: the port '{port}' is back; capturing on")
         } else {
@@ -151,6 +183,20 @@ fn port_news(port: &Path, status: Option<Arc<Status>>) -> pantilt::PortFn {
             None => eprintln!("{line}"),
         }
     })
+}
+
+/// One observer of the chunks from several.
+fn observers(
+    a: Option<pantilt::ObserveFn>,
+    b: Option<pantilt::ObserveFn>,
+) -> Option<pantilt::ObserveFn> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(Arc::new(move |o: &Observed<'_>| {
+            a(o);
+            b(o);
+        })),
+        (a, b) => a.or(b),
+    }
 }
 
 /// `scan.ply` → `scan.log` (`scan.copc.laz` → `scan.log`).

@@ -11,6 +11,7 @@ mod env;
 mod hints;
 mod info;
 mod inputs;
+mod live;
 mod progress;
 mod range_image;
 mod register;

@@ -7,6 +7,10 @@
 //! The readers see a live input's pauses as [`std::io::ErrorKind::WouldBlock`] at a line's
 //! (a record's) start: the chunk read so far goes out, and the next read waits.
 
+mod view;
+
+pub use view::{LivePoint, LiveView, Newest, LIVE_VOXEL, MAX_LIVE_POINTS};
+
 use std::collections::VecDeque;
 use std::fs::File;
 use std::io::{Read, Write};
