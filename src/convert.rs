@@ -371,10 +371,16 @@ pub fn convert_files(
     backend: &mut Backend,
     opts: &ConvertOptions,
 ) -> Result<Counts> {
-    convert_stations(stations, output, backend, opts, |station, input, rig| {
-        let (path, input, rig) = (station.path.clone(), input.clone(), rig.clone());
-        Box::new(move || Source::open_for(&path, &input, &rig))
-    })
+    convert_stations(
+        stations,
+        Some(output),
+        backend,
+        opts,
+        |station, input, rig| {
+            let (path, input, rig) = (station.path.clone(), input.clone(), rig.clone());
+            Box::new(move || Source::open_for(&path, &input, &rig))
+        },
+    )
 }
 
 /// Checks, before any work, what [`convert_files`] checks before it reads: that `output`'s
@@ -414,15 +420,16 @@ fn claim(
 
 /// [`convert_files`], each station's source opened by `open` (given the station, the
 /// options it is read with, and its rig) on the reader thread: a file, or a live capture's
-/// stream ([`crate::capture`]).
+/// stream ([`crate::capture`]). With no `output`, the points are converted (and observed)
+/// and written nowhere.
 pub(crate) fn convert_stations(
     stations: &[Station],
-    output: &Path,
+    output: Option<&Path>,
     backend: &mut Backend,
     opts: &ConvertOptions,
     open_source: impl Fn(&Station, &InputOptions, &Rig) -> Opener,
 ) -> Result<Counts> {
-    let (format, files, claimed) = claim(stations, output, opts)?;
+    let claimed = output.map(|o| claim(stations, o, opts)).transpose()?;
     let mut input = opts.input.clone();
     if let Some(column) = &opts.split_by {
         input.key_column = KeyColumn::Named(column.clone());
@@ -454,12 +461,15 @@ pub(crate) fn convert_stations(
             Vec::new()
         }
     });
-    let sink: Box<dyn PointSink> = match (&opts.split_by, claimed) {
-        (Some(column), _) => sink::open_split(&files, output, &opts.output, &fields, column)?,
-        (None, Some(target)) => {
+    let sink: Box<dyn PointSink> = match (output, claimed, &opts.split_by) {
+        (Some(output), Some((_, files, _)), Some(column)) => {
+            sink::open_split(&files, output, &opts.output, &fields, column)?
+        }
+        (Some(_), Some((format, _, Some(target))), None) => {
             sink::sink_into(AtomicOutput::create(target)?, format, &opts.output, &fields)?
         }
-        (None, None) => unreachable!("claimed above"),
+        (None, _, _) => Box::new(sink::Discard),
+        _ => unreachable!("claimed above"),
     };
     let mut first = Some(first);
     let inputs = stations.iter().enumerate().map(|(i, s)| {

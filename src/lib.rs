@@ -102,6 +102,8 @@ pub use capture::{
     capture, CaptureOptions, Captured, Ended, Framing, LivePoint, LiveReader, LiveView, Newest,
     Port, PortFn, Reopen, Tap, TapStatus, Until, LIVE_CHUNK, LIVE_VOXEL, MAX_LIVE_POINTS,
 };
+#[cfg(feature = "serial")]
+pub use capture::{open_port, PortError};
 pub use convert::{
     check_output, convert, convert_file, convert_file_on, convert_files, rigs_per_scan,
     ConvertOptions, Counts, Frame, ObserveFn, Observed, Policy, ScanError, Station,

@@ -56,6 +56,11 @@ pub fn trials() -> Vec<common::Trial> {
             chunks_go_out_while_the_scan_goes_on,
         ),
         common::cpu(
+            "until_done_ends_a_raster_within_a_row_of_its_end",
+            until_done_ends_a_raster_within_a_row_of_its_end,
+        ),
+        common::cpu("the_live_demo_plays_and_captures_its_room", the_live_demo),
+        common::cpu(
             "bad_ports_are_refused_before_anything_is_written",
             bad_ports,
         ),
@@ -553,7 +558,7 @@ fn chunks_go_out_while_the_scan_goes_on() {
             reopen: None,
             log: None,
         };
-        pantilt::capture(port, &thread_out, &mut backend, &opts, &capture)
+        pantilt::capture(port, Some(&thread_out), &mut backend, &opts, &capture)
     });
     writer.write_all(b"pan,tilt,distance\n").unwrap();
     for round in 1..=3 {
@@ -574,6 +579,69 @@ fn chunks_go_out_while_the_scan_goes_on() {
     assert_eq!(captured.counts.written, 150);
     assert!(out.exists());
     drop(writer);
+}
+
+fn until_done_ends_a_raster_within_a_row_of_its_end() {
+    let dir = tempfile::tempdir().unwrap();
+    // A sketch that scans its serpentine raster over and over: pan fast, tilt slow.
+    let (rows, cols) = (8, 61);
+    let mut lines = vec![b"pan,tilt,distance\n".to_vec()];
+    for _pass in 0..2 {
+        for r in 0..rows {
+            let tilt = 20.0 - 4.0 * r as f64;
+            for c in 0..cols {
+                let c = if r % 2 == 0 { c } else { cols - 1 - c };
+                let pan = -60.0 + 2.0 * c as f64;
+                lines.push(format!("{pan},{tilt},{:.3}\n", room(pan, tilt)).into_bytes());
+            }
+        }
+    }
+    let (mut master, path) = port();
+    let p = path.to_str().unwrap();
+    let running = start(&[p, "-o", "scan.ply", "--until", "done"], dir.path());
+    replay(&mut master, &lines, 400.0);
+    let (ok, err) = running.finish();
+    assert!(ok, "{err}");
+    assert!(err.contains("the scan was done"), "{err}");
+    let read: usize = err
+        .split("read ")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or_else(|| panic!("{err}"));
+    // The first sample of the next pass is what tells; a chunk is at most 50 ms (20 samples
+    // at 400 a second) and a row is 61.
+    let pass = rows * cols;
+    assert!(
+        (pass + 1..=pass + cols).contains(&read),
+        "{read} of a pass of {pass}: {err}"
+    );
+}
+
+fn the_live_demo() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, out, err) = run_cli(
+        &[
+            "demo",
+            "--live",
+            "127.0.0.1:0",
+            "--rate",
+            "40000",
+            "--out-dir",
+            "d",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{out}{err}");
+    assert!(err.contains("live view at ws://127.0.0.1:"), "{err}");
+    assert!(out.contains("samples at 40000 a second"), "{out}");
+    // The whole scan, captured as a rig's would be: every sample a point of the room.
+    let points = common::read_ply(&dir.path().join("d/live.ply"));
+    assert_eq!(points.len(), 361 * 121);
+    assert!(
+        err.contains(&format!("{} samples read, as asked", 361 * 121)),
+        "{err}"
+    );
 }
 
 fn bad_ports() {

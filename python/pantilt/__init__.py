@@ -17,6 +17,7 @@ for a file, with the message the command line prints.
 from ._native import (
     BadLineWarning,
     Calibration,
+    Capture,
     Counts,
     Info,
     RangeImage,
@@ -24,6 +25,7 @@ from ._native import (
     Site,
     __version__,
     calibrate,
+    capture,
     convert,
     info,
     range_image,
@@ -36,6 +38,7 @@ from ._native import (
 __all__ = [
     "BadLineWarning",
     "Calibration",
+    "Capture",
     "Counts",
     "Info",
     "RangeImage",
@@ -43,6 +46,7 @@ __all__ = [
     "Site",
     "__version__",
     "calibrate",
+    "capture",
     "convert",
     "info",
     "range_image",

@@ -240,6 +240,51 @@ def convert(
     `pantilt convert`; a `Site` (as `inputs` or `site=`, or a site file's path) gives every
     station's scan, rig and pose."""
 
+class Capture:
+    """A capture running (`capture`): iterate it for `(points, samples)` as chunks arrive."""
+
+    def __iter__(self) -> "Capture": ...
+    def __next__(self) -> Tuple[NDArray[np.float32], NDArray[np.float32]]: ...
+    def __enter__(self) -> "Capture": ...
+    def __exit__(self, *exc: object) -> bool: ...
+    def stop(self) -> None:
+        """Ends the capture (what arrived is written) and waits for it."""
+    @property
+    def ended(self) -> Optional[str]: ...
+    @property
+    def bytes(self) -> Optional[int]: ...
+    @property
+    def counts(self) -> Optional[Counts]: ...
+
+def capture(
+    port: _Path,
+    output: Optional[_Path] = None,
+    *,
+    baud: int = 115200,
+    rig: Union[Rig, _Path, None] = None,
+    log: Optional[_Path] = None,
+    until_samples: Optional[int] = None,
+    until_idle: Optional[float] = None,
+    until_done: bool = False,
+    reconnect: bool = False,
+    send: Optional[bytes] = None,
+    frame: Optional[Literal["seed", "flu"]] = None,
+    backend: _Backend = "auto",
+    format: Optional[Literal["raw", "text"]] = None,
+    layout: Optional[str] = None,
+    columns: Optional[str] = None,
+    column: Optional[dict[str, str]] = None,
+    delimiter: Optional[str] = None,
+    decimal: Optional[str] = None,
+    on_bad_line: Literal["error", "warn", "skip"] = "warn",
+    where: Optional[_Where] = None,
+) -> Capture:
+    """Captures a rig's port (a serial port, a FIFO, a pseudo-terminal) as the scan is taken:
+    iterate it for `(points, samples)` chunks, float32 (n, 3) arrays (points NaN where a
+    sample is invalid), as they arrive. Every byte goes to `log` as it arrives, the points
+    to `output` at the end (as `convert` writes them). Ends on `until_*`, `.stop()`, Ctrl-C
+    (the output written, then `KeyboardInterrupt`), or the port going away."""
+
 def render(
     samples: ArrayLike,
     rig: Optional[Rig],

@@ -360,7 +360,7 @@ fn one_or_many<T: for<'a, 'py> FromPyObject<'a, 'py>>(obj: &Bound<'_, PyAny>) ->
 }
 
 /// One rig, or a list or tuple of them.
-fn rigs_of(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Rig>> {
+pub(crate) fn rigs_of(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Rig>> {
     let one = |o: &Bound<'_, PyAny>| -> PyResult<Rig> {
         o.cast::<PyRig>().map(|r| r.get().rig.clone()).map_err(|_| {
             value_err(format!(

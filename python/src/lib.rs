@@ -9,6 +9,7 @@
 mod arrays;
 mod backends;
 mod calibrate;
+mod capture;
 mod errors;
 mod files;
 mod images;
@@ -28,11 +29,13 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<calibrate::PyCalibration>()?;
     m.add_class::<info::PyInfo>()?;
     m.add_class::<site::PySite>()?;
+    m.add_class::<capture::PyCapture>()?;
     m.add("BadLineWarning", m.py().get_type::<files::BadLineWarning>())?;
     m.add_function(wrap_pyfunction!(transform::transform, m)?)?;
     m.add_function(wrap_pyfunction!(transform::_rust_transform_seconds, m)?)?;
     m.add_function(wrap_pyfunction!(files::read, m)?)?;
     m.add_function(wrap_pyfunction!(files::convert, m)?)?;
+    m.add_function(wrap_pyfunction!(capture::capture, m)?)?;
     m.add_function(wrap_pyfunction!(images::render, m)?)?;
     m.add_function(wrap_pyfunction!(images::range_image, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate::calibrate, m)?)?;

@@ -33,6 +33,15 @@ def pantilt_bin() -> str:
     return found
 
 
+def rig_port() -> tuple[int, str]:
+    """A pseudo-terminal: the rig's end (a descriptor) and the port's path."""
+    master, slave = pty.openpty()
+    tty.setraw(slave)
+    name = os.ttyname(slave)
+    os.close(slave)
+    return master, name
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -110,10 +119,7 @@ def png_size(path: Path) -> tuple[int, int]:
 
 def test_a_foxglove_client_watches_the_room_appear(tmp_path: Path) -> None:
     lines, samples = serial_log()
-    master, slave = pty.openpty()
-    tty.setraw(slave)
-    name = os.ttyname(slave)
-    os.close(slave)
+    master, name = rig_port()
     port = free_port()
     capture = subprocess.Popen(
         [pantilt_bin(), "capture", name, "-o", "scan.ply", "--live", f"127.0.0.1:{port}",
@@ -183,3 +189,79 @@ def test_a_foxglove_client_watches_the_room_appear(tmp_path: Path) -> None:
     assert (image.width, image.height) == png_size(tmp_path / "range.png") == (61, 24)
     pixels = np.frombuffer(image.data, np.uint8).reshape(image.height, image.width, 3)
     assert (pixels.sum(axis=2) > 0).all(), "every bin of the grid holds a sample"
+
+
+def test_capture_hands_out_chunks_as_they_arrive(tmp_path: Path) -> None:
+    import pantilt
+
+    lines, samples = serial_log()
+    master, name = rig_port()
+    capture = pantilt.capture(
+        name, tmp_path / "scan.ply", log=tmp_path / "scan.log", until_idle=1.5
+    )
+    sent_all = threading.Event()
+
+    def rig() -> None:
+        t = time.time()
+        for i, line in enumerate(lines):
+            os.write(master, line)
+            wait = t + (i + 1) / 800 - time.time()
+            if wait > 0:
+                time.sleep(wait)
+        sent_all.set()
+
+    threading.Thread(target=rig, daemon=True).start()
+    points, raw, early = [], [], 0
+    for p, s in capture:
+        assert p.shape == s.shape and p.shape[1] == 3 and p.dtype == np.float32
+        points.append(p)
+        raw.append(s)
+        early += 0 if sent_all.is_set() else 1
+    os.close(master)
+    assert early >= 5, f"only {early} chunks before the scan's end: not live"
+    got, taken = np.concatenate(points), np.concatenate(raw)
+    assert len(got) == samples and np.isfinite(got).all()
+    ply = plyfile.PlyData.read(str(tmp_path / "scan.ply"))["vertex"]
+    np.testing.assert_array_equal(got, np.stack([ply["x"], ply["y"], ply["z"]], axis=1))
+    assert taken[0][1:].tolist() == [-60.0, -23.0]  # the samples as read: pan, tilt
+    assert capture.counts is not None and capture.counts.read == samples
+    assert capture.counts.bad_lines == 2
+    assert capture.ended is not None and "silent" in capture.ended
+    assert (tmp_path / "scan.log").read_bytes() == b"".join(lines)
+
+
+def test_ctrl_c_ends_a_capture_with_its_output(tmp_path: Path) -> None:
+    import signal
+    import sys
+
+    lines, _ = serial_log()
+    master, name = rig_port()
+    (tmp_path / "cap.py").write_text(
+        "import pantilt, sys\n"
+        "scan = pantilt.capture(sys.argv[1], 'scan.ply')\n"
+        "n = 0\n"
+        "try:\n"
+        "    for points, samples in scan:\n"
+        "        n += len(points)\n"
+        "        print(n, flush=True)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', scan.counts.read, scan.counts.written, scan.ended, flush=True)\n"
+    )
+    child = subprocess.Popen(
+        [sys.executable, "cap.py", name], cwd=tmp_path, stdout=subprocess.PIPE, text=True
+    )
+    assert child.stdout is not None
+    os.write(master, b"".join(lines[:200]))
+    first = child.stdout.readline()
+    assert int(first) > 0, first
+    time.sleep(0.3)
+    child.send_signal(signal.SIGINT)
+    rest = child.stdout.read()
+    child.wait(timeout=30)
+    os.close(master)
+    last = rest.strip().splitlines()[-1].split()
+    assert last[0] == "interrupted" and last[3] == "stopped", rest
+    read, written = int(last[1]), int(last[2])
+    assert read == written > 0
+    ply = plyfile.PlyData.read(str(tmp_path / "scan.ply"))["vertex"]
+    assert len(ply) == written

@@ -7,8 +7,13 @@
 //! The readers see a live input's pauses as [`std::io::ErrorKind::WouldBlock`] at a line's
 //! (a record's) start: the chunk read so far goes out, and the next read waits.
 
+#[cfg(feature = "serial")]
+mod port;
+mod scan_end;
 mod view;
 
+#[cfg(feature = "serial")]
+pub use port::{open_port, PortError};
 pub use view::{LivePoint, LiveView, Newest, LIVE_VOXEL, MAX_LIVE_POINTS};
 
 use std::collections::VecDeque;
@@ -21,7 +26,7 @@ use std::time::{Duration, Instant};
 
 use crate::backend::Backend;
 use crate::cancel::Cancel;
-use crate::convert::{self, ConvertOptions, Counts, Station};
+use crate::convert::{self, ConvertOptions, Counts, Observed, Station};
 use crate::error::Result;
 use crate::io::source::{InputFormat, Source};
 
@@ -43,6 +48,10 @@ pub struct Until {
     pub samples: Option<u64>,
     /// Once the port has sent nothing for this long (after its first byte).
     pub idle: Option<Duration>,
+    /// Once a raster scan is done: its slow axis (the one that steps once a row) has swept
+    /// its range and turns back, as a sketch that starts its next pass, or parks the servo
+    /// at its start, moves it. (A scan that just stops ends with `idle`.)
+    pub done: bool,
 }
 
 /// Why a capture ended.
@@ -56,6 +65,8 @@ pub enum Ended {
         /// The count asked for.
         samples: u64,
     },
+    /// The raster scan was done ([`Until::done`]).
+    Done,
     /// The port sent nothing for [`Until::idle`].
     Idle {
         /// Seconds of silence.
@@ -81,6 +92,7 @@ impl Ended {
         match self {
             Ended::Stopped => "stopped".to_owned(),
             Ended::Samples { samples } => format!("{samples} samples read, as asked"),
+            Ended::Done => "the scan was done (its slow axis turned back)".to_owned(),
             Ended::Idle { seconds } => format!("the port was silent for {seconds} s"),
             Ended::PortGone { port, reason } => {
                 format!("the port '{}' went away ({reason})", port.display())
@@ -453,10 +465,11 @@ pub struct Port {
 /// Captures `port` into `output` as [`convert::convert_files`] converts a scan with `opts`,
 /// writing every byte received to the port's log as it arrives, until `capture` says (or the
 /// port goes away). The outputs are committed at the end, as `convert`'s are; the log is
-/// written as it goes.
+/// written as it goes. With no `output` the points are only observed
+/// ([`ConvertOptions::observe`]).
 pub fn capture(
     port: Port,
-    output: &Path,
+    output: Option<&Path>,
     backend: &mut Backend,
     opts: &ConvertOptions,
     capture: &CaptureOptions,
@@ -499,6 +512,25 @@ pub fn capture(
             }
             if let Some(inner) = &inner {
                 inner(p);
+            }
+        }));
+    }
+    if capture.until.done {
+        // Each chunk's angles, in order, as they are converted.
+        let (inner, stop) = (
+            opts.observe.take(),
+            Tap {
+                shared: tap.shared.clone(),
+            },
+        );
+        let end = Mutex::new(scan_end::ScanEnd::default());
+        opts.observe = Some(Arc::new(move |o: &Observed<'_>| {
+            let mut end = end.lock().unwrap_or_else(|p| p.into_inner());
+            if o.samples.iter().any(|s| end.push(s.pan, s.tilt)) {
+                stop.stop(Ended::Done);
+            }
+            if let Some(inner) = &inner {
+                inner(o);
             }
         }));
     }

@@ -289,15 +289,19 @@ pub struct Convert {
     pub chunk: usize,
 }
 
-/// What ends a capture: `samples=N` or `idle=SECONDS`.
+/// What ends a capture: `samples=N`, `idle=SECONDS` or `done`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum UntilArg {
     Samples(u64),
     Idle(f64),
+    Done,
 }
 
 fn parse_until(s: &str) -> Result<UntilArg, String> {
-    let bad = || format!("'{s}' is not samples=N or idle=SECONDS");
+    let bad = || format!("'{s}' is not samples=N, idle=SECONDS or done");
+    if s.trim() == "done" {
+        return Ok(UntilArg::Done);
+    }
     let (what, value) = s.split_once('=').ok_or_else(bad)?;
     match what.trim() {
         "samples" => value
@@ -342,10 +346,11 @@ pub struct Capture {
     #[arg(long)]
     pub no_log: bool,
 
-    /// End the capture once this many samples are read (`samples=N`) or the port has been
-    /// silent this long (`idle=SECONDS`); repeatable, the first to come ends it. Ctrl-C and
-    /// the port going away end it too.
-    #[arg(long, value_name = "samples=N|idle=SECONDS", value_parser = parse_until)]
+    /// End the capture once this many samples are read (`samples=N`), the port has been
+    /// silent this long (`idle=SECONDS`), or a raster scan is done (`done`: its slow axis
+    /// swept its range and turns back, as the next pass or a parked servo moves it);
+    /// repeatable, the first to come ends it. Ctrl-C and the port going away end it too.
+    #[arg(long, value_name = "samples=N|idle=SECONDS|done", value_parser = parse_until)]
     pub until: Vec<UntilArg>,
 
     /// Text to send once the port is open (a sketch that waits for a start command); `\n`
@@ -386,6 +391,16 @@ pub struct Demo {
     /// The folder to write into (made if missing).
     #[arg(long, default_value = "pantilt-demo")]
     pub out_dir: PathBuf,
+
+    /// Instead: play the built-in room's scan into a pseudo-terminal as a hobby rig's serial
+    /// port prints it, and capture it with the live view at ADDR (default 127.0.0.1:8765):
+    /// watch it in Foxglove without hardware. Ctrl-C ends it.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub live: Option<String>,
+
+    /// With --live: the rig's samples a second.
+    #[arg(long, value_name = "HZ", default_value_t = 1500.0, requires = "live")]
+    pub rate: f64,
 
     #[command(flatten)]
     pub run: Where,

@@ -2,7 +2,7 @@
 //! shows the scan's progress as it goes, and says how it ended.
 
 use std::fs::File;
-use std::io::{IsTerminal, Read, Write as _};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -16,12 +16,6 @@ use super::convert::{open_backend, options, report};
 use super::env::Env;
 use super::inputs::load_rig;
 use super::live::Live;
-
-/// How long a read of the serial port waits before it looks whether the capture ended.
-const PORT_TIMEOUT: Duration = Duration::from_millis(100);
-
-/// How long a non-blocking FIFO's read waits when it has nothing.
-const FIFO_WAIT: Duration = Duration::from_millis(1);
 
 pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> {
     let rig = load_rig(c.rig.as_deref(), cancel)?;
@@ -51,24 +45,25 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
         Some(addr) => Some(Live::start(addr, &opts.rig, opts.frame)?),
         None => None,
     };
-    let port = open_port(&c.port, c.baud, send.as_deref())?;
+    let port = pantilt::open_port(&c.port, c.baud, send.as_deref())?;
     let log = match &log_path {
         Some(path) => Some((create_log(path)?, path.clone())),
         None => None,
     };
     let (name, baud) = (c.port.clone(), c.baud);
     let reopen: pantilt::Reopen = Box::new(move || {
-        open_port(&name, baud, send.as_deref()).map_err(|e| std::io::Error::other(format!("{e:#}")))
+        pantilt::open_port(&name, baud, send.as_deref()).map_err(std::io::Error::other)
     });
     let until = Until {
         samples: c.until.iter().find_map(|u| match u {
             UntilArg::Samples(n) => Some(*n),
-            UntilArg::Idle(_) => None,
+            _ => None,
         }),
         idle: c.until.iter().find_map(|u| match u {
             UntilArg::Idle(s) => Some(Duration::from_secs_f64(*s)),
-            UntilArg::Samples(_) => None,
+            _ => None,
         }),
+        done: c.until.contains(&UntilArg::Done),
     };
     let status = Status::new(&c.port, c.quiet);
     opts.observe = observers(
@@ -109,7 +104,7 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
     };
     let captured = pantilt::capture(
         port,
-        output,
+        Some(output),
         &mut backend,
         &opts,
         &CaptureOptions {
@@ -266,129 +261,6 @@ fn unescape(text: &str) -> Vec<u8> {
         out.extend_from_slice(mapped.encode_utf8(&mut buf).as_bytes());
     }
     out
-}
-
-/// Opens the rig's port: a serial port (raw, 8N1, at `baud`; opened exclusively), else a
-/// character device or a FIFO as a file; and sends `send` to it.
-fn open_port(path: &Path, baud: u32, send: Option<&[u8]>) -> Result<Box<dyn Read + Send>> {
-    let shown = path.display();
-    let meta = std::fs::metadata(path).map_err(|e| match e.kind() {
-        std::io::ErrorKind::NotFound => {
-            anyhow::anyhow!("the port '{shown}' does not exist (is the rig plugged in?)")
-        }
-        _ => anyhow::Error::new(e).context(format!("the port '{shown}'")),
-    })?;
-    if meta.is_dir() || meta.is_file() {
-        let what = if meta.is_dir() {
-            "a folder"
-        } else {
-            "a regular file"
-        };
-        bail!(
-            "the port '{shown}' is {what}, not a serial port, character device or FIFO{}",
-            if meta.is_file() {
-                " (a recorded log converts with `pantilt convert`)"
-            } else {
-                ""
-            }
-        );
-    }
-    #[cfg(unix)]
-    if std::os::unix::fs::FileTypeExt::is_fifo(&meta.file_type()) {
-        if send.is_some() {
-            bail!("--send: the port '{shown}' is a FIFO, which is only read");
-        }
-        return open_fifo(path);
-    }
-    match serialport::new(path.to_string_lossy(), baud)
-        .timeout(PORT_TIMEOUT)
-        .open_native()
-    {
-        Ok(mut port) => {
-            if let Some(text) = send {
-                port.write_all(text)
-                    .and_then(|()| port.flush())
-                    .with_context(|| format!("--send: writing to the port '{shown}'"))?;
-            }
-            Ok(Box::new(port))
-        }
-        Err(e) => {
-            let os = match e.kind() {
-                serialport::ErrorKind::Io(kind) => Some(kind),
-                _ => None,
-            };
-            let text = e.to_string();
-            if text.contains("Inappropriate ioctl") || text.contains("Not a typewriter") {
-                // Not a terminal: a character device read as a file.
-                if send.is_some() {
-                    bail!("--send: the port '{shown}' is not a serial port");
-                }
-                let file = File::open(path).with_context(|| format!("the port '{shown}'"))?;
-                return Ok(Box::new(file));
-            }
-            if text.contains("busy")
-                || text.contains("exclusive lock")
-                || text.contains("Resource temporarily unavailable")
-            {
-                bail!(
-                    "the port '{shown}' is busy: another program has it open (a serial monitor?)"
-                );
-            }
-            if matches!(e.kind(), serialport::ErrorKind::InvalidInput) {
-                bail!("the port '{shown}' refuses {baud} baud ({text})");
-            }
-            if os == Some(std::io::ErrorKind::PermissionDenied) || text.contains("ermission") {
-                bail!(
-                    "the port '{shown}' cannot be opened: {text} (on Linux, join the group that \
-                     owns it: `sudo usermod -aG dialout $USER`, then log in again)"
-                );
-            }
-            bail!("the port '{shown}' cannot be opened: {text}")
-        }
-    }
-}
-
-/// A FIFO, opened without waiting for a writer (there must be one already), read without
-/// blocking so that the capture can end while its writer is silent.
-#[cfg(unix)]
-fn open_fifo(path: &Path) -> Result<Box<dyn Read + Send>> {
-    let shown = path.display();
-    let mut options = std::fs::OpenOptions::new();
-    options.read(true);
-    // O_NONBLOCK (Linux's value): elsewhere the open waits for a writer, and reads block.
-    #[cfg(target_os = "linux")]
-    std::os::unix::fs::OpenOptionsExt::custom_flags(&mut options, 0o4000);
-    let mut file = options
-        .open(path)
-        .with_context(|| format!("the port '{shown}'"))?;
-    let mut first = vec![0u8; 64 << 10];
-    let n = match file.read(&mut first) {
-        Ok(0) => {
-            bail!("the FIFO '{shown}' has no writer: start the program that writes to it first")
-        }
-        Ok(n) => n,
-        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => 0,
-        Err(e) => return Err(anyhow::Error::new(e).context(format!("the port '{shown}'"))),
-    };
-    first.truncate(n);
-    Ok(Box::new(std::io::Cursor::new(first).chain(Fifo(file))))
-}
-
-/// A non-blocking FIFO whose empty reads wait a moment (the tap reads again).
-#[cfg(unix)]
-struct Fifo(File);
-
-#[cfg(unix)]
-impl Read for Fifo {
-    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        match self.0.read(buf) {
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                std::thread::sleep(FIFO_WAIT);
-                Err(e)
-            }
-            other => other,
-        }
-    }
 }
 
 /// The live status line: samples, their rate, the newest sample's angles and distance.

@@ -57,9 +57,12 @@ fn demo_rig_toml(rig: &Rig) -> String {
     )
 }
 
-pub fn run(d: Demo, env: &Env, cancel: &Cancel) -> Result<()> {
+pub fn run(d: Demo, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> {
     std::fs::create_dir_all(&d.out_dir)
         .with_context(|| format!("cannot make the folder '{}'", d.out_dir.display()))?;
+    if let Some(addr) = &d.live {
+        return live(&d, addr, env, cancel, stop);
+    }
     let rig = demo_rig();
     let scene = Scene::default();
     let scan = RasterScan::default();
@@ -224,4 +227,99 @@ fn calibration(d: &Demo, cancel: &Cancel) -> Result<()> {
         start_file.display()
     );
     Ok(())
+}
+
+/// `demo --live`: the built-in room's scan, a degree a step, printed as a hobby rig's sketch
+/// prints it (a banner, a header, `pan,tilt,distance` lines) into a pseudo-terminal at
+/// `d.rate` lines a second, and captured from its other end with the live view, as a user
+/// would capture a rig: `pantilt capture PORT --rig rig.toml -o live.ply --live ADDR`.
+#[cfg(unix)]
+fn live(d: &Demo, addr: &str, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> {
+    use clap::Parser;
+    use std::io::Write;
+
+    if !(d.rate.is_finite() && d.rate > 0.0) {
+        anyhow::bail!("--rate {}: give the samples a second, above 0", d.rate);
+    }
+    let rig = demo_rig();
+    let scan = RasterScan {
+        step: 1.0,
+        ..RasterScan::default()
+    };
+    let samples = scan.scan(&rig, &Scene::default());
+    let rig_file = d.out_dir.join("rig.toml");
+    write_whole(&rig_file, demo_rig_toml(&rig).as_bytes())?;
+    let (mut rig_end, port_end) =
+        serialport::TTYPort::pair().context("--live: a pseudo-terminal for the demo's rig")?;
+    let port = serialport::SerialPort::name(&port_end).context("the pseudo-terminal's name")?;
+    let mut lines = vec![
+        "pantilt demo rig: a room with a box in it, scanned a degree a step\n".to_owned(),
+        "pan,tilt,distance\n".to_owned(),
+    ];
+    lines.extend(
+        samples
+            .iter()
+            .map(|s| format!("{},{},{:.3}\n", s.pan, s.tilt, s.distance)),
+    );
+    let rate = d.rate;
+    // The rig: writes until every line is out, or nobody has read for a while (the capture
+    // ended). Its end of the port stays open meanwhile (its closing would be an unplug), and
+    // so does this end until the capture has it.
+    let player = std::thread::spawn(move || {
+        let _open = port_end;
+        let start = Instant::now();
+        for (i, line) in lines.iter().enumerate() {
+            let (mut at, stuck) = (0, Instant::now());
+            let line = line.as_bytes();
+            while at < line.len() {
+                match rig_end.write(&line[at..]) {
+                    Ok(n) => at += n,
+                    Err(_) if stuck.elapsed() < std::time::Duration::from_secs(10) => {}
+                    Err(_) => return,
+                }
+            }
+            let due = std::time::Duration::from_secs_f64(i as f64 / rate);
+            if let Some(wait) = due.checked_sub(start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        // Held open until the capture has read it all (it ends at the sample count).
+        std::thread::sleep(std::time::Duration::from_secs(3600));
+    });
+    println!(
+        "pantilt demo: playing {} samples at {rate} a second into {port} (about {:.0} s), as a \
+         rig's serial port prints them",
+        samples.len(),
+        samples.len() as f64 / rate
+    );
+    let out = d.out_dir.join("live.ply");
+    let count = format!("samples={}", samples.len());
+    let backend = d.run.backend.to_string();
+    let argv = [
+        "pantilt".as_ref(),
+        "capture".as_ref(),
+        port.as_ref(),
+        "--rig".as_ref(),
+        rig_file.as_os_str(),
+        "-o".as_ref(),
+        out.as_os_str(),
+        "--no-log".as_ref(),
+        "--live".as_ref(),
+        addr.as_ref(),
+        "--until".as_ref(),
+        count.as_ref(),
+        "--backend".as_ref(),
+        backend.as_ref(),
+    ];
+    let super::args::Command::Capture(c) = super::args::Cli::try_parse_from(argv)?.command else {
+        unreachable!("parsed as a capture")
+    };
+    let result = super::capture::run(c, env, cancel, stop);
+    drop(player); // detached: it ends with the process
+    result
+}
+
+#[cfg(not(unix))]
+fn live(_: &Demo, _: &str, _: &Env, _: &Cancel, _: &Cancel) -> Result<()> {
+    anyhow::bail!("demo --live plays its scan into a pseudo-terminal, which needs a Unix system")
 }

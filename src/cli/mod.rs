@@ -41,7 +41,12 @@ pub fn main() -> ExitCode {
     let env = Env::read();
     let cancel = pantilt::Cancel::new();
     // A capture's first signal ends it as the port's end would (its outputs written).
-    let stop = matches!(cli.command, Command::Capture(_)).then(pantilt::Cancel::new);
+    let capturing = match &cli.command {
+        Command::Capture(_) => true,
+        Command::Demo(d) => d.live.is_some(),
+        _ => false,
+    };
+    let stop = capturing.then(pantilt::Cancel::new);
     watch_signals(&cancel, stop.clone());
     let hints = hints::Context::of(&cli.command);
     let result = match cli.command {
@@ -52,7 +57,7 @@ pub fn main() -> ExitCode {
         Command::RangeImage(r) => range_image::run(r, &cancel),
         Command::Calibrate(c) => calibrate::run(c, &cancel),
         Command::Register(r) => register::run(r, &cancel),
-        Command::Demo(d) => demo::run(d, &env, &cancel),
+        Command::Demo(d) => demo::run(d, &env, &cancel, &stop.unwrap_or_default()),
         Command::Adapters => adapters::run(&env),
         Command::Bench(b) => bench::run(b, &env),
     };

@@ -192,6 +192,25 @@ impl std::fmt::Debug for Sink {
     }
 }
 
+/// A sink that writes nothing: a capture watched, not recorded (its chunks observed, its raw
+/// log kept).
+pub(crate) struct Discard;
+
+impl PointSink for Discard {
+    fn path(&self) -> &Path {
+        Path::new("")
+    }
+    fn fields(&self) -> &[Field] {
+        &[]
+    }
+    fn write(&mut self, _: &Batch) -> Result<()> {
+        Ok(())
+    }
+    fn finish(self: Box<Self>) -> Result<(SinkReport, Vec<Staged>)> {
+        Ok((SinkReport::default(), Vec::new()))
+    }
+}
+
 /// What a sink did besides writing the points.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub(crate) struct SinkReport {
