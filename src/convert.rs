@@ -188,6 +188,8 @@ pub struct Observed<'a> {
     pub intensity: Option<&'a [f32]>,
     /// Where the run is after the chunk.
     pub progress: Progress,
+    /// The last bad line skipped so far, if any.
+    pub last_bad_line: Option<&'a BadLine>,
 }
 
 /// A [`ConvertOptions::observe`] callback. Shared, so options holding one can be cloned.
@@ -697,6 +699,7 @@ impl Job<'_> {
                     points: &batch.points,
                     intensity: chunk.intensity.as_deref(),
                     progress,
+                    last_bad_line: chunks.last_bad_line(),
                 });
             }
             if to_writer.send(ToWriter::Batch(batch)).is_err() {

@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use crate::cancel::Cancel;
 use crate::error::{Error, Result};
-use crate::io::source::{Chunk, ReadReport, SampleSource, Source};
+use crate::io::source::{BadLine, Chunk, ReadReport, SampleSource, Source};
 use crate::rig::{HeaderUnits, Rig, UnitsUsed};
 use crate::sample::{Place, Sample, Sweep};
 
@@ -88,8 +88,8 @@ impl SourceInfo {
 
 enum Msg {
     Open(SourceInfo),
-    /// A chunk, the bytes consumed and the bad lines skipped after it.
-    Chunk(Chunk, u64, u64),
+    /// A chunk, the bytes consumed, and the bad lines skipped after it with the last one.
+    Chunk(Chunk, u64, u64, Option<BadLine>),
     /// The input is done; what the source saw besides samples.
     Done(ReadReport),
     Failed(Error),
@@ -108,6 +108,8 @@ pub(crate) struct Chunks {
     units: Option<UnitsUsed>,
     /// Samples handed out so far.
     read: u64,
+    /// The last bad line skipped so far.
+    last_bad_line: Option<BadLine>,
 }
 
 impl Chunks {
@@ -152,11 +154,10 @@ impl Chunks {
                         return;
                     }
                     Ok(_) => {
-                        let bad = source.report().bad_lines;
-                        if tx
-                            .send(Msg::Chunk(chunk, source.bytes_read(), bad))
-                            .is_err()
-                        {
+                        let report = source.report();
+                        let (bytes, bad) = (source.bytes_read(), report.bad_lines);
+                        let msg = Msg::Chunk(chunk, bytes, bad, report.last_bad_line);
+                        if tx.send(msg).is_err() {
                             return;
                         }
                     }
@@ -175,6 +176,7 @@ impl Chunks {
             report: None,
             units: None,
             read: 0,
+            last_bad_line: None,
         }
     }
 
@@ -233,7 +235,8 @@ impl Chunks {
     pub(crate) fn next_chunk(&mut self) -> Result<Option<(Chunk, Progress)>> {
         self.info()?;
         match self.recv()? {
-            Some(Msg::Chunk(chunk, bytes, bad_lines)) => {
+            Some(Msg::Chunk(chunk, bytes, bad_lines, last_bad)) => {
+                self.last_bad_line = last_bad;
                 self.read += chunk.samples.len() as u64;
                 let progress = Progress {
                     samples: self.read,
@@ -255,6 +258,11 @@ impl Chunks {
     /// once [`Chunks::next_chunk`] has said the input is done.
     pub(crate) fn report(&self) -> ReadReport {
         self.report.clone().unwrap_or_default()
+    }
+
+    /// The last bad line skipped up to the chunk last handed out.
+    pub(crate) fn last_bad_line(&self) -> Option<&BadLine> {
+        self.last_bad_line.as_ref()
     }
 
     /// Hands a chunk back for the reader to fill again.

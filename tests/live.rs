@@ -59,6 +59,10 @@ pub fn trials() -> Vec<common::Trial> {
             "until_done_ends_a_raster_within_a_row_of_its_end",
             until_done_ends_a_raster_within_a_row_of_its_end,
         ),
+        common::cpu(
+            "a_wrong_baud_is_named_as_the_likely_cause",
+            a_wrong_baud_is_named_as_the_likely_cause,
+        ),
         common::cpu("the_live_demo_plays_and_captures_its_room", the_live_demo),
         common::cpu(
             "bad_ports_are_refused_before_anything_is_written",
@@ -640,6 +644,49 @@ fn the_live_demo() {
     assert_eq!(points.len(), 361 * 121);
     assert!(
         err.contains(&format!("{} samples read, as asked", 361 * 121)),
+        "{err}"
+    );
+}
+
+/// Bytes a port read at the wrong speed gives: framing noise with the odd newline.
+fn wrong_baud_noise(rng: &mut StdRng, n: usize) -> Vec<Vec<u8>> {
+    (0..n)
+        .map(|_| {
+            let mut line: Vec<u8> = (0..rng.random_range(5..30))
+                .map(|_| [0x80, 0xfe, 0xf0, 0x30, 0x2c, 0xe0, 0x9f, 0x00][rng.random_range(0..8)])
+                .collect();
+            line.push(b'\n');
+            line
+        })
+        .collect()
+}
+
+fn a_wrong_baud_is_named_as_the_likely_cause() {
+    let (mut rng, _) = rng("a_wrong_baud_is_named_as_the_likely_cause");
+    let dir = tempfile::tempdir().unwrap();
+    // All noise: no header ever comes, and the error says why that may be.
+    let (mut master, path) = port();
+    let p = path.to_str().unwrap();
+    let running = start(&[p, "-o", "scan.ply", "--until", "idle=1"], dir.path());
+    let noise = wrong_baud_noise(&mut rng, 200);
+    replay(&mut master, &noise, 5000.0);
+    let (ok, err) = running.finish();
+    assert!(
+        !ok && err.contains("serial port read at the wrong speed"),
+        "{err}"
+    );
+    // The sketch's header came at the right speed after a reset, the rest at the wrong one:
+    // as many bad lines as samples, and the hint says which flag to check.
+    let (mut master, path) = port();
+    let p = path.to_str().unwrap();
+    let running = start(&[p, "-o", "again.ply", "--until", "idle=1"], dir.path());
+    let mut lines = vec![b"pan,tilt,distance\n".to_vec(), b"1,2,3\n".to_vec()];
+    lines.extend(wrong_baud_noise(&mut rng, 50));
+    replay(&mut master, &lines, 5000.0);
+    let (ok, err) = running.finish();
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("read 1,") && err.contains("is 115200 baud the sketch's"),
         "{err}"
     );
 }

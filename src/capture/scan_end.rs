@@ -55,9 +55,23 @@ impl ScanEnd {
     /// The slow axis has turned after stepping through rows, while the fast one moved at
     /// least [`FAST_RATIO`] times as often.
     pub(crate) fn done(&self) -> bool {
-        let [a, b] = self.axes;
-        let (slow, fast) = if a.moves <= b.moves { (a, b) } else { (b, a) };
+        let (slow, fast) = self.slow_fast();
         slow.turned && slow.moves > MIN_ROWS && fast.moves >= FAST_RATIO * slow.moves
+    }
+
+    /// Rows so far (the slow axis's positions), once the fast axis shows it is a raster.
+    pub(crate) fn rows(&self) -> Option<u64> {
+        let (slow, fast) = self.slow_fast();
+        (slow.moves > 0 && fast.moves >= FAST_RATIO * slow.moves).then_some(slow.moves + 1)
+    }
+
+    fn slow_fast(&self) -> (Axis, Axis) {
+        let [a, b] = self.axes;
+        if a.moves <= b.moves {
+            (a, b)
+        } else {
+            (b, a)
+        }
     }
 }
 
@@ -90,6 +104,7 @@ mod tests {
             for (i, &(p, t)) in pass.iter().enumerate() {
                 assert!(!end.push(p, t), "one_way {one_way}: done at {i}");
             }
+            assert_eq!(end.rows(), Some(12));
             // The next pass starts again at the top.
             assert!(end.push(pass[0].0, pass[0].1), "one_way {one_way}");
         }

@@ -5,6 +5,7 @@
 
 use std::collections::{HashMap, HashSet};
 
+use super::scan_end::ScanEnd;
 use crate::convert::{Frame, Observed};
 use crate::depth_image::DepthImage;
 use crate::range_image::{AngleGrid, Grid};
@@ -63,6 +64,8 @@ pub struct LiveView {
     bins: HashMap<(i64, i64), f32>,
     samples: u64,
     newest: Option<Newest>,
+    /// The scan's rows so far, where it is a raster.
+    pattern: ScanEnd,
 }
 
 impl LiveView {
@@ -84,6 +87,7 @@ impl LiveView {
             bins: HashMap::new(),
             samples: 0,
             newest: None,
+            pattern: ScanEnd::default(),
         }
     }
 
@@ -95,6 +99,7 @@ impl LiveView {
         let mut points = o.points.iter();
         let mut newest_point = None;
         for (i, s) in o.samples.iter().enumerate() {
+            self.pattern.push(s.pan, s.tilt);
             let valid = self.rig.classify(s).is_none();
             let p = if every || valid { points.next() } else { None };
             newest_point = None;
@@ -173,6 +178,11 @@ impl LiveView {
         self.voxels.as_ref().map(|_| self.voxel)
     }
 
+    /// Rows of a raster scan so far (the slow axis's positions), once the scan shows one.
+    pub fn rows(&self) -> Option<u64> {
+        self.pattern.rows()
+    }
+
     /// Samples taken, valid or not.
     pub fn samples(&self) -> u64 {
         self.samples
@@ -233,6 +243,7 @@ mod tests {
             points: &points,
             intensity: None,
             progress: Progress::default(),
+            last_bad_line: None,
         });
         assert_eq!(view.samples(), 10_000);
         assert!(view.points().len() <= 1000);

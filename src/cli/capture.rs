@@ -139,6 +139,14 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
         );
     }
     report(&captured.counts, &read, &c.write, c.quiet, t, &backend)?;
+    let counts = &captured.counts;
+    if !c.quiet && counts.bad_lines > 0 && counts.bad_lines >= counts.read {
+        eprintln!(
+            "pantilt: hint: as many bad lines as samples: is {} baud the sketch's \
+             `Serial.begin` speed? (--baud)",
+            c.baud
+        );
+    }
     if !c.quiet {
         if let Some(log) = &log_path {
             eprintln!(

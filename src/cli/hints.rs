@@ -139,6 +139,12 @@ impl Context {
                      without its unit"
                         .into()
                 }
+                // Bytes that are not text where a header should be: a serial port read at
+                // the wrong speed gives nothing else.
+                TextError::NotText { .. } => "bytes that are not text: raw records (give \
+                     --layout), or a serial port read at the wrong speed (capture's --baud must \
+                     be the sketch's `Serial.begin` speed)"
+                    .into(),
                 TextError::Columns(_) if !self.columns => {
                     "rename the header's columns, or say which is which with --column ROLE=NAME"
                         .into()

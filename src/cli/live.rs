@@ -46,6 +46,7 @@ const STATUS_SCHEMA: &str = r#"{"type":"object","properties":{
 "samples":{"type":"integer"},"samples_per_second":{"type":"number"},
 "points":{"type":"integer"},"voxel":{"type":["number","null"]},
 "bytes":{"type":"integer"},"bad_lines":{"type":"integer"},
+"last_bad_line":{"type":["string","null"]},"rows":{"type":["integer","null"]},
 "pan":{"type":["number","null"]},"tilt":{"type":["number","null"]},
 "distance":{"type":["number","null"]},"port":{"type":"string"},
 "range_image":{"type":["array","null"]}}}"#;
@@ -55,6 +56,7 @@ const STATUS_SCHEMA: &str = r#"{"type":"object","properties":{
 pub struct PortState {
     pub bytes: u64,
     pub bad_lines: u64,
+    pub last_bad_line: Option<String>,
     /// "open", "gone", "waiting", "ended".
     pub port: &'static str,
 }
@@ -160,6 +162,9 @@ impl Live {
             let mut port = lock(&shared.port);
             port.bytes = o.progress.bytes;
             port.bad_lines = o.progress.bad_lines;
+            if let Some(b) = o.last_bad_line {
+                port.last_bad_line = Some(b.to_string());
+            }
             shared.changed.store(true, Ordering::Relaxed);
         })
     }
@@ -249,6 +254,7 @@ fn publish(shared: &Shared, channels: &Channels, rig: &Rig) {
         }
     }
     let (points, samples, voxel) = (view.points().len(), view.samples(), view.voxel());
+    let rows = view.rows();
     let (origin, newest, range_image) = (view.origin(), view.newest(), view.range_image());
     drop(view);
     let port = lock(&shared.port).clone();
@@ -324,6 +330,8 @@ fn publish(shared: &Shared, channels: &Channels, rig: &Rig) {
         "voxel": voxel,
         "bytes": port.bytes,
         "bad_lines": port.bad_lines,
+        "last_bad_line": port.last_bad_line,
+        "rows": rows,
         "pan": newest.map(|n| n.pan),
         "tilt": newest.map(|n| n.tilt),
         "distance": newest.map(|n| n.distance),

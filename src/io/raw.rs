@@ -461,17 +461,19 @@ impl RawSource {
             });
         }
         self.report.bad_lines += 1;
+        let RawError::BeyondF32 { offset, .. } = source else {
+            unreachable!("only values are bad records")
+        };
+        let bad = BadLine {
+            path: self.path.clone(),
+            place: Place::Byte(offset),
+            content: String::new(),
+            reason: source.to_string(),
+        };
         if self.report.bad_line_examples.len() < BAD_LINE_EXAMPLES {
-            let RawError::BeyondF32 { offset, .. } = source else {
-                unreachable!("only values are bad records")
-            };
-            self.report.bad_line_examples.push(BadLine {
-                path: self.path.clone(),
-                place: Place::Byte(offset),
-                content: String::new(),
-                reason: source.to_string(),
-            });
+            self.report.bad_line_examples.push(bad.clone());
         }
+        self.report.last_bad_line = Some(bad);
         Ok(())
     }
 

@@ -534,6 +534,8 @@ pub struct ReadReport {
     pub bad_lines: u64,
     /// The first [`BAD_LINE_EXAMPLES`] of them.
     pub bad_line_examples: Vec<BadLine>,
+    /// The last of them (a live view shows it).
+    pub last_bad_line: Option<BadLine>,
     /// Lines equal to the header, skipped (the header printed again before a run).
     pub repeated_headers: u64,
     /// Lines of text before the header that name no column of a scan (a sketch's banner or

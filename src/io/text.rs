@@ -1232,18 +1232,20 @@ impl TextSource {
             return Err(reason.into());
         }
         self.report.bad_lines += 1;
-        if self.report.bad_line_examples.len() < BAD_LINE_EXAMPLES {
-            let mut quoted: String = content.chars().take(QUOTED).collect();
-            if quoted.len() < content.len() {
-                quoted += "...";
-            }
-            self.report.bad_line_examples.push(BadLine {
-                path: self.path.clone(),
-                place: Place::Line(self.line),
-                content: quoted,
-                reason: reason.to_string(),
-            });
+        let mut quoted: String = content.chars().take(QUOTED).collect();
+        if quoted.len() < content.len() {
+            quoted += "...";
         }
+        let bad = BadLine {
+            path: self.path.clone(),
+            place: Place::Line(self.line),
+            content: quoted,
+            reason: reason.to_string(),
+        };
+        if self.report.bad_line_examples.len() < BAD_LINE_EXAMPLES {
+            self.report.bad_line_examples.push(bad.clone());
+        }
+        self.report.last_bad_line = Some(bad);
         Ok(())
     }
 }
