@@ -92,6 +92,10 @@ struct Scan {
 struct Shifts {
     pan: [(f64, f64); 4],
     tilt: [(f64, f64); 4],
+    /// The scales' changes, radians per raw unit: each sample's angle moves by its raw value
+    /// times these.
+    pan_scale: f64,
+    tilt_scale: f64,
 }
 
 /// The least cosine of the incidence at which a point counts: at grazing angles a range error
@@ -149,10 +153,40 @@ pub(super) fn run(
     // more than the noise.
     let observable: Vec<Term> = Term::ALL
         .into_iter()
+        .filter(|t| Term::DEFAULT.contains(t) || terms.contains(t))
         .filter(|t| t.backlash_axis().is_none_or(|axis| seen[axis]))
         .collect();
     let mut terms = terms.to_vec();
     let mut unseen = Vec::new();
+    // The refusal of the first fit whose passes did not settle, and the terms kept since for
+    // that: a fit without them must succeed, or that refusal is the answer (a fit of fewer
+    // terms refused for what they bend says less than why the first did not settle).
+    let mut unsettled: Option<(crate::Error, Vec<&'static str>)> = None;
+    let refuse = |e: crate::Error, unsettled: &mut Option<(crate::Error, Vec<&'static str>)>| {
+        match unsettled.take() {
+            None => e,
+            Some((first, dropped)) => match first {
+                crate::Error::Calibration(CalibrationError::NotConverged {
+                    why,
+                    used,
+                    samples,
+                    next,
+                }) => CalibrationError::NotConverged {
+                    why,
+                    used,
+                    samples,
+                    next: format!(
+                        "{next} (kept at the start's values, {} left a fit that was refused \
+                         too: {})",
+                        dropped.join(", "),
+                        short(&e)
+                    ),
+                }
+                .into(),
+                first => first,
+            },
+        }
+    };
     loop {
         if terms.is_empty() {
             let why: Vec<String> = kept
@@ -170,13 +204,49 @@ pub(super) fn run(
             .iter()
             .all(|t| terms.contains(t) || unseen.contains(t));
         let mut fit = Fit::new(&scan, &start_frame, &terms)?;
-        let blind = fit.passes(opts).map_err(|e| {
+        let hint = |e| {
             if all_free {
                 e
             } else {
                 subset_hint(e, &observable, &terms, start)
             }
-        })?;
+        };
+        let blind = match fit.passes(opts, local) {
+            Ok(Passes::Settled) => None,
+            Ok(Passes::Blind(k)) => Some(k),
+            Ok(Passes::Unsettled { moved, error }) => {
+                // The terms that moved between the passes are kept at the start's values and
+                // the others fitted without them, as terms the planes cannot see are: a real
+                // room's planes fix a backlash but not brackets and a range bias that a
+                // servo's scale error bends them as much as (measured on real scans).
+                let error = hint(error);
+                if moved.len() == terms.len() {
+                    return Err(refuse(error, &mut unsettled));
+                }
+                drop(fit);
+                let dropped = &mut unsettled.get_or_insert_with(|| (error, Vec::new())).1;
+                for m in moved.iter().rev() {
+                    let t = terms.remove(m.term);
+                    unseen.push(t);
+                    dropped.push(t.key());
+                    kept.push(KeptTerm {
+                        term: t,
+                        value: t.get(start),
+                        sigma: Some(m.sigma),
+                        why: format!(
+                            "two passes of plane search and fit put it at {:.4} then {:.4} {} \
+                             (sigma {:.1e}): the room's planes do not settle it",
+                            m.then,
+                            m.now,
+                            t.unit(start),
+                            m.sigma
+                        ),
+                    });
+                }
+                continue;
+            }
+            Err(e) => return Err(refuse(hint(e), &mut unsettled)),
+        };
         // The term least pinned down, if any is beyond what is trusted, is kept and the
         // others fitted without it: a term the planes cannot see wanders (beyond any bracket,
         // even) and bends the others' values.
@@ -203,14 +273,12 @@ pub(super) fn run(
             // The fit must leave no more than the noise, a subset's too: terms fixed wrong
             // leave their bending, which the fitted ones take up (a floor's ty 30 cm off,
             // its sigma 9 mm from points 58 mm off their planes that agree to 3 mm).
-            fit.check_converged(local).map_err(|e| {
-                if all_free {
-                    e
-                } else {
-                    subset_hint(e, &observable, &terms, start)
-                }
-            })?;
-            return fit.report(start, kept, local);
+            if let Err(e) = fit.check_converged(local) {
+                return Err(refuse(hint(e), &mut unsettled));
+            }
+            return fit
+                .report(start, kept, local)
+                .map_err(|e| refuse(e, &mut unsettled));
         };
         let (nplanes, spread) = (fit.nplanes, spread(&fit.planes));
         drop(fit);
@@ -234,6 +302,14 @@ pub(super) fn run(
                 spread
             ),
         });
+    }
+}
+
+/// A later refusal, said after the first: its reason without what to do next.
+fn short(e: &crate::Error) -> String {
+    match e {
+        crate::Error::Calibration(CalibrationError::NotConverged { why, .. }) => why.clone(),
+        e => e.to_string(),
     }
 }
 
@@ -299,6 +375,33 @@ fn buffer<T: Clone>(n: usize, value: T) -> Result<Vec<T>> {
     Ok(v)
 }
 
+/// Sigmas two passes may differ by and agree. Not one: in a sparse scan (800 samples) a few
+/// samples that change planes between passes move a term by about a sigma, and a fit that
+/// settled on pieces of the room moves by many.
+const AGREE: f64 = 2.0;
+
+/// How the passes of plane search and fit ended.
+enum Passes {
+    /// Two passes agreed.
+    Settled,
+    /// The first round showed the planes cannot see this term (its index).
+    Blind(usize),
+    /// The last two passes disagreed: the terms that moved by more than they may (the one
+    /// that moved most at least), and the refusal if no fit of fewer terms settles either.
+    Unsettled {
+        moved: Vec<Moved>,
+        error: crate::Error,
+    },
+}
+
+/// A term that moved between two passes: its index, from `then` to `now`, `sigma` its sigma.
+struct Moved {
+    term: usize,
+    then: f64,
+    now: f64,
+    sigma: f64,
+}
+
 /// The state of the fit.
 struct Fit<'a> {
     scan: &'a Scan,
@@ -355,12 +458,8 @@ impl<'a> Fit<'a> {
     /// A term the first round already shows the planes cannot see (a sigma ten times what is
     /// trusted) stops the passes: it is returned, to be kept and the others fitted without
     /// it, before it wanders and bends the cloud past finding its planes again.
-    fn passes(&mut self, opts: &CalibrateOptions) -> Result<Option<usize>> {
+    fn passes(&mut self, opts: &CalibrateOptions, local: f64) -> Result<Passes> {
         const PASSES: usize = 3;
-        // Sigmas two passes may differ by and agree. Not one: in a sparse scan (800 samples)
-        // a few samples that change planes between passes move a term by about a sigma, and a
-        // fit that settled on pieces of the room moves by many.
-        const AGREE: f64 = 2.0;
         let min_points = (self.scan.samples.len() / 50).max(MIN_PLANE_POINTS);
         let rounds = |pass: usize| if pass == 0 { 3 } else { 2 };
         let total: usize = (0..2).map(rounds).sum();
@@ -397,7 +496,7 @@ impl<'a> Fit<'a> {
                         .filter(|(_, r)| r.is_nan() || *r > 10.0)
                         .max_by(|a, b| a.1.total_cmp(&b.1));
                     if let Some((k, _)) = blind {
-                        return Ok(Some(k));
+                        return Ok(Passes::Blind(k));
                     }
                 }
                 tau = (6.0 * self.noise).max(0.005).min(tau);
@@ -408,21 +507,7 @@ impl<'a> Fit<'a> {
                     break;
                 }
                 if pass + 1 == PASSES {
-                    let side_by_side: Vec<String> = self
-                        .terms
-                        .iter()
-                        .zip(before.iter().zip(&self.theta))
-                        .map(|(t, (a, b))| {
-                            format!("{} {a:.4} then {b:.4} {}", t.key(), t.unit(self.start))
-                        })
-                        .collect();
-                    return Err(self.not_converged(format!(
-                        "two passes of plane search and fit still disagree by {moved:.1} sigma \
-                         ({}; {} planes, the points {:.1} mm from them)",
-                        side_by_side.join(", "),
-                        self.nplanes,
-                        self.noise * 1e3
-                    )));
+                    return Ok(self.unsettled(before, moved, local));
                 }
             }
             previous = Some(self.theta.clone());
@@ -430,7 +515,71 @@ impl<'a> Fit<'a> {
         if let Some(p) = &opts.progress {
             p(total, total);
         }
-        Ok(None)
+        Ok(Passes::Settled)
+    }
+
+    /// The passes' outcome when the last two disagree (`before` the one before, `moved` the
+    /// largest change in sigmas): the term that moved most, and the refusal if no fit settles.
+    /// What to try next follows from the figures: points much farther from their planes than
+    /// neighbouring samples from each other say the planes are not the room's (a start far
+    /// off, or an error no term models bending them); points as near as the noise allows say
+    /// the planes are the room's but do not fix these terms together.
+    fn unsettled(&self, before: &[f64], moved: f64, local: f64) -> Passes {
+        let sigma = |k: usize| {
+            self.covariance
+                .as_ref()
+                .map_or(f64::INFINITY, |c| c[(k, k)].max(0.0).sqrt())
+        };
+        let side_by_side: Vec<String> = self
+            .terms
+            .iter()
+            .zip(before.iter().zip(&self.theta))
+            .map(|(t, (a, b))| format!("{} {a:.4} then {b:.4} {}", t.key(), t.unit(self.start)))
+            .collect();
+        let next = if self.noise > FLAT * local {
+            format!(
+                "the points lie {:.1} mm from their planes where neighbouring samples agree to \
+                 {:.1} mm: the start rig is too far off for its planes to be found, or an error \
+                 no term models (a servo's scale, a skipped step) bends them; start from a \
+                 nearer rig, or fit fewer terms (--fit)",
+                self.noise * 1e3,
+                local * 1e3
+            )
+        } else {
+            format!(
+                "the points lie {:.1} mm from their planes, as near as the noise ({:.1} mm) \
+                 allows: the planes are the room's, but too few or too alike to fix these terms \
+                 together; fit fewer (--fit), or give the unsettled ones in the start rig",
+                self.noise * 1e3,
+                local * 1e3
+            )
+        };
+        let mut error = self.not_converged(format!(
+            "two passes of plane search and fit still disagree by {moved:.1} sigma ({}; {} \
+             planes, the points {:.1} mm from them)",
+            side_by_side.join(", "),
+            self.nplanes,
+            self.noise * 1e3
+        ));
+        if let crate::Error::Calibration(CalibrationError::NotConverged { next: n, .. }) =
+            &mut error
+        {
+            *n = next;
+        }
+        let by = |k: usize| (self.theta[k] - before[k]).abs() / sigma(k).max(1e-12);
+        let worst = (0..self.terms.len())
+            .max_by(|&a, &b| by(a).total_cmp(&by(b)))
+            .unwrap_or(0);
+        let moved = (0..self.terms.len())
+            .filter(|&k| k == worst || by(k) > AGREE)
+            .map(|k| Moved {
+                term: k,
+                then: before[k],
+                now: self.theta[k],
+                sigma: sigma(k),
+            })
+            .collect();
+        Passes::Unsettled { moved, error }
     }
 
     /// Each term's sigma from the fit's covariance: infinite for a term the planes say nothing
@@ -559,9 +708,25 @@ impl<'a> Fit<'a> {
     fn beam(&self, i: usize, shifts: &Shifts) -> (Vector3<f64>, f64, f64) {
         let [ca0, sa0, cb0, sb0] = self.scan.trig[i].map(f64::from);
         let w = self.scan.sweeps[i];
-        let (sd, cd) = shifts.pan[w.pan() as usize];
+        // The sweep's shift, and a scale's, which each sample's raw angle sets.
+        let turn = |(s, c): (f64, f64), by_scale: f64| {
+            if by_scale == 0.0 {
+                (s, c)
+            } else {
+                let (s2, c2) = by_scale.sin_cos();
+                (s * c2 + c * s2, c * c2 - s * s2)
+            }
+        };
+        let sample = &self.scan.samples[i];
+        let (sd, cd) = turn(
+            shifts.pan[w.pan() as usize],
+            shifts.pan_scale * sample.pan as f64,
+        );
         let (ca, sa) = (ca0 * cd - sa0 * sd, sa0 * cd + ca0 * sd);
-        let (sd, cd) = shifts.tilt[w.tilt() as usize];
+        let (sd, cd) = turn(
+            shifts.tilt[w.tilt() as usize],
+            shifts.tilt_scale * sample.tilt as f64,
+        );
         let (cb, sb) = (cb0 * cd - sb0 * sd, sb0 * cd + cb0 * sd);
         (Vector3::new(ca * cb, sa * cb, sb), ca, sa)
     }
@@ -596,6 +761,8 @@ impl<'a> Fit<'a> {
                 self.change(theta, Term::TiltBacklash),
                 self.start.tilt_scale,
             ),
+            pan_scale: self.change(theta, Term::PanScale) * to_rad,
+            tilt_scale: self.change(theta, Term::TiltScale) * to_rad,
         }
     }
 
@@ -691,7 +858,7 @@ impl<'a> Fit<'a> {
     /// noise the scan itself shows; in a subset, what the terms not fitted bend), or a term
     /// outside any physical bracket.
     fn check_converged(&self, local: f64) -> Result<()> {
-        if self.noise > 2.5 * local {
+        if self.noise > FLAT * local {
             return Err(self.not_converged(format!(
                 "its points lie {:.1} mm from their planes (robust sigma) where neighbouring \
                  samples agree to {:.1} mm",
@@ -854,7 +1021,7 @@ impl<'a> Fit<'a> {
         let m = self.terms.len();
         let np = self.nplanes;
         let planes = &self.planes;
-        // Fixed-size blocks (at most six terms; the unused rows stay zero), so that the
+        // Fixed-size blocks (at most eight terms; the unused rows stay zero), so that the
         // sums over a million points allocate nothing.
         const M: usize = Term::ALL.len();
         #[derive(Clone)]
@@ -924,6 +1091,9 @@ impl<'a> Fit<'a> {
                             Term::TiltBacklash => {
                                 by_tilt * per_backlash(sweep.tilt(), self.start.tilt_scale)
                             }
+                            // A scale moves each angle by its raw value.
+                            Term::PanScale => by_pan * self.scan.samples[i].pan as f64,
+                            Term::TiltScale => by_tilt * self.scan.samples[i].tilt as f64,
                         };
                     }
                     let (u, v) = &bases[l];
