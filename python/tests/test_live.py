@@ -42,6 +42,16 @@ def rig_port() -> tuple[int, str]:
     return master, name
 
 
+def replay(master: int, lines: list[bytes], rate: float) -> None:
+    """Writes `lines` to the rig's end of the pseudo-terminal at `rate` lines a second."""
+    t = time.time()
+    for i, line in enumerate(lines):
+        os.write(master, line)
+        wait = t + (i + 1) / rate - time.time()
+        if wait > 0:
+            time.sleep(wait)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -134,12 +144,7 @@ def test_a_foxglove_client_watches_the_room_appear(tmp_path: Path) -> None:
             break
     assert f"ws://127.0.0.1:{port}" in "".join(said), said
     early = Client(f"ws://127.0.0.1:{port}")
-    t = time.time()
-    for i, line in enumerate(lines):
-        os.write(master, line)
-        wait = t + (i + 1) / 500 - time.time()
-        if wait > 0:
-            time.sleep(wait)
+    replay(master, lines, 500)
     time.sleep(1.5)
     # A client that connects after the last line: its first cloud holds every point so far.
     late = Client(f"ws://127.0.0.1:{port}")
@@ -203,12 +208,7 @@ def test_capture_hands_out_chunks_as_they_arrive(tmp_path: Path) -> None:
     sent_all = threading.Event()
 
     def rig() -> None:
-        t = time.time()
-        for i, line in enumerate(lines):
-            os.write(master, line)
-            wait = t + (i + 1) / 800 - time.time()
-            if wait > 0:
-                time.sleep(wait)
+        replay(master, lines, 800)
         sent_all.set()
 
     threading.Thread(target=rig, daemon=True).start()

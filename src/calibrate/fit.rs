@@ -519,17 +519,13 @@ impl<'a> Fit<'a> {
     }
 
     /// The passes' outcome when the last two disagree (`before` the one before, `moved` the
-    /// largest change in sigmas): the term that moved most, and the refusal if no fit settles.
+    /// largest change in sigmas): the terms that moved by more than [`AGREE`] (the one that
+    /// moved most at least), and the refusal if no fit without them settles.
     /// What to try next follows from the figures: points much farther from their planes than
     /// neighbouring samples from each other say the planes are not the room's (a start far
     /// off, or an error no term models bending them); points as near as the noise allows say
     /// the planes are the room's but do not fix these terms together.
     fn unsettled(&self, before: &[f64], moved: f64, local: f64) -> Passes {
-        let sigma = |k: usize| {
-            self.covariance
-                .as_ref()
-                .map_or(f64::INFINITY, |c| c[(k, k)].max(0.0).sqrt())
-        };
         let side_by_side: Vec<String> = self
             .terms
             .iter()
@@ -554,29 +550,27 @@ impl<'a> Fit<'a> {
                 local * 1e3
             )
         };
-        let mut error = self.not_converged(format!(
-            "two passes of plane search and fit still disagree by {moved:.1} sigma ({}; {} \
-             planes, the points {:.1} mm from them)",
-            side_by_side.join(", "),
-            self.nplanes,
-            self.noise * 1e3
-        ));
-        if let crate::Error::Calibration(CalibrationError::NotConverged { next: n, .. }) =
-            &mut error
-        {
-            *n = next;
-        }
-        let by = |k: usize| (self.theta[k] - before[k]).abs() / sigma(k).max(1e-12);
-        let worst = (0..self.terms.len())
-            .max_by(|&a, &b| by(a).total_cmp(&by(b)))
+        let error = self.not_converged(
+            format!(
+                "two passes of plane search and fit still disagree by {moved:.1} sigma ({}; {} \
+                 planes, the points {:.1} mm from them)",
+                side_by_side.join(", "),
+                self.nplanes,
+                self.noise * 1e3
+            ),
+            next,
+        );
+        let by = self.moves(before);
+        let worst = (0..by.len())
+            .max_by(|&a, &b| by[a].total_cmp(&by[b]))
             .unwrap_or(0);
-        let moved = (0..self.terms.len())
-            .filter(|&k| k == worst || by(k) > AGREE)
+        let moved = (0..by.len())
+            .filter(|&k| k == worst || by[k] > AGREE)
             .map(|k| Moved {
                 term: k,
                 then: before[k],
                 now: self.theta[k],
-                sigma: sigma(k),
+                sigma: self.sigma(k),
             })
             .collect();
         Passes::Unsettled { moved, error }
@@ -805,20 +799,26 @@ impl<'a> Fit<'a> {
         }
     }
 
-    /// The largest change of a term from `before`, in its sigmas.
-    fn moved_since(&self, before: &[f64]) -> f64 {
+    /// Term `k`'s sigma from the last covariance (infinite before there is one).
+    fn sigma(&self, k: usize) -> f64 {
+        self.covariance
+            .as_ref()
+            .map_or(f64::INFINITY, |c| c[(k, k)].max(0.0).sqrt())
+    }
+
+    /// Each term's change from `before`, in its sigmas.
+    fn moves(&self, before: &[f64]) -> Vec<f64> {
         self.theta
             .iter()
             .zip(before)
             .enumerate()
-            .map(|(k, (now, then))| {
-                let sigma = self
-                    .covariance
-                    .as_ref()
-                    .map_or(f64::INFINITY, |c| c[(k, k)].max(0.0).sqrt());
-                (now - then).abs() / sigma.max(1e-12)
-            })
-            .fold(0.0, f64::max)
+            .map(|(k, (now, then))| (now - then).abs() / self.sigma(k).max(1e-12))
+            .collect()
+    }
+
+    /// The largest change of a term from `before`, in its sigmas.
+    fn moved_since(&self, before: &[f64]) -> f64 {
+        self.moves(before).into_iter().fold(0.0, f64::max)
     }
 
     /// The summed squared residuals (range errors, as the fit weighs them) of the samples the
@@ -840,15 +840,13 @@ impl<'a> Fit<'a> {
     }
 
     /// The refusal of a fit that did not converge, with what it used.
-    fn not_converged(&self, why: String) -> crate::Error {
+    fn not_converged(&self, why: String, next: String) -> crate::Error {
         let used = self.weights.iter().filter(|&&w| w > 0.0).count();
         CalibrationError::NotConverged {
             why,
             used,
             samples: self.scan.samples.len(),
-            next: "the start rig is too far off for its planes to be found: start from a nearer \
-                   one"
-            .into(),
+            next,
         }
         .into()
     }
@@ -858,21 +856,31 @@ impl<'a> Fit<'a> {
     /// noise the scan itself shows; in a subset, what the terms not fitted bend), or a term
     /// outside any physical bracket.
     fn check_converged(&self, local: f64) -> Result<()> {
+        let next = || {
+            "the start rig is too far off for its planes to be found: start from a nearer one"
+                .to_string()
+        };
         if self.noise > FLAT * local {
-            return Err(self.not_converged(format!(
-                "its points lie {:.1} mm from their planes (robust sigma) where neighbouring \
-                 samples agree to {:.1} mm",
-                self.noise * 1e3,
-                local * 1e3
-            )));
+            return Err(self.not_converged(
+                format!(
+                    "its points lie {:.1} mm from their planes (robust sigma) where neighbouring \
+                     samples agree to {:.1} mm",
+                    self.noise * 1e3,
+                    local * 1e3
+                ),
+                next(),
+            ));
         }
         for (t, v) in self.terms.iter().zip(&self.theta) {
             if let Some(bracket) = t.bracket() {
                 if v.abs() > bracket {
-                    return Err(self.not_converged(format!(
-                        "{} = {v:.3} m is beyond any bracket (at most {bracket} m)",
-                        t.key()
-                    )));
+                    return Err(self.not_converged(
+                        format!(
+                            "{} = {v:.3} m is beyond any bracket (at most {bracket} m)",
+                            t.key()
+                        ),
+                        next(),
+                    ));
                 }
             }
         }
