@@ -880,8 +880,9 @@ fn the_command_line_writes_a_rig_convert_accepts() {
 }
 
 /// A start far from the tilt servo's zero: up to 50° off the fit recovers; from 60° and more
-/// it either recovers or refuses (the fit did not converge), and never reports a wrong rig
-/// with confident sigmas (the case: tx = −1.47 ± 0.007 m from 60° off).
+/// it either recovers (terms the passes do not settle kept and named) or refuses (the fit did
+/// not converge), and never reports a wrong rig with confident sigmas (the case: tx =
+/// −1.47 ± 0.007 m from 60° off).
 fn far_starts_recover_or_are_refused_never_wrong() {
     let (mut rng, seed) = rng("calibrate-far-start");
     let truth = truth(&mut rng);
@@ -895,7 +896,17 @@ fn far_starts_recover_or_are_refused_never_wrong() {
         let what = format!("PANTILT_SEED={seed} start {off:+}° off");
         match pantilt::calibrate(&samples, &start, &CalibrateOptions::default()) {
             Ok(cal) => {
+                // Every term written is right; a term the passes did not settle is kept at
+                // the start's value and says so (no sigma is claimed for it).
                 for t in STATIC {
+                    if let Some(k) = cal.kept.iter().find(|k| k.term == t) {
+                        assert!(
+                            off.abs() > 50.0 && k.why.contains("do not settle"),
+                            "{what}: {t:?} kept: {}",
+                            k.why
+                        );
+                        continue;
+                    }
                     let (v, s) = term(&cal, t);
                     let err = v - t.get(&truth);
                     assert!(

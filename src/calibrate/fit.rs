@@ -162,6 +162,11 @@ pub(super) fn run(
     // that: a fit without them must succeed, or that refusal is the answer (a fit of fewer
     // terms refused for what they bend says less than why the first did not settle).
     let mut unsettled: Option<(crate::Error, Vec<&'static str>)> = None;
+    // Where the next fit starts, by term (the start rig's values otherwise): passes that did
+    // not settle are resumed once from where they got, a nearer start (a tilt zero 60° off
+    // settles there), and after that the terms that still move are kept.
+    let mut resume: Vec<(Term, f64)> = Vec::new();
+    let mut resumed = false;
     let refuse = |e: crate::Error, unsettled: &mut Option<(crate::Error, Vec<&'static str>)>| {
         match unsettled.take() {
             None => e,
@@ -193,10 +198,12 @@ pub(super) fn run(
                 .iter()
                 .map(|t| format!("{}: {}", t.term.key(), t.why))
                 .collect();
-            return Err(CalibrationError::NoTermFitted {
+            // After terms kept for not settling, the first refusal stands (the rest were
+            // kept for their sigmas in a fit the planes did not settle).
+            let none = CalibrationError::NoTermFitted {
                 why: why.join("; "),
-            }
-            .into());
+            };
+            return Err(refuse(none.into(), &mut unsettled));
         }
         // Every observable term free, or kept for want of information (so moving the points
         // little).
@@ -204,6 +211,11 @@ pub(super) fn run(
             .iter()
             .all(|t| terms.contains(t) || unseen.contains(t));
         let mut fit = Fit::new(&scan, &start_frame, &terms)?;
+        for (k, t) in terms.iter().enumerate() {
+            if let Some(&(_, v)) = resume.iter().find(|(r, _)| r == t) {
+                fit.theta[k] = v;
+            }
+        }
         let hint = |e| {
             if all_free {
                 e
@@ -214,7 +226,16 @@ pub(super) fn run(
         let blind = match fit.passes(opts, local) {
             Ok(Passes::Settled) => None,
             Ok(Passes::Blind(k)) => Some(k),
-            Ok(Passes::Unsettled { moved, error }) => {
+            Ok(Passes::Unsettled {
+                moved,
+                error,
+                theta,
+            }) => {
+                resume = terms.iter().copied().zip(theta).collect();
+                if !resumed {
+                    resumed = true;
+                    continue;
+                }
                 // The terms that moved between the passes are kept at the start's values and
                 // the others fitted without them, as terms the planes cannot see are: a real
                 // room's planes fix a backlash but not brackets and a range bias that a
@@ -391,6 +412,8 @@ enum Passes {
     Unsettled {
         moved: Vec<Moved>,
         error: crate::Error,
+        /// The terms' values after the last pass.
+        theta: Vec<f64>,
     },
 }
 
@@ -573,7 +596,11 @@ impl<'a> Fit<'a> {
                 sigma: self.sigma(k),
             })
             .collect();
-        Passes::Unsettled { moved, error }
+        Passes::Unsettled {
+            moved,
+            error,
+            theta: self.theta.clone(),
+        }
     }
 
     /// Each term's sigma from the fit's covariance: infinite for a term the planes say nothing
