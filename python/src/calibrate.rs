@@ -26,8 +26,8 @@ pub(crate) struct PyCalibration {
 
 /// Fits the rig's unknown offsets (tx, ty, the tilt zero, the range bias, the servos'
 /// backlash) from one scan of a room (a file or an (N, 3) array, in the order the samples
-/// were taken), starting from `rig`; `fit` names the terms (default all but the scales
-/// pan_scale and tilt_scale, a backlash only where the scan sweeps its axis both ways).
+/// were taken), starting from `rig`; `fit` names the terms (default all six, a backlash only
+/// where the scan sweeps its axis both ways).
 #[pyfunction]
 #[pyo3(signature = (scan, rig=None, *, fit=None))]
 pub(crate) fn calibrate(

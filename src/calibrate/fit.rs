@@ -92,10 +92,6 @@ struct Scan {
 struct Shifts {
     pan: [(f64, f64); 4],
     tilt: [(f64, f64); 4],
-    /// The scales' changes, radians per raw unit: each sample's angle moves by its raw value
-    /// times these.
-    pan_scale: f64,
-    tilt_scale: f64,
 }
 
 /// The least cosine of the incidence at which a point counts: at grazing angles a range error
@@ -153,7 +149,6 @@ pub(super) fn run(
     // more than the noise.
     let observable: Vec<Term> = Term::ALL
         .into_iter()
-        .filter(|t| Term::DEFAULT.contains(t) || terms.contains(t))
         .filter(|t| t.backlash_axis().is_none_or(|axis| seen[axis]))
         .collect();
     let mut terms = terms.to_vec();
@@ -729,25 +724,9 @@ impl<'a> Fit<'a> {
     fn beam(&self, i: usize, shifts: &Shifts) -> (Vector3<f64>, f64, f64) {
         let [ca0, sa0, cb0, sb0] = self.scan.trig[i].map(f64::from);
         let w = self.scan.sweeps[i];
-        // The sweep's shift, and a scale's, which each sample's raw angle sets.
-        let turn = |(s, c): (f64, f64), by_scale: f64| {
-            if by_scale == 0.0 {
-                (s, c)
-            } else {
-                let (s2, c2) = by_scale.sin_cos();
-                (s * c2 + c * s2, c * c2 - s * s2)
-            }
-        };
-        let sample = &self.scan.samples[i];
-        let (sd, cd) = turn(
-            shifts.pan[w.pan() as usize],
-            shifts.pan_scale * sample.pan as f64,
-        );
+        let (sd, cd) = shifts.pan[w.pan() as usize];
         let (ca, sa) = (ca0 * cd - sa0 * sd, sa0 * cd + ca0 * sd);
-        let (sd, cd) = turn(
-            shifts.tilt[w.tilt() as usize],
-            shifts.tilt_scale * sample.tilt as f64,
-        );
+        let (sd, cd) = shifts.tilt[w.tilt() as usize];
         let (cb, sb) = (cb0 * cd - sb0 * sd, sb0 * cd + cb0 * sd);
         (Vector3::new(ca * cb, sa * cb, sb), ca, sa)
     }
@@ -782,8 +761,6 @@ impl<'a> Fit<'a> {
                 self.change(theta, Term::TiltBacklash),
                 self.start.tilt_scale,
             ),
-            pan_scale: self.change(theta, Term::PanScale) * to_rad,
-            tilt_scale: self.change(theta, Term::TiltScale) * to_rad,
         }
     }
 
@@ -1056,7 +1033,7 @@ impl<'a> Fit<'a> {
         let m = self.terms.len();
         let np = self.nplanes;
         let planes = &self.planes;
-        // Fixed-size blocks (at most eight terms; the unused rows stay zero), so that the
+        // Fixed-size blocks (at most six terms; the unused rows stay zero), so that the
         // sums over a million points allocate nothing.
         const M: usize = Term::ALL.len();
         #[derive(Clone)]
@@ -1126,9 +1103,6 @@ impl<'a> Fit<'a> {
                             Term::TiltBacklash => {
                                 by_tilt * per_backlash(sweep.tilt(), self.start.tilt_scale)
                             }
-                            // A scale moves each angle by its raw value.
-                            Term::PanScale => by_pan * self.scan.samples[i].pan as f64,
-                            Term::TiltScale => by_tilt * self.scan.samples[i].tilt as f64,
                         };
                     }
                     let (u, v) = &bases[l];

@@ -45,51 +45,28 @@ pub enum Term {
     PanBacklash,
     /// `tilt_backlash`, in the rig's angle unit: seen where the scan sweeps tilt both ways.
     TiltBacklash,
-    /// `pan_scale`: a stepper's or servo's angle per commanded unit, which bends a wall seen
-    /// across the pan range (a 5 % step error bends one seen over 180° by several per cent of
-    /// its range).
-    PanScale,
-    /// `tilt_scale`, as `pan_scale` for the tilt.
-    TiltScale,
 }
 
 impl Term {
-    /// The terms fitted unless others are asked for (a servo's backlash only where the scan
-    /// sweeps its axis both ways: [`KeptTerm`] says when it does not). Not the scales: from
-    /// the start rig's planes, in a round whose planes are pieces of the room, they bend the
-    /// cloud as far as to find other pieces (a pan scale of 1.14 from a start of 1); asked
-    /// for, they are fitted from a start near enough.
-    pub const DEFAULT: [Term; 6] = [
+    /// The terms a static scan can fit, the default set (a servo's backlash only where the
+    /// scan sweeps its axis both ways: [`KeptTerm`] says when it does not).
+    pub const ALL: [Term; 6] = [
         Term::TiltX,
         Term::TiltY,
         Term::TiltOffset,
         Term::DistanceOffset,
         Term::PanBacklash,
         Term::TiltBacklash,
-    ];
-
-    /// Every term a static scan can fit.
-    pub const ALL: [Term; 8] = [
-        Term::TiltX,
-        Term::TiltY,
-        Term::TiltOffset,
-        Term::DistanceOffset,
-        Term::PanBacklash,
-        Term::TiltBacklash,
-        Term::PanScale,
-        Term::TiltScale,
     ];
 
     /// The names [`Term::from_str`] takes (and `--fit` lists).
-    pub const NAMES: [&'static str; 8] = [
+    pub const NAMES: [&'static str; 6] = [
         "tx",
         "ty",
         "tilt_offset",
         "distance_offset",
         "pan_backlash",
         "tilt_backlash",
-        "pan_scale",
-        "tilt_scale",
     ];
 
     /// Its short name.
@@ -106,8 +83,6 @@ impl Term {
             Term::DistanceOffset => "distance_offset",
             Term::PanBacklash => "pan_backlash",
             Term::TiltBacklash => "tilt_backlash",
-            Term::PanScale => "pan_scale",
-            Term::TiltScale => "tilt_scale",
         }
     }
 
@@ -129,8 +104,6 @@ impl Term {
             Term::DistanceOffset => rig.distance_offset,
             Term::PanBacklash => rig.pan_backlash,
             Term::TiltBacklash => rig.tilt_backlash,
-            Term::PanScale => rig.pan_scale,
-            Term::TiltScale => rig.tilt_scale,
         }
     }
 
@@ -142,17 +115,14 @@ impl Term {
             Term::DistanceOffset => rig.distance_offset = v,
             Term::PanBacklash => rig.pan_backlash = v,
             Term::TiltBacklash => rig.tilt_backlash = v,
-            Term::PanScale => rig.pan_scale = v,
-            Term::TiltScale => rig.tilt_scale = v,
         }
     }
 
-    /// Its unit in `rig`'s file: metres, the rig's angle unit, or "ratio" for a scale.
+    /// Its unit in `rig`'s file: metres, or the rig's angle unit.
     pub fn unit(self, rig: &Rig) -> &'static str {
         match self {
             Term::TiltOffset | Term::PanBacklash | Term::TiltBacklash => rig.angle_unit().name(),
             Term::TiltX | Term::TiltY | Term::DistanceOffset => "m",
-            Term::PanScale | Term::TiltScale => "ratio",
         }
     }
 
@@ -162,25 +132,19 @@ impl Term {
     pub(crate) fn bracket(self) -> Option<f64> {
         match self {
             Term::TiltX | Term::TiltY | Term::DistanceOffset => Some(0.5),
-            Term::TiltOffset
-            | Term::PanBacklash
-            | Term::TiltBacklash
-            | Term::PanScale
-            | Term::TiltScale => None,
+            Term::TiltOffset | Term::PanBacklash | Term::TiltBacklash => None,
         }
     }
 
     /// The largest sigma of a term the calibration fits rather than keeps from the start rig
     /// (1 cm for a length; 0.5° for the tilt's zero, 0.25° for a backlash, a sixth of a hobby
-    /// servo's; 0.5 % for a scale, 0.9° over a 180° sweep), in the rig's units: beyond it the
-    /// scan cannot tell the term from the noise.
+    /// servo's), in the rig's units: beyond it the scan cannot tell the term from the noise.
     pub(crate) fn limit(self, rig: &Rig) -> f64 {
         let deg = |v: f64| v.to_radians() / rig.angle_unit().to_rad();
         match self {
             Term::TiltOffset => deg(0.5),
             Term::PanBacklash | Term::TiltBacklash => deg(0.25),
             Term::TiltX | Term::TiltY | Term::DistanceOffset => 0.01,
-            Term::PanScale | Term::TiltScale => 0.005,
         }
     }
 }
@@ -195,8 +159,6 @@ impl FromStr for Term {
             "distance_offset" => Ok(Term::DistanceOffset),
             "pan_backlash" => Ok(Term::PanBacklash),
             "tilt_backlash" => Ok(Term::TiltBacklash),
-            "pan_scale" => Ok(Term::PanScale),
-            "tilt_scale" => Ok(Term::TiltScale),
             other => Err(format!(
                 "'{other}' is not a term a static scan can fit ({}; the others are not \
                  observable from a static scan)",
@@ -213,7 +175,7 @@ pub type FitProgress = std::sync::Arc<dyn Fn(usize, usize) + Send + Sync>;
 /// How to calibrate.
 #[derive(Clone)]
 pub struct CalibrateOptions {
-    /// The terms to fit (by default [`Term::DEFAULT`]), each once. A backlash term the scan cannot
+    /// The terms to fit (by default all six), each once. A backlash term the scan cannot
     /// show, or a term whose sigma would be beyond what is trusted, is kept at its start
     /// value and said so ([`Calibration::kept`]).
     pub fit: Vec<Term>,
@@ -240,7 +202,7 @@ impl std::fmt::Debug for CalibrateOptions {
 impl Default for CalibrateOptions {
     fn default() -> Self {
         CalibrateOptions {
-            fit: Term::DEFAULT.to_vec(),
+            fit: Term::ALL.to_vec(),
             threshold: 0.08,
             cancel: Cancel::default(),
             progress: None,
@@ -289,7 +251,7 @@ pub struct PlaneFit {
 }
 
 /// Terms a static scan cannot fix, and why.
-pub(crate) const NOT_OBSERVABLE: [(&str, &str); 3] = [
+pub(crate) const NOT_OBSERVABLE: [(&str, &str); 4] = [
     (
         "pan_translation, tilt_translation[2] (tz)",
         "they move the whole cloud rigidly (only tz + pz shifts z), which keeps every plane flat",
@@ -298,6 +260,11 @@ pub(crate) const NOT_OBSERVABLE: [(&str, &str); 3] = [
     (
         "a range scale",
         "it scales the cloud about the scanner, which keeps planes planar (to first order)",
+    ),
+    (
+        "pan_scale, tilt_scale",
+        "not fitted: a scale bends a wall seen across its sweep, but at a hobby rig's noise its \
+         fit is biased (docs/calibration.md)",
     ),
 ];
 

@@ -515,9 +515,8 @@ pub struct Calibrate {
     #[arg(long, value_name = "REPORT.json")]
     pub report: Option<PathBuf>,
 
-    /// The terms to fit, comma separated (default: all but the scales; a backlash only where
-    /// the scan sweeps its axis both ways). A servo's or stepper's scale (pan_scale,
-    /// tilt_scale) is fitted when asked for, best from a rig the default fit wrote.
+    /// The terms to fit, comma separated (default: all six; a backlash only where the scan
+    /// sweeps its axis both ways).
     #[arg(long, value_parser = named::<pantilt::Term>(&pantilt::Term::NAMES), value_delimiter = ',')]
     pub fit: Option<Vec<pantilt::Term>>,
 

@@ -27,7 +27,7 @@ pub fn run(c: Calibrate, cancel: &Cancel) -> Result<()> {
     let source = pantilt::Source::open_for(&c.input.input, &input_options(&c.input.read), &start)?;
     let bar = progress::bar(&c.input.input, c.quiet);
     let opts = CalibrateOptions {
-        fit: c.fit.clone().unwrap_or_else(|| Term::DEFAULT.to_vec()),
+        fit: c.fit.clone().unwrap_or_else(|| Term::ALL.to_vec()),
         threshold: c.threshold,
         cancel: cancel.clone(),
         reading: bar.as_ref().map(|(_, report)| report.clone()),
