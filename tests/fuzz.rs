@@ -1,8 +1,8 @@
 //! The fuzz corpus replayed on stable: every file of `tests/corpus/<target>/` through its
 //! target (`tests/fuzz_targets/`): text scans (with reading options from an `@` line), raw
 //! layouts and records, rig files, and the CLI's values. Each must return a result or an error
-//! with its location, never panic. The coverage-guided fuzzing itself is `cargo +nightly fuzz
-//! run <target>` (`fuzz/`, libFuzzer); CI runs each target for a bounded time, and inputs worth
+//! with its location, never panic. The coverage-guided fuzzing itself is `scripts/fuzz
+//! [SECONDS]` (`fuzz/`, libFuzzer), which CI runs for a bounded time a target; inputs worth
 //! keeping go into `tests/corpus/`.
 
 use crate::common;

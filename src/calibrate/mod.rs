@@ -479,7 +479,7 @@ pub enum CalibrationError {
 }
 
 /// [`calibrate`] with the samples `source` yields (held in memory: the fit goes over them
-/// many times; at most 49 bytes a valid sample at the fit's peak, see the README).
+/// many times; the bytes a valid sample takes at the fit's peak are in docs/calibration.md).
 pub fn calibrate_source(
     source: Source,
     start: &Rig,

@@ -62,7 +62,7 @@ impl Context {
                         == 1 =>
                 {
                     let mut hint = "a log of distances alone? give the rig file a [schedule] of \
-                                    the angles the firmware steps through (README: The rig file)"
+                                    the angles the firmware steps through (docs/rig.md)"
                         .to_owned();
                     if let Some(p) = distances_alone(path).and_then(|d| pantilt::row_period(&d)) {
                         hint += &format!(

@@ -80,8 +80,8 @@ const SEEN_AMBIGUOUS: f64 = 0.9;
 /// simulated hobby sites (seeds 201–206 and 301–470 of the register tests), the covariance's
 /// horizontal sigmas were 1.30 times too small (the errors' RMS over them; vertical: 0.92),
 /// one station 5.1 sigmas off; with 3 % of the RMS (0.2 mm at 1 cm noise) added in
-/// quadrature, 1.01, none beyond 3.5; over 150 seeds it was not chosen on (471–620), see the
-/// README.
+/// quadrature, 1.01, none beyond 3.5; over 150 seeds it was not chosen on (471–620), see
+/// docs/sites.md.
 const SYSTEMATIC: f64 = 0.03;
 /// Coarse hypotheses refined for each pair.
 const TRIED: usize = 4;
@@ -170,7 +170,7 @@ pub struct PlacedStation {
     pub pose: Pose,
     /// Its terms' one-sigma uncertainties from the fit's covariance, the horizontal position's
     /// with a systematic term for a bias of the surfaces all residuals share, 3 % of its
-    /// residual RMS in quadrature (the README has how it was measured); zero for station 0.
+    /// residual RMS in quadrature (docs/sites.md has how it was measured); zero for station 0.
     pub sigma: PoseSigma,
     /// The RMS point-to-plane distance of its matched points from the other stations'
     /// surfaces, metres.

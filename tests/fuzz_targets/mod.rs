@@ -1,6 +1,6 @@
 //! The fuzz targets: each takes arbitrary bytes and must return a result or an error that
-//! names its input and a place that exists — never panic. Shared by `cargo fuzz`
-//! (`fuzz/fuzz_targets/`, coverage-guided) and `tests/fuzz.rs`, which replays the corpus in
+//! names its input and a place that exists — never panic. Shared by the libFuzzer
+//! targets (`fuzz/fuzz_targets/`, coverage-guided: `scripts/fuzz`) and `tests/fuzz.rs`, which replays the corpus in
 //! `cargo test` on stable.
 
 use std::io::Cursor;
