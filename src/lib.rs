@@ -78,6 +78,7 @@ mod info;
 mod io;
 mod kernel;
 mod pattern;
+mod piles;
 mod range_image;
 mod register;
 mod render;
@@ -113,7 +114,7 @@ pub use depth_image::{DepthFormat, DepthImage};
 pub use error::{Error, Result};
 pub use glam::{self, DVec3};
 pub use gpu::{adapter_list, Gpu, GpuError, GpuOptions};
-pub use info::{scan_info, End, Pile, ScanInfo, Span, MAX_RUNS, PILE_RATIO, PILE_SHARE};
+pub use info::{scan_info, ScanInfo, Span, MAX_RUNS};
 pub use io::mcap::McapOptions;
 pub use io::output::{remove_unfinished_outputs, Files, Outputs, Writes};
 pub use io::raw::{Layout, LayoutError, RawError};
@@ -131,6 +132,7 @@ pub use io::text::{
 };
 pub use kernel::MAX_ANGLE_RAD;
 pub use pattern::{row_period, AxisPattern, PatternKind, RowPeriod, ScanPattern};
+pub use piles::{End, Pile, PILE_RATIO, PILE_SHARE};
 pub use range_image::{
     range_image, Grid, RangeImage, RangeImageError, RangeImageOptions, RangeStats,
 };

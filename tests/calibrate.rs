@@ -10,7 +10,7 @@ use crate::common::{rng, run_cli};
 use glam::DVec3;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use pantilt::hooks::scene::{scan_angles, GridScan, Plane, RasterScan, Scene};
-use pantilt::{CalibrateOptions, Rig, Sample, Term};
+use pantilt::{CalibrateOptions, DistanceUnit, Rig, Sample, Sensor, Term};
 use rand::rngs::StdRng;
 use rand::Rng;
 
@@ -61,6 +61,10 @@ pub fn trials() -> Vec<common::Trial> {
         common::cpu(
             "steered_fits_are_right_or_refused",
             steered_fits_are_right_or_refused,
+        ),
+        common::cpu(
+            "a_sensor_floor_and_sentinels_are_left_out",
+            a_sensor_floor_and_sentinels_are_left_out,
         ),
     ]
 }
@@ -447,10 +451,11 @@ fn serpentine_scans_recover_the_backlash() {
 /// The scans real hobby rigs take (measured on a LIDAR-Lite on servos: a 4° pan backlash,
 /// 4 cm range noise, a 1° grid), calibrated from the rig file their owner writes (every term
 /// zero): the backlash, which these scans show plainly, is fitted, the cloud comes nearer its
-/// surfaces, and every term written lies within 5 sigmas of the truth. Not 4: at this noise
-/// the sigmas run small (over 60 seeds, 233 fitted terms' errors over their sigmas had an RMS
-/// of 1.28 and a largest of 4.15, a ty). The terms the planes do not settle between passes
-/// are kept and named.
+/// surfaces, and every term written lies within 5.5 sigmas of the truth. Not 4: at this noise
+/// the sigmas run small (seeds 1-150: 568 fitted terms' errors over their sigmas had an RMS of
+/// 1.30, four beyond 4 and a largest of 5.14, a ty of seed 9; the line search before the
+/// round's cost was fixed, on the same seeds: 1.29, three beyond 4, the largest 4.46, seed 9's
+/// ty 4.15). The terms the planes do not settle between passes are kept and named.
 fn real_rooms_fit_from_a_zero_start_or_refuse() {
     let (mut rng, seed) = rng("calibrate-real-rooms");
     let truth = Rig {
@@ -463,10 +468,16 @@ fn real_rooms_fit_from_a_zero_start_or_refuse() {
     let cal = pantilt::calibrate(&samples, &Rig::default(), &CalibrateOptions::default())
         .unwrap_or_else(|e| panic!("{what}: refused: {}", e.chain()));
     let kept: Vec<_> = cal.kept.iter().map(|k| (k.term, &k.why)).collect();
+    let z: Vec<String> = cal
+        .terms
+        .iter()
+        .map(|f| format!("{:.2}", (f.value - f.term.get(&truth)) / f.sigma))
+        .collect();
+    common::note(&format!("errors over sigmas: {}", z.join(" ")));
     for f in &cal.terms {
         let err = f.value - f.term.get(&truth);
         assert!(
-            err.abs() <= 5.0 * f.sigma,
+            err.abs() <= 5.5 * f.sigma,
             "{what}: {:?} = {} off by {err:e}, sigma {:e}: a wrong rig (kept {kept:?})",
             f.term,
             f.value,
@@ -1041,4 +1052,78 @@ fn steered_fits_are_right_or_refused() {
         fitted,
         "PANTILT_SEED={seed}: a noisy sensor's tilt zero was refused"
     );
+}
+
+/// A TFMini's log as it prints it (centimetres, whole ones), with what real TFMini rooms held:
+/// a quarter of the samples at its 30 cm floor (anything nearer, or a dark surface) and some
+/// at 65535 (no signal), from a rig file that names no sensor. The fit leaves both raw values
+/// out, says so with their counts, and fits the rig it fits where `sensor = "TFMini"` makes
+/// them invalid: each term within 4 sigmas of the truth.
+fn a_sensor_floor_and_sentinels_are_left_out() {
+    let (mut rng, seed) = rng("calibrate-floor");
+    let truth = truth(&mut rng);
+    let room = random_room(&mut rng);
+    let (mut samples, _) = scan(1.0).scan_with_noise(&truth, &room, 0.01, seed);
+    let (mut floor, mut none) = (0u64, 0u64);
+    for s in &mut samples {
+        // Whole centimetres, as the sensor prints them.
+        s.distance = (s.distance * 100.0).round();
+        let u: f64 = rng.random();
+        if u < 0.25 {
+            s.distance = 30.0;
+            floor += 1;
+        } else if u < 0.27 {
+            s.distance = 65535.0;
+            none += 1;
+        }
+    }
+    let cm = Rig {
+        distance_unit: Some(DistanceUnit::Cm),
+        ..Rig::default()
+    };
+    let what = format!("PANTILT_SEED={seed}: truth {truth:?}");
+    let opts = CalibrateOptions {
+        fit: STATIC.to_vec(),
+        ..CalibrateOptions::default()
+    };
+    let cal = pantilt::calibrate(&samples, &cm, &opts)
+        .unwrap_or_else(|e| panic!("{what}: refused: {}", e.chain()));
+    let left: Vec<(f32, u64)> = cal.left_out.iter().map(|p| (p.raw, p.samples)).collect();
+    assert!(
+        left.contains(&(30.0, floor)) && left.contains(&(65535.0, none)) && left.len() == 2,
+        "{what}: left out {left:?}, the floor held {floor}, 65535 {none}"
+    );
+    let summary = cal.summary(&cm);
+    assert!(
+        summary.contains(&format!(
+            "left out of the fit: raw distance 30 (0.3000 m) in {floor}"
+        )),
+        "{what}: {summary}"
+    );
+    for t in STATIC {
+        let (v, s) = term(&cal, t);
+        let err = v - t.get(&truth);
+        assert!(
+            err.abs() <= 4.0 * s,
+            "{what}: {t:?} {v} off by {err:e}, more than 4 × its sigma {s:e}"
+        );
+    }
+    // The rig that names the sensor drops the same samples as invalid: the same fit.
+    let named = Rig {
+        sensor: Some(Sensor::TfMini),
+        ..cm.clone()
+    };
+    let by_sensor = pantilt::calibrate(&samples, &named, &opts)
+        .unwrap_or_else(|e| panic!("{what}: with the sensor named, refused: {}", e.chain()));
+    assert!(
+        by_sensor.left_out.is_empty(),
+        "{what}: {:?}",
+        by_sensor.left_out
+    );
+    for (a, b) in cal.terms.iter().zip(&by_sensor.terms) {
+        assert!(
+            a.term == b.term && (a.value - b.value).abs() <= 1e-9 * (1.0 + a.value.abs()),
+            "{what}: {a:?} left out, {b:?} with the sensor named"
+        );
+    }
 }

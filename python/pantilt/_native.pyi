@@ -87,7 +87,8 @@ class RangeImage:
 class Calibration:
     """A calibration: the fitted rig, its terms (key, value, sigma), the terms kept at their
     start values (key, value, sigma or None, why), the point-to-plane RMS before and after
-    (metres), the range noise (metres) and the number of planes."""
+    (metres), the range noise (metres), the number of planes, and the raw distances left out
+    of the fit as no surface's (a sensor's floor or sentinel: raw, distance, samples, share)."""
 
     rig: Rig
     terms: list[dict[str, Union[str, float]]]
@@ -96,6 +97,7 @@ class Calibration:
     rms_after: float
     noise: float
     planes: int
+    left_out: list[dict[str, float]]
 
 @overload
 def transform(

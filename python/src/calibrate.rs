@@ -12,7 +12,9 @@ use crate::signals::Interruptible;
 /// A calibration: the fitted `rig`, each fitted term as a dict (`key`, `value`, `sigma`),
 /// each term asked for and kept at its start value as a dict (`key`, `value`, `sigma` or
 /// None, `why`: a backlash the scan cannot show, a term the planes do not fix), the
-/// point-to-plane RMS before and after (metres), the range noise, the planes used.
+/// point-to-plane RMS before and after (metres), the range noise, the planes used, and the
+/// raw distances left out of the fit as no surface's (`left_out`: dicts of `raw`, `distance`,
+/// `samples`, `share`).
 #[pyclass(name = "Calibration", module = "pantilt", frozen, get_all)]
 pub(crate) struct PyCalibration {
     rig: PyRig,
@@ -22,6 +24,7 @@ pub(crate) struct PyCalibration {
     rms_after: f64,
     noise: f64,
     planes: usize,
+    left_out: Py<PyList>,
 }
 
 /// Fits the rig's unknown offsets (tx, ty, the tilt zero, the range bias, the servos'
@@ -71,6 +74,15 @@ pub(crate) fn calibrate(
         d.set_item("why", &t.why)?;
         kept.append(d)?;
     }
+    let left_out = PyList::empty(py);
+    for p in &cal.left_out {
+        let d = PyDict::new(py);
+        d.set_item("raw", p.raw)?;
+        d.set_item("distance", p.distance)?;
+        d.set_item("samples", p.samples)?;
+        d.set_item("share", p.share)?;
+        left_out.append(d)?;
+    }
     Ok(PyCalibration {
         rig: PyRig {
             rig: cal.rig.clone(),
@@ -81,5 +93,6 @@ pub(crate) fn calibrate(
         rms_after: cal.rms_after,
         noise: cal.noise,
         planes: cal.planes.len(),
+        left_out: left_out.unbind(),
     })
 }

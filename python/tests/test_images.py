@@ -108,6 +108,15 @@ def test_calibrate_finds_the_offsets_of_a_room_scan(rng):
     assert [t["key"] for t in only.terms] == ["tilt_translation_x", "tilt_translation_y"]
     for term in only.terms:
         assert abs(term["value"] - truth[term["key"]]) <= max(5 * term["sigma"], 1e-4), term
+    assert cal.left_out == []
+    # A sentinel the rig names no sensor for, in a tenth of the samples: left out, and named.
+    piled = s.copy()
+    piled[rng.random(len(s)) < 0.1, 0] = 65535.0
+    with_pile = pantilt.calibrate(piled, start)
+    (pile,) = with_pile.left_out
+    assert pile["raw"] == 65535.0 and pile["samples"] == int((piled[:, 0] == 65535.0).sum())
+    for term in with_pile.terms:
+        assert abs(term["value"] - truth[term["key"]]) <= max(5 * term["sigma"], 1e-4), term
     with pytest.raises(ValueError, match="tilt_offset = 0"):
         pantilt.calibrate(s, start, fit=["tx", "ty"])
     with pytest.raises(ValueError, match="not a term"):

@@ -98,6 +98,9 @@ struct Shifts {
 /// moves a point far along its plane and hardly off it, and mixed returns abound.
 const GRAZING: f64 = 0.15;
 
+/// The longest step a Gauss–Newton iteration tries, in its own lengths (see [`Fit::solve`]).
+const MAX_STRETCH: f64 = 8.0;
+
 /// How a pass weighs a sample.
 #[derive(Clone, Copy)]
 enum Weights {
@@ -231,34 +234,40 @@ pub(super) fn run(
                     resumed = true;
                     continue;
                 }
-                // The terms that moved between the passes are kept at the start's values and
-                // the others fitted without them, as terms the planes cannot see are: a real
+                // The term that moved most between the passes is kept at the start's value
+                // and the others fitted without it, as a term the planes cannot see is: a real
                 // room's planes fix a backlash but not brackets and a range bias that a
-                // servo's scale error bends them as much as (measured on real scans).
+                // servo's scale error bends them as much as (measured on real scans). One at a
+                // time: the others settle once it is out (the backlash of a real scan moved
+                // 2.3 sigmas between passes while its tilt zero moved 8).
                 let error = hint(error);
-                if moved.len() == terms.len() {
+                // Points far from their planes against the neighbours' noise with these terms
+                // free: a fit of fewer brings them no nearer, and the flatness check refuses
+                // it (a Hokuyo's scan, 38 mm against 3 mm, was refused term by term in 18 s).
+                if fit.noise > FLAT * local {
+                    return Err(refuse(error, &mut unsettled));
+                }
+                if terms.len() == 1 {
                     return Err(refuse(error, &mut unsettled));
                 }
                 drop(fit);
                 let dropped = &mut unsettled.get_or_insert_with(|| (error, Vec::new())).1;
-                for m in moved.iter().rev() {
-                    let t = terms.remove(m.term);
-                    unseen.push(t);
-                    dropped.push(t.key());
-                    kept.push(KeptTerm {
-                        term: t,
-                        value: t.get(start),
-                        sigma: Some(m.sigma),
-                        why: format!(
-                            "two passes of plane search and fit put it at {:.4} then {:.4} {} \
-                             (sigma {:.1e}): the room's planes do not settle it",
-                            m.then,
-                            m.now,
-                            t.unit(start),
-                            m.sigma
-                        ),
-                    });
-                }
+                let t = terms.remove(moved.term);
+                unseen.push(t);
+                dropped.push(t.key());
+                kept.push(KeptTerm {
+                    term: t,
+                    value: t.get(start),
+                    sigma: Some(moved.sigma),
+                    why: format!(
+                        "two passes of plane search and fit put it at {:.4} then {:.4} {} \
+                         (sigma {:.1e}): the room's planes do not settle it",
+                        moved.then,
+                        moved.now,
+                        t.unit(start),
+                        moved.sigma
+                    ),
+                });
                 continue;
             }
             Err(e) => return Err(refuse(hint(e), &mut unsettled)),
@@ -402,10 +411,10 @@ enum Passes {
     Settled,
     /// The first round showed the planes cannot see this term (its index).
     Blind(usize),
-    /// The last two passes disagreed: the terms that moved by more than they may (the one
-    /// that moved most at least), and the refusal if no fit of fewer terms settles either.
+    /// The last two passes disagreed: the term that moved most, and the refusal if no fit
+    /// without it settles either.
     Unsettled {
-        moved: Vec<Moved>,
+        moved: Moved,
         error: crate::Error,
         /// The terms' values after the last pass.
         theta: Vec<f64>,
@@ -537,8 +546,8 @@ impl<'a> Fit<'a> {
     }
 
     /// The passes' outcome when the last two disagree (`before` the one before, `moved` the
-    /// largest change in sigmas): the terms that moved by more than [`AGREE`] (the one that
-    /// moved most at least), and the refusal if no fit without them settles.
+    /// largest change in sigmas): the term that moved most, and the refusal if no fit without
+    /// it settles.
     /// What to try next follows from the figures: points much farther from their planes than
     /// neighbouring samples from each other say the planes are not the room's (a start far
     /// off, or an error no term models bending them); points as near as the noise allows say
@@ -579,18 +588,15 @@ impl<'a> Fit<'a> {
             next,
         );
         let by = self.moves(before);
-        let worst = (0..by.len())
+        let k = (0..by.len())
             .max_by(|&a, &b| by[a].total_cmp(&by[b]))
             .unwrap_or(0);
-        let moved = (0..by.len())
-            .filter(|&k| k == worst || by[k] > AGREE)
-            .map(|k| Moved {
-                term: k,
-                then: before[k],
-                now: self.theta[k],
-                sigma: self.sigma(k),
-            })
-            .collect();
+        let moved = Moved {
+            term: k,
+            then: before[k],
+            now: self.theta[k],
+            sigma: self.sigma(k),
+        };
         Passes::Unsettled {
             moved,
             error,
@@ -787,15 +793,45 @@ impl<'a> Fit<'a> {
         (n.x * p.x as f64 + n.y * p.y as f64 + n.z * p.z as f64 + c) / q
     }
 
-    /// Every sample's residual at the current values, into `self.residuals`.
-    fn update_residuals(&mut self) {
+    /// Sample `i`'s residual as [`Fit::residual`] gives it, for a sample that has one at the
+    /// current values (`self.residuals[i]` finite), without the grazing test: costs that are
+    /// compared must sum over the same samples. (A step of a fit whose planes the model does
+    /// not fit brought 3 000 samples of 270 000 out of grazing, outliers each adding up to
+    /// Tukey's ceiling, and no step was ever better: 50 iterations of 1/256 steps, 49 s.)
+    fn residual_again(
+        &self,
+        i: usize,
+        p: &Point,
+        planes: &[(Vector3<f64>, f64)],
+        shifts: &Shifts,
+    ) -> Option<f64> {
+        if !self.residuals[i].is_finite() {
+            return None;
+        }
+        let (n, c) = &planes[self.labels[i] as usize];
+        let q = n.dot(&self.beam(i, shifts).0);
+        Some((n.x * p.x as f64 + n.y * p.y as f64 + n.z * p.z as f64 + c) / q)
+    }
+
+    /// Every sample's residual at the current values, into `self.residuals`: afresh (`fresh`:
+    /// a sample on no plane or grazing its plane has none), or for the samples that had one.
+    fn update_residuals(&mut self, fresh: bool) {
         let shifts = self.shifts(&self.theta);
         let planes = &self.planes;
         let blocks = self.blocks(&self.theta, |first, points| {
             points
                 .iter()
                 .enumerate()
-                .map(|(j, p)| self.residual(first + j, p, planes, &shifts) as f32)
+                .map(|(j, p)| {
+                    let i = first + j;
+                    let r = if fresh {
+                        self.residual(i, p, planes, &shifts)
+                    } else {
+                        self.residual_again(i, p, planes, &shifts)
+                            .unwrap_or(f64::NAN)
+                    };
+                    r as f32
+                })
                 .collect::<Vec<f32>>()
         });
         for (dst, src) in self.residuals.chunks_mut(BLOCK).zip(blocks) {
@@ -826,7 +862,7 @@ impl<'a> Fit<'a> {
     }
 
     /// The summed squared residuals (range errors, as the fit weighs them) of the samples the
-    /// fit weighs, with the rig of `theta` and `planes`.
+    /// fit weighs (the same ones at any `theta`), with the rig of `theta` and `planes`.
     fn squares(&self, theta: &[f64], planes: &[(Vector3<f64>, f64)]) -> f64 {
         let shifts = self.shifts(theta);
         self.blocks(theta, |first, points| {
@@ -834,8 +870,7 @@ impl<'a> Fit<'a> {
                 .iter()
                 .enumerate()
                 .filter(|(j, _)| self.weight_of(first + j, Weights::Used) > 0.0)
-                .map(|(j, p)| self.residual(first + j, p, planes, &shifts))
-                .filter(|r| r.is_finite())
+                .filter_map(|(j, p)| self.residual_again(first + j, p, planes, &shifts))
                 .map(|r| r * r)
                 .sum::<f64>()
         })
@@ -891,15 +926,15 @@ impl<'a> Fit<'a> {
         Ok(())
     }
 
-    /// The robust cost of the rig of `theta` and `planes` at scale `s`.
+    /// The robust cost of the rig of `theta` and `planes` at the fit's noise, over the samples
+    /// that have a residual at the current values.
     fn cost(&self, theta: &[f64], planes: &[(Vector3<f64>, f64)], huber: bool) -> f64 {
         let shifts = self.shifts(theta);
         self.blocks(theta, |first, points| {
             points
                 .iter()
                 .enumerate()
-                .map(|(j, p)| self.residual(first + j, p, planes, &shifts))
-                .filter(|r| r.is_finite())
+                .filter_map(|(j, p)| self.residual_again(first + j, p, planes, &shifts))
                 .map(|r| rho(r, self.noise, huber))
                 .sum::<f64>()
         })
@@ -914,10 +949,18 @@ impl<'a> Fit<'a> {
     fn solve(&mut self, cancel: &Cancel, first_round: bool) -> Result<()> {
         let m = self.terms.len();
         self.planes = self.fit_planes(&self.theta, Weights::OnPlane);
+        // The round minimizes one cost: the noise scale and the samples that have a residual
+        // (on a plane, not grazing it) are those of its start. Re-estimated at each iteration,
+        // the scale and the samples moved the cost under the steps: on a real scan whose
+        // planes the model does not fit, each step lowered its own cost and the next one's
+        // was higher, and the terms wandered for 50 iterations a round.
+        self.update_residuals(true);
+        self.noise = robust_scale(&self.residuals);
         for iteration in 0..50 {
             cancel.check()?;
-            self.update_residuals();
-            self.noise = robust_scale(&self.residuals);
+            if iteration > 0 {
+                self.update_residuals(false);
+            }
             let huber = first_round && iteration < 3;
             let noise = self.noise;
             self.weights
@@ -942,19 +985,19 @@ impl<'a> Fit<'a> {
                         .map_or(Vector3::zeros(), |ci| -(ci * rhs))
                 })
                 .collect();
-            self.covariance = Some(self.covariance(m));
+            // The step is measured in the Gauss–Newton sigmas of the weighted normal matrix
+            // (noise² · S⁻¹), which the sandwich covariance (computed once, at the end: a
+            // second pass over every sample) differs from by a factor near one.
+            let inverse = cholesky.inverse();
             let sigmas: Vec<f64> = (0..m)
-                .map(|k| {
-                    self.covariance
-                        .as_ref()
-                        .map_or(1.0, |c| c[(k, k)].max(0.0).sqrt())
-                })
+                .map(|k| self.noise * inverse[(k, k)].max(0.0).sqrt())
                 .collect();
-            // Halve the step while it makes the robust cost worse.
-            let now = self.cost(&self.theta, &self.planes, huber);
-            let mut scale = 1.0;
-            let mut next = (self.theta.clone(), self.planes.clone());
-            for _ in 0..8 {
+            // Halve the step while it makes the robust cost worse; after a full step that is
+            // better, double it while it is better still: IRLS creeps along a shallow valley
+            // (a real scan's tilt zero moved a fortieth of its sigma an iteration, for 50
+            // iterations a round). A step that no halving makes better is not taken: the
+            // round's cost is as low as it goes.
+            let at = |scale: f64| {
                 let theta: Vec<f64> = self
                     .theta
                     .iter()
@@ -973,13 +1016,38 @@ impl<'a> Fit<'a> {
                         )
                     })
                     .collect();
-                let better = self.cost(&theta, &planes, huber) <= now;
-                next = (theta, planes);
-                if better {
+                let cost = self.cost(&theta, &planes, huber);
+                (cost, theta, planes)
+            };
+            let now = self.cost(&self.theta, &self.planes, huber);
+            let mut scale = 1.0;
+            let mut next = None;
+            for _ in 0..8 {
+                let trial = at(scale);
+                if trial.0 <= now {
+                    next = Some(trial);
                     break;
                 }
                 scale *= 0.5;
             }
+            if scale == 1.0 {
+                while let Some(best) = next.as_ref().filter(|_| scale < MAX_STRETCH) {
+                    let trial = at(2.0 * scale);
+                    if trial.0 >= best.0 {
+                        break;
+                    }
+                    scale *= 2.0;
+                    next = Some(trial);
+                }
+            }
+            let Some((_, theta, planes)) = next else {
+                if huber {
+                    // The first round's Huber iterations end here; Tukey's follow.
+                    continue;
+                }
+                break;
+            };
+            let next = (theta, planes);
             let moved = step
                 .iter()
                 .zip(&sigmas)
@@ -990,8 +1058,15 @@ impl<'a> Fit<'a> {
                 break;
             }
         }
-        // The residuals and weights of the values the fit ends with.
-        self.update_residuals();
+        // The residuals of the values the fit ends with, their noise, weights and covariance.
+        self.update_residuals(true);
+        self.noise = robust_scale(&self.residuals);
+        let noise = self.noise;
+        self.weights
+            .par_iter_mut()
+            .zip(&self.residuals)
+            .for_each(|(w, &r)| *w = weight(r as f64, noise, false) as f32);
+        self.covariance = Some(self.covariance(m));
         Ok(())
     }
 
@@ -1248,6 +1323,7 @@ impl<'a> Fit<'a> {
             points: used,
             samples: self.scan.samples.len(),
             kept,
+            left_out: Vec::new(),
             not_observable: NOT_OBSERVABLE.to_vec(),
         })
     }

@@ -26,6 +26,7 @@ use crate::cancel::Cancel;
 use crate::error::Result;
 use crate::io::source::Source;
 use crate::kernel::KernelParams;
+use crate::piles::{Pile, PileCounter};
 use crate::rig::Rig;
 use crate::sample::{Sample, Sweep, SweepTracker};
 use crate::stream::{collect_swept, Chunks, InputSummary, DEFAULT_CHUNK};
@@ -288,8 +289,12 @@ pub struct Calibration {
     pub planes: Vec<PlaneFit>,
     /// Points the fit used (on a plane, weighed).
     pub points: usize,
-    /// Valid samples read.
+    /// Valid samples the fit took (those of [`Calibration::left_out`] aside).
     pub samples: usize,
+    /// Raw distances left out of the fit: valid by the rig, yet held by far more samples than
+    /// any surface gives one range (a sensor's floor or sentinel that the rig's `sensor` key
+    /// does not name), with their counts.
+    pub left_out: Vec<Pile>,
     /// Terms kept from the start rig, and why.
     pub not_observable: Vec<(&'static str, &'static str)>,
 }
@@ -329,6 +334,18 @@ impl Calibration {
                 t.value,
                 t.term.unit(start),
                 t.why
+            );
+        }
+        for p in &self.left_out {
+            let _ = writeln!(
+                s,
+                "  left out of the fit: raw distance {} ({:.4} m) in {} samples ({:.1} % of the \
+                 valid ones), no surface's range: a sensor's floor or sentinel? (`sensor` or \
+                 `min_range`/`max_range` in the rig file makes it invalid)",
+                p.raw,
+                p.distance,
+                p.samples,
+                100.0 * p.share
             );
         }
         let _ = writeln!(
@@ -546,6 +563,8 @@ fn calibrate_valid(
     start: &Rig,
     opts: &CalibrateOptions,
 ) -> Result<Calibration> {
+    let seen = crate::pattern::both_ways(&sweeps);
+    let (valid, sweeps, left_out) = without_piles(valid, sweeps, start);
     // One plane of the least size a plane may have: below it nothing can be fitted.
     let need = fit::MIN_PLANE_POINTS;
     if valid.len() < need {
@@ -555,7 +574,6 @@ fn calibrate_valid(
         }
         .into());
     }
-    let seen = crate::pattern::both_ways(&sweeps);
     let mut terms = Vec::new();
     let mut kept = Vec::new();
     for &t in &opts.fit {
@@ -573,5 +591,40 @@ fn calibrate_valid(
             _ => terms.push(t),
         }
     }
-    fit::run(valid, sweeps, start, &terms, kept, seen, opts)
+    let mut cal = fit::run(valid, sweeps, start, &terms, kept, seen, opts)?;
+    cal.left_out = left_out;
+    Ok(cal)
+}
+
+/// The samples without those of the piles among their raw distances (see [`crate::Pile`]),
+/// and the piles: a TFMini's 30 cm floor held a quarter of a real room's samples, on a
+/// sphere about the scanner that planes fitted through it would take for a surface. Their
+/// sweeps were known before (the servos moved all the same).
+fn without_piles(
+    mut valid: Vec<Sample>,
+    mut sweeps: Vec<Sweep>,
+    rig: &Rig,
+) -> (Vec<Sample>, Vec<Sweep>, Vec<Pile>) {
+    let mut counter = PileCounter::new();
+    let (mut least, mut greatest) = (f64::INFINITY, f64::NEG_INFINITY);
+    for s in &valid {
+        counter.add(s.distance);
+        let d = rig.distance_m(s.distance as f64);
+        (least, greatest) = (least.min(d), greatest.max(d));
+    }
+    let piles = counter.finish(rig, least, greatest);
+    if piles.is_empty() {
+        return (valid, sweeps, piles);
+    }
+    let mut kept = 0;
+    for i in 0..valid.len() {
+        if !piles.iter().any(|p| p.raw == valid[i].distance) {
+            valid[kept] = valid[i];
+            sweeps[kept] = sweeps[i];
+            kept += 1;
+        }
+    }
+    valid.truncate(kept);
+    sweeps.truncate(kept);
+    (valid, sweeps, piles)
 }

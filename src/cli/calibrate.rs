@@ -125,6 +125,7 @@ fn report_json(cal: &Calibration, start: &Rig) -> serde_json::Value {
         "planes": cal.planes,
         "points": cal.points,
         "samples": cal.samples,
+        "left_out": cal.left_out,
         "not_observable": cal
             .not_observable
             .iter()
