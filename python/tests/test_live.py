@@ -177,7 +177,7 @@ def test_a_foxglove_client_watches_the_room_appear(tmp_path: Path) -> None:
     last = status[-1]
     assert last["samples"] == samples and last["bad_lines"] == 2, last
     assert last["port"] == "ended"
-    assert last["rows"] == 24 and "ERR" in last["last_bad_line"], last
+    assert last["rows"] == 24 and last["rows_expected"] is None and "ERR" in last["last_bad_line"], last
     assert f"read {samples}, written {samples}" in rest and "2 bad lines" in rest, rest
     assert last["pan"] == -60.0 and last["tilt"] == 23.0  # the last row runs back to -60
 

@@ -26,6 +26,9 @@ use crate::rig::{Pose, Rig};
 use crate::sample::{Point, Sample, Sweep};
 
 /// Samples per block of a pass (a block's points are 48 KiB, in a core's cache).
+/// A plane as the fit holds it: its unit normal `n` and offset `c`, `n · x + c = 0`.
+type Plane = (Vector3<f64>, f64);
+
 const BLOCK: usize = 4096;
 
 /// The plane search looks at about this many points, spread over the whole scan: RANSAC's
@@ -85,6 +88,29 @@ struct Scan {
     trig: Vec<[f32; 4]>,
 }
 
+impl Scan {
+    /// The samples with their sweeps and the sines and cosines of their angles in `rig`.
+    fn new(samples: Vec<Sample>, sweeps: Vec<Sweep>, rig: &Rig) -> Result<Scan> {
+        let mut trig = Vec::new();
+        trig.try_reserve_exact(samples.len())
+            .map_err(|_| out_of_memory(samples.len()))?;
+        samples
+            .par_iter()
+            .zip(&sweeps)
+            .map(|(s, &w)| {
+                let (_, a, b) = rig.physical_at(s, w);
+                let ((sa, ca), (sb, cb)) = (a.sin_cos(), b.sin_cos());
+                [ca as f32, sa as f32, cb as f32, sb as f32]
+            })
+            .collect_into_vec(&mut trig);
+        Ok(Scan {
+            samples,
+            sweeps,
+            trig,
+        })
+    }
+}
+
 /// The sines and cosines of the changes of the angles from the start rig's, by a sample's
 /// sweep code (see [`Sweep`]): the tilt offset moves every tilt, a backlash each side of its
 /// axis its own way.
@@ -130,23 +156,7 @@ pub(super) fn run(
         pose: Pose::default(),
         ..start.clone()
     };
-    let mut trig = Vec::new();
-    trig.try_reserve_exact(samples.len())
-        .map_err(|_| out_of_memory(samples.len()))?;
-    samples
-        .par_iter()
-        .zip(&sweeps)
-        .map(|(s, &w)| {
-            let (_, a, b) = start_frame.physical_at(s, w);
-            let ((sa, ca), (sb, cb)) = (a.sin_cos(), b.sin_cos());
-            [ca as f32, sa as f32, cb as f32, sb as f32]
-        })
-        .collect_into_vec(&mut trig);
-    let scan = Scan {
-        samples,
-        sweeps,
-        trig,
-    };
+    let scan = Scan::new(samples, sweeps, &start_frame)?;
     let local = local_noise(&scan, &start_frame);
     // The terms every observable error needs: with all of them free the fit must leave no
     // more than the noise.
@@ -156,40 +166,12 @@ pub(super) fn run(
         .collect();
     let mut terms = terms.to_vec();
     let mut unseen = Vec::new();
-    // The refusal of the first fit whose passes did not settle, and the terms kept since for
-    // that: a fit without them must succeed, or that refusal is the answer (a fit of fewer
-    // terms refused for what they bend says less than why the first did not settle).
-    let mut unsettled: Option<(crate::Error, Vec<&'static str>)> = None;
+    let mut unsettled = FirstRefusal::default();
     // Where the next fit starts, by term (the start rig's values otherwise): passes that did
     // not settle are resumed once from where they got, a nearer start (a tilt zero 60° off
     // settles there), and after that the terms that still move are kept.
     let mut resume: Vec<(Term, f64)> = Vec::new();
     let mut resumed = false;
-    let refuse = |e: crate::Error, unsettled: &mut Option<(crate::Error, Vec<&'static str>)>| {
-        match unsettled.take() {
-            None => e,
-            Some((first, dropped)) => match first {
-                crate::Error::Calibration(CalibrationError::NotConverged {
-                    why,
-                    used,
-                    samples,
-                    next,
-                }) => CalibrationError::NotConverged {
-                    why,
-                    used,
-                    samples,
-                    next: format!(
-                        "{next} (kept at the start's values, {} left a fit that was refused \
-                         too: {})",
-                        dropped.join(", "),
-                        short(&e)
-                    ),
-                }
-                .into(),
-                first => first,
-            },
-        }
-    };
     loop {
         if terms.is_empty() {
             let why: Vec<String> = kept
@@ -198,10 +180,8 @@ pub(super) fn run(
                 .collect();
             // After terms kept for not settling, the first refusal stands (the rest were
             // kept for their sigmas in a fit the planes did not settle).
-            let none = CalibrationError::NoTermFitted {
-                why: why.join("; "),
-            };
-            return Err(refuse(none.into(), &mut unsettled));
+            let why = why.join("; ");
+            return Err(unsettled.refuse(CalibrationError::NoTermFitted { why }.into()));
         }
         // Every observable term free, or kept for want of information (so moving the points
         // little).
@@ -245,88 +225,124 @@ pub(super) fn run(
                 // free: a fit of fewer brings them no nearer, and the flatness check refuses
                 // it (a Hokuyo's scan, 38 mm against 3 mm, was refused term by term in 18 s).
                 if fit.noise > FLAT * local {
-                    return Err(refuse(error, &mut unsettled));
+                    return Err(unsettled.refuse(error));
                 }
                 if terms.len() == 1 {
-                    return Err(refuse(error, &mut unsettled));
+                    return Err(unsettled.refuse(error));
                 }
                 drop(fit);
-                let dropped = &mut unsettled.get_or_insert_with(|| (error, Vec::new())).1;
                 let t = terms.remove(moved.term);
                 unseen.push(t);
-                dropped.push(t.key());
-                kept.push(KeptTerm {
-                    term: t,
-                    value: t.get(start),
-                    sigma: Some(moved.sigma),
-                    why: format!(
-                        "two passes of plane search and fit put it at {:.4} then {:.4} {} \
-                         (sigma {:.1e}): the room's planes do not settle it",
-                        moved.then,
-                        moved.now,
-                        t.unit(start),
-                        moved.sigma
-                    ),
-                });
+                unsettled.keep(error, t);
+                kept.push(moved.kept(t, start));
                 continue;
             }
-            Err(e) => return Err(refuse(hint(e), &mut unsettled)),
+            Err(e) => return Err(unsettled.refuse(hint(e))),
         };
         // The term least pinned down, if any is beyond what is trusted, is kept and the
         // others fitted without it: a term the planes cannot see wanders (beyond any bracket,
         // even) and bends the others' values.
         let sigmas = fit.sigmas();
-        let worst = blind.or_else(|| {
-            terms
-                .iter()
-                .zip(&sigmas)
-                .enumerate()
-                .filter(|(_, (t, s))| s.is_nan() || **s > t.limit(start))
-                .max_by(|a, b| {
-                    let ratio = |(_, (t, s)): &(usize, (&Term, &f64))| {
-                        if s.is_nan() {
-                            f64::INFINITY
-                        } else {
-                            **s / t.limit(start)
-                        }
-                    };
-                    ratio(a).total_cmp(&ratio(b))
-                })
-                .map(|(k, _)| k)
-        });
+        let worst = blind.or_else(|| least_pinned(&terms, &sigmas, start));
         let Some(k) = worst else {
             // The fit must leave no more than the noise, a subset's too: terms fixed wrong
             // leave their bending, which the fitted ones take up (a floor's ty 30 cm off,
             // its sigma 9 mm from points 58 mm off their planes that agree to 3 mm).
             if let Err(e) = fit.check_converged(local) {
-                return Err(refuse(hint(e), &mut unsettled));
+                return Err(unsettled.refuse(hint(e)));
             }
             return fit
                 .report(start, kept, local)
-                .map_err(|e| refuse(e, &mut unsettled));
+                .map_err(|e| unsettled.refuse(e));
         };
         let (nplanes, spread) = (fit.nplanes, spread(&fit.planes));
         drop(fit);
         let t = terms.remove(k);
         unseen.push(t);
-        let sigma = sigmas[k];
-        kept.push(KeptTerm {
-            term: t,
-            value: t.get(start),
-            sigma: Some(sigma),
-            why: format!(
-                "its sigma would be {} {} (at most {:.1e} is trusted) from {} planes{}",
-                if sigma.is_finite() {
-                    format!("{sigma:.3e}")
-                } else {
-                    "unbounded".into()
-                },
-                t.unit(start),
-                t.limit(start),
-                nplanes,
-                spread
-            ),
-        });
+        kept.push(kept_for_sigma(t, sigmas[k], start, nplanes, &spread));
+    }
+}
+
+/// The term whose sigma is farthest beyond what is trusted (an undefined one first), if any
+/// is beyond.
+fn least_pinned(terms: &[Term], sigmas: &[f64], start: &Rig) -> Option<usize> {
+    let ratio = |k: usize| {
+        if sigmas[k].is_nan() {
+            f64::INFINITY
+        } else {
+            sigmas[k] / terms[k].limit(start)
+        }
+    };
+    (0..terms.len())
+        .filter(|&k| ratio(k) > 1.0)
+        .max_by(|&a, &b| ratio(a).total_cmp(&ratio(b)))
+}
+
+/// A term kept from the start rig for its sigma, which would be beyond what is trusted, from
+/// `nplanes` planes (`spread` what they lack).
+fn kept_for_sigma(t: Term, sigma: f64, start: &Rig, nplanes: usize, spread: &str) -> KeptTerm {
+    KeptTerm {
+        term: t,
+        value: t.get(start),
+        sigma: Some(sigma),
+        why: format!(
+            "its sigma would be {} {} (at most {:.1e} is trusted) from {} planes{}",
+            if sigma.is_finite() {
+                format!("{sigma:.3e}")
+            } else {
+                "unbounded".into()
+            },
+            t.unit(start),
+            t.limit(start),
+            nplanes,
+            spread
+        ),
+    }
+}
+
+/// The refusal of the first fit whose passes did not settle, and the terms kept since for
+/// that: a fit without them must succeed, or that refusal is the answer (a fit of fewer terms
+/// refused for what they bend says less than why the first did not settle).
+#[derive(Default)]
+struct FirstRefusal {
+    first: Option<(crate::Error, Vec<&'static str>)>,
+}
+
+impl FirstRefusal {
+    /// Term `t` kept for the passes' disagreement `error` (the first one stands).
+    fn keep(&mut self, error: crate::Error, t: Term) {
+        self.first
+            .get_or_insert_with(|| (error, Vec::new()))
+            .1
+            .push(t.key());
+    }
+
+    /// The refusal to give for `e`: the first unsettled fit's, saying what the fit without
+    /// the terms kept for it found, where there was one; else `e`.
+    fn refuse(&mut self, e: crate::Error) -> crate::Error {
+        let Some((first, dropped)) = self.first.take() else {
+            return e;
+        };
+        match first {
+            crate::Error::Calibration(CalibrationError::NotConverged {
+                why,
+                used,
+                samples,
+                next,
+            }) => CalibrationError::NotConverged {
+                why,
+                used,
+                samples,
+                next: format!(
+                    "{next} (kept at the start's values, {} left a fit that was refused too: \
+                     {})",
+                    dropped.join(", "),
+                    short(&e)
+                ),
+            }
+            .into(),
+            first => first,
+        }
     }
 }
 
@@ -429,6 +445,25 @@ struct Moved {
     sigma: f64,
 }
 
+impl Moved {
+    /// Term `t`, which moved so, kept from the start rig.
+    fn kept(&self, t: Term, start: &Rig) -> KeptTerm {
+        KeptTerm {
+            term: t,
+            value: t.get(start),
+            sigma: Some(self.sigma),
+            why: format!(
+                "two passes of plane search and fit put it at {:.4} then {:.4} {} (sigma \
+                 {:.1e}): the room's planes do not settle it",
+                self.then,
+                self.now,
+                t.unit(start),
+                self.sigma
+            ),
+        }
+    }
+}
+
 /// The state of the fit.
 struct Fit<'a> {
     scan: &'a Scan,
@@ -448,7 +483,7 @@ struct Fit<'a> {
     /// S⁻¹ · s², the covariance of the terms.
     covariance: Option<DMatrix<f64>>,
     /// The planes of the last iteration.
-    planes: Vec<(Vector3<f64>, f64)>,
+    planes: Vec<Plane>,
 }
 
 impl<'a> Fit<'a> {
@@ -655,7 +690,7 @@ impl<'a> Fit<'a> {
     }
 
     /// The planes of the cloud at the current values, found in a subsample of it.
-    fn find_planes(&self, tau: f64, min_points: usize) -> Vec<(Vector3<f64>, f64)> {
+    fn find_planes(&self, tau: f64, min_points: usize) -> Vec<Plane> {
         let stride = (self.scan.samples.len() / PLANE_SEARCH).max(1);
         let few: Vec<Sample> = self.scan.samples.iter().step_by(stride).copied().collect();
         let sweeps: Vec<Sweep> = self.scan.sweeps.iter().step_by(stride).copied().collect();
@@ -672,7 +707,7 @@ impl<'a> Fit<'a> {
     }
 
     /// Each sample's plane at the current values.
-    fn assign(&mut self, planes: &[(Vector3<f64>, f64)], tau: f64) {
+    fn assign(&mut self, planes: &[Plane], tau: f64) {
         let labels = self.blocks(&self.theta, |_, points| assign(points, planes, tau));
         for (dst, src) in self.labels.chunks_mut(BLOCK).zip(labels) {
             dst.copy_from_slice(&src);
@@ -692,7 +727,7 @@ impl<'a> Fit<'a> {
     }
 
     /// Each plane's weighted total-least-squares fit to its points with the rig of `theta`.
-    fn fit_planes(&self, theta: &[f64], how: Weights) -> Vec<(Vector3<f64>, f64)> {
+    fn fit_planes(&self, theta: &[f64], how: Weights) -> Vec<Plane> {
         let np = self.nplanes;
         let zero = || vec![(0.0f64, Vector3::zeros(), Matrix3::zeros()); np];
         let acc = self
@@ -774,13 +809,7 @@ impl<'a> Fit<'a> {
     /// its plane (point-to-plane distance over the cosine of the incidence), which has the
     /// rangefinder's noise whatever the angle; NaN for a sample on no plane or hitting it at a
     /// grazing angle (cosine below [`GRAZING`]).
-    fn residual(
-        &self,
-        i: usize,
-        p: &Point,
-        planes: &[(Vector3<f64>, f64)],
-        shifts: &Shifts,
-    ) -> f64 {
+    fn residual(&self, i: usize, p: &Point, planes: &[Plane], shifts: &Shifts) -> f64 {
         let l = self.labels[i];
         if l == u32::MAX {
             return f64::NAN;
@@ -802,7 +831,7 @@ impl<'a> Fit<'a> {
         &self,
         i: usize,
         p: &Point,
-        planes: &[(Vector3<f64>, f64)],
+        planes: &[Plane],
         shifts: &Shifts,
     ) -> Option<f64> {
         if !self.residuals[i].is_finite() {
@@ -863,7 +892,7 @@ impl<'a> Fit<'a> {
 
     /// The summed squared residuals (range errors, as the fit weighs them) of the samples the
     /// fit weighs (the same ones at any `theta`), with the rig of `theta` and `planes`.
-    fn squares(&self, theta: &[f64], planes: &[(Vector3<f64>, f64)]) -> f64 {
+    fn squares(&self, theta: &[f64], planes: &[Plane]) -> f64 {
         let shifts = self.shifts(theta);
         self.blocks(theta, |first, points| {
             points
@@ -928,7 +957,7 @@ impl<'a> Fit<'a> {
 
     /// The robust cost of the rig of `theta` and `planes` at the fit's noise, over the samples
     /// that have a residual at the current values.
-    fn cost(&self, theta: &[f64], planes: &[(Vector3<f64>, f64)], huber: bool) -> f64 {
+    fn cost(&self, theta: &[f64], planes: &[Plane], huber: bool) -> f64 {
         let shifts = self.shifts(theta);
         self.blocks(theta, |first, points| {
             points
@@ -962,11 +991,7 @@ impl<'a> Fit<'a> {
                 self.update_residuals(false);
             }
             let huber = first_round && iteration < 3;
-            let noise = self.noise;
-            self.weights
-                .par_iter_mut()
-                .zip(&self.residuals)
-                .for_each(|(w, &r)| *w = weight(r as f64, noise, huber) as f32);
+            self.reweigh(huber);
             let eq = self.normal_equations(Weights::Robust);
             let Some(cholesky) = eq.s.clone().cholesky() else {
                 // Singular: a term the planes say nothing about; the conditioning check names
@@ -992,68 +1017,21 @@ impl<'a> Fit<'a> {
             let sigmas: Vec<f64> = (0..m)
                 .map(|k| self.noise * inverse[(k, k)].max(0.0).sqrt())
                 .collect();
-            // Halve the step while it makes the robust cost worse; after a full step that is
-            // better, double it while it is better still: IRLS creeps along a shallow valley
-            // (a real scan's tilt zero moved a fortieth of its sigma an iteration, for 50
-            // iterations a round). A step that no halving makes better is not taken: the
-            // round's cost is as low as it goes.
-            let at = |scale: f64| {
-                let theta: Vec<f64> = self
-                    .theta
-                    .iter()
-                    .zip(step.iter())
-                    .map(|(t, d)| t + scale * d)
-                    .collect();
-                let planes: Vec<(Vector3<f64>, f64)> = self
-                    .planes
-                    .iter()
-                    .zip(&plane_steps)
-                    .zip(&eq.bases)
-                    .map(|(((n, c), d), (u, v))| {
-                        (
-                            (n + scale * (d.x * u + d.y * v)).normalize(),
-                            c + scale * d.z,
-                        )
-                    })
-                    .collect();
-                let cost = self.cost(&theta, &planes, huber);
-                (cost, theta, planes)
-            };
-            let now = self.cost(&self.theta, &self.planes, huber);
-            let mut scale = 1.0;
-            let mut next = None;
-            for _ in 0..8 {
-                let trial = at(scale);
-                if trial.0 <= now {
-                    next = Some(trial);
-                    break;
-                }
-                scale *= 0.5;
-            }
-            if scale == 1.0 {
-                while let Some(best) = next.as_ref().filter(|_| scale < MAX_STRETCH) {
-                    let trial = at(2.0 * scale);
-                    if trial.0 >= best.0 {
-                        break;
-                    }
-                    scale *= 2.0;
-                    next = Some(trial);
-                }
-            }
-            let Some((_, theta, planes)) = next else {
+            let Some((scale, theta, planes)) =
+                self.line_search(&step, &plane_steps, &eq.bases, huber)
+            else {
                 if huber {
                     // The first round's Huber iterations end here; Tukey's follow.
                     continue;
                 }
                 break;
             };
-            let next = (theta, planes);
             let moved = step
                 .iter()
                 .zip(&sigmas)
                 .map(|(d, s)| (scale * d).abs() / s.max(1e-12))
                 .fold(0.0f64, f64::max);
-            (self.theta, self.planes) = next;
+            (self.theta, self.planes) = (theta, planes);
             if moved < 1e-3 && !(huber && iteration < 2) {
                 break;
             }
@@ -1061,13 +1039,76 @@ impl<'a> Fit<'a> {
         // The residuals of the values the fit ends with, their noise, weights and covariance.
         self.update_residuals(true);
         self.noise = robust_scale(&self.residuals);
+        self.reweigh(false);
+        self.covariance = Some(self.covariance(m));
+        Ok(())
+    }
+
+    /// Each sample's weight from its residual at the fit's noise (Huber's or Tukey's).
+    fn reweigh(&mut self, huber: bool) {
         let noise = self.noise;
         self.weights
             .par_iter_mut()
             .zip(&self.residuals)
-            .for_each(|(w, &r)| *w = weight(r as f64, noise, false) as f32);
-        self.covariance = Some(self.covariance(m));
-        Ok(())
+            .for_each(|(w, &r)| *w = weight(r as f64, noise, huber) as f32);
+    }
+
+    /// The step's length, in its own lengths, and the values it leads to: halved while it
+    /// makes the robust cost worse; after a full step that is better, doubled while it is
+    /// better still, since IRLS creeps along a shallow valley (a real scan's tilt zero moved a
+    /// fortieth of its sigma an iteration, for 50 iterations a round). `None` where no halving
+    /// makes it better: the round's cost is as low as it goes.
+    fn line_search(
+        &self,
+        step: &DVector<f64>,
+        plane_steps: &[Vector3<f64>],
+        bases: &[(Vector3<f64>, Vector3<f64>)],
+        huber: bool,
+    ) -> Option<(f64, Vec<f64>, Vec<Plane>)> {
+        let at = |scale: f64| {
+            let theta: Vec<f64> = self
+                .theta
+                .iter()
+                .zip(step.iter())
+                .map(|(t, d)| t + scale * d)
+                .collect();
+            let planes: Vec<Plane> = self
+                .planes
+                .iter()
+                .zip(plane_steps)
+                .zip(bases)
+                .map(|(((n, c), d), (u, v))| {
+                    (
+                        (n + scale * (d.x * u + d.y * v)).normalize(),
+                        c + scale * d.z,
+                    )
+                })
+                .collect();
+            (self.cost(&theta, &planes, huber), theta, planes)
+        };
+        let now = self.cost(&self.theta, &self.planes, huber);
+        let mut scale = 1.0;
+        let mut best = None;
+        for _ in 0..8 {
+            let trial = at(scale);
+            if trial.0 <= now {
+                best = Some(trial);
+                break;
+            }
+            scale *= 0.5;
+        }
+        let (mut cost, mut theta, mut planes) = best?;
+        if scale == 1.0 {
+            while scale < MAX_STRETCH {
+                let trial = at(2.0 * scale);
+                if trial.0 >= cost {
+                    break;
+                }
+                scale *= 2.0;
+                (cost, theta, planes) = trial;
+            }
+        }
+        Some((scale, theta, planes))
     }
 
     /// The covariance of the terms: Huber's estimate for an M-estimator,
@@ -1232,7 +1273,7 @@ impl<'a> Fit<'a> {
 
     /// The RMS point-to-plane distance (the residuals of the fit are range errors) of the
     /// samples the fit weighs, with the rig of `theta` and `planes`; and their number.
-    fn rms(&self, theta: &[f64], planes: &[(Vector3<f64>, f64)]) -> (f64, usize) {
+    fn rms(&self, theta: &[f64], planes: &[Plane]) -> (f64, usize) {
         let (sum, n) = self
             .blocks(theta, |first, points| {
                 let (mut sum, mut n) = (0.0, 0usize);
@@ -1412,7 +1453,7 @@ impl Fit<'_> {
 }
 
 /// Words on what the planes' normals lack, for a refusal.
-fn spread(planes: &[(Vector3<f64>, f64)]) -> String {
+fn spread(planes: &[Plane]) -> String {
     let m: Matrix3<f64> = planes.iter().map(|(n, _)| n * n.transpose()).sum();
     let eig = SymmetricEigen::new(m);
     let mut ev: Vec<f64> = eig.eigenvalues.iter().copied().collect();

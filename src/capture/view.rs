@@ -10,6 +10,7 @@ use crate::convert::{Frame, Observed};
 use crate::depth_image::DepthImage;
 use crate::range_image::{AngleGrid, Grid};
 use crate::rig::Rig;
+use crate::schedule::Axis;
 
 /// Points a live view holds before it thins them: about what a viewer redraws smoothly four
 /// times a second (8 MB a message at 16 bytes a point).
@@ -183,6 +184,15 @@ impl LiveView {
         self.pattern.rows()
     }
 
+    /// Rows a raster scan has, where the rig says (its `[schedule]`: the slow axis's count,
+    /// each grid's with `repeat`); `None` where only the scan itself would show it.
+    pub fn rows_expected(&self) -> Option<u64> {
+        self.rig.schedule.as_ref().map(|s| match s.fast {
+            Axis::Pan => s.tilt.count,
+            Axis::Tilt => s.pan.count,
+        })
+    }
+
     /// Samples taken, valid or not.
     pub fn samples(&self) -> u64 {
         self.samples
@@ -250,5 +260,20 @@ mod tests {
         assert_eq!(view.voxel(), Some(LIVE_VOXEL));
         assert_eq!(view.points().len(), 1); // all in one voxel
         assert_eq!(view.newest().unwrap().point, Some([2.0, 99e-4, 99e-4]));
+    }
+
+    #[test]
+    fn rows_expected_are_the_schedules_slow_axis() {
+        assert_eq!(
+            LiveView::new(&Rig::default(), Frame::Flu).rows_expected(),
+            None
+        );
+        let rig = Rig::from_toml(
+            "[schedule]\nfast = \"tilt\"\ntilt = { start = 90.0, step = -1.0, count = 178 }\n\
+             pan = { start = 0.0, step = 1.0, count = 120 }\n",
+            "rig.toml".as_ref(),
+        )
+        .unwrap();
+        assert_eq!(LiveView::new(&rig, Frame::Flu).rows_expected(), Some(120));
     }
 }

@@ -47,6 +47,7 @@ const STATUS_SCHEMA: &str = r#"{"type":"object","properties":{
 "points":{"type":"integer"},"voxel":{"type":["number","null"]},
 "bytes":{"type":"integer"},"bad_lines":{"type":"integer"},
 "last_bad_line":{"type":["string","null"]},"rows":{"type":["integer","null"]},
+"rows_expected":{"type":["integer","null"]},
 "pan":{"type":["number","null"]},"tilt":{"type":["number","null"]},
 "distance":{"type":["number","null"]},"port":{"type":"string"},
 "range_image":{"type":["array","null"]}}}"#;
@@ -254,7 +255,7 @@ fn publish(shared: &Shared, channels: &Channels, rig: &Rig) {
         }
     }
     let (points, samples, voxel) = (view.points().len(), view.samples(), view.voxel());
-    let rows = view.rows();
+    let (rows, rows_expected) = (view.rows(), view.rows_expected());
     let (origin, newest, range_image) = (view.origin(), view.newest(), view.range_image());
     drop(view);
     let port = lock(&shared.port).clone();
@@ -332,6 +333,7 @@ fn publish(shared: &Shared, channels: &Channels, rig: &Rig) {
         "bad_lines": port.bad_lines,
         "last_bad_line": port.last_bad_line,
         "rows": rows,
+        "rows_expected": rows_expected,
         "pan": newest.map(|n| n.pan),
         "tilt": newest.map(|n| n.tilt),
         "distance": newest.map(|n| n.distance),
