@@ -20,8 +20,10 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::backends::backend_kind;
+use crate::counts::{counts_of, PyCounts};
 use crate::errors::{py_err, value_err};
-use crate::files::{counts_of, input_options, rigs_of, PyCounts};
+use crate::files::rigs_of;
+use crate::options::input_options;
 
 /// How often a waiting `next()` runs the signal handlers.
 const POLL: Duration = Duration::from_millis(50);

@@ -1,21 +1,23 @@
 //! `pantilt.read` and `pantilt.convert`: files in, a file or samples out, with every input
 //! option of the command line as a keyword, parsed by the library's own parsers.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use pantilt::{
-    parse_text_char, BadLine, BadLines, ConvertOptions, Counts, Field, Filter, Frame, HeaderUnits,
-    InputOptions, InputSummary, McapOptions, OutputOptions, Policy, Rig, Station, UnitSource,
-    UnitsUsed,
+    BadLine, BadLines, ConvertOptions, Counts, Field, Frame, InputOptions, InputSummary,
+    McapOptions, OutputOptions, Policy, Rig, Station,
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 
 use crate::arrays::samples_into_array;
 use crate::backends::{backend_kind, with_backend};
+use crate::counts::{counts_of, PyCounts};
 use crate::errors::value_err;
+use crate::options::input_options;
 use crate::rig::PyRig;
 use crate::signals::Interruptible;
+use crate::site::{site_of, PySite};
 
 pyo3::create_exception!(
     pantilt,
@@ -23,97 +25,6 @@ pyo3::create_exception!(
     pyo3::exceptions::PyUserWarning,
     "A line of a scan skipped with on_bad_line=\"warn\" (a line the serial link mangled)."
 );
-
-/// The input options of the command line, as keyword arguments.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn input_options(
-    format: Option<&str>,
-    layout: Option<&str>,
-    columns: Option<&str>,
-    column: Option<&Bound<'_, PyDict>>,
-    delimiter: Option<&str>,
-    decimal: Option<&str>,
-    on_bad_line: &str,
-    where_: Option<&Bound<'_, PyAny>>,
-) -> PyResult<InputOptions> {
-    let one_char = |name: &str, s: Option<&str>| -> PyResult<Option<char>> {
-        s.map(|s| parse_text_char(s).map_err(|e| value_err(format!("{name}: {e}"))))
-            .transpose()
-    };
-    Ok(InputOptions {
-        format: format.map(|f| f.parse()).transpose().map_err(value_err)?,
-        layout: layout
-            .map(|l| l.parse())
-            .transpose()
-            .map_err(|e: pantilt::LayoutError| value_err(e.to_string()))?,
-        columns: columns
-            .map(|c| c.parse())
-            .transpose()
-            .map_err(|e: pantilt::ColumnsError| {
-                value_err(format!("columns '{}': {e}", columns.unwrap_or("")))
-            })?,
-        column_names: column_names(column)?,
-        delimiter: one_char("delimiter", delimiter)?,
-        decimal: one_char("decimal", decimal)?,
-        bad_lines: on_bad_line
-            .parse()
-            .map_err(|e| value_err(format!("on_bad_line: {e}")))?,
-        filters: filters(where_)?,
-        ..InputOptions::default()
-    })
-}
-
-/// `column=`: a dict of role to the header's name of its column (`{"pan": "Rotation"}`).
-fn column_names(column: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<pantilt::ColumnName>> {
-    let Some(d) = column else {
-        return Ok(Vec::new());
-    };
-    d.iter()
-        .map(|(role, name)| {
-            let (role, name): (String, String) = (role.extract()?, name.extract()?);
-            format!("{role}={name}")
-                .parse()
-                .map_err(|e: String| value_err(format!("column: {e}")))
-        })
-        .collect()
-}
-
-/// `where=`: a dict of column to value, a `"COLUMN=VALUE"` string, or a list of them.
-fn filters(where_: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Filter>> {
-    let Some(w) = where_ else {
-        return Ok(Vec::new());
-    };
-    let mut filters = Vec::new();
-    if let Ok(d) = w.cast::<PyDict>() {
-        for (k, v) in d.iter() {
-            let column: String = k.extract().map_err(|_| {
-                value_err(format!(
-                    "where: the column {} is not a name",
-                    k.repr().map(|r| r.to_string()).unwrap_or_default()
-                ))
-            })?;
-            if v.is_none() {
-                return Err(value_err(format!(
-                    "where: the value for '{column}' is None: give the value its rows must hold"
-                )));
-            }
-            filters.push(Filter {
-                column,
-                value: v.str()?.to_string(),
-            });
-        }
-    } else if let Ok(s) = w.cast::<PyString>() {
-        filters.push(s.to_cow()?.parse::<Filter>().map_err(value_err)?);
-    } else {
-        for item in w.try_iter()? {
-            let s: String = item?.extract().map_err(|_| {
-                value_err("where must be a dict, a \"COLUMN=VALUE\" string, or a list of them")
-            })?;
-            filters.push(s.parse::<Filter>().map_err(value_err)?);
-        }
-    }
-    Ok(filters)
-}
 
 /// `fields=`: a comma-separated string (`"range,pan"`) or a list of names.
 fn fields(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<Field>>> {
@@ -137,116 +48,6 @@ fn fields(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<Field>>> {
         );
     }
     Ok(Some(all))
-}
-
-/// What a read or a conversion did.
-#[pyclass(name = "Counts", module = "pantilt", frozen)]
-pub(crate) struct PyCounts {
-    /// Samples read.
-    #[pyo3(get)]
-    pub(crate) read: u64,
-    /// Points written (a read: 0).
-    #[pyo3(get)]
-    pub(crate) written: u64,
-    /// Of `written`, invalid samples kept as NaN points.
-    #[pyo3(get)]
-    kept_nan: u64,
-    /// Dropped samples by reason ("non-finite", "no return", ...).
-    #[pyo3(get)]
-    dropped: Vec<(String, u64)>,
-    /// Bad lines skipped.
-    #[pyo3(get)]
-    bad_lines: u64,
-    /// Headers printed again, skipped.
-    #[pyo3(get)]
-    repeated_headers: u64,
-    /// Banner lines before the header, skipped.
-    #[pyo3(get)]
-    banner_lines: u64,
-    /// Rows `where` left out.
-    #[pyo3(get)]
-    unselected: u64,
-    /// Each file written and its points.
-    #[pyo3(get)]
-    outputs: Vec<(PathBuf, u64)>,
-    /// The units each input was read with: `{"distance": ("cm", "header 'distance (cm)'"),
-    /// "angle": ("deg", "assumed")}` per input.
-    #[pyo3(get)]
-    units: Vec<Py<PyDict>>,
-    #[pyo3(get)]
-    summary: String,
-    /// The first input and the units its header names, for `Rig.with_units`.
-    #[pyo3(get)]
-    pub(crate) path: PathBuf,
-    pub(crate) header: HeaderUnits,
-}
-
-#[pymethods]
-impl PyCounts {
-    fn __repr__(&self) -> String {
-        format!("Counts({})", self.summary)
-    }
-    fn __str__(&self) -> String {
-        self.summary.clone()
-    }
-}
-
-/// One input's units as a dict of (unit, where it came from).
-fn units_dict<'py>(py: Python<'py>, u: &UnitsUsed) -> PyResult<Py<PyDict>> {
-    let from = |s: &UnitSource| match s {
-        UnitSource::Rig => "rig".to_owned(),
-        UnitSource::Header(c) => format!("header '{c}'"),
-        UnitSource::Assumed => "assumed".to_owned(),
-    };
-    let d = PyDict::new(py);
-    d.set_item("distance", (u.distance.0.name(), from(&u.distance.1)))?;
-    d.set_item("angle", (u.angle.0.name(), from(&u.angle.1)))?;
-    Ok(d.unbind())
-}
-
-/// The units a header named, back from what a run used.
-fn header_of(u: Option<&UnitsUsed>) -> HeaderUnits {
-    let Some(u) = u else {
-        return HeaderUnits::default();
-    };
-    HeaderUnits {
-        distance: match &u.distance.1 {
-            UnitSource::Header(c) => Some((c.clone(), u.distance.0)),
-            _ => None,
-        },
-        angle: match &u.angle.1 {
-            UnitSource::Header(c) => Some((c.clone(), u.angle.0)),
-            _ => None,
-        },
-        // A recording's own range is read with it again (Python's read() then transform).
-        range: None,
-    }
-}
-
-pub(crate) fn counts_of(py: Python<'_>, c: &Counts, path: &Path) -> PyResult<PyCounts> {
-    Ok(PyCounts {
-        read: c.read,
-        written: c.written,
-        kept_nan: c.kept_nan,
-        dropped: c
-            .dropped_by_reason()
-            .into_iter()
-            .map(|(why, n)| (why.to_string(), n))
-            .collect(),
-        bad_lines: c.bad_lines,
-        repeated_headers: c.repeated_headers,
-        banner_lines: c.banner_lines,
-        unselected: c.unselected,
-        outputs: c.outputs.clone(),
-        units: c
-            .units
-            .iter()
-            .map(|u| units_dict(py, u))
-            .collect::<PyResult<_>>()?,
-        summary: c.describe("where"),
-        path: path.to_owned(),
-        header: header_of(c.units.first()),
-    })
 }
 
 /// A read's summary as the counts of a conversion that writes nothing.
@@ -415,7 +216,7 @@ pub(crate) fn convert(
 ) -> PyResult<PyCounts> {
     // A site (a pantilt.Site, or a site file's path) gives the stations: as `site=`, or as
     // the inputs themselves.
-    let site = match (site, inputs.cast::<crate::site::PySite>()) {
+    let site = match (site, inputs.cast::<PySite>()) {
         (Some(s), _) if !inputs.is_none() => {
             return Err(value_err(format!(
                 "give inputs or site=, not both (site={})",
@@ -529,15 +330,4 @@ pub(crate) fn convert(
     let counts = run.finish(counts)?;
     warn_bad_lines(py, bad_lines, counts.bad_lines, &counts.bad_line_examples)?;
     counts_of(py, &counts, &paths[0])
-}
-
-/// A `pantilt.Site`, or a site file's path, as the library's site.
-pub(crate) fn site_of(obj: &Bound<'_, PyAny>) -> PyResult<pantilt::Site> {
-    if let Ok(s) = obj.cast::<crate::site::PySite>() {
-        return Ok(s.get().site.clone());
-    }
-    let path: PathBuf = obj
-        .extract()
-        .map_err(|_| value_err("site must be a pantilt.Site or a site file's path"))?;
-    pantilt::Site::load(&path, &pantilt::Cancel::default()).map_err(crate::errors::py_err)
 }

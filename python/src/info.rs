@@ -7,7 +7,8 @@ use pantilt::{AxisPattern, Backend, InputOptions, KeyColumn, Span};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::files::{counts_of, input_options, PyCounts};
+use crate::counts::{counts_of, PyCounts};
+use crate::options::input_options;
 use crate::rig::{rig_of, PyRig};
 use crate::signals::Interruptible;
 

@@ -1,7 +1,7 @@
 //! `pantilt._native`: the library's jobs for numpy arrays, one file per job (as rerun's
 //! bindings are laid out): the rig, arrays in and out, the backends, transform, files (read
-//! and convert), images (render and range images), calibration, info, and the errors and Ctrl-C
-//! handling they share. Every function checks its arguments, releases the GIL for the work,
+//! and convert), images (render and range images), calibration, info, and what they share:
+//! the input options, the counts, the errors and Ctrl-C handling. Every function checks its arguments, releases the GIL for the work,
 //! and raises `ValueError` (or `OSError` for a file that cannot be read or written,
 //! `MemoryError`, `KeyboardInterrupt`) with the message the command line prints.
 //! `pantilt/__init__.py` re-exports it; `pantilt/_native.pyi` types it.
@@ -10,10 +10,12 @@ mod arrays;
 mod backends;
 mod calibrate;
 mod capture;
+mod counts;
 mod errors;
 mod files;
 mod images;
 mod info;
+mod options;
 mod rig;
 mod signals;
 mod site;
@@ -24,7 +26,7 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<rig::PyRig>()?;
-    m.add_class::<files::PyCounts>()?;
+    m.add_class::<counts::PyCounts>()?;
     m.add_class::<images::PyRangeImage>()?;
     m.add_class::<calibrate::PyCalibration>()?;
     m.add_class::<info::PyInfo>()?;

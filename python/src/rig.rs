@@ -7,8 +7,8 @@ use pantilt::Rig;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
 
+use crate::counts::PyCounts;
 use crate::errors::{py_err, value_err};
-use crate::files::PyCounts;
 use crate::signals::Interruptible;
 
 /// A rig: its keys are those of the rig file (`pan_translation`, `tilt_translation`,

@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use crate::errors::value_err;
-use crate::files::input_options;
+use crate::options::input_options;
 use crate::signals::Interruptible;
 
 /// The stations of a site, placed: `stations` is a list of dicts (`scan`, `rig`, `pose`:
@@ -131,7 +131,7 @@ pub(crate) fn register(
     };
     let rig_files = pantilt::rigs_per_scan(&rigs.unwrap_or_default(), scans.len())
         .map_err(crate::errors::py_err)?;
-    let site = add.map(crate::files::site_of).transpose()?;
+    let site = add.map(site_of).transpose()?;
     let run = Interruptible::new();
     let cancel = run.cancel.clone();
     let result = run.detach(py, || -> pantilt::Result<(Site, pantilt::Registration)> {
@@ -171,4 +171,15 @@ pub(crate) fn register(
     });
     let (site, reg) = run.finish(result)?;
     of_site(py, site, Some(&reg))
+}
+
+/// A `pantilt.Site`, or a site file's path, as the library's site.
+pub(crate) fn site_of(obj: &Bound<'_, PyAny>) -> PyResult<pantilt::Site> {
+    if let Ok(s) = obj.cast::<PySite>() {
+        return Ok(s.get().site.clone());
+    }
+    let path: PathBuf = obj
+        .extract()
+        .map_err(|_| value_err("site must be a pantilt.Site or a site file's path"))?;
+    pantilt::Site::load(&path, &pantilt::Cancel::default()).map_err(crate::errors::py_err)
 }
