@@ -138,7 +138,8 @@ pub use range_image::{
 };
 pub use register::{
     register, register_adding, register_points, CandidatePose, Dof, PlacedStation, PoseSigma,
-    RegisterError, RegisterOptions, RegisterProgress, Registration, StationPoints, MAX_SAMPLES,
+    RegisterError, RegisterOptions, RegisterProgress, Registration, StationPoints, Weakest,
+    MAX_SAMPLES,
 };
 pub use render::{render, render_stations, Renderer};
 pub use rig::{

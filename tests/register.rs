@@ -712,6 +712,24 @@ fn site_file_round_trip_and_input_order() {
             );
         }
     }
+    // Each placed station's weakest direction: a unit vector, its sigma at least each axis's
+    // (the covariance's largest axis bounds its diagonal).
+    for st in &a[1..] {
+        let w = &st["weakest"];
+        let d: Vec<f64> = (0..3)
+            .map(|i| w["direction"][i].as_f64().unwrap())
+            .collect();
+        let norm = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let largest = (0..3)
+            .map(|i| st["sigma"]["position"][i].as_f64().unwrap())
+            .fold(0.0, f64::max);
+        let sigma = w["sigma"].as_f64().unwrap();
+        assert!(
+            (norm - 1.0).abs() < 1e-9 && sigma >= largest * (1.0 - 1e-9) && sigma < 3.0 * largest,
+            "seed {seed}: weakest {w} against the axes' sigmas {}",
+            st["sigma"]
+        );
+    }
     // convert --site against rig files holding the site's poses.
     let (ok, _, err) = run_cli(
         &["convert", "--site", "site.toml", "-o", "site.xyz", "-q"],

@@ -163,6 +163,7 @@ fn report_json(reg: &Registration, scans: &[std::path::PathBuf]) -> serde_json::
                     "pitch": s.sigma.pitch,
                     "roll": s.sigma.roll,
                 },
+                "weakest": s.weakest,
                 "rms": s.rms,
                 "overlap": s.overlap,
                 "points": s.points,

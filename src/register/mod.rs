@@ -163,6 +163,30 @@ pub struct PoseSigma {
     pub roll: f64,
 }
 
+/// The direction a station's position is least sure along, and its sigma there: the
+/// covariance's largest axis, which a corridor's length or a scene seen from one side shows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Weakest {
+    /// A unit vector in the site frame (its largest component positive).
+    pub direction: [f64; 3],
+    /// Metres.
+    pub sigma: f64,
+}
+
+impl Weakest {
+    /// The largest axis of the position covariance `c` (metres squared).
+    fn of(c: &nalgebra::Matrix3<f64>) -> Weakest {
+        let eig = nalgebra::SymmetricEigen::new(*c);
+        let k = eig.eigenvalues.imax();
+        let v = eig.eigenvectors.column(k);
+        let sign = if v[v.iamax()] < 0.0 { -1.0 } else { 1.0 };
+        Weakest {
+            direction: [sign * v[0], sign * v[1], sign * v[2]],
+            sigma: eig.eigenvalues[k].max(0.0).sqrt(),
+        }
+    }
+}
+
 /// A station as registration placed it.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct PlacedStation {
@@ -172,6 +196,9 @@ pub struct PlacedStation {
     /// with a systematic term for a bias of the surfaces all residuals share, 3 % of its
     /// residual RMS in quadrature (docs/sites.md has how it was measured); zero for station 0.
     pub sigma: PoseSigma,
+    /// Where its position is least sure, from the same covariance as `sigma` (zero for
+    /// station 0).
+    pub weakest: Weakest,
     /// The RMS point-to-plane distance of its matched points from the other stations'
     /// surfaces, metres.
     pub rms: f64,
@@ -700,8 +727,8 @@ fn solve(
     let stations = (0..n)
         .map(|s| {
             let pose = keep_rig_angles(poses[s].pose(), &rig_poses[s], opts.dof, fixed[s]);
-            let sigma = if fixed[s] {
-                PoseSigma::default()
+            let (sigma, weakest) = if fixed[s] {
+                Default::default()
             } else {
                 // The free stations' parameters, in order.
                 let before = fixed[..s].iter().filter(|f| !**f).count();
@@ -716,6 +743,7 @@ fn solve(
             PlacedStation {
                 pose,
                 sigma,
+                weakest,
                 rms: refined.rms[s],
                 overlap: refined.overlap[s],
                 points: clouds[s].count,
@@ -744,14 +772,15 @@ fn keep_rig_angles(mut pose: Pose, rig: &Pose, dof: Dof, first: bool) -> Pose {
 }
 
 /// A station's sigmas from the covariance of its increments `(ω, v)` (at `offset`), with
-/// `SYSTEMATIC` of its residuals' RMS `rms` added to each horizontal position axis.
+/// `SYSTEMATIC` of its residuals' RMS `rms` added to each horizontal position axis, and the
+/// direction its position is least sure along.
 fn sigma_of(
     cov: &nalgebra::DMatrix<f64>,
     offset: usize,
     pose: &Rigid,
     dof: Dof,
     rms: f64,
-) -> PoseSigma {
+) -> (PoseSigma, Weakest) {
     // The position moves by ω×p + v: its covariance is G·C·Gᵀ with G = [−[p]× | I].
     let p = pose.t;
     let cross = nalgebra::Matrix3::new(0.0, -p.z, p.y, p.z, 0.0, -p.x, -p.y, p.x, 0.0);
@@ -779,12 +808,13 @@ fn sigma_of(
     let w = c6.fixed_view::<3, 3>(0, 0);
     let turn = nalgebra::Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
     let local = turn * w * turn.transpose();
-    PoseSigma {
+    let sigma = PoseSigma {
         position: [cp[(0, 0)].sqrt(), cp[(1, 1)].sqrt(), cp[(2, 2)].sqrt()],
         yaw: local[(2, 2)].sqrt().to_degrees(),
         pitch: local[(1, 1)].sqrt().to_degrees(),
         roll: local[(0, 0)].sqrt().to_degrees(),
-    }
+    };
+    (sigma, Weakest::of(&cp))
 }
 
 /// The stations' groups that the pairs join.
@@ -946,6 +976,24 @@ fn share(ta: &Rigid, b: &Cloud, tb: &Rigid, test: impl Fn(DVec3, DVec3) -> bool)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A corridor's covariance: 2 mm along it (30° from x), 1 mm across and up.
+    #[test]
+    fn the_weakest_direction_is_the_covariances_largest_axis() {
+        let (s, c) = 30f64.to_radians().sin_cos();
+        let r = nalgebra::Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+        let cov = r
+            * nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(4e-6, 1e-6, 1e-6))
+            * r.transpose();
+        let w = Weakest::of(&cov);
+        assert!((w.sigma - 2e-3).abs() < 1e-12, "{w:?}");
+        let d = w.direction;
+        // Along the corridor, either way along it written with its largest component positive.
+        assert!(
+            (d[0] - c).abs() < 1e-9 && (d[1] - s).abs() < 1e-9 && d[2].abs() < 1e-9,
+            "{w:?}"
+        );
+    }
 
     #[test]
     fn a_message_of_many_groups_stays_short() {
