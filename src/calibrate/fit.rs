@@ -224,7 +224,7 @@ pub(super) fn run(
                 // Points far from their planes against the neighbours' noise with these terms
                 // free: a fit of fewer brings them no nearer, and the flatness check refuses
                 // it (a Hokuyo's scan, 38 mm against 3 mm, was refused term by term in 18 s).
-                if fit.noise > FLAT * local {
+                if fit.off_its_planes(local) {
                     return Err(unsettled.refuse(error));
                 }
                 if terms.len() == 1 {
@@ -594,7 +594,7 @@ impl<'a> Fit<'a> {
             .zip(before.iter().zip(&self.theta))
             .map(|(t, (a, b))| format!("{} {a:.4} then {b:.4} {}", t.key(), t.unit(self.start)))
             .collect();
-        let next = if self.noise > FLAT * local {
+        let next = if self.off_its_planes(local) {
             format!(
                 "the points lie {:.1} mm from their planes where neighbouring samples agree to \
                  {:.1} mm: the start rig is too far off for its planes to be found, or an error \
@@ -885,6 +885,13 @@ impl<'a> Fit<'a> {
             .collect()
     }
 
+    /// Whether the points lie farther from their planes (the fit's noise) than [`FLAT`] times
+    /// the noise neighbouring samples show (`local`): the planes are not the room's, or an
+    /// error no term models bends them.
+    fn off_its_planes(&self, local: f64) -> bool {
+        self.noise > FLAT * local
+    }
+
     /// The largest change of a term from `before`, in its sigmas.
     fn moved_since(&self, before: &[f64]) -> f64 {
         self.moves(before).into_iter().fold(0.0, f64::max)
@@ -928,7 +935,7 @@ impl<'a> Fit<'a> {
             "the start rig is too far off for its planes to be found: start from a nearer one"
                 .to_string()
         };
-        if self.noise > FLAT * local {
+        if self.off_its_planes(local) {
             return Err(self.not_converged(
                 format!(
                     "its points lie {:.1} mm from their planes (robust sigma) where neighbouring \
