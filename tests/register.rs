@@ -39,6 +39,14 @@ pub fn trials() -> Vec<common::Trial> {
             rooms_sharing_a_wall_are_refused_in_every_order,
         ),
         common::cpu("a_cave_without_planes", a_cave_without_planes),
+        common::ignored(
+            "cave_sigmas_are_honest_over_a_hundred_stations",
+            cave_sigmas_are_honest_over_a_hundred_stations,
+        ),
+        common::cpu(
+            "a_bare_corridor_fixes_no_shift_along_it",
+            a_bare_corridor_fixes_no_shift_along_it,
+        ),
         common::cpu(
             "site_file_round_trip_and_input_order",
             site_file_round_trip_and_input_order,
@@ -221,8 +229,18 @@ fn stations(site: &Site) -> Vec<StationPoints> {
 }
 
 fn register(site: &Site, dof: Dof) -> pantilt::Result<Registration> {
+    register_told(site, dof, None)
+}
+
+/// [`register`], telling `progress` of each step.
+fn register_told(
+    site: &Site,
+    dof: Dof,
+    progress: Option<pantilt::RegisterProgress>,
+) -> pantilt::Result<Registration> {
     let opts = RegisterOptions {
         dof,
+        progress,
         ..RegisterOptions::default()
     };
     let mut st = stations(site);
@@ -284,17 +302,35 @@ fn hobby_site_of_four_stations() {
     let room = Furnished::workshop();
     let site = site(&mut rng, &room, 4, 1.0, 0.01, 0.0);
     let reg = register(&site, Dof::Four).unwrap_or_else(|e| panic!("seed {seed}: {}", e.chain()));
-    // Position and yaw within 4 sigmas. The horizontal sigmas hold a systematic term (3 % of
-    // the residual RMS, mod.rs's SYSTEMATIC) chosen on seeds 201–206 and 301–470; on 471–620
-    // the worst of 450 stations was 3.7 sigmas.
-    check_site("hobby", 0.005, Some((4.0, 4.0)), &site, &reg, seed);
+    // Within 3 mm (over 747 stations of seeds 471–720, at most 2.0 mm), position and yaw
+    // within 4 sigmas. The horizontal sigmas hold a systematic term (2 % of the residual RMS,
+    // place.rs's SYSTEMATIC) chosen on seeds 471–620; on 621–720 the worst of 297 stations was
+    // 3.4 sigmas.
+    check_site("hobby", 0.003, Some((4.0, 4.0)), &site, &reg, seed);
 }
 
 fn survey_site_of_three_stations() {
     let (mut rng, seed) = rng("survey_site_of_three_stations");
     let room = Furnished::workshop();
     let site = site(&mut rng, &room, 3, 0.5, 0.002, 0.0);
-    let reg = register(&site, Dof::Four).unwrap_or_else(|e| panic!("seed {seed}: {}", e.chain()));
+    // Progress is told of every step, from every thread, and ends at the last.
+    let told = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let tell = told.clone();
+    let progress: pantilt::RegisterProgress =
+        std::sync::Arc::new(move |done, steps| tell.lock().unwrap().push((done, steps)));
+    let reg = register_told(&site, Dof::Four, Some(progress))
+        .unwrap_or_else(|e| panic!("seed {seed}: {}", e.chain()));
+    let mut told = told.lock().unwrap().clone();
+    told.sort();
+    // Three stations: three read (in memory here), three pairs, the joint refinement; each
+    // count told once.
+    let last = told.last().copied();
+    let all = told.len();
+    told.dedup_by_key(|t| t.0);
+    assert!(
+        last == Some((7, 7)) && told.iter().all(|t| t.1 == 7) && told.len() == all,
+        "seed {seed}: progress told {told:?}"
+    );
     check_site("survey", 0.002, None, &site, &reg, seed);
 }
 
@@ -534,13 +570,9 @@ impl Surfaces for Cave {
     }
 }
 
-/// A cave shows no walls for the plane search: its stations are placed by their local
-/// features (hobby grade: 1 cm noise, a 1° grid). Within 8 mm, not a room's 5: over 28
-/// stations of 14 runs they were 1.5–5.0 mm off, for the local planes the fit holds points to
-/// sit a few millimetres inside a curved wall (the centroid of a patch of a bowl is off the
-/// bowl), by an amount that grows with the square of the target station's point spacing.
-fn a_cave_without_planes() {
-    let (mut rng, seed) = rng("a_cave_without_planes");
+/// Three stations 2 m apart or more in the cave, at any yaw, scanned as a hobby rig does
+/// (1 cm noise, a 1° grid).
+fn cave_site(rng: &mut StdRng) -> Site {
     let cave = Cave;
     let mut truth: Vec<Pose> = Vec::new();
     let mut tries = 0;
@@ -569,12 +601,160 @@ fn a_cave_without_planes() {
     }
     let clouds = truth
         .iter()
+        .map(|p| points(&station_samples(&cave, p, 1.0, 0.01, rng.random())))
+        .collect();
+    Site { truth, clouds }
+}
+
+/// A cave shows no walls for the plane search: its stations are placed by their local
+/// features, each held to the other's rock by the quadric of its neighbours (a plane through
+/// their centroid sits inside a curved wall: with it, 40 stations of seeds 1–20 were 2.6 mm
+/// off (RMS) and up to 6 sigmas), within 2 mm and 5 sigmas. (Over the 100 stations of seeds
+/// 1–50 they were 0.37 mm off (RMS), at most 0.90; the worst position axis 3.7 sigmas, the
+/// worst yaw 4.2: a fresh seed every run, so the bound leaves that margin, and
+/// `cave_sigmas_are_honest_over_a_hundred_stations` holds the distribution.)
+fn a_cave_without_planes() {
+    let (mut rng, seed) = rng("a_cave_without_planes");
+    let site = cave_site(&mut rng);
+    let reg = register(&site, Dof::Four).unwrap_or_else(|e| panic!("seed {seed}: {}", e.chain()));
+    check_site("cave", 0.002, Some((5.0, 5.0)), &site, &reg, seed);
+}
+
+/// The sigmas of cave stations are honest: over 100 stations (50 sites) the errors' RMS over
+/// the sigmas is within 0.8–1.25 on each axis and in yaw, none beyond 4. A minute's run, so
+/// the default run leaves it out: `cargo test --test suite -- --ignored register::cave_sigmas`.
+fn cave_sigmas_are_honest_over_a_hundred_stations() {
+    let (mut rng, seed) = rng("cave_sigmas_are_honest_over_a_hundred_stations");
+    const SITES: usize = 50;
+    // Errors over sigmas: x, y, z, yaw.
+    let mut z: [Vec<f64>; 4] = Default::default();
+    let mut worst_mm = 0.0f64;
+    for k in 0..SITES {
+        let site = cave_site(&mut rng);
+        let reg = register(&site, Dof::Four)
+            .unwrap_or_else(|e| panic!("seed {seed}, site {k}: {}", e.chain()));
+        let errs = errors(&site.truth, &reg, &site.clouds);
+        for (s, (rms, _, _, dp)) in errs.iter().enumerate().skip(1) {
+            let st = &reg.stations[s];
+            for a in 0..3 {
+                z[a].push(dp[a] / st.sigma.position[a]);
+            }
+            let (r, _) = site_pose(&site.truth, s);
+            let true_yaw = r.x_axis.y.atan2(r.x_axis.x).to_degrees();
+            let dyaw = (st.pose.yaw - true_yaw + 540.0).rem_euclid(360.0) - 180.0;
+            z[3].push(dyaw / st.sigma.yaw);
+            worst_mm = worst_mm.max(rms * 1e3);
+        }
+    }
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    let max = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let names = ["x", "y", "z", "yaw"];
+    note(&format!(
+        "cave sigmas over {} stations: errors' RMS over sigmas {}; at most {}; the worst station \
+         {worst_mm:.2} mm off",
+        z[0].len(),
+        names
+            .iter()
+            .zip(&z)
+            .map(|(n, v)| format!("{n} {:.2}", rms(v)))
+            .collect::<Vec<_>>()
+            .join(", "),
+        names
+            .iter()
+            .zip(&z)
+            .map(|(n, v)| format!("{n} {:.2}", max(v)))
+            .collect::<Vec<_>>()
+            .join(", "),
+    ));
+    for (n, v) in names.iter().zip(&z) {
+        assert!(
+            (0.8..=1.25).contains(&rms(v)) && max(v) < 4.0,
+            "seed {seed}: the errors' RMS over the {n} sigmas is {:.2} (0.8–1.25), at most {:.2} \
+             (under 4)",
+            rms(v),
+            max(v)
+        );
+    }
+}
+
+/// A bare corridor (2.4 m wide, its ends beyond the sensor's 8 m): its walls, floor and
+/// ceiling fix every pose term but the shift along it. Three stations 2–3 m apart along it are
+/// refused as degenerate, naming that direction, or placed with a sigma along it at least as
+/// large as the error there.
+fn a_bare_corridor_fixes_no_shift_along_it() {
+    let (mut rng, seed) = rng("a_bare_corridor_fixes_no_shift_along_it");
+    let corridor = Furnished {
+        room: Aabb {
+            min: DVec3::new(-40.0, -1.2, -1.2),
+            max: DVec3::new(40.0, 1.2, 1.4),
+        },
+        // A cable tray along one wall: no half turn maps the corridor onto itself, and
+        // nothing marks a place along it.
+        boxes: vec![Aabb {
+            min: DVec3::new(-40.0, 0.9, 1.1),
+            max: DVec3::new(40.0, 1.2, 1.4),
+        }],
+    };
+    let truth: Vec<Pose> = (0..3)
+        .map(|k| Pose {
+            position: [
+                2.5 * k as f64 + rng.random_range(-0.4..0.4),
+                rng.random_range(-0.4..0.4),
+                rng.random_range(-0.2..0.3),
+            ],
+            yaw: rng.random_range(-180.0..180.0),
+            ..Pose::default()
+        })
+        .collect();
+    const RANGE: f32 = 8.0;
+    let clouds = truth
+        .iter()
         .enumerate()
-        .map(|(k, p)| points(&station_samples(&cave, p, 1.0, 0.01, seed ^ k as u64)))
+        .map(|(k, p)| {
+            let mut c = points(&station_samples(&corridor, p, 1.0, 0.01, seed ^ k as u64));
+            c.retain(|p| (p.x * p.x + p.y * p.y + p.z * p.z).sqrt() < RANGE);
+            c
+        })
         .collect();
     let site = Site { truth, clouds };
-    let reg = register(&site, Dof::Four).unwrap_or_else(|e| panic!("seed {seed}: {}", e.chain()));
-    check_site("cave", 0.008, None, &site, &reg, seed);
+    // The corridor's axis in station 0's frame (levelled: the rigs are).
+    let yaw0 = site.truth[0].yaw.to_radians();
+    let along = DVec3::new(yaw0.cos(), -yaw0.sin(), 0.0);
+    match register(&site, Dof::Four) {
+        Err(pantilt::Error::Register(RegisterError::Degenerate { direction, .. })) => {
+            let cos = DVec3::from(direction).dot(along).abs();
+            note(&format!(
+                "corridor: refused as degenerate along {direction:.3?}, {:.2}° off the axis",
+                cos.min(1.0).acos().to_degrees()
+            ));
+            assert!(
+                cos > 3f64.to_radians().cos(),
+                "seed {seed}: the shift named, {direction:.3?}, is not along the corridor \
+                 {along:.3?}"
+            );
+        }
+        Ok(reg) => {
+            let errs = errors(&site.truth, &reg, &site.clouds);
+            for (s, (_, _, _, dp)) in errs.iter().enumerate().skip(1) {
+                let st = &reg.stations[s];
+                let off = dp.dot(along).abs();
+                note(&format!(
+                    "corridor: station {s} placed {:.1} mm off along the corridor, weakest sigma \
+                     {:.1} mm",
+                    off * 1e3,
+                    st.weakest.sigma * 1e3
+                ));
+                assert!(
+                    off <= 3.0 * st.weakest.sigma,
+                    "seed {seed}: station {s} is {:.1} mm off along the corridor, its weakest \
+                     sigma {:.1} mm",
+                    off * 1e3,
+                    st.weakest.sigma * 1e3
+                );
+            }
+        }
+        Err(e) => panic!("seed {seed}: refused, but not as degenerate: {}", e.chain()),
+    }
 }
 
 /// Text scans of a site, and the command line: register writes a site file, convert --site

@@ -27,8 +27,13 @@ pub(crate) const FINE: usize = 30_000;
 /// that judges a pair's hypotheses (and tells a bare room's half turn from its true pose) falls
 /// with them.
 const TARGETS: usize = 60_000;
-/// Neighbours of a target's local plane.
+/// Neighbours of a target's local plane (its normal, and whether it is one).
 const NEIGHBOURS: usize = 12;
+/// Neighbours of the quadric fitted over it ([`Patch`]): six terms on 12 points followed the
+/// range noise (a room's stations came 0.63 mm off, against 0.48 with the plane alone, over
+/// 90 hobby stations of seeds 471–500); on 18, 24 and 36 they were 0.45, 0.45 and 0.46 mm,
+/// and the cave's 0.36, 0.37 and 0.40 mm (1–20; 2.6 mm with the plane).
+const QUADRIC_NEIGHBOURS: usize = 24;
 /// The largest share of a local plane's variance along its normal: beyond it the patch is an
 /// edge or a corner, whose normal means nothing.
 const CURVED: f64 = 0.08;
@@ -52,15 +57,46 @@ const GRID_DEG: f64 = 1.0;
 const AZ_CELLS: usize = (360.0 / GRID_DEG) as usize;
 const EL_CELLS: usize = (180.0 / GRID_DEG) as usize;
 
-/// A local plane: its centre and unit normal, in the station's frame, the normal toward the
-/// station (the side a lidar saw it from: no lidar sees a wall from behind).
+/// A local surface: a point on it and its unit normal there, in the station's frame, the normal
+/// toward the station (the side a lidar saw it from: no lidar sees a wall from behind), and
+/// its curvature. A plane through the neighbours' centroid would sit inside a curved wall by
+/// about a quarter of the curvature times the patch's squared radius (a few millimetres on a
+/// cave's rock at a hobby rig's spacing), and the fit would hold every station's points to
+/// that shrunken surface: a bias no spread of the residuals shows. The quadric fitted to the
+/// same neighbours passes through the surface itself.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Patch {
     pub centre: DVec3,
     pub normal: DVec3,
+    /// The surface's height over the tangent plane at `centre`, `dᵀ K d` for an offset `d`
+    /// from it: K's xx, yy, zz, xy, xz, yz (1/metres), zero where the neighbours do not fix it.
+    curvature: [f32; 6],
     /// Whether the side it was seen from is known (it was not seen near grazing).
     pub sided: bool,
 }
+
+impl Patch {
+    /// The distance of `y` (the station's frame) from the surface along its normal, positive
+    /// on the station's side, and the surface's unit normal nearest `y` (the distance's
+    /// gradient): what point-to-surface ICP holds a point to.
+    pub(crate) fn distance(&self, y: DVec3) -> (f64, DVec3) {
+        let d = y - self.centre;
+        let [xx, yy, zz, xy, xz, yz] = self.curvature.map(f64::from);
+        let kd = DVec3::new(
+            xx * d.x + xy * d.y + xz * d.z,
+            xy * d.x + yy * d.y + yz * d.z,
+            xz * d.x + yz * d.y + zz * d.z,
+        );
+        let g = self.normal - 2.0 * kd;
+        let len = g.length();
+        ((self.normal.dot(d) - d.dot(kd)) / len, g / len)
+    }
+}
+
+/// A room's plane is a wall below this |n_z| (of its unit normal; 14.5° from vertical), a floor
+/// or a ceiling above the other (25.8° from level).
+pub(crate) const VERTICAL: f64 = 0.25;
+pub(crate) const HORIZONTAL: f64 = 0.9;
 
 /// A plane of the room, in the station's frame: `normal · x + offset = 0`, the normal toward
 /// the scanner (`offset > 0`), and the points on it in the plane search's subsample.
@@ -101,16 +137,19 @@ impl Cloud {
         let all = ImmutableKdTree::<f32, 3>::new_from_slice(raw).expect("finite points");
         let stride = points.len().div_ceil(TARGETS).max(1);
         let targets: Vec<DVec3> = points.iter().step_by(stride).map(to_d).collect();
-        let k = NonZero::new(NEIGHBOURS.min(points.len()).max(1)).expect("non-zero");
+        let k = NonZero::new(QUADRIC_NEIGHBOURS.min(points.len()).max(1)).expect("non-zero");
         let planes: Vec<Option<Patch>> = targets
             .par_iter()
             .map(|p| {
                 let q = [p.x as f32, p.y as f32, p.z as f32];
-                let near = all
+                let near: Vec<DVec3> = all
                     .query(&q)
                     .nearest_n::<SquaredEuclidean<f32>>(k)
-                    .execute();
-                local_plane(near.iter().map(|n| to_d(&points[n.item as usize])))
+                    .execute()
+                    .iter()
+                    .map(|n| to_d(&points[n.item as usize]))
+                    .collect();
+                local_plane(&near)
             })
             .collect();
         // The sources: every k-th target (an even spread in scan order), with its normal.
@@ -149,7 +188,7 @@ impl Cloud {
     /// search needs (a cave's or a garden's scan shows none, and is searched by its local
     /// features instead).
     pub(crate) fn walled(&self) -> bool {
-        let wall = |f: &&Feature| f.normal.z.abs() < 0.25;
+        let wall = |f: &&Feature| f.normal.z.abs() < VERTICAL;
         let walls: Vec<&Feature> = self.features.iter().filter(wall).collect();
         walls
             .iter()
@@ -172,7 +211,7 @@ impl Cloud {
         let up = self
             .features
             .iter()
-            .filter(|f| f.normal.z.abs() > 0.9)
+            .filter(|f| f.normal.z.abs() > HORIZONTAL)
             .max_by_key(|f| f.support)
             .map(|f| f.normal * f.normal.z.signum());
         match up {
@@ -288,9 +327,11 @@ pub(crate) fn scatter(
     (n, mean, SymmetricEigen::new(cov))
 }
 
-/// The plane of a point's neighbours, if they lie on one.
-fn local_plane(near: impl Iterator<Item = DVec3>) -> Option<Patch> {
-    let (n, mean, eig) = scatter(near);
+/// The surface of a point's neighbours (nearest first), if they lie on one: the plane of the
+/// nearest `NEIGHBOURS` (the least eigenvector of their scatter), then the quadric over it that
+/// passes through all of them ([`Patch`]).
+fn local_plane(near: &[DVec3]) -> Option<Patch> {
+    let (n, mean, eig) = scatter(near.iter().take(NEIGHBOURS).copied());
     if n < 5.0 {
         return None;
     }
@@ -300,16 +341,88 @@ fn local_plane(near: impl Iterator<Item = DVec3>) -> Option<Patch> {
     if total.is_nan() || total <= 0.0 || eig.eigenvalues[k] / total > CURVED {
         return None;
     }
-    let normal = eig.eigenvectors.column(k);
-    let centre = DVec3::new(mean.x, mean.y, mean.z);
-    let normal = DVec3::new(normal.x, normal.y, normal.z).normalize();
-    // Toward the station, at the frame's origin: the side the surface was seen from.
+    let v = |c: usize| {
+        let e = eig.eigenvectors.column(c);
+        DVec3::new(e.x, e.y, e.z).normalize()
+    };
+    let mean = DVec3::new(mean.x, mean.y, mean.z);
+    let (normal, e1) = (v(k), v((k + 1) % 3));
+    let e2 = normal.cross(e1);
+    let (centre, normal, curvature) = match quadric(near, mean, normal, e1, e2) {
+        Some(q) => q,
+        None => (mean, normal, [0.0; 6]),
+    };
+    // Toward the station, at the frame's origin: the side the surface was seen from. (Turning
+    // the normal over turns the heights' sign with it.)
     let facing = normal.dot(centre);
+    let flip = if facing > 0.0 { -1.0 } else { 1.0 };
     Some(Patch {
         centre,
-        normal: if facing > 0.0 { -normal } else { normal },
+        normal: flip * normal,
+        curvature: curvature.map(|c| flip as f32 * c),
         sided: facing.abs() > SIDED * centre.length(),
     })
+}
+
+/// The quadric `w = f + a·u + b·v + c·u² + d·uv + e·v²` through `near`, in the frame of their
+/// plane (`u`, `v` along `e1`, `e2` from `mean`, `w` along `normal`), as the surface point over
+/// `mean`, the normal there and the curvature tensor in the station's frame; `None` where the
+/// neighbours do not fix it (fewer than eight, or on one or two scan lines: a patch seen near
+/// grazing), for which the plane serves.
+fn quadric(
+    near: &[DVec3],
+    mean: DVec3,
+    normal: DVec3,
+    e1: DVec3,
+    e2: DVec3,
+) -> Option<(DVec3, DVec3, [f32; 6])> {
+    use nalgebra::{Matrix6, Vector6};
+    if near.len() < 8 {
+        return None;
+    }
+    // Tangent offsets in units of the patch's radius, so that the conditioning test is
+    // independent of the scale.
+    let radius = (near
+        .iter()
+        .map(|p| (*p - mean).length_squared())
+        .sum::<f64>()
+        / near.len() as f64)
+        .sqrt();
+    if radius <= 0.0 {
+        return None;
+    }
+    let (mut m, mut rhs) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
+    for p in near {
+        let d = *p - mean;
+        let (u, v, w) = (d.dot(e1) / radius, d.dot(e2) / radius, d.dot(normal));
+        let row = Vector6::new(1.0, u, v, u * u, u * v, v * v);
+        m += row * row.transpose();
+        rhs += row * w;
+    }
+    let chol = m.cholesky()?;
+    let l = chol.l_dirty().diagonal();
+    // Points on two scan lines leave the curvature across them free: the smallest pivot of
+    // the factor then vanishes against the largest.
+    if l.min() < 1e-2 * l.max() {
+        return None;
+    }
+    let q = chol.solve(&rhs);
+    let (f, a, b) = (q[0], q[1] / radius, q[2] / radius);
+    let r2 = radius * radius;
+    let (c, d, e) = (q[3] / r2, q[4] / r2, q[5] / r2);
+    let centre = mean + f * normal;
+    let surface_normal = (normal - a * e1 - b * e2).normalize();
+    // K = c·e1e1ᵀ + d/2·(e1e2ᵀ + e2e1ᵀ) + e·e2e2ᵀ.
+    let k = |i: usize, j: usize| {
+        let (p, q) = (e1[i], e2[i]);
+        let (r, s) = (e1[j], e2[j]);
+        (c * p * r + 0.5 * d * (p * s + q * r) + e * q * s) as f32
+    };
+    Some((
+        centre,
+        surface_normal,
+        [k(0, 0), k(1, 1), k(2, 2), k(0, 1), k(0, 2), k(1, 2)],
+    ))
 }
 
 /// The room's planes, normals toward the scanner, with their support.
@@ -363,4 +476,67 @@ fn range_grid(points: &[Point], none: f32, fold: fn(f32, f32) -> f32) -> Vec<f32
         }
     }
     grid
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The neighbours of a point on a sphere of radius `r` about the origin's side `-z`
+    /// (seen from the centre, as a station inside a cave sees its rock): a grid of `step`
+    /// metres over the tangent plane, projected onto the sphere, nearest first.
+    fn bowl(r: f64, step: f64, count: usize) -> Vec<DVec3> {
+        let mut near: Vec<DVec3> = (-4..=4)
+            .flat_map(|i| (-4..=4).map(move |j| (i as f64 * step, j as f64 * step)))
+            .map(|(u, v)| DVec3::new(u + 0.3 * step, v, -r).normalize() * r)
+            .collect();
+        let at = near[40];
+        near.sort_by(|a, b| (*a - at).length().total_cmp(&(*b - at).length()));
+        near.truncate(count);
+        near
+    }
+
+    /// On a curved surface the quadric passes through it where the centroid's plane sits
+    /// inside: of points on a 1 m sphere 3 cm apart, the plane through the 24 nearest is
+    /// millimetres off the sphere, the quadric micrometres; its distance's sign is toward the
+    /// station.
+    #[test]
+    fn the_quadric_patch_lies_on_a_curved_wall() {
+        let r = 1.0;
+        let near = bowl(r, 0.03, QUADRIC_NEIGHBOURS);
+        let patch = local_plane(&near).expect("a surface");
+        // The normal faces the station, at the sphere's centre.
+        assert!(patch.normal.dot(-patch.centre) > 0.99, "{patch:?}");
+        let on = |x: DVec3| x.normalize() * r;
+        let mean = near.iter().sum::<DVec3>() / near.len() as f64;
+        let plane_off = r - mean.length();
+        assert!(plane_off > 1e-3, "the centroid is {plane_off} m inside");
+        for probe in [near[0], near[3], (near[0] + near[5]) / 2.0] {
+            let x = on(probe);
+            let (d, g) = patch.distance(x);
+            assert!(d.abs() < 2e-5, "{x:?}: {d} m off the sphere");
+            // The gradient is the sphere's normal there, toward the centre.
+            assert!(g.dot(-x.normalize()) > 1.0 - 1e-6, "{g:?} at {x:?}");
+            // A point 5 mm nearer the station is 5 mm in front of the surface.
+            let (d, _) = patch.distance(x * (1.0 - 0.005 / r));
+            assert!((d - 0.005).abs() < 2e-5, "{d}");
+        }
+    }
+
+    /// On a plane the quadric is the plane, and points on two scan lines (a patch seen at
+    /// grazing) fall back to the plane alone.
+    #[test]
+    fn a_flat_or_thin_patch_has_no_curvature() {
+        let flat: Vec<DVec3> = (0..24)
+            .map(|k| DVec3::new((k % 6) as f64 * 0.02, (k / 6) as f64 * 0.03, 2.0))
+            .collect();
+        let p = local_plane(&flat).expect("a plane");
+        assert!(p.curvature.iter().all(|c| c.abs() < 1e-6), "{p:?}");
+        assert!((p.distance(DVec3::new(0.05, 0.05, 2.0)).0).abs() < 1e-12);
+        let lines: Vec<DVec3> = (0..24)
+            .map(|k| DVec3::new((k % 12) as f64 * 0.01, (k / 12) as f64 * 0.2, 2.0))
+            .collect();
+        let mean = lines.iter().sum::<DVec3>() / 24.0;
+        assert!(quadric(&lines, mean, DVec3::Z, DVec3::X, DVec3::Y).is_none());
+    }
 }

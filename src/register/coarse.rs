@@ -8,26 +8,16 @@
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
-use super::cloud::{Cloud, Feature};
+use super::cloud::{Cloud, Feature, HORIZONTAL, VERTICAL};
 use super::rigid::Rigid;
 
 /// Normals within this of one another are one direction (cosine of 4°).
 const PARALLEL: f64 = 0.9976;
-/// A plane is vertical below this |n_z|, horizontal above the other.
-const VERTICAL: f64 = 0.25;
-const HORIZONTAL: f64 = 0.9;
 /// Offsets within this bring two planes onto one another, metres.
 const OFFSET: f64 = 0.06;
 /// Hypotheses kept after the plane score, and the points each is scored on.
 const KEEP: usize = 16;
 const SCORE_POINTS: usize = 1000;
-
-/// Whether two poses are one answer: yaws within 3° and positions within 15 cm.
-pub(crate) fn same_pose(a: &Rigid, b: &Rigid) -> bool {
-    let dyaw = (a.yaw() - b.yaw() + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-        - std::f64::consts::PI;
-    dyaw.abs() < 3f64.to_radians() && (a.t - b.t).length() < 0.15
-}
 
 /// A plane in the site frame.
 #[derive(Clone, Copy)]
@@ -118,7 +108,7 @@ pub(crate) fn candidates(
         if kept.len() >= KEEP {
             break;
         }
-        if !kept.iter().any(|k| same_pose(k, &h)) {
+        if !kept.iter().any(|k| k.same_answer(&h)) {
             kept.push(h);
         }
     }

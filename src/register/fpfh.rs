@@ -16,7 +16,6 @@ use std::collections::HashMap;
 use std::num::NonZero;
 
 use super::cloud::{scatter, Cloud};
-use super::coarse::same_pose;
 use super::rigid::Rigid;
 use super::Dof;
 use crate::calibrate::planes::SplitMix;
@@ -54,7 +53,7 @@ pub(crate) struct Keypoints {
 }
 
 /// The voxel of a site's features: the median of its stations' own (see [`voxel_for`]).
-pub(crate) fn site_voxel(clouds: &[Cloud]) -> f64 {
+pub(crate) fn site_voxel(clouds: &[&Cloud]) -> f64 {
     let mut v: Vec<f64> = clouds.par_iter().map(|c| voxel_for(&c.fine)).collect();
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -166,7 +165,7 @@ pub(crate) fn candidates(
         }
         // Most good draws are of the best pose: one of them is enough.
         let raw = Rigid { r, t };
-        if drawn.iter().any(|d| same_pose(d, &raw)) {
+        if drawn.iter().any(|d| d.same_answer(&raw)) {
             continue;
         }
         drawn.push(raw);
@@ -175,7 +174,7 @@ pub(crate) fn candidates(
         let (pa, pb): (Vec<DVec3>, Vec<DVec3>) = inliers.iter().map(|&k| (a[k], b[k])).unzip();
         let (r, t) = fit(&pa, &pb, dof).unwrap_or((r, t));
         let pose = Rigid { r: r * level, t };
-        if !kept.iter().any(|k| same_pose(k, &pose)) {
+        if !kept.iter().any(|k| k.same_answer(&pose)) {
             kept.push(pose);
         }
     }

@@ -34,6 +34,8 @@ use crate::error::Result;
 /// The sigma of the residuals is never taken below this (metres): a perfect synthetic scan
 /// would otherwise weigh the first mismatched patch as an outlier of infinite certainty.
 const MIN_SCALE: f64 = 2e-4;
+/// The iterations a fit from a start far off weighs by Huber's loss before Tukey's.
+pub(crate) const HUBER_FIRST: usize = 2;
 /// The fraction of a parameter's least sigma below which its step ends the fit.
 const SETTLED: f64 = 0.5;
 /// The side of the cells the covariance sums gradients over, metres.
@@ -145,7 +147,8 @@ impl Problem<'_> {
                             return None;
                         }
                         let x = ps.apply(*p);
-                        let (patch, _) = tgt.nearest(to_t.apply(x), reach)?;
+                        let y = to_t.apply(x);
+                        let (patch, _) = tgt.nearest(y, reach)?;
                         let n = pt.r * patch.normal;
                         // Both normals face their own stations: one facing away is the
                         // back of the target's surface, never the same surface (where
@@ -155,15 +158,15 @@ impl Problem<'_> {
                         if (if sided { facing } else { facing.abs() }) < SAME_SURFACE {
                             return None;
                         }
-                        let c = pt.apply(patch.centre);
-                        let r = n.dot(x - c);
-                        let w = x.cross(n);
+                        let (r, g) = patch.distance(y);
+                        let g = pt.r * g;
+                        let w = x.cross(g);
                         Some(Match {
                             edge: e as u32,
                             point: i as u32,
                             r,
-                            js: [w.x, w.y, w.z, n.x, n.y, n.z],
-                            jt: [-w.x, -w.y, -w.z, -n.x, -n.y, -n.z],
+                            js: [w.x, w.y, w.z, g.x, g.y, g.z],
+                            jt: [-w.x, -w.y, -w.z, -g.x, -g.y, -g.z],
                             x,
                         })
                     })

@@ -19,14 +19,16 @@ mod cloud;
 mod coarse;
 mod fpfh;
 mod icp;
+mod pairs;
+mod place;
 mod preview;
 pub(crate) mod rigid;
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
-use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 use crate::cancel::Cancel;
@@ -40,7 +42,6 @@ use crate::sample::{Point, SweepTracker};
 use crate::stream::{collect_swept, Chunks, DEFAULT_CHUNK};
 
 use cloud::Cloud;
-use rigid::Rigid;
 
 /// The fewest valid points a station may have.
 pub(crate) const MIN_POINTS: usize = 2000;
@@ -50,49 +51,6 @@ pub(crate) const MIN_POINTS: usize = 2000;
 pub const MAX_SAMPLES: u64 = 1 << 26;
 const TOO_MANY: &str = "registration holds a station's scan whole, and takes at most that many \
     (is the input an endless stream?)";
-/// The least share of a station's points on another's surfaces for the two to be a pair.
-const MIN_OVERLAP: f64 = 0.1;
-/// The largest share of a station's points in space the other saw empty, for a pose to be
-/// a pose of one scene. Right poses of the tests' sites show none (the margin is 15 cm); a
-/// furnished room turned half a turn onto itself shows a few per cent where its furniture
-/// lands; a person walking through a scan, a per cent or so.
-const MAX_CONFLICT: f64 = 0.02;
-/// How far beyond the ranges a station saw in a direction a point may be and still be on
-/// what it saw, metres.
-const SEEN_MARGIN: f64 = 0.05;
-/// A runner-up with no conflicts and at least this share of the best's matched points is as
-/// good an answer: the share itself differs between two right answers of a symmetric room
-/// (what each station's blind spots under and over it hide differs), 0.78 in one test.
-const AMBIGUOUS: f64 = 0.5;
-/// A runner-up with no conflicts whose points lie on what the other station saw about as
-/// often as the best's (the share of each station's points, the smaller of the two) is as
-/// good an answer too. The matched share alone also counts how densely the other station
-/// sampled a surface: a bare room's half turn puts one station's near floor on the other's
-/// far floor, sparse at grazing incidence, and its matched share fell to 0.46 of the true
-/// pose's (seed 1332 of the bare-room test, 17 of 451 seeds below 0.5) while its points lay
-/// on what the other saw as often (0.998 against 0.969). In the furnished rooms' tests the
-/// runners-up that pass the conflict test are also within the matched share's bound.
-const SEEN_AMBIGUOUS: f64 = 0.9;
-/// The share of a station's residual RMS that its horizontal position may be off by beyond
-/// what the covariance counts: the range noise of the scans (station 0's most: the site's
-/// frame is its surfaces) biases the surfaces' local planes the same way in every cell, and
-/// no spread of the residuals shows a shift they all share. Measured over 525 stations of
-/// simulated hobby sites (seeds 201–206 and 301–470 of the register tests), the covariance's
-/// horizontal sigmas were 1.30 times too small (the errors' RMS over them; vertical: 0.92),
-/// one station 5.1 sigmas off; with 3 % of the RMS (0.2 mm at 1 cm noise) added in
-/// quadrature, 1.01, none beyond 3.5; over 150 seeds it was not chosen on (471–620), see
-/// docs/sites.md.
-const SYSTEMATIC: f64 = 0.03;
-/// Coarse hypotheses refined for each pair.
-const TRIED: usize = 4;
-/// Source points each pairwise refinement uses: it only has to land a hypothesis in the right
-/// basin and judge its overlap (to a few per cent); the joint fit refines it. 1000 gave the
-/// same final errors as 2000 to 0.01 mm on the register tests' seeds 201–206, in half the
-/// pair search's queries.
-const PAIR_POINTS: usize = 1000;
-/// Sources a station gives the joint refinement before its last passes on all of them.
-const JOINT_POINTS: usize = 5_000;
-
 /// The degrees of freedom the search frees.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub enum Dof {
@@ -193,7 +151,7 @@ pub struct PlacedStation {
     /// Its pose in the site frame (the rig file's `[pose]` keys).
     pub pose: Pose,
     /// Its terms' one-sigma uncertainties from the fit's covariance, the horizontal position's
-    /// with a systematic term for a bias of the surfaces all residuals share, 3 % of its
+    /// with a systematic term for a bias of the surfaces all residuals share, 2 % of its
     /// residual RMS in quadrature (docs/sites.md has how it was measured); zero for station 0.
     pub sigma: PoseSigma,
     /// Where its position is least sure, from the same covariance as `sigma` (zero for
@@ -302,6 +260,28 @@ pub enum RegisterError {
         /// The poses that fit, best first.
         candidates: Vec<CandidatePose>,
     },
+    /// A station whose pose the scene fixes but for a shift: two poses of one yaw, apart along
+    /// a direction nothing the stations see marks (a bare corridor, a tunnel, a long wall).
+    #[error(
+        "station {station} ('{scan}') slides against station {against}: the scene fixes no \
+         shift along ({:.2}, {:.2}, {:.2}) (station {against}'s frame, levelled), where {} poses fit \
+         as well ({}); a corridor or a tunnel whose walls show nothing along it cannot fix a \
+         station's place there: add a station that sees its end or something along it, or give \
+         the station's [pose] in its rig", .direction[0], .direction[1], .direction[2],
+         .candidates.len(), describe_candidates(.candidates))]
+    Degenerate {
+        /// Which station.
+        station: usize,
+        /// Its scan.
+        scan: String,
+        /// The station it was held against.
+        against: usize,
+        /// The direction of the shift the scene does not fix: a unit vector in the levelled
+        /// frame of station `against`, its largest component positive.
+        direction: [f64; 3],
+        /// The poses that fit, best first.
+        candidates: Vec<CandidatePose>,
+    },
 }
 
 /// The groups in words, bounded: a site of 10 000 stations is not 10 000 names in a message.
@@ -396,21 +376,17 @@ pub fn register_adding(
     if stations.iter().any(|s| s.path.as_os_str() == "-") {
         return Err(RegisterError::StandardInput.into());
     }
-    let steps = steps(stations.len());
+    let progress = Progress::new(opts, stations.len());
     // The stations are read and prepared side by side: each has stretches on one core (its
     // scan's parsing, its trees' building, the plane search's passes), and two at a time hold
     // two scans whole, a few tens of megabytes for a million samples.
-    let read = std::sync::atomic::AtomicUsize::new(0);
     let clouds: Vec<Result<Cloud>> = stations
         .par_iter()
         .enumerate()
         .map(|(k, s)| {
             let points = read_points(s, opts)?;
             let cloud = prepare(k, &s.path.display().to_string(), &points)?;
-            let done = read.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            if let Some(p) = &opts.progress {
-                p(done, steps);
-            }
+            progress.advance(1);
             Ok(cloud)
         })
         .collect();
@@ -422,7 +398,7 @@ pub fn register_adding(
         .map(|s| s.path.display().to_string())
         .collect();
     let fixed: Vec<bool> = (0..stations.len()).map(|k| k < known.len()).collect();
-    solve(clouds, &poses, &fixed, &names, opts, stations.len())
+    place::solve(clouds, &poses, &fixed, &names, opts, &progress)
 }
 
 /// Registers stations whose points are already in memory.
@@ -437,11 +413,39 @@ pub fn register_points(stations: &[StationPoints], opts: &RegisterOptions) -> Re
         .collect::<Result<Vec<_>>>()?;
     let poses: Vec<Pose> = stations.iter().map(|s| s.pose).collect();
     let names: Vec<String> = stations.iter().map(|s| s.name.clone()).collect();
-    solve(clouds, &poses, &[], &names, opts, 0)
+    // Their points are in memory: the reading steps are done.
+    let progress = Progress::new(opts, stations.len());
+    progress.advance(stations.len());
+    place::solve(clouds, &poses, &[], &names, opts, &progress)
 }
 
-fn steps(stations: usize) -> usize {
-    stations + stations * (stations - 1) / 2 + 1
+/// A registration's steps, counted once for every thread: each station read, each pair
+/// searched, and the joint refinement ([`RegisterProgress`]).
+struct Progress<'a> {
+    done: AtomicUsize,
+    steps: usize,
+    tell: Option<&'a RegisterProgress>,
+}
+
+impl Progress<'_> {
+    fn new(opts: &RegisterOptions, stations: usize) -> Progress<'_> {
+        Progress {
+            done: AtomicUsize::new(0),
+            steps: stations + stations * (stations - 1) / 2 + 1,
+            tell: opts.progress.as_ref(),
+        }
+    }
+
+    /// `k` more steps done (told where `k` is not zero).
+    fn advance(&self, k: usize) {
+        if k == 0 {
+            return;
+        }
+        let done = self.done.fetch_add(k, Ordering::Relaxed) + k;
+        if let Some(tell) = self.tell {
+            tell(done, self.steps);
+        }
+    }
 }
 
 /// The valid points of a station's scan, in its scanner's frame.
@@ -489,488 +493,6 @@ fn prepare(station: usize, name: &str, points: &[Point]) -> Result<Cloud> {
         .into());
     }
     Ok(Cloud::new(points))
-}
-
-/// The levelling of a rig's pose: its pitch and roll.
-fn level(p: &Pose) -> DMat3 {
-    Pose {
-        position: [0.0; 3],
-        yaw: 0.0,
-        ..*p
-    }
-    .rotation()
-}
-
-/// A pair searched: the relative pose `j → i` (`X_i = A·X_j`) and how well it fits.
-struct PairFit {
-    i: usize,
-    j: usize,
-    relative: Rigid,
-    overlap: f64,
-}
-
-/// Places every station. `known[s]`: station `s`'s rig pose is its pose in the site and is
-/// kept (none known: station 0's rig pose is the site frame, and the others are found).
-fn solve(
-    clouds: Vec<Cloud>,
-    rig_poses: &[Pose],
-    known: &[bool],
-    names: &[String],
-    opts: &RegisterOptions,
-    done: usize,
-) -> Result<Registration> {
-    let n = clouds.len();
-    let fixed: Vec<bool> = if known.iter().any(|k| *k) {
-        known.to_vec()
-    } else {
-        (0..n).map(|s| s == 0).collect()
-    };
-    let steps = steps(n);
-    let mut step = done;
-    let tick = |step: &mut usize| {
-        *step += 1;
-        if let Some(p) = &opts.progress {
-            p(*step, steps);
-        }
-    };
-    let refs: Vec<&Cloud> = clouds.iter().collect();
-    // What levels each station for the search: its rig's pitch and roll, which the four-degree
-    // search keeps; with six, its floor's (or ceiling's) normal, which the fit then refines.
-    let levels: Vec<DMat3> = (0..n)
-        .map(|s| match opts.dof {
-            Dof::Four => level(&rig_poses[s]),
-            Dof::Six => clouds[s].levelling(),
-        })
-        .collect();
-    // Every pair at once (each is independent); pairs of two placed stations are not
-    // searched, nor refined. First by the room's planes, where both stations show two walls
-    // that turn; then by local features, the pairs the planes left without a fit. The features
-    // are found before that search, for the stations it needs, all at once: found lazily within
-    // it, a station's could be asked for by the very thread finding them (rayon's threads take
-    // on other work while they wait).
-    let todo: Vec<(usize, usize)> = (0..n)
-        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-        .filter(|&(i, j)| !(fixed[i] && fixed[j]))
-        .collect();
-    step += n * (n - 1) / 2 - todo.len();
-    let searched = std::sync::atomic::AtomicUsize::new(step);
-    let searched_one = || {
-        let done = searched.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        if let Some(p) = &opts.progress {
-            p(done, steps);
-        }
-    };
-    let by_planes: Vec<Option<Pair>> = todo
-        .par_iter()
-        .map(|&(i, j)| {
-            opts.cancel.check()?;
-            let pair = if clouds[i].walled() && clouds[j].walled() {
-                Some(search_pair(&refs, i, j, &levels, opts, Search::Planes)?)
-                    .filter(|p| !matches!(p, Pair::Nothing))
-            } else {
-                None
-            };
-            if pair.is_some() {
-                searched_one();
-            }
-            Ok(pair)
-        })
-        .collect::<Result<_>>()?;
-    let left: Vec<usize> = (0..todo.len())
-        .filter(|&k| by_planes[k].is_none())
-        .collect();
-    let mut needed = vec![false; n];
-    for &k in &left {
-        needed[todo[k].0] = true;
-        needed[todo[k].1] = true;
-    }
-    let keys: Vec<Option<fpfh::Keypoints>> = if left.is_empty() {
-        (0..n).map(|_| None).collect()
-    } else {
-        let voxel = fpfh::site_voxel(&clouds);
-        clouds
-            .par_iter()
-            .zip(&needed)
-            .map(|(c, need)| need.then(|| fpfh::keypoints(&c.fine, voxel)))
-            .collect()
-    };
-    let by_features: Vec<(usize, Pair)> = left
-        .par_iter()
-        .map(|&k| {
-            opts.cancel.check()?;
-            let (i, j) = todo[k];
-            // Every station a pair left is in has its features.
-            let pair = match (&keys[i], &keys[j]) {
-                (Some(ki), Some(kj)) => {
-                    search_pair(&refs, i, j, &levels, opts, Search::Features(ki, kj))?
-                }
-                _ => Pair::Nothing,
-            };
-            searched_one();
-            Ok((k, pair))
-        })
-        .collect::<Result<_>>()?;
-    let mut found: Vec<Option<Pair>> = by_planes;
-    for (k, pair) in by_features {
-        found[k] = Some(pair);
-    }
-    let found = todo
-        .iter()
-        .zip(found)
-        .map(|(&(i, j), p)| (i, j, p.unwrap_or(Pair::Nothing)));
-    step += todo.len();
-    let mut pairs = Vec::new();
-    let mut ambiguous: Vec<(usize, usize, Vec<CandidatePose>)> = Vec::new();
-    for (i, j, pair) in found {
-        match pair {
-            Pair::Fit(f) => pairs.push(f),
-            Pair::Ambiguous(c) => ambiguous.push((i, j, c)),
-            Pair::Nothing => {}
-        }
-    }
-    // The spanning tree of most overlap from station 0 (Prim's).
-    let mut world: Vec<Option<Rigid>> = (0..n)
-        .map(|s| fixed[s].then(|| Rigid::of_pose(&rig_poses[s])))
-        .collect();
-    loop {
-        let next = pairs
-            .iter()
-            .filter_map(|p| match (world[p.i], world[p.j]) {
-                (Some(wi), None) => Some((p.overlap, p.j, wi.then_after(&p.relative))),
-                (None, Some(wj)) => Some((p.overlap, p.i, wj.then_after(&p.relative.inverse()))),
-                _ => None,
-            })
-            .max_by(|a, b| a.0.total_cmp(&b.0));
-        match next {
-            Some((_, s, pose)) => world[s] = Some(pose),
-            None => break,
-        }
-    }
-    if world.iter().any(Option::is_none) {
-        // An ambiguous pair that would have joined the groups is the reason to give.
-        let placed = |s: usize| world[s].is_some();
-        if let Some((i, j, candidates)) = ambiguous
-            .into_iter()
-            .find(|(i, j, _)| placed(*i) != placed(*j))
-        {
-            let (station, against) = if placed(i) { (j, i) } else { (i, j) };
-            return Err(RegisterError::Ambiguous {
-                station,
-                scan: names[station].clone(),
-                against,
-                candidates,
-            }
-            .into());
-        }
-        return Err(RegisterError::Disconnected {
-            groups: groups(n, &pairs),
-            scans: names.to_vec(),
-        }
-        .into());
-    }
-    let mut poses: Vec<Rigid> = world.into_iter().map(|p| p.expect("placed")).collect();
-    // One refinement of every pose over every pair that overlaps, both ways.
-    let edges: Vec<(usize, usize)> = pairs
-        .iter()
-        .flat_map(|p| [(p.i, p.j), (p.j, p.i)])
-        .collect();
-    // It settles on a subsample, then takes one step on every source: a pass at full
-    // resolution costs a query per source and edge, and from a settled start one step moves
-    // the poses by a fraction of their sigmas.
-    let most = refs.iter().map(|c| c.fine.len()).max().unwrap_or(0);
-    let settle = icp::Problem {
-        clouds: &refs,
-        edges: &edges,
-        fixed: &fixed,
-        dof: opts.dof,
-        stride: most.div_ceil(JOINT_POINTS).max(1),
-        reach: 0.1,
-        max_iterations: 30,
-        huber: 2,
-        one_step: false,
-        cancel: &opts.cancel,
-    };
-    let settled = settle.solve(&mut poses)?;
-    let problem = icp::Problem {
-        stride: 1,
-        reach: settled.reach,
-        huber: 0,
-        one_step: true,
-        ..settle
-    };
-    let refined = problem.solve(&mut poses)?;
-    tick(&mut step);
-    // Every pair of stations, placed, must be of one scene: no pose may put points where
-    // another station saw empty space, or on the back of what it saw (a wrong pair the tree
-    // took would).
-    for a in 0..n {
-        for b in 0..n {
-            if a == b {
-                continue;
-            }
-            let c = conflict(&clouds[a], &poses[a], &clouds[b], &poses[b]);
-            if c > MAX_CONFLICT {
-                return Err(RegisterError::Inconsistent {
-                    station: b,
-                    scan: names[b].clone(),
-                    against: a,
-                    conflict: c,
-                }
-                .into());
-            }
-        }
-    }
-    let m = match opts.dof {
-        Dof::Four => 4,
-        Dof::Six => 6,
-    };
-    let stations = (0..n)
-        .map(|s| {
-            let pose = keep_rig_angles(poses[s].pose(), &rig_poses[s], opts.dof, fixed[s]);
-            let (sigma, weakest) = if fixed[s] {
-                Default::default()
-            } else {
-                // The free stations' parameters, in order.
-                let before = fixed[..s].iter().filter(|f| !**f).count();
-                sigma_of(
-                    refined.cov.as_ref().expect("one step's covariance"),
-                    before * m,
-                    &poses[s],
-                    opts.dof,
-                    refined.rms[s],
-                )
-            };
-            PlacedStation {
-                pose,
-                sigma,
-                weakest,
-                rms: refined.rms[s],
-                overlap: refined.overlap[s],
-                points: clouds[s].count,
-                walls: clouds[s].walls(&poses[s]),
-            }
-        })
-        .collect();
-    Ok(Registration {
-        stations,
-        noise: refined.scale,
-        dof: opts.dof,
-    })
-}
-
-/// The pose with the rig's own pitch and roll where the search kept them (the angles read
-/// back from the matrix would differ by rounding), and a fixed station's as its rig says.
-fn keep_rig_angles(mut pose: Pose, rig: &Pose, dof: Dof, first: bool) -> Pose {
-    if first {
-        return *rig;
-    }
-    if dof == Dof::Four {
-        pose.pitch = rig.pitch;
-        pose.roll = rig.roll;
-    }
-    pose
-}
-
-/// A station's sigmas from the covariance of its increments `(ω, v)` (at `offset`), with
-/// `SYSTEMATIC` of its residuals' RMS `rms` added to each horizontal position axis, and the
-/// direction its position is least sure along.
-fn sigma_of(
-    cov: &nalgebra::DMatrix<f64>,
-    offset: usize,
-    pose: &Rigid,
-    dof: Dof,
-    rms: f64,
-) -> (PoseSigma, Weakest) {
-    // The position moves by ω×p + v: its covariance is G·C·Gᵀ with G = [−[p]× | I].
-    let p = pose.t;
-    let cross = nalgebra::Matrix3::new(0.0, -p.z, p.y, p.z, 0.0, -p.x, -p.y, p.x, 0.0);
-    let mut c6 = nalgebra::Matrix6::<f64>::zeros();
-    let idx: Vec<usize> = match dof {
-        Dof::Four => vec![2, 3, 4, 5],
-        Dof::Six => (0..6).collect(),
-    };
-    for (a, &ia) in idx.iter().enumerate() {
-        for (b, &ib) in idx.iter().enumerate() {
-            c6[(ia, ib)] = cov[(offset + a, offset + b)];
-        }
-    }
-    let mut g = nalgebra::Matrix3x6::<f64>::zeros();
-    g.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-cross));
-    g.fixed_view_mut::<3, 3>(0, 3)
-        .copy_from(&nalgebra::Matrix3::identity());
-    let mut cp = g * c6 * g.transpose();
-    let systematic = (SYSTEMATIC * rms).powi(2);
-    cp[(0, 0)] += systematic;
-    cp[(1, 1)] += systematic;
-    // Pitch and roll about the station's own turned axes.
-    let yaw = pose.yaw();
-    let (s, c) = yaw.sin_cos();
-    let w = c6.fixed_view::<3, 3>(0, 0);
-    let turn = nalgebra::Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
-    let local = turn * w * turn.transpose();
-    let sigma = PoseSigma {
-        position: [cp[(0, 0)].sqrt(), cp[(1, 1)].sqrt(), cp[(2, 2)].sqrt()],
-        yaw: local[(2, 2)].sqrt().to_degrees(),
-        pitch: local[(1, 1)].sqrt().to_degrees(),
-        roll: local[(0, 0)].sqrt().to_degrees(),
-    };
-    (sigma, Weakest::of(&cp))
-}
-
-/// The stations' groups that the pairs join.
-fn groups(n: usize, pairs: &[PairFit]) -> Vec<Vec<usize>> {
-    let mut group: Vec<usize> = (0..n).collect();
-    fn root(g: &mut [usize], mut s: usize) -> usize {
-        while g[s] != s {
-            g[s] = g[g[s]];
-            s = g[s];
-        }
-        s
-    }
-    for p in pairs {
-        let (a, b) = (root(&mut group, p.i), root(&mut group, p.j));
-        group[a.max(b)] = a.min(b);
-    }
-    let mut out: Vec<Vec<usize>> = Vec::new();
-    let mut index = std::collections::HashMap::new();
-    for s in 0..n {
-        let r = root(&mut group, s);
-        let k = *index.entry(r).or_insert_with(|| {
-            out.push(Vec::new());
-            out.len() - 1
-        });
-        out[k].push(s);
-    }
-    out
-}
-
-enum Pair {
-    Fit(PairFit),
-    Ambiguous(Vec<CandidatePose>),
-    Nothing,
-}
-
-/// Where a pair's hypotheses come from.
-enum Search<'a> {
-    /// The room's planes.
-    Planes,
-    /// The two stations' local features.
-    Features(&'a fpfh::Keypoints, &'a fpfh::Keypoints),
-}
-
-/// Searches the pose of `j` against `i` (`i` at its rig's levelling, yaw zero), refines the
-/// best hypotheses and judges them.
-fn search_pair(
-    clouds: &[&Cloud],
-    i: usize,
-    j: usize,
-    levels: &[DMat3],
-    opts: &RegisterOptions,
-    by: Search,
-) -> Result<Pair> {
-    let ti = Rigid {
-        r: levels[i],
-        t: DVec3::ZERO,
-    };
-    let (ci, cj) = (clouds[i], clouds[j]);
-    let starts = match by {
-        Search::Planes => coarse::candidates(ci, &ti, cj, levels[j], TRIED),
-        Search::Features(ki, kj) => fpfh::candidates(ki, &ti, kj, levels[j], opts.dof, TRIED),
-    };
-    judge(ci, cj, ti, starts, i, j, opts)
-}
-
-/// Refines the hypotheses `starts` of station `j`'s pose against `i` (at `ti`) and judges
-/// them: none that fits, one, or several that fit as well.
-fn judge(
-    ci: &Cloud,
-    cj: &Cloud,
-    ti: Rigid,
-    starts: Vec<Rigid>,
-    i: usize,
-    j: usize,
-    opts: &RegisterOptions,
-) -> Result<Pair> {
-    let mut fits: Vec<(Rigid, f64, f64, f64)> = Vec::new();
-    for start in starts {
-        let mut poses = [ti, start];
-        let two = [ci, cj];
-        let problem = icp::Problem {
-            clouds: &two,
-            edges: &[(1, 0)],
-            fixed: &[true, false],
-            dof: opts.dof,
-            stride: cj.fine.len().div_ceil(PAIR_POINTS).max(1),
-            reach: 0.3,
-            max_iterations: 40,
-            huber: 2,
-            one_step: false,
-            cancel: &opts.cancel,
-        };
-        let refined = problem.solve(&mut poses)?;
-        if conflict(ci, &poses[0], cj, &poses[1]) > MAX_CONFLICT
-            || conflict(cj, &poses[1], ci, &poses[0]) > MAX_CONFLICT
-        {
-            continue;
-        }
-        let overlap = refined.overlap[1];
-        if overlap < MIN_OVERLAP {
-            continue;
-        }
-        if !fits.iter().any(|f| coarse::same_pose(&f.0, &poses[1])) {
-            let seen = seen(ci, &poses[0], cj, &poses[1]).min(seen(cj, &poses[1], ci, &poses[0]));
-            fits.push((poses[1], overlap, refined.rms[1], seen));
-        }
-    }
-    fits.sort_by(|a, b| b.1.total_cmp(&a.1));
-    let Some(&(best, overlap, _, seen)) = fits.first() else {
-        return Ok(Pair::Nothing);
-    };
-    if fits.len() > 1 && (fits[1].1 >= AMBIGUOUS * overlap || fits[1].3 >= SEEN_AMBIGUOUS * seen) {
-        return Ok(Pair::Ambiguous(
-            fits.iter()
-                .map(|(p, o, rms, _)| CandidatePose {
-                    pose: p.pose(),
-                    rms: *rms,
-                    overlap: *o,
-                })
-                .collect(),
-        ));
-    }
-    Ok(Pair::Fit(PairFit {
-        i,
-        j,
-        relative: ti.inverse().then_after(&best),
-        overlap,
-    }))
-}
-
-/// The share of `b`'s points (placed by `tb`) on surfaces `a` (placed by `ta`) saw.
-fn seen(a: &Cloud, ta: &Rigid, b: &Cloud, tb: &Rigid) -> f64 {
-    share(ta, b, tb, |x, _| a.sees(x, SEEN_MARGIN))
-}
-
-/// The share of `b`'s points (placed by `tb`) that contradict what `a` (placed by `ta`) saw:
-/// in space it saw empty, or on the back of a surface it saw.
-fn conflict(a: &Cloud, ta: &Rigid, b: &Cloud, tb: &Rigid) -> f64 {
-    share(ta, b, tb, |x, n| a.contradicts(x, n))
-}
-
-/// The share of (up to 4 000 of) `b`'s sources, placed by `tb` and taken into the frame of
-/// a station placed by `ta`, for which `test` holds of the point and the side it was seen
-/// from (its normal; zero where not known).
-fn share(ta: &Rigid, b: &Cloud, tb: &Rigid, test: impl Fn(DVec3, DVec3) -> bool) -> f64 {
-    const POINTS: usize = 4000;
-    let to_a = ta.inverse().then_after(tb);
-    let stride = b.fine.len().div_ceil(POINTS).max(1);
-    let (mut all, mut hits) = (0usize, 0usize);
-    for (k, p) in b.fine.iter().enumerate().step_by(stride) {
-        all += 1;
-        if test(to_a.apply(*p), to_a.r * b.side(k)) {
-            hits += 1;
-        }
-    }
-    hits as f64 / all.max(1) as f64
 }
 
 #[cfg(test)]

@@ -54,6 +54,17 @@ impl Rigid {
         }
     }
 
+    /// Whether two poses are one answer of a search: yaws within 3° and positions within
+    /// 15 cm (a hypothesis and its refinement, or two hypotheses of one pose, are nearer).
+    pub(crate) fn same_answer(&self, other: &Rigid) -> bool {
+        const YAW_DEG: f64 = 3.0;
+        const PLACE: f64 = 0.15;
+        let dyaw = (self.yaw() - other.yaw() + std::f64::consts::PI)
+            .rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        dyaw.abs() < YAW_DEG.to_radians() && (self.t - other.t).length() < PLACE
+    }
+
     /// The heading of the rotation's x axis about z, radians.
     pub(crate) fn yaw(&self) -> f64 {
         self.r.x_axis.y.atan2(self.r.x_axis.x)
