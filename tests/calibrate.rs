@@ -9,7 +9,7 @@ use crate::common;
 use crate::common::{rng, run_cli};
 use glam::DVec3;
 use nalgebra::{DMatrix, Matrix3, Vector3};
-use pantilt::hooks::scene::{scan_angles, GridScan, Plane, RasterScan, Scene};
+use pantilt::hooks::scene::{scan_angles, Aabb, GridScan, Plane, RasterScan, Scene, Surfaces};
 use pantilt::{CalibrateOptions, DistanceUnit, Rig, Sample, Sensor, Term};
 use rand::rngs::StdRng;
 use rand::Rng;
@@ -65,6 +65,11 @@ pub fn trials() -> Vec<common::Trial> {
         common::cpu(
             "a_sensor_floor_and_sentinels_are_left_out",
             a_sensor_floor_and_sentinels_are_left_out,
+        ),
+        // A known defect, not yet mended (issue 33): run with --ignored.
+        common::ignored(
+            "beams_through_windows_fit_the_room",
+            beams_through_windows_fit_the_room,
         ),
     ]
 }
@@ -1126,4 +1131,131 @@ fn a_sensor_floor_and_sentinels_are_left_out() {
             "{what}: {a:?} left out, {b:?} with the sensor named"
         );
     }
+}
+
+/// A room with windows, as real rooms have: beams through the window in the wall ahead go on
+/// to a facade across the street (12 m beyond the wall, seen through the frame), beams through
+/// the skylight return nothing (no finite range: an invalid sample).
+struct Windowed {
+    room: Scene,
+    /// Each window (a thin box across its wall) and how far beyond its wall the beams through
+    /// it land, metres (`None`: they return nothing).
+    windows: Vec<(Aabb, Option<f64>)>,
+}
+
+impl Windowed {
+    fn of(room: Scene) -> Windowed {
+        let r = room.room;
+        let across = |x: f64| (x - 0.01, x + 0.01);
+        let (x0, x1) = across(r.max.x);
+        let (z0, z1) = across(r.max.z);
+        Windowed {
+            room,
+            windows: vec![
+                // 1.2 × 1 m in the wall ahead, its sill at the scanner's height.
+                (
+                    Aabb {
+                        min: DVec3::new(x0, -0.9, 0.0),
+                        max: DVec3::new(x1, 0.3, 1.0),
+                    },
+                    Some(12.0),
+                ),
+                // 1 × 1 m in the ceiling.
+                (
+                    Aabb {
+                        min: DVec3::new(0.5, -0.5, z0),
+                        max: DVec3::new(1.5, 0.5, z1),
+                    },
+                    None,
+                ),
+            ],
+        }
+    }
+}
+
+impl Surfaces for Windowed {
+    fn surface(&self, o: DVec3, dir: DVec3) -> (f64, Plane) {
+        let (d, plane) = self.room.surface(o, dir);
+        let hit = o + d * dir;
+        match self.windows.iter().find(|(w, _)| w.contains(hit)) {
+            None => (d, plane),
+            Some((_, None)) => (f64::INFINITY, plane),
+            Some((_, Some(gap))) => {
+                let far = d + gap / dir.dot(plane.normal).abs();
+                let at = o + far * dir;
+                (
+                    far,
+                    Plane {
+                        normal: plane.normal,
+                        offset: -plane.normal.dot(at),
+                    },
+                )
+            }
+        }
+    }
+}
+
+/// Beams through windows (a facade 12 m beyond one, nothing through the skylight) neither
+/// bend the fit nor stop it: each term within 4 sigmas of the truth, the skylight's samples
+/// counted invalid, and the cloud nearer its surfaces than the start rig's.
+///
+/// It fails today, so the default run leaves it out (`cargo test --test suite -- --ignored
+/// calibrate::beams_through_windows`): on seeds 1–30, 5, 14, 18 and 25 write wrong rigs, a
+/// bracket term 4.9 to 15 sigmas off (seed 14: tx 50 mm off, sigma 3.4 mm; its cloud 29 mm
+/// from the true surfaces where the true rig's is 7 mm), all four passing without the facade
+/// (the beams through its window returning nothing instead). A plane's points are assigned
+/// wherever its infinite plane runs, and a strip of the facade 15 m out crossing a side wall's
+/// plane is held to that wall with a long lever. Bounding each plane's points to 1.5 times the
+/// 95th percentile of its inliers' ranges mends all 30, but moved the real scans' outcomes
+/// (one scan of a rig gained a 7 cm bracket term its other scan does not show), as each change
+/// of the assignment tried did: not landed.
+fn beams_through_windows_fit_the_room() {
+    let (mut rng, seed) = rng("calibrate-windows");
+    let truth = truth(&mut rng);
+    let room = Windowed::of(random_room(&mut rng));
+    let (samples, planes) = scan(1.0).scan_with_noise(&truth, &room, 0.01, seed);
+    let through = samples.iter().filter(|s| !s.distance.is_finite()).count();
+    let facade = planes
+        .iter()
+        .zip(&samples)
+        .filter(|(p, s)| s.distance.is_finite() && p.distance(DVec3::ZERO).abs() > 10.0)
+        .count();
+    let what = format!("PANTILT_SEED={seed}: truth {truth:?}");
+    assert!(
+        through > 100 && facade > 100,
+        "{what}: {through} beams through the skylight, {facade} onto the facade"
+    );
+    let opts = CalibrateOptions {
+        fit: STATIC.to_vec(),
+        ..CalibrateOptions::default()
+    };
+    let cal = pantilt::calibrate(&samples, &Rig::default(), &opts)
+        .unwrap_or_else(|e| panic!("{what}: refused: {}", e.chain()));
+    common::note(&format!(
+        "windows: {through} beams through the skylight, {facade} onto the facade; fitted {:?}",
+        cal.terms
+    ));
+    for t in STATIC {
+        let (v, s) = term(&cal, t);
+        let err = v - t.get(&truth);
+        assert!(
+            err.abs() <= 4.0 * s,
+            "{what}: {t:?} {v} off by {err:e}, more than 4 × its sigma {s:e}"
+        );
+    }
+    // Over the samples that returned (the skylight's have no point).
+    let (seen, hit): (Vec<Sample>, Vec<Plane>) = samples
+        .iter()
+        .zip(&planes)
+        .filter(|(s, _)| s.distance.is_finite())
+        .map(|(s, p)| (*s, *p))
+        .unzip();
+    let (fitted, start) = (
+        rms_to_surfaces(&cal.rig, &seen, &hit),
+        rms_to_surfaces(&Rig::default(), &seen, &hit),
+    );
+    assert!(
+        fitted < start,
+        "{what}: RMS {fitted} m, {start} m at the start"
+    );
 }
