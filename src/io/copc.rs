@@ -485,10 +485,10 @@ fn vlr_header(user: &str, record: u16, length: u64, description: &str, extended:
     b
 }
 
-/// The COPC info VLR's 160 bytes.
+/// The COPC info VLR's payload.
 fn info(cube: &Cube, hierarchy: (u64, u64), time: (f64, f64)) -> Vec<u8> {
     let half = cube.edge / 2.0;
-    let mut b = Vec::with_capacity(160);
+    let mut b = Vec::with_capacity(INFO);
     for v in [
         cube.origin[0] + half,
         cube.origin[1] + half,
@@ -502,11 +502,20 @@ fn info(cube: &Cube, hierarchy: (u64, u64), time: (f64, f64)) -> Vec<u8> {
     b.extend_from_slice(&hierarchy.1.to_le_bytes());
     b.extend_from_slice(&time.0.to_le_bytes());
     b.extend_from_slice(&time.1.to_le_bytes());
-    b.resize(160, 0);
+    b.resize(INFO, 0);
     b
 }
 
-/// The whole file, into `out`.
+/// The sizes the file's layout is made of (LAS 1.4 R15, COPC 1.0), bytes: the header, a VLR's
+/// header, and the COPC info VLR's payload. The info VLR comes first after the header, as
+/// COPC requires.
+const LAS_HEADER: u64 = 375;
+const VLR_HEADER: u64 = 54;
+const INFO: usize = 160;
+
+/// The whole file, into `out`: the header and the info VLR as placeholders, the LAZ VLR, each
+/// node's chunk level by level, the hierarchy EVLR, then the header and the info VLR again
+/// with what is known at the end.
 fn write_file(
     sink: &CopcSink,
     spill: BufWriter<File>,
@@ -516,18 +525,34 @@ fn write_file(
     let mut sorted = Sorted::new(sink, spill, &cube)?;
     let levels = levels(sink, &mut sorted)?;
     drop(sorted);
+    let (laz_vlr, points_at) = write_preamble(&mut out)?;
+    let (entries, time) = write_nodes(&mut out, laz_vlr, levels, &cube)?;
+    let evlr_at = out.seek(SeekFrom::End(0))?;
+    let hierarchy = write_hierarchy(&mut out, &entries)?;
+    let time = if sink.count == 0 { (0.0, 0.0) } else { time };
+    out.seek(SeekFrom::Start(0))?;
+    header(sink, points_at, evlr_at)
+        .write_to(&mut out)
+        .map_err(|e| std::io::Error::other(e.to_string()))?;
+    out.seek(SeekFrom::Start(LAS_HEADER + VLR_HEADER))?;
+    out.write_all(&info(&cube, hierarchy, time))?;
+    out.seek(SeekFrom::End(0))?;
+    Ok(out)
+}
+
+/// The header's and the info VLR's places (zeros, written again at the end), then the LAZ
+/// VLR: its record, and where the points begin.
+fn write_preamble(out: &mut OutputWriter) -> std::result::Result<(laz::LazVlr, u64), Fault> {
     let items = laz::LazItemRecordBuilder::default_for_point_format_id(6, 0)?;
     let laz_vlr = laz::LazVlrBuilder::new(items)
         .with_variable_chunk_size()
         .build();
     let mut laz_bytes = Vec::new();
     laz_vlr.write_to(&mut laz_bytes)?;
-    let info_at = 375u64;
-    let points_at = info_at + 54 + 160 + 54 + laz_bytes.len() as u64;
-    // The header and the info VLR are written again at the end, with what is known then.
-    out.write_all(&[0u8; 375])?;
-    out.write_all(&vlr_header("copc", 1, 160, "COPC info VLR", false))?;
-    out.write_all(&[0u8; 160])?;
+    let points_at = LAS_HEADER + VLR_HEADER + INFO as u64 + VLR_HEADER + laz_bytes.len() as u64;
+    out.write_all(&[0u8; LAS_HEADER as usize])?;
+    out.write_all(&vlr_header("copc", 1, INFO as u64, "COPC info VLR", false))?;
+    out.write_all(&[0u8; INFO])?;
     out.write_all(&vlr_header(
         "laszip encoded",
         22204,
@@ -537,9 +562,21 @@ fn write_file(
     ))?;
     out.write_all(&laz_bytes)?;
     debug_assert_eq!(out.stream_position()?, points_at);
+    Ok((laz_vlr, points_at))
+}
+
+/// Each node's points, level by level (each level's file in key order, so a node's points
+/// are consecutive), one LAZ chunk a node; the hierarchy's entries (a root of no points for a
+/// cloud of none: readers expect one), and the points' time range.
+fn write_nodes(
+    out: &mut OutputWriter,
+    laz_vlr: laz::LazVlr,
+    levels: Vec<(File, u64)>,
+    cube: &Cube,
+) -> std::result::Result<(Vec<Entry>, (f64, f64)), Fault> {
     let mut entries = Vec::new();
     let (mut tmin, mut tmax) = (f64::INFINITY, f64::NEG_INFINITY);
-    let mut compressor = laz::LasZipCompressor::new(&mut out, laz_vlr)?;
+    let mut compressor = laz::LasZipCompressor::new(out, laz_vlr)?;
     compressor.reserve_offset_to_chunk_table()?;
     let mut start = compressor.get_mut().stream_position()?;
     let mut chunk = Vec::new();
@@ -558,9 +595,8 @@ fn write_file(
                 None
             };
             let key = r.map(|r| node_of(&r, level));
-            if let Some((current, xyz, points)) = node.filter(|n| Some(n.0) != key) {
+            if let Some((_, xyz, points)) = node.filter(|n| Some(n.0) != key) {
                 // That node is complete: its chunk.
-                let _ = current;
                 compressor.compress_many(&chunk)?;
                 compressor.finish_current_chunk()?;
                 let end = compressor.get_mut().stream_position()?;
@@ -589,8 +625,6 @@ fn write_file(
     // The chunk table (with an empty last chunk: every node's chunk is finished above).
     compressor.done()?;
     drop(compressor);
-    // A cloud of no points still has its root, as readers expect (a node of no points: no
-    // chunk).
     if entries.is_empty() {
         entries.push(Entry {
             level: 0,
@@ -600,11 +634,21 @@ fn write_file(
             points: 0,
         });
     }
-    let evlr_at = out.seek(SeekFrom::End(0))?;
+    Ok((entries, (tmin, tmax)))
+}
+
+/// The hierarchy EVLR (one page: every node's key, chunk and count), at the end of `out`;
+/// where its data begins and its length.
+fn write_hierarchy(
+    out: &mut OutputWriter,
+    entries: &[Entry],
+) -> std::result::Result<(u64, u64), Fault> {
+    /// An entry's bytes: its key (level, x, y, z), offset, byte count and point count.
+    const ENTRY: usize = 32;
     let hierarchy: Vec<u8> = entries
         .iter()
         .flat_map(|e| {
-            let mut b = Vec::with_capacity(32);
+            let mut b = Vec::with_capacity(ENTRY);
             b.extend_from_slice(&(e.level as i32).to_le_bytes());
             for v in e.xyz {
                 b.extend_from_slice(&(v as i32).to_le_bytes());
@@ -622,12 +666,13 @@ fn write_file(
         "EPT hierarchy",
         true,
     ))?;
-    let hierarchy_at = out.stream_position()?;
+    let at = out.stream_position()?;
     out.write_all(&hierarchy)?;
-    if sink.count == 0 {
-        (tmin, tmax) = (0.0, 0.0);
-    }
-    // The header, now that the counts and the box are known.
+    Ok((at, hierarchy.len() as u64))
+}
+
+/// The LAS 1.4 header, once the counts and the box are known.
+fn header(sink: &CopcSink, points_at: u64, evlr_at: u64) -> las::raw::Header {
     let (lo, hi) = if sink.count == 0 {
         ([0.0; 3], [0.0; 3])
     } else {
@@ -636,10 +681,12 @@ fn write_file(
             sink.max.map(|v| v as f64 * SCALE),
         )
     };
-    let mut header = las::raw::Header {
+    let mut name = [0u8; 32];
+    name[..7].copy_from_slice(b"pantilt");
+    las::raw::Header {
         version: las::Version::new(1, 4),
         global_encoding: 0x10, // WKT (no coordinate system: a local frame)
-        header_size: 375,
+        header_size: LAS_HEADER as u16,
         offset_to_point_data: points_at as u32,
         number_of_variable_length_records: 2,
         point_data_record_format: 6 | 0x80, // compressed
@@ -666,23 +713,9 @@ fn write_file(
                 r
             },
         }),
+        generating_software: name,
         ..las::raw::Header::default()
-    };
-    let mut name = [0u8; 32];
-    name[..7].copy_from_slice(b"pantilt");
-    header.generating_software = name;
-    out.seek(SeekFrom::Start(0))?;
-    header
-        .write_to(&mut out)
-        .map_err(|e| std::io::Error::other(e.to_string()))?;
-    out.seek(SeekFrom::Start(info_at + 54))?;
-    out.write_all(&info(
-        &cube,
-        (hierarchy_at, hierarchy.len() as u64),
-        (tmin, tmax),
-    ))?;
-    out.seek(SeekFrom::End(0))?;
-    Ok(out)
+    }
 }
 
 #[cfg(test)]
