@@ -945,7 +945,18 @@ fn far_starts_recover_or_are_refused_never_wrong() {
 /// zero on a scan whose 4° pan backlash the start rig leaves out; a 5 cm noise sensor (a
 /// TFMini's 4 cm, and more) fitted for its tilt zero alone.
 fn steered_fits_are_right_or_refused() {
-    let (mut rng, seed) = rng("calibrate-steered");
+    let (_, seed) = rng("calibrate-steered");
+    steered_fits(seed);
+    // Seeds that once wrote a wrong rig, replayed every run: a floor-like scene's ty 7.4 cm
+    // (14 sigmas) off, its points farther from their planes than the start's (2.31 → 2.54 mm).
+    ONCE_WRONG.into_iter().for_each(steered_fits);
+}
+
+/// Seeds of [`steered_fits`] that once wrote a wrong rig.
+const ONCE_WRONG: [u64; 1] = [1797956418576273868];
+
+fn steered_fits(seed: u64) {
+    let mut rng = <StdRng as rand::SeedableRng>::seed_from_u64(seed);
     let judge = |what: &str, truth: &Rig, got: pantilt::Result<pantilt::Calibration>| match got {
         Ok(cal) => {
             for f in &cal.terms {

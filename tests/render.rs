@@ -560,8 +560,8 @@ fn range_image_in_one_pass_is_the_two_pass_image() {
         })
         .collect();
     samples.extend(again);
-    for _ in 0..50 {
-        let i = rng.random_range(0..samples.len());
+    // Fifty distinct samples (drawn with repeats, one in a hundred runs corrupted 49).
+    for i in rand::seq::index::sample(&mut rng, samples.len(), 50) {
         samples[i].distance = f32::NAN;
     }
     let dir = tempfile::tempdir().unwrap();

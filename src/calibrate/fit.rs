@@ -1434,7 +1434,8 @@ impl Fit<'_> {
     /// stands on ([`variance_factor`](Self::variance_factor)); far
     /// less means the points did not come nearer their planes for what the sigmas claim:
     /// the terms took up an error they do not model (a term left out, a backlash), along a
-    /// direction the planes barely see.
+    /// direction the planes barely see. So does a fit whose points' RMS from their planes did
+    /// not fall.
     fn check_gain(&self, terms: &[FittedTerm], fall: f64, rms: (f64, f64)) -> Result<()> {
         let Some(c) = &self.covariance else {
             return Ok(());
@@ -1445,6 +1446,18 @@ impl Fit<'_> {
         let step = DVector::from_iterator(terms.len(), terms.iter().map(|t| t.value - t.start));
         let d2 = (step.transpose() * inverse * &step)[(0, 0)];
         let gain = fall / self.variance_factor(terms.len());
+        // Nor is a rig that leaves the points farther from their planes than the start's, by
+        // the figures the summary prints, whatever the robust squares' fall (a floor-like
+        // scene's ty 7.4 cm, 14 sigmas, off: RMS 2.31 → 2.54 mm, the squares 2169 noise
+        // variances lower).
+        if d2 > MIN_MOVE * MIN_MOVE && rms.1 >= rms.0 {
+            return Err(CalibrationError::Farther {
+                sigmas: d2.sqrt(),
+                before: rms.0,
+                after: rms.1,
+            }
+            .into());
+        }
         if d2 > MIN_MOVE * MIN_MOVE && gain < d2 / SHORTFALL {
             return Err(CalibrationError::NoGain {
                 sigmas: d2.sqrt(),

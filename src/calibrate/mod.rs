@@ -447,6 +447,21 @@ pub enum CalibrationError {
         /// The fall the sigmas explain.
         explained: f64,
     },
+    /// A fit that left the points farther from their planes than the start rig did.
+    #[error(
+        "the fit moved its terms {sigmas:.1} sigmas from the start rig and left the points \
+         farther from their planes (RMS {:.2} → {:.2} mm): the terms took up an error they do \
+         not model (a term left out or fixed wrong, a backlash); fit more terms, or none of \
+         these", before * 1e3, after * 1e3
+    )]
+    Farther {
+        /// The move from the start, in sigmas (Mahalanobis).
+        sigmas: f64,
+        /// RMS distance from the planes with the start rig, metres.
+        before: f64,
+        /// RMS distance with the fitted rig, metres.
+        after: f64,
+    },
     /// A term the planes cannot pin down.
     #[error(
         "{key} is poorly conditioned: sigma {sigma:.3e} {unit} (at most {limit:.1e} is \
