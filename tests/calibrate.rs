@@ -130,18 +130,37 @@ fn scan(step: f64) -> RasterScan {
     }
 }
 
-/// The RMS distance of a rig's cloud of `samples` from the surfaces they hit.
+/// The RMS distance of a rig's cloud of `samples` from the surfaces they hit, over the points
+/// there are (a beam that returned nothing has none).
 fn rms_to_surfaces(rig: &Rig, samples: &[Sample], planes: &[Plane]) -> f64 {
     let points = pantilt::Backend::cpu().transform(rig, samples).unwrap();
-    let s: f64 = points
+    let (n, s) = points
         .iter()
+        .map(|p| DVec3::new(p.x as f64, p.y as f64, p.z as f64))
         .zip(planes)
-        .map(|(p, pl)| {
-            pl.distance(DVec3::new(p.x as f64, p.y as f64, p.z as f64))
-                .powi(2)
-        })
-        .sum();
-    (s / points.len() as f64).sqrt()
+        .filter(|(x, _)| x.is_finite())
+        .fold((0usize, 0.0f64), |(n, s), (x, pl)| {
+            (n + 1, s + pl.distance(x).powi(2))
+        });
+    (s / n as f64).sqrt()
+}
+
+/// Asserts that the calibrated rig brings the cloud nearer its surfaces than the start rig
+/// (every term zero) did.
+fn nearer_than_the_start(
+    what: &str,
+    cal: &pantilt::Calibration,
+    samples: &[Sample],
+    planes: &[Plane],
+) {
+    let (fitted, start) = (
+        rms_to_surfaces(&cal.rig, samples, planes),
+        rms_to_surfaces(&Rig::default(), samples, planes),
+    );
+    assert!(
+        fitted < start,
+        "{what}: RMS {fitted} m, {start} m at the start"
+    );
 }
 
 /// The RMS distance of a rig's cloud from the surfaces it hit once the cloud is moved by the
@@ -494,14 +513,7 @@ fn real_rooms_fit_from_a_zero_start_or_refuse() {
         cal.terms.iter().any(|f| f.term == Term::PanBacklash),
         "{what}: the backlash not fitted: {kept:?}"
     );
-    let (fitted, start) = (
-        rms_to_surfaces(&cal.rig, &samples, &planes),
-        rms_to_surfaces(&Rig::default(), &samples, &planes),
-    );
-    assert!(
-        fitted < start,
-        "{what}: RMS {fitted} m, {start} m at the start"
-    );
+    nearer_than_the_start(&what, &cal, &samples, &planes);
 }
 
 /// Columns along tilt, each the other way (a tilting 2D lidar's nodding): the tilt backlash is
@@ -1255,18 +1267,5 @@ fn beams_through_windows_fit_the_room() {
         );
     }
     // Over the samples that returned (the skylight's have no point).
-    let (seen, hit): (Vec<Sample>, Vec<Plane>) = samples
-        .iter()
-        .zip(&planes)
-        .filter(|(s, _)| s.distance.is_finite())
-        .map(|(s, p)| (*s, *p))
-        .unzip();
-    let (fitted, start) = (
-        rms_to_surfaces(&cal.rig, &seen, &hit),
-        rms_to_surfaces(&Rig::default(), &seen, &hit),
-    );
-    assert!(
-        fitted < start,
-        "{what}: RMS {fitted} m, {start} m at the start"
-    );
+    nearer_than_the_start(&what, &cal, &samples, &planes);
 }
