@@ -137,12 +137,21 @@ impl Weakest {
         let eig = nalgebra::SymmetricEigen::new(*c);
         let k = eig.eigenvalues.imax();
         let v = eig.eigenvectors.column(k);
-        let sign = if v[v.iamax()] < 0.0 { -1.0 } else { 1.0 };
         Weakest {
-            direction: [sign * v[0], sign * v[1], sign * v[2]],
+            direction: signed_axis([v[0], v[1], v[2]]),
             sigma: eig.eigenvalues[k].max(0.0).sqrt(),
         }
     }
+}
+
+/// A direction written as a report gives it: `v` or `−v`, whichever has its largest component
+/// positive (an axis has no sign of its own).
+fn signed_axis(v: [f64; 3]) -> [f64; 3] {
+    let big = (0..3)
+        .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
+        .expect("three components");
+    let sign = if v[big] < 0.0 { -1.0 } else { 1.0 };
+    v.map(|c| sign * c)
 }
 
 /// A station as registration placed it.

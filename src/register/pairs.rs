@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 use super::cloud::Cloud;
 use super::rigid::Rigid;
-use super::{coarse, fpfh, icp, CandidatePose, Progress, RegisterOptions};
+use super::{coarse, fpfh, icp, signed_axis, CandidatePose, Progress, RegisterOptions};
 use crate::error::Result;
 
 /// The least share of a station's points on another's surfaces for the two to be a pair.
@@ -268,16 +268,8 @@ pub(super) fn slide(candidates: &[CandidatePose]) -> Option<[f64; 3]> {
         candidates[k + 1..].iter().find_map(|b| {
             let turn = (a.pose.yaw - b.pose.yaw + 540.0).rem_euclid(360.0) - 180.0;
             let d = DVec3::from(b.pose.position) - DVec3::from(a.pose.position);
-            (turn.abs() < SAME_YAW && d.length() > APART).then(|| {
-                let d = d.normalize();
-                let big = d.abs().max_element();
-                let sign = if d.to_array().iter().find(|c| c.abs() == big) < Some(&0.0) {
-                    -1.0
-                } else {
-                    1.0
-                };
-                (sign * d).to_array()
-            })
+            (turn.abs() < SAME_YAW && d.length() > APART)
+                .then(|| signed_axis(d.normalize().to_array()))
         })
     })
 }
