@@ -103,10 +103,7 @@ pub fn run(r: Register, cancel: &Cancel) -> Result<()> {
             "pantilt: registered {} stations in {seconds:.2} s ({} degrees of freedom; noise \
              {:.1} mm), wrote '{}'",
             reg.stations.len(),
-            match reg.dof {
-                pantilt::Dof::Four => 4,
-                pantilt::Dof::Six => 6,
-            },
+            reg.dof.count(),
             reg.noise * 1e3,
             r.output.display()
         );
@@ -173,6 +170,6 @@ fn report_json(reg: &Registration, scans: &[std::path::PathBuf]) -> serde_json::
     serde_json::json!({
         "stations": stations,
         "noise": reg.noise,
-        "dof": match reg.dof { pantilt::Dof::Four => 4, pantilt::Dof::Six => 6 },
+        "dof": reg.dof.count(),
     })
 }

@@ -107,10 +107,7 @@ pub(crate) struct Problem<'a> {
 
 impl Problem<'_> {
     fn params(&self) -> usize {
-        match self.dof {
-            Dof::Four => 4,
-            Dof::Six => 6,
-        }
+        self.dof.count()
     }
 
     /// The free stations' parameter offsets.

@@ -65,6 +65,14 @@ pub enum Dof {
 impl Dof {
     /// The names [`Dof::from_str`] takes.
     pub const NAMES: [&'static str; 2] = ["4", "6"];
+
+    /// How many degrees of freedom: 4 or 6.
+    pub fn count(self) -> usize {
+        match self {
+            Dof::Four => 4,
+            Dof::Six => 6,
+        }
+    }
 }
 
 impl FromStr for Dof {

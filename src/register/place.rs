@@ -74,10 +74,7 @@ pub(super) fn solve(
     let (poses, refined) = refine(&refs, &fits, &fixed, start, opts)?;
     progress.advance(1);
     consistent(&clouds, &poses, names)?;
-    let m = match opts.dof {
-        Dof::Four => 4,
-        Dof::Six => 6,
-    };
+    let m = opts.dof.count();
     let stations = (0..n)
         .map(|s| {
             let pose = keep_rig_angles(poses[s].pose(), &rig_poses[s], opts.dof, fixed[s]);
