@@ -147,21 +147,37 @@ def test_sixteen_mebisamples(backend, rng):
 
 
 def test_the_gil_is_released_while_it_works(rng):
-    # Long enough (tens of milliseconds) that a scheduler's timeslice is a small part of it.
+    # Long enough (tens of milliseconds) that the edges of the call, where the GIL is held to
+    # take the arguments and hand back the array, are a small part of it.
     samples = random_samples(rng, 16 << 20).astype(np.float32)
-    start = time.perf_counter()
-    pantilt.transform(samples, backend="cpu")
-    alone = time.perf_counter() - start
-    worker = threading.Thread(target=pantilt.transform, args=(samples,), kwargs={"backend": "cpu"})
-    # This thread keeps running Python while the other transforms: with the GIL held it
-    # would stand still for the whole call.
+    call, results = [], []
+
+    def work():
+        call.append(time.perf_counter())
+        results.append(pantilt.transform(samples, backend="cpu"))
+        call.append(time.perf_counter())
+
+    # This thread keeps running Python while the other transforms and notes when it ran. With
+    # the GIL held inside the call it could run only at the call's edges (a switch interval,
+    # 5 ms, either side), never in its middle. Whether it ran there does not depend on how long
+    # the scheduler kept it waiting (on two cores the transform's threads fill both), as a
+    # bound on its longest pause did; the result is kept, so freeing its 200 MB (with the GIL,
+    # after the call) falls outside the call too.
+    worker = threading.Thread(target=work)
+    ran = []
     worker.start()
-    last, longest = time.perf_counter(), 0.0
     while worker.is_alive():
-        now = time.perf_counter()
-        longest, last = max(longest, now - last), now
+        ran.append(time.perf_counter())
     worker.join()
-    assert longest < 0.5 * alone, f"Python stood still {longest:.3f} s of a {alone:.3f} s call"
+    start, end = call
+    quarter = (end - start) / 4
+    middle = [t for t in ran if start + quarter < t < end - quarter]
+    assert end - start > 0.02, f"the call took {end - start:.3f} s, too short to tell"
+    assert results[0].shape == samples.shape
+    assert len(middle) > 0, (
+        f"Python did not run in the middle half of a {end - start:.3f} s call "
+        f"({len(ran)} turns of the loop, none between {quarter:.3f} s and {3 * quarter:.3f} s)"
+    )
 
 
 def test_out_receives_the_points(backend, rng):
