@@ -1,5 +1,5 @@
 //! The library's one error type, which only wraps: each kind of failure is declared beside the
-//! code that raises it (a rig's in `rig.rs`, a text line's in `io/text.rs`, an output's in
+//! code that raises it (a rig's in `rig.rs`, a text line's in `io/text/error.rs`, an output's in
 //! `io/sink.rs`, ...), and [`Error`] adds the file it happened in. The underlying cause is the
 //! [`source`](std::error::Error::source), so that printing the chain ([`Error::chain`], or
 //! `{:#}` with an error-reporting crate) shows each cause once.

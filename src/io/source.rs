@@ -571,7 +571,7 @@ impl<R: Read> Read for Counting<R> {
 pub(crate) type Input = BufReader<Counting<Box<dyn Read + Send>>>;
 
 /// Buffers and counts any reader.
-fn input(inner: Box<dyn Read + Send>) -> Input {
+pub(crate) fn input(inner: Box<dyn Read + Send>) -> Input {
     BufReader::with_capacity(1 << 20, Counting { inner, count: 0 })
 }
 
