@@ -177,45 +177,15 @@ pub(crate) fn rigs_of(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Rig>> {
     }
 }
 
-/// Converts scans to a point cloud file, as `pantilt convert` does; the extension of
-/// `output` picks the format (.ply .pcd .las .xyz .mcap). An option given for a format it
-/// does not apply to (`las_version` for a PLY) is a `ValueError`; Ctrl-C stops the run with
-/// `KeyboardInterrupt` and leaves no output.
-#[pyfunction]
-#[pyo3(signature = (inputs, output, *, rig=None, backend="auto", fields=None, frame=None, keep_invalid=false, strict=false, split_by=None, ascii=false, las_version=None, grid=None, topic=None, frame_id=None, message_samples=None, rate=None, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, scan_topic=None, joint=None, site=None))]
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn convert(
-    py: Python<'_>,
+/// What `convert` converts: a site (a pantilt.Site, or a site file's path, as `site=` or as
+/// the inputs themselves), or the inputs with their rigs (one for all, or one each).
+type ToConvert = (Option<pantilt::Site>, Vec<PathBuf>, Vec<Rig>);
+
+fn what_to_convert(
     inputs: &Bound<'_, PyAny>,
-    output: PathBuf,
-    rig: Option<&Bound<'_, PyAny>>,
-    backend: &str,
-    fields: Option<&Bound<'_, PyAny>>,
-    frame: Option<&str>,
-    keep_invalid: bool,
-    strict: bool,
-    split_by: Option<String>,
-    ascii: bool,
-    las_version: Option<&str>,
-    grid: Option<(u64, u64)>,
-    topic: Option<String>,
-    frame_id: Option<String>,
-    message_samples: Option<u64>,
-    rate: Option<f64>,
-    format: Option<&str>,
-    layout: Option<&str>,
-    columns: Option<&str>,
-    column: Option<&Bound<'_, PyDict>>,
-    delimiter: Option<&str>,
-    decimal: Option<&str>,
-    on_bad_line: &str,
-    r#where: Option<&Bound<'_, PyAny>>,
-    scan_topic: Option<String>,
-    joint: Option<String>,
     site: Option<&Bound<'_, PyAny>>,
-) -> PyResult<PyCounts> {
-    // A site (a pantilt.Site, or a site file's path) gives the stations: as `site=`, or as
-    // the inputs themselves.
+    rig: Option<&Bound<'_, PyAny>>,
+) -> PyResult<ToConvert> {
     let site = match (site, inputs.cast::<PySite>()) {
         (Some(s), _) if !inputs.is_none() => {
             return Err(value_err(format!(
@@ -255,6 +225,47 @@ pub(crate) fn convert(
             }
         }
     };
+    Ok((site, paths, rigs))
+}
+
+/// Converts scans to a point cloud file, as `pantilt convert` does; the extension of
+/// `output` picks the format (.ply .pcd .las .xyz .mcap). An option given for a format it
+/// does not apply to (`las_version` for a PLY) is a `ValueError`; Ctrl-C stops the run with
+/// `KeyboardInterrupt` and leaves no output.
+#[pyfunction]
+#[pyo3(signature = (inputs, output, *, rig=None, backend="auto", fields=None, frame=None, keep_invalid=false, strict=false, split_by=None, ascii=false, las_version=None, grid=None, topic=None, frame_id=None, message_samples=None, rate=None, format=None, layout=None, columns=None, column=None, delimiter=None, decimal=None, on_bad_line="error", r#where=None, scan_topic=None, joint=None, site=None))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn convert(
+    py: Python<'_>,
+    inputs: &Bound<'_, PyAny>,
+    output: PathBuf,
+    rig: Option<&Bound<'_, PyAny>>,
+    backend: &str,
+    fields: Option<&Bound<'_, PyAny>>,
+    frame: Option<&str>,
+    keep_invalid: bool,
+    strict: bool,
+    split_by: Option<String>,
+    ascii: bool,
+    las_version: Option<&str>,
+    grid: Option<(u64, u64)>,
+    topic: Option<String>,
+    frame_id: Option<String>,
+    message_samples: Option<u64>,
+    rate: Option<f64>,
+    format: Option<&str>,
+    layout: Option<&str>,
+    columns: Option<&str>,
+    column: Option<&Bound<'_, PyDict>>,
+    delimiter: Option<&str>,
+    decimal: Option<&str>,
+    on_bad_line: &str,
+    r#where: Option<&Bound<'_, PyAny>>,
+    scan_topic: Option<String>,
+    joint: Option<String>,
+    site: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PyCounts> {
+    let (site, paths, rigs) = what_to_convert(inputs, site, rig)?;
     if strict && keep_invalid {
         return Err(value_err("strict and keep_invalid exclude each other"));
     }

@@ -35,6 +35,82 @@ const BLOCK: usize = 4096;
 /// hypotheses need no more, and the fit itself weighs every sample.
 pub(super) const PLANE_SEARCH: usize = 40_000;
 
+/// The most terms a fit has: the sums are fixed-size blocks (the unused rows stay zero), so
+/// that summing over a million points allocates nothing.
+const TERMS: usize = Term::ALL.len();
+
+/// The normal equations' sums over the points, before the planes are eliminated: the terms'
+/// block `a` and right side `g`, and each plane's blocks with the terms (`b`), with itself
+/// (`c`) and its right side (`e`), in its normal's two free directions and offset.
+#[derive(Clone)]
+struct Sums {
+    a: SMatrix<f64, TERMS, TERMS>,
+    g: SVector<f64, TERMS>,
+    b: Vec<SMatrix<f64, TERMS, 3>>,
+    c: Vec<Matrix3<f64>>,
+    e: Vec<Vector3<f64>>,
+}
+
+impl Sums {
+    fn zero(planes: usize) -> Sums {
+        Sums {
+            a: SMatrix::zeros(),
+            g: SVector::zeros(),
+            b: vec![SMatrix::zeros(); planes],
+            c: vec![Matrix3::zeros(); planes],
+            e: vec![Vector3::zeros(); planes],
+        }
+    }
+
+    /// One point of plane `l`, weight `w`, residual `ri`, with the residual's derivatives by
+    /// the terms (`g`) and by its plane (`h`).
+    fn add(&mut self, l: usize, w: f64, ri: f64, g: &SVector<f64, TERMS>, h: &Vector3<f64>) {
+        let wg = w * g;
+        self.a += wg * g.transpose();
+        self.g += ri * wg;
+        self.b[l] += wg * h.transpose();
+        self.c[l] += w * h * h.transpose();
+        self.e[l] += w * ri * h;
+    }
+
+    fn merge(mut self, other: Sums) -> Sums {
+        self.a += other.a;
+        self.g += other.g;
+        for (j, (b, (c, e))) in other.b.iter().zip(other.c.iter().zip(&other.e)).enumerate() {
+            self.b[j] += b;
+            self.c[j] += c;
+            self.e[j] += e;
+        }
+        self
+    }
+
+    /// The equations of the first `m` terms with the planes eliminated (the Schur complement;
+    /// a plane with too few points to fix it is left out).
+    fn eliminate(self, m: usize, bases: Vec<(Vector3<f64>, Vector3<f64>)>) -> Equations {
+        let (mut s, mut rhs) = (self.a, self.g);
+        for ((b, c), e) in self.b.iter().zip(&self.c).zip(&self.e) {
+            let Some(ci) = c.try_inverse() else {
+                continue;
+            };
+            let bc = b * ci;
+            s -= bc * b.transpose();
+            rhs -= bc * e;
+        }
+        Equations {
+            s: s.view((0, 0), (m, m)).into_owned(),
+            rhs: DVector::from_column_slice(&rhs.as_slice()[..m]),
+            b: self
+                .b
+                .iter()
+                .map(|b| DMatrix::from_fn(m, 3, |i, k| b[(i, k)]))
+                .collect(),
+            c: self.c,
+            e: self.e,
+            bases,
+        }
+    }
+}
+
 /// Normal equations of the fit: the terms' (planes eliminated) and each plane's blocks.
 struct Equations {
     s: DMatrix<f64>,
@@ -1156,24 +1232,6 @@ impl<'a> Fit<'a> {
         let m = self.terms.len();
         let np = self.nplanes;
         let planes = &self.planes;
-        // Fixed-size blocks (at most six terms; the unused rows stay zero), so that the
-        // sums over a million points allocate nothing.
-        const M: usize = Term::ALL.len();
-        #[derive(Clone)]
-        struct Acc {
-            a: SMatrix<f64, M, M>,
-            g: SVector<f64, M>,
-            b: Vec<SMatrix<f64, M, 3>>,
-            c: Vec<Matrix3<f64>>,
-            e: Vec<Vector3<f64>>,
-        }
-        let zero = || Acc {
-            a: SMatrix::zeros(),
-            g: SVector::zeros(),
-            b: vec![SMatrix::zeros(); np],
-            c: vec![Matrix3::zeros(); np],
-            e: vec![Vector3::zeros(); np],
-        };
         // Each plane's tangent basis, for the derivatives by its normal's two free directions.
         let bases: Vec<(Vector3<f64>, Vector3<f64>)> =
             planes.iter().map(|(n, _)| tangent_basis(n)).collect();
@@ -1186,7 +1244,7 @@ impl<'a> Fit<'a> {
         let per_backlash = |code: u8, scale: f64| -Sweep::sign(code) * scale.signum() / 2.0;
         let acc = self
             .blocks(&self.theta, |first, points| {
-                let mut acc = zero();
+                let mut acc = Sums::zero(np);
                 for (j, p) in points.iter().enumerate() {
                     let i = first + j;
                     let (w, ri) = (self.weight_of(i, how), self.residuals[i] as f64);
@@ -1213,7 +1271,7 @@ impl<'a> Fit<'a> {
                     let about_z = |v: Vector3<f64>| Vector3::new(-v.y, v.x, 0.0);
                     let by_pan =
                         to_rad * (n.dot(&about_z(x - pivot)) - ri * n.dot(&about_z(beam))) / q;
-                    let mut g = SVector::<f64, M>::zeros();
+                    let mut g = SVector::<f64, TERMS>::zeros();
                     for (k, t) in self.terms.iter().enumerate() {
                         g[k] = match t {
                             Term::TiltX => n.dot(&Vector3::new(ca, sa, 0.0)) / q,
@@ -1234,48 +1292,13 @@ impl<'a> Fit<'a> {
                         v.dot(&x) - ri * v.dot(&beam),
                         1.0,
                     ) / q;
-                    let wg = w * g;
-                    acc.a += wg * g.transpose();
-                    acc.g += ri * wg;
-                    acc.b[l] += wg * h.transpose();
-                    acc.c[l] += w * h * h.transpose();
-                    acc.e[l] += w * ri * h;
+                    acc.add(l, w, ri, &g, &h);
                 }
                 acc
             })
             .into_iter()
-            .fold(zero(), |mut x, y| {
-                x.a += y.a;
-                x.g += y.g;
-                for j in 0..np {
-                    x.b[j] += y.b[j];
-                    x.c[j] += y.c[j];
-                    x.e[j] += y.e[j];
-                }
-                x
-            });
-        let mut s = acc.a;
-        let mut rhs = acc.g;
-        for j in 0..np {
-            let Some(ci) = acc.c[j].try_inverse() else {
-                continue;
-            };
-            let bc = acc.b[j] * ci;
-            s -= bc * acc.b[j].transpose();
-            rhs -= bc * acc.e[j];
-        }
-        Equations {
-            s: s.view((0, 0), (m, m)).into_owned(),
-            rhs: DVector::from_column_slice(&rhs.as_slice()[..m]),
-            b: acc
-                .b
-                .iter()
-                .map(|b| DMatrix::from_fn(m, 3, |i, k| b[(i, k)]))
-                .collect(),
-            c: acc.c,
-            e: acc.e,
-            bases,
-        }
+            .fold(Sums::zero(np), Sums::merge);
+        acc.eliminate(m, bases)
     }
 
     /// The RMS point-to-plane distance (the residuals of the fit are range errors) of the

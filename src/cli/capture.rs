@@ -54,47 +54,13 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
     let reopen: pantilt::Reopen = Box::new(move || {
         pantilt::open_port(&name, baud, send.as_deref()).map_err(std::io::Error::other)
     });
-    let until = Until {
-        samples: c.until.iter().find_map(|u| match u {
-            UntilArg::Samples(n) => Some(*n),
-            _ => None,
-        }),
-        idle: c.until.iter().find_map(|u| match u {
-            UntilArg::Idle(s) => Some(Duration::from_secs_f64(*s)),
-            _ => None,
-        }),
-        done: c.until.contains(&UntilArg::Done),
-    };
+    let until = until_of(&c.until);
     let status = Status::new(&c.port, c.quiet);
     opts.observe = observers(
         status.as_ref().map(Status::observer),
         live.as_ref().map(Live::observer),
     );
-    if !c.quiet {
-        match &log_path {
-            Some(log) => eprintln!(
-                "pantilt: capturing '{}' at {} baud, every byte to '{}'; Ctrl-C ends it",
-                c.port.display(),
-                c.baud,
-                log.display()
-            ),
-            None => eprintln!(
-                "pantilt: capturing '{}' at {} baud, no raw log; Ctrl-C ends it",
-                c.port.display(),
-                c.baud
-            ),
-        }
-    }
-    if let Some(live) = &live {
-        // Said even when quiet: it is where to look.
-        eprintln!(
-            "pantilt: live view at {}: in Foxglove, Open connection > Foxglove WebSocket \
-             (topics {} and more, frame '{}')",
-            live.url(),
-            super::live::POINTS,
-            super::live::SITE_FRAME
-        );
-    }
+    say_start(&c, log_path.as_deref(), live.as_ref());
     let t = Instant::now();
     let port = pantilt::Port {
         reader: port,
@@ -139,21 +105,8 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
         );
     }
     report(&captured.counts, &read, &c.write, c.quiet, t, &backend)?;
-    let counts = &captured.counts;
-    if !c.quiet && counts.bad_lines > 0 && counts.bad_lines >= counts.read {
-        eprintln!(
-            "pantilt: hint: as many bad lines as samples: is {} baud the sketch's \
-             `Serial.begin` speed? (--baud)",
-            c.baud
-        );
-    }
     if !c.quiet {
-        if let Some(log) = &log_path {
-            eprintln!(
-                "pantilt: the raw log is '{}' (`pantilt convert` of it gives the same cloud)",
-                log.display()
-            );
-        }
+        say_after(&c, &captured.counts, log_path.as_deref());
     }
     match captured.ended {
         Ended::PortGone { .. } => bail!(
@@ -161,6 +114,67 @@ pub fn run(c: Capture, env: &Env, cancel: &Cancel, stop: &Cancel) -> Result<()> 
             captured.ended.describe()
         ),
         _ => Ok(()),
+    }
+}
+
+/// When the capture is to end, besides Ctrl-C and the port's going.
+fn until_of(until: &[UntilArg]) -> Until {
+    Until {
+        samples: until.iter().find_map(|u| match u {
+            UntilArg::Samples(n) => Some(*n),
+            _ => None,
+        }),
+        idle: until.iter().find_map(|u| match u {
+            UntilArg::Idle(s) => Some(Duration::from_secs_f64(*s)),
+            _ => None,
+        }),
+        done: until.contains(&UntilArg::Done),
+    }
+}
+
+/// What the capture says as it starts: the port, the log, and where the live view is (said
+/// even when quiet: it is where to look).
+fn say_start(c: &Capture, log: Option<&Path>, live: Option<&Live>) {
+    if !c.quiet {
+        match log {
+            Some(log) => eprintln!(
+                "pantilt: capturing '{}' at {} baud, every byte to '{}'; Ctrl-C ends it",
+                c.port.display(),
+                c.baud,
+                log.display()
+            ),
+            None => eprintln!(
+                "pantilt: capturing '{}' at {} baud, no raw log; Ctrl-C ends it",
+                c.port.display(),
+                c.baud
+            ),
+        }
+    }
+    if let Some(live) = live {
+        eprintln!(
+            "pantilt: live view at {}: in Foxglove, Open connection > Foxglove WebSocket \
+             (topics {} and more, frame '{}')",
+            live.url(),
+            super::live::POINTS,
+            super::live::SITE_FRAME
+        );
+    }
+}
+
+/// What the capture says after its summary: a likely wrong baud, and where the raw log is.
+fn say_after(c: &Capture, counts: &pantilt::Counts, log: Option<&Path>) {
+    if counts.bad_lines > 0 && counts.bad_lines >= counts.read {
+        eprintln!(
+            "pantilt: hint: as many bad lines as samples: is {} baud the sketch's \
+             `Serial.begin` speed? (--baud)",
+            c.baud
+        );
+    }
+    if let Some(log) = log {
+        eprintln!(
+            "pantilt: the raw log is '{}' (`pantilt convert` of it gives the same cloud)",
+            log.display()
+        );
     }
 }
 

@@ -245,53 +245,12 @@ fn write_scan<T: Read + Write + Seek>(
         .grid(None, None)
         .ok()
         .filter(|g| (g.width as u64) * (g.height as u64) <= 2 * (points - invalid).max(1));
-    let mut prototype = vec![
-        Record::CARTESIAN_X_F32,
-        Record::CARTESIAN_Y_F32,
-        Record::CARTESIAN_Z_F32,
-        Record::SPHERICAL_RANGE_F32,
-        Record::SPHERICAL_AZIMUTH_F32,
-        Record::SPHERICAL_ELEVATION_F32,
-    ];
-    // Always there, valid points or not: libE57Format's readers (pye57's read_scan) ask for
-    // it with the coordinates.
-    prototype.push(Record::CARTESIAN_INVALID_STATE);
-    prototype.push(Record::SPHERICAL_INVALID_STATE);
-    if let Some(g) = &grid {
-        prototype.push(Record {
-            name: RecordName::RowIndex,
-            data_type: RecordDataType::Integer {
-                min: 0,
-                max: g.height as i64 - 1,
-            },
-        });
-        prototype.push(Record {
-            name: RecordName::ColumnIndex,
-            data_type: RecordDataType::Integer {
-                min: 0,
-                max: g.width as i64 - 1,
-            },
-        });
-    }
-    if let Some((lo, hi)) = intensity {
-        prototype.push(Record {
-            name: RecordName::Intensity,
-            data_type: RecordDataType::Single {
-                min: Some(lo),
-                max: Some(hi),
-            },
-        });
-    }
-    if let Some((lo, hi)) = time {
-        prototype.push(Record {
-            name: RecordName::TimeStamp,
-            data_type: RecordDataType::Double {
-                min: Some(lo),
-                max: Some(hi),
-            },
-        });
-    }
-    let mut pc = e57.add_pointcloud(&guid(), prototype)?;
+    let layout = Layout {
+        grid,
+        intensity,
+        time,
+    };
+    let mut pc = e57.add_pointcloud(&guid(), layout.prototype())?;
     pc.set_name(Some(meta.name.clone()));
     pc.set_description(Some(format!(
         "{}: converted by pantilt {}",
@@ -315,6 +274,77 @@ fn write_scan<T: Read + Write + Seek>(
     let mut record = [0u8; RECORD];
     for _ in 0..points {
         read.read_exact(&mut record)?;
+        pc.add_point(layout.values(&record))?;
+    }
+    pc.finalize()?;
+    Ok(())
+}
+
+/// A scan's records: Cartesian and spherical coordinates with their invalid states, the
+/// grid's row and column where it is a raster, and the intensity and time where the points
+/// have them (with their ranges).
+struct Layout {
+    grid: Option<Grid>,
+    intensity: Option<(f32, f32)>,
+    time: Option<(f64, f64)>,
+}
+
+impl Layout {
+    /// The E57 prototype of the records.
+    fn prototype(&self) -> Vec<Record> {
+        let mut prototype = vec![
+            Record::CARTESIAN_X_F32,
+            Record::CARTESIAN_Y_F32,
+            Record::CARTESIAN_Z_F32,
+            Record::SPHERICAL_RANGE_F32,
+            Record::SPHERICAL_AZIMUTH_F32,
+            Record::SPHERICAL_ELEVATION_F32,
+        ];
+        // Always there, valid points or not: libE57Format's readers (pye57's read_scan) ask for
+        // it with the coordinates.
+        prototype.push(Record::CARTESIAN_INVALID_STATE);
+        prototype.push(Record::SPHERICAL_INVALID_STATE);
+        if let Some(g) = &self.grid {
+            prototype.push(Record {
+                name: RecordName::RowIndex,
+                data_type: RecordDataType::Integer {
+                    min: 0,
+                    max: g.height as i64 - 1,
+                },
+            });
+            prototype.push(Record {
+                name: RecordName::ColumnIndex,
+                data_type: RecordDataType::Integer {
+                    min: 0,
+                    max: g.width as i64 - 1,
+                },
+            });
+        }
+        if let Some((lo, hi)) = self.intensity {
+            prototype.push(Record {
+                name: RecordName::Intensity,
+                data_type: RecordDataType::Single {
+                    min: Some(lo),
+                    max: Some(hi),
+                },
+            });
+        }
+        if let Some((lo, hi)) = self.time {
+            prototype.push(Record {
+                name: RecordName::TimeStamp,
+                data_type: RecordDataType::Double {
+                    min: Some(lo),
+                    max: Some(hi),
+                },
+            });
+        }
+        prototype
+    }
+
+    /// One spilled point's values in the prototype's order: an invalid sample (NaN
+    /// coordinates) kept in its place with zero coordinates and the invalid state 2, its
+    /// intensity and time at their ranges' low ends where it has none.
+    fn values(&self, record: &[u8; RECORD]) -> Vec<RecordValue> {
         let f = |i: usize| f32::from_le_bytes(record[4 * i..4 * i + 4].try_into().unwrap());
         let (x, y, z, pan, tilt, v) = (f(0), f(1), f(2), f(3), f(4), f(5));
         let t = f64::from_le_bytes(record[24..32].try_into().unwrap());
@@ -335,7 +365,7 @@ fn write_scan<T: Read + Write + Seek>(
         let state = RecordValue::Integer(if valid { 0 } else { 2 });
         values.push(state.clone());
         values.push(state);
-        if let Some(g) = &grid {
+        if let Some(g) = &self.grid {
             let (col, row) = if valid {
                 g.bin((pan as f64).to_degrees(), (tilt as f64).to_degrees())
             } else {
@@ -344,16 +374,14 @@ fn write_scan<T: Read + Write + Seek>(
             values.push(RecordValue::Integer(row as i64));
             values.push(RecordValue::Integer(col as i64));
         }
-        if let Some((lo, _)) = intensity {
+        if let Some((lo, _)) = self.intensity {
             values.push(RecordValue::Single(if v.is_finite() { v } else { lo }));
         }
-        if let Some((lo, _)) = time {
+        if let Some((lo, _)) = self.time {
             values.push(RecordValue::Double(if t.is_finite() { t } else { lo }));
         }
-        pc.add_point(values)?;
+        values
     }
-    pc.finalize()?;
-    Ok(())
 }
 
 /// The scan's transform: the station's pose, which is in the seed's left-handed frame,

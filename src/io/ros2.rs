@@ -218,120 +218,17 @@ pub(crate) fn open(path: &Path, opts: &InputOptions) -> Result<Source> {
     if files.is_empty() {
         return Err(fail(Ros2Error::NoMcap));
     }
-    let mut scans: Vec<(String, Scan)> = Vec::new();
-    let mut joints: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
-    let mut topics: Vec<(String, String)> = Vec::new();
-    let mut counts: std::collections::HashMap<String, u64> = Default::default();
+    let mut rec = Recording::default();
     for file in &files {
-        let f = std::fs::File::open(file).map_err(|e| Error::io(file, e))?;
-        // SAFETY: the map is read only, and every length in it is checked against the bytes.
-        // Were another process to shorten the file while it is mapped, reading the lost pages
-        // would stop this one (SIGBUS), as for a mapped raw file; a recorder still appending
-        // is safe.
-        let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| Error::io(file, e))?;
-        let stream =
-            mcap::MessageStream::new(&map).map_err(|e| fail(Ros2Error::Mcap(e.to_string())))?;
-        for m in stream {
-            let m = m.map_err(|e| fail(Ros2Error::Mcap(e.to_string())))?;
-            let kind = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-            let topic = &m.channel.topic;
-            if !topics.iter().any(|(t, _)| t == topic) {
-                topics.push((topic.clone(), kind.to_owned()));
-            }
-            let index = counts.entry(topic.clone()).or_default();
-            let bad = |kind, what| {
-                fail(Ros2Error::Message {
-                    topic: topic.clone(),
-                    index: *index,
-                    kind,
-                    what,
-                })
-            };
-            match kind {
-                LASER_SCAN if opts.topic.as_ref().is_none_or(|t| t == topic) => {
-                    let scan =
-                        laser_scan(&m.data).ok_or_else(|| bad(LASER_SCAN, "it ends early"))?;
-                    scans.push((topic.clone(), scan));
-                }
-                JOINT_STATE => {
-                    let (stamp, states) =
-                        joint_state(&m.data).ok_or_else(|| bad(JOINT_STATE, "it ends early"))?;
-                    for (name, position) in states {
-                        match joints.iter_mut().find(|(n, _)| *n == name) {
-                            Some((_, v)) => v.push((stamp, position)),
-                            None => joints.push((name, vec![(stamp, position)])),
-                        }
-                    }
-                }
-                _ => {}
-            }
-            *index += 1;
-        }
+        rec.read(file, opts).map_err(|e| match e {
+            Fault::Io(e) => Error::io(file, e),
+            Fault::Ros2(e) => fail(e),
+        })?;
     }
-    let listed = || {
-        let t: Vec<String> = topics.iter().map(|(t, k)| format!("'{t}' ({k})")).collect();
-        if t.is_empty() {
-            "none".to_owned()
-        } else {
-            t.join(", ")
-        }
-    };
-    let mut scan_topics: Vec<&str> = scans.iter().map(|(t, _)| t.as_str()).collect();
-    scan_topics.dedup();
-    scan_topics.sort_unstable();
-    scan_topics.dedup();
-    match scan_topics.len() {
-        0 => {
-            return Err(fail(Ros2Error::NoScan {
-                asked: opts.topic.clone(),
-                topics: listed(),
-            }))
-        }
-        1 => {}
-        _ => {
-            let t: Vec<String> = scan_topics.iter().map(|t| format!("'{t}'")).collect();
-            return Err(fail(Ros2Error::SeveralScans(t.join(", "))));
-        }
-    }
-    let names = || {
-        let n: Vec<String> = joints.iter().map(|(n, _)| format!("'{n}'")).collect();
-        if n.is_empty() {
-            "none".to_owned()
-        } else {
-            n.join(", ")
-        }
-    };
-    let series = match (&opts.joint, joints.len()) {
-        (Some(want), _) => joints.iter().find(|(n, _)| n == want).ok_or_else(|| {
-            fail(Ros2Error::Joint {
-                what: format!("no joint '{want}'"),
-                joints: names(),
-            })
-        })?,
-        (None, 1) => &joints[0],
-        (None, 0) => {
-            return Err(fail(Ros2Error::Joint {
-                what: "no JointState".into(),
-                joints: names(),
-            }))
-        }
-        (None, _) => {
-            return Err(fail(Ros2Error::Joint {
-                what: "several joints".into(),
-                joints: names(),
-            }))
-        }
-    };
-    let mut states = series.1.clone();
+    rec.one_scan_topic(opts).map_err(fail)?;
+    let (joint, mut states) = rec.joint(opts).map_err(fail)?;
     states.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let pan_at = |t: f64| -> f32 {
-        let k = states.partition_point(|s| s.0 <= t);
-        match (k.checked_sub(1).map(|k| states[k]), states.get(k)) {
-            (Some(a), _) if a.0 == t => a.1 as f32,
-            (Some(a), Some(b)) => (a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0)) as f32,
-            _ => f32::NAN,
-        }
-    };
+    let mut scans = rec.scans;
     scans.sort_by(|a, b| a.1.stamp.total_cmp(&b.1.stamp));
     let range = scans.first().map(|(_, s)| s.range);
     let n: usize = scans.iter().map(|(_, s)| s.ranges.len()).sum();
@@ -340,7 +237,7 @@ pub(crate) fn open(path: &Path, opts: &InputOptions) -> Result<Source> {
         for (i, &r) in s.ranges.iter().enumerate() {
             let t = s.stamp + i as f64 * s.time_increment as f64;
             let beam = s.angle_min as f64 + i as f64 * s.angle_increment as f64;
-            samples.push(Sample::new(r, pan_at(t), beam as f32));
+            samples.push(Sample::new(r, position_at(&states, t), beam as f32));
             time.push(t);
         }
     }
@@ -353,11 +250,146 @@ pub(crate) fn open(path: &Path, opts: &InputOptions) -> Result<Source> {
         range: range.map(|(lo, hi)| (lo as f64, hi as f64)),
         columns: vec![
             "range".to_owned(),
-            format!("{} (joint position)", series.0),
+            format!("{joint} (joint position)"),
             "beam angle".to_owned(),
             "time".to_owned(),
         ],
     })))
+}
+
+/// What stops the reading of one file: its own I/O, or its content.
+enum Fault {
+    Io(std::io::Error),
+    Ros2(Ros2Error),
+}
+
+/// The messages a recording holds, over all its files.
+#[derive(Default)]
+struct Recording {
+    /// Each LaserScan, with its topic.
+    scans: Vec<(String, Scan)>,
+    /// Each joint's positions (stamp, radians), by name, in the order first seen.
+    joints: Vec<(String, Vec<(f64, f64)>)>,
+    /// Every topic and its message type, in the order first seen.
+    topics: Vec<(String, String)>,
+    /// Messages read so far on each topic.
+    counts: std::collections::HashMap<String, u64>,
+}
+
+impl Recording {
+    /// Reads the LaserScan (of the topic asked for, or any) and JointState messages of `file`.
+    fn read(&mut self, file: &Path, opts: &InputOptions) -> std::result::Result<(), Fault> {
+        let mcap_fault = |e: mcap::McapError| Fault::Ros2(Ros2Error::Mcap(e.to_string()));
+        let f = std::fs::File::open(file).map_err(Fault::Io)?;
+        // SAFETY: the map is read only, and every length in it is checked against the bytes.
+        // Were another process to shorten the file while it is mapped, reading the lost pages
+        // would stop this one (SIGBUS), as for a mapped raw file; a recorder still appending
+        // is safe.
+        let map = unsafe { memmap2::Mmap::map(&f) }.map_err(Fault::Io)?;
+        for m in mcap::MessageStream::new(&map).map_err(mcap_fault)? {
+            let m = m.map_err(mcap_fault)?;
+            let kind = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+            let topic = &m.channel.topic;
+            if !self.topics.iter().any(|(t, _)| t == topic) {
+                self.topics.push((topic.clone(), kind.to_owned()));
+            }
+            let index = self.counts.entry(topic.clone()).or_default();
+            let bad = |kind, what| {
+                Fault::Ros2(Ros2Error::Message {
+                    topic: topic.clone(),
+                    index: *index,
+                    kind,
+                    what,
+                })
+            };
+            match kind {
+                LASER_SCAN if opts.topic.as_ref().is_none_or(|t| t == topic) => {
+                    let scan =
+                        laser_scan(&m.data).ok_or_else(|| bad(LASER_SCAN, "it ends early"))?;
+                    self.scans.push((topic.clone(), scan));
+                }
+                JOINT_STATE => {
+                    let (stamp, states) =
+                        joint_state(&m.data).ok_or_else(|| bad(JOINT_STATE, "it ends early"))?;
+                    for (name, position) in states {
+                        match self.joints.iter_mut().find(|(n, _)| *n == name) {
+                            Some((_, v)) => v.push((stamp, position)),
+                            None => self.joints.push((name, vec![(stamp, position)])),
+                        }
+                    }
+                }
+                _ => {}
+            }
+            *index += 1;
+        }
+        Ok(())
+    }
+
+    /// Whether the scans are of one topic; refused, naming the topics, where none or several.
+    fn one_scan_topic(&self, opts: &InputOptions) -> std::result::Result<(), Ros2Error> {
+        let mut scan_topics: Vec<&str> = self.scans.iter().map(|(t, _)| t.as_str()).collect();
+        scan_topics.sort_unstable();
+        scan_topics.dedup();
+        match scan_topics.len() {
+            0 => {
+                let t: Vec<String> = self
+                    .topics
+                    .iter()
+                    .map(|(t, k)| format!("'{t}' ({k})"))
+                    .collect();
+                Err(Ros2Error::NoScan {
+                    asked: opts.topic.clone(),
+                    topics: listed(t),
+                })
+            }
+            1 => Ok(()),
+            _ => {
+                let t: Vec<String> = scan_topics.iter().map(|t| format!("'{t}'")).collect();
+                Err(Ros2Error::SeveralScans(t.join(", ")))
+            }
+        }
+    }
+
+    /// The joint that turns the lidar (the one asked for, or the only one) and its positions.
+    fn joint(
+        &mut self,
+        opts: &InputOptions,
+    ) -> std::result::Result<(String, Vec<(f64, f64)>), Ros2Error> {
+        let names = || listed(self.joints.iter().map(|(n, _)| format!("'{n}'")).collect());
+        let what = match (&opts.joint, self.joints.len()) {
+            (Some(want), _) => match self.joints.iter().position(|(n, _)| n == want) {
+                Some(k) => return Ok(self.joints.swap_remove(k)),
+                None => format!("no joint '{want}'"),
+            },
+            (None, 1) => return Ok(self.joints.remove(0)),
+            (None, 0) => "no JointState".into(),
+            (None, _) => "several joints".into(),
+        };
+        Err(Ros2Error::Joint {
+            what,
+            joints: names(),
+        })
+    }
+}
+
+/// Names joined with ", ", or "none".
+fn listed(names: Vec<String>) -> String {
+    if names.is_empty() {
+        "none".to_owned()
+    } else {
+        names.join(", ")
+    }
+}
+
+/// A joint's position at time `t`, interpolated between its states (sorted by stamp); NaN
+/// outside them.
+fn position_at(states: &[(f64, f64)], t: f64) -> f32 {
+    let k = states.partition_point(|s| s.0 <= t);
+    match (k.checked_sub(1).map(|k| states[k]), states.get(k)) {
+        (Some(a), _) if a.0 == t => a.1 as f32,
+        (Some(a), Some(b)) => (a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0)) as f32,
+        _ => f32::NAN,
+    }
 }
 
 /// A recording's beams, decoded.
