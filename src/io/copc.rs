@@ -22,9 +22,9 @@ use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::io::las::{quantize, Record, SCALE};
+use crate::io::las::{quantize, Record, FIELDS, FIELDS_HELD, SCALE};
 use crate::io::output::{AtomicOutput, OutputWriter, Staged};
-use crate::io::sink::{Batch, Field, PointSink, SinkReport, WriteError};
+use crate::io::sink::{hold_fields, Batch, Field, PointSink, SinkReport, WriteError};
 
 /// Cells per axis of a node.
 const NODE_BITS: u32 = 7;
@@ -37,8 +37,6 @@ const CELL_BITS: u32 = NODE_BITS + MAX_LEVEL;
 const LEAF: u64 = 16_384;
 /// Points sorted in memory at once (a sorted run), 32 bytes each.
 pub(crate) const RUN: usize = 1 << 22;
-/// A LAS point format 6 record.
-const POINT: usize = 30;
 
 /// A point as it waits: its Morton code, its LAS integers and fields.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord)]
@@ -150,19 +148,7 @@ impl CopcSink {
     /// A sink writing x, y, z and `fields` (intensity, index and station, as LAS holds them)
     /// into `out`.
     pub(crate) fn new(out: AtomicOutput, fields: Vec<Field>) -> Result<CopcSink> {
-        if let Some(f) = fields
-            .iter()
-            .find(|f| !matches!(f, Field::Intensity | Field::Index | Field::Station))
-        {
-            return Err(Error::write(
-                out.shown(),
-                WriteError::FieldNotHeld {
-                    format: "COPC",
-                    field: f.name(),
-                    holds: "intensity, index and station",
-                },
-            ));
-        }
+        hold_fields(out.shown(), "COPC", &fields, &FIELDS, FIELDS_HELD)?;
         let folder = out.folder();
         let spill = tempfile::tempfile_in(&folder).map_err(|e| out.err(e))?;
         Ok(CopcSink {
@@ -671,50 +657,18 @@ fn write_hierarchy(
     Ok((at, hierarchy.len() as u64))
 }
 
-/// The LAS 1.4 header, once the counts and the box are known.
+/// The LAS 1.4 header, once the counts and the box are known: a LAZ file's header
+/// ([`las::header`](super::las::header)) with COPC's two VLRs before the points and its
+/// hierarchy as the one EVLR after them.
 fn header(sink: &CopcSink, points_at: u64, evlr_at: u64) -> las::raw::Header {
-    let (lo, hi) = if sink.count == 0 {
-        ([0.0; 3], [0.0; 3])
-    } else {
-        (
-            sink.min.map(|v| v as f64 * SCALE),
-            sink.max.map(|v| v as f64 * SCALE),
-        )
-    };
-    let mut name = [0u8; 32];
-    name[..7].copy_from_slice(b"pantilt");
     las::raw::Header {
-        version: las::Version::new(1, 4),
-        global_encoding: 0x10, // WKT (no coordinate system: a local frame)
-        header_size: LAS_HEADER as u16,
         offset_to_point_data: points_at as u32,
         number_of_variable_length_records: 2,
-        point_data_record_format: 6 | 0x80, // compressed
-        point_data_record_length: POINT as u16,
-        x_scale_factor: SCALE,
-        y_scale_factor: SCALE,
-        z_scale_factor: SCALE,
-        min_x: lo[0],
-        min_y: lo[1],
-        min_z: lo[2],
-        max_x: hi[0],
-        max_y: hi[1],
-        max_z: hi[2],
-        start_of_waveform_data_packet_record: Some(0),
         evlr: Some(las::raw::header::Evlr {
             start_of_first_evlr: evlr_at,
             number_of_evlrs: 1,
         }),
-        large_file: Some(las::raw::header::LargeFile {
-            number_of_point_records: sink.count,
-            number_of_points_by_return: {
-                let mut r = [0u64; 15];
-                r[0] = sink.count;
-                r
-            },
-        }),
-        generating_software: name,
-        ..las::raw::Header::default()
+        ..super::las::header(true, true, sink.count, sink.min, sink.max)
     }
 }
 

@@ -24,7 +24,8 @@ use ::e57::{
 
 use crate::error::{Error, Result};
 use crate::io::output::{AtomicOutput, Staged};
-use crate::io::sink::{Batch, Field, PointSink, SinkReport, StationMeta, WriteError};
+use crate::io::sink::WriteError;
+use crate::io::sink::{hold_fields, Batch, Field, PointSink, SinkReport, StationMeta};
 use crate::range_image::{AngleGrid, Grid};
 use crate::rig::Pose;
 
@@ -66,17 +67,14 @@ impl E57Sink {
     /// A sink writing each station's scan into `out`, with `fields` (intensity only: the
     /// spherical coordinates are range, azimuth and elevation already).
     pub(crate) fn new(out: AtomicOutput, fields: Vec<Field>) -> Result<E57Sink> {
-        if let Some(f) = fields.iter().find(|f| **f != Field::Intensity) {
-            return Err(Error::write(
-                out.shown(),
-                WriteError::FieldNotHeld {
-                    format: "E57",
-                    field: f.name(),
-                    holds: "intensity; its spherical coordinates are each point's range, \
-                            azimuth and elevation from the station",
-                },
-            ));
-        }
+        hold_fields(
+            out.shown(),
+            "E57",
+            &fields,
+            &[Field::Intensity],
+            "intensity; its spherical coordinates are each point's range, azimuth and \
+             elevation from the station",
+        )?;
         Ok(E57Sink {
             dest: out.shown().to_owned(),
             folder: out.folder(),

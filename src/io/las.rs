@@ -16,7 +16,10 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::io::output::{AtomicOutput, OutputWriter, Pending, Staged};
-use crate::io::sink::{Batch, Field, LasVersion, OutputOptions, PointSink, SinkReport, WriteError};
+use crate::io::sink::WriteError;
+use crate::io::sink::{
+    hold_fields, Batch, Field, LasVersion, OutputOptions, PointSink, SinkReport,
+};
 
 /// The LAS coordinate scale, metres per integer step.
 pub(crate) const SCALE: f64 = 1.0e-4;
@@ -24,6 +27,12 @@ pub(crate) const SCALE: f64 = 1.0e-4;
 /// Points per LAZ chunk (LASzip's default), and chunks compressed at once, across the cores.
 const LAZ_CHUNK: u32 = 50_000;
 const LAZ_BATCH: usize = 8 * LAZ_CHUNK as usize;
+
+/// The per-point fields LAS, LAZ and COPC hold: the intensity, and the sample's index (as GPS
+/// time) and station (as point source ID).
+pub(crate) const FIELDS: [Field; 3] = [Field::Intensity, Field::Index, Field::Station];
+/// [`FIELDS`] in words, for the message that refuses another.
+pub(crate) const FIELDS_HELD: &str = "intensity, index and station";
 
 /// A LAS point record's fields as pantilt fills them.
 #[derive(Clone, Copy, Debug, Default)]
@@ -106,19 +115,7 @@ impl LasSink {
         compressed: bool,
     ) -> Result<LasSink> {
         let format = if compressed { "LAZ" } else { "LAS" };
-        if let Some(f) = fields
-            .iter()
-            .find(|f| !matches!(f, Field::Intensity | Field::Index | Field::Station))
-        {
-            return Err(Error::write(
-                out.shown(),
-                WriteError::FieldNotHeld {
-                    format,
-                    field: f.name(),
-                    holds: "intensity, index and station",
-                },
-            ));
-        }
+        hold_fields(out.shown(), format, &fields, &FIELDS, FIELDS_HELD)?;
         let v14 = opts.las_version.unwrap_or_default() == LasVersion::V1_4;
         let (mut file, pending) = out.into_parts();
         let dest = pending.shown().to_owned();
@@ -184,8 +181,10 @@ pub(crate) fn padded<const N: usize>(s: &str) -> [u8; N] {
     a
 }
 
-/// The header of a file of `count` points in the box `min`..`max` (integers).
-fn header(
+/// The header of a LAS (1.2 or 1.4) or LAZ file of `count` points in the box `min`..`max`
+/// (integers), its one VLR LAZ's; COPC's ([`super::copc`]) is the LAZ 1.4 one with its own
+/// VLRs and EVLR.
+pub(crate) fn header(
     v14: bool,
     compressed: bool,
     count: u64,

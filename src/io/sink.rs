@@ -635,6 +635,28 @@ pub enum WriteError {
     Encode(#[source] Box<dyn std::error::Error + Send + Sync>),
 }
 
+/// Refuses the first of `fields` a format does not hold (`held`), naming what it holds: the one
+/// test of every writer with a fixed set of fields.
+pub(crate) fn hold_fields(
+    dest: &Path,
+    format: &'static str,
+    fields: &[Field],
+    held: &[Field],
+    holds: &'static str,
+) -> Result<()> {
+    match fields.iter().find(|f| !held.contains(f)) {
+        Some(f) => Err(Error::write(
+            dest,
+            WriteError::FieldNotHeld {
+                format,
+                field: f.name(),
+                holds,
+            },
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Opens the sink for `path`, by extension, writing x, y, z and `fields`, in a run of its own
 /// (for [`crate::convert`]; [`crate::convert_files`] checks its outputs against its inputs).
 pub fn open_sink(path: &Path, opts: &OutputOptions, fields: &[Field]) -> Result<Sink> {
