@@ -73,6 +73,7 @@ mod convert;
 pub mod cpu;
 mod depth_image;
 mod error;
+mod geom;
 mod gpu;
 mod info;
 mod io;

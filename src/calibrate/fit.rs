@@ -11,9 +11,6 @@
 use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, SymmetricEigen, Vector3};
 use rayon::prelude::*;
 
-use super::planes::{assign, find_planes};
-use super::planes::{plane_from_moments, tangent_basis};
-use super::robust::{psi_prime, rho, robust_scale, weight};
 use super::{
     CalibrateOptions, Calibration, CalibrationError, FittedTerm, KeptTerm, PlaneFit, Term,
     NOT_OBSERVABLE,
@@ -21,6 +18,9 @@ use super::{
 use crate::cancel::Cancel;
 use crate::cpu::transform::{transform_serial, CpuKernel};
 use crate::error::Result;
+use crate::geom::planes::MIN_PLANE_POINTS;
+use crate::geom::planes::{assign, find_planes, plane_from_moments, tangent_basis};
+use crate::geom::robust::{psi_prime, rho, robust_scale, weight};
 use crate::kernel::KernelParams;
 use crate::rig::{Pose, Rig};
 use crate::sample::{Point, Sample, Sweep};
@@ -120,13 +120,6 @@ struct Equations {
     e: Vec<Vector3<f64>>,
     bases: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
-
-/// The least number of points a plane may have (in scans of fewer than 50 times as many
-/// samples; larger ones ask a fiftieth of their samples). Not more: a sparse scan (a 3° by
-/// 5° grid, 861 samples) sees a room's side walls with 25–40 points, and a fit that misses
-/// them assigns their corners to the walls it found: with a floor of 30, 4 of 300 random
-/// rooms were refused as not converging or fitted tx 8 sigmas off; with 20, 1 of 400.
-pub(super) const MIN_PLANE_POINTS: usize = 20;
 
 /// The most the points may lie from their planes after a fit, metres (RMS), or [`FLAT`]
 /// times the noise neighbouring samples show where that is more: beyond both the surfaces are
@@ -1509,5 +1502,65 @@ fn spread(planes: &[Plane]) -> String {
         ": the scene is too small or too sparse for it: scan more of the room, or leave the \
          term out with --fit"
             .into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Numbers in -1..1 from a fixed seed (an LCG: the test needs spread, not quality).
+    struct Draw(u64);
+
+    impl Draw {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
+    /// The planes eliminated from the sums give the terms' step the whole system gives: the
+    /// terms and every plane's three unknowns solved together, densely.
+    #[test]
+    fn eliminating_the_planes_gives_the_whole_systems_step() {
+        let (m, planes) = (3, 4);
+        let mut draw = Draw(7);
+        let mut sums = Sums::zero(planes);
+        let n = m + 3 * planes;
+        let (mut whole, mut right) = (DMatrix::<f64>::zeros(n, n), DVector::<f64>::zeros(n));
+        for k in 0..400 {
+            let l = k % planes;
+            let (w, ri) = (0.5 + draw.next().abs(), draw.next());
+            let mut g = SVector::<f64, TERMS>::zeros();
+            for t in 0..m {
+                g[t] = draw.next();
+            }
+            let h = Vector3::new(draw.next(), draw.next(), 1.0);
+            sums.add(l, w, ri, &g, &h);
+            let mut row = DVector::<f64>::zeros(n);
+            row.rows_mut(0, m).copy_from(&g.rows(0, m));
+            row.rows_mut(m + 3 * l, 3).copy_from(&h);
+            whole += w * &row * row.transpose();
+            right += w * ri * row;
+        }
+        // Summed in two halves and merged, as the blocks are.
+        let (a, b) = (sums.clone(), Sums::zero(planes));
+        let eq = a
+            .merge(b)
+            .eliminate(m, vec![(Vector3::x(), Vector3::y()); planes]);
+        let step = eq.s.clone().lu().solve(&eq.rhs).unwrap();
+        let all = whole.lu().solve(&right).unwrap();
+        for t in 0..m {
+            assert!(
+                (step[t] - all[t]).abs() <= 1e-9 * (1.0 + all[t].abs()),
+                "term {t}: {} eliminated, {} whole",
+                step[t],
+                all[t]
+            );
+        }
+        assert_eq!((eq.b.len(), eq.b[0].shape()), (planes, (m, 3)));
     }
 }

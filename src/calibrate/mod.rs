@@ -17,8 +17,6 @@
 //! covariance; a term the planes leave poorly conditioned is refused, not guessed.
 
 mod fit;
-pub(crate) mod planes;
-pub(crate) mod robust;
 
 use std::str::FromStr;
 
@@ -581,7 +579,7 @@ fn calibrate_valid(
     let seen = crate::pattern::both_ways(&sweeps);
     let (valid, sweeps, left_out) = without_piles(valid, sweeps, start);
     // One plane of the least size a plane may have: below it nothing can be fitted.
-    let need = fit::MIN_PLANE_POINTS;
+    let need = crate::geom::planes::MIN_PLANE_POINTS;
     if valid.len() < need {
         return Err(CalibrationError::TooFewSamples {
             valid: valid.len(),

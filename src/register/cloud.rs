@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use std::num::NonZero;
 
 use super::rigid::Rigid;
-use crate::calibrate::planes::find_planes;
+use crate::geom::planes::find_planes;
 use crate::sample::Point;
 
 /// Sources a station contributes to the fit, at most: every k-th of its targets. With 30 k

@@ -18,7 +18,7 @@ use std::num::NonZero;
 use super::cloud::{scatter, Cloud};
 use super::rigid::Rigid;
 use super::Dof;
-use crate::calibrate::planes::SplitMix;
+use crate::geom::random::SplitMix;
 
 /// The keypoints a station's voxel grid leaves, about.
 const KEYPOINTS: usize = 3000;

@@ -27,9 +27,9 @@ use rayon::prelude::*;
 use super::cloud::Cloud;
 use super::rigid::Rigid;
 use super::Dof;
-use crate::calibrate::robust::{psi_prime, robust_scale, weight};
 use crate::cancel::Cancel;
 use crate::error::Result;
+use crate::geom::robust::{psi_prime, robust_scale, weight};
 
 /// The sigma of the residuals is never taken below this (metres): a perfect synthetic scan
 /// would otherwise weigh the first mismatched patch as an outlier of infinite certainty.

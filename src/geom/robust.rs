@@ -52,7 +52,7 @@ pub(crate) fn psi_prime(u: f64) -> f64 {
 }
 
 /// The robust loss of `r` at scale `s`.
-pub(super) fn rho(r: f64, s: f64, huber: bool) -> f64 {
+pub(crate) fn rho(r: f64, s: f64, huber: bool) -> f64 {
     let u = r.abs() / s;
     if huber {
         if u <= HUBER {

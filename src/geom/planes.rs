@@ -5,12 +5,13 @@ use glam::DVec3;
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use rayon::prelude::*;
 
+use super::random::SplitMix;
 use crate::sample::Point;
 
 /// The plane `n · x + c = 0` of the weighted points whose weight sum, weighted sum and
 /// weighted outer products are given: the normal is the eigenvector of the least eigenvalue
 /// of their covariance.
-pub(super) fn plane_from_moments(
+pub(crate) fn plane_from_moments(
     w: f64,
     sum: Vector3<f64>,
     outer: Matrix3<f64>,
@@ -27,7 +28,7 @@ pub(super) fn plane_from_moments(
 }
 
 /// Two unit vectors that complete `n` to an orthonormal basis.
-pub(super) fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+pub(crate) fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let a = if n.x.abs() < 0.9 {
         Vector3::x()
     } else {
@@ -36,6 +37,13 @@ pub(super) fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let u = n.cross(&a).normalize();
     (u, n.cross(&u))
 }
+
+/// The least number of points a plane may have (in scans of fewer than 50 times as many
+/// samples; larger ones ask a fiftieth of their samples). Not more: a sparse scan (a 3° by
+/// 5° grid, 861 samples) sees a room's side walls with 25–40 points, and a fit that misses
+/// them assigns their corners to the walls it found: with a floor of 30, 4 of 300 random
+/// rooms were refused as not converging or fitted tx 8 sigmas off; with 20, 1 of 400.
+pub(crate) const MIN_PLANE_POINTS: usize = 20;
 
 /// Planes in the cloud, largest first: sequential RANSAC on a subsample, each hypothesis
 /// from three points near one another (so that small surfaces are found as well as walls),
@@ -55,9 +63,9 @@ pub(crate) fn find_planes(
         .map(|p| DVec3::new(p.x as f64, p.y as f64, p.z as f64))
         .filter(|p| p.is_finite())
         .collect();
-    let need = (min_points / stride).max(super::fit::MIN_PLANE_POINTS);
+    let need = (min_points / stride).max(MIN_PLANE_POINTS);
     let mut active = vec![true; pts.len()];
-    let mut rng = SplitMix(0x5eed_1234_abcd);
+    let mut rng = SplitMix::new(0x5eed_1234_abcd);
     let mut planes = Vec::new();
     let cell = |p: DVec3| {
         (
@@ -164,7 +172,7 @@ fn same_surface(a: (Vector3<f64>, f64), b: (Vector3<f64>, f64), tau: f64) -> boo
 
 /// Each point's plane: the nearest within `tau`, unless another is also within it (points
 /// at corners and edges are left out); `u32::MAX` for none.
-pub(super) fn assign(points: &[Point], planes: &[(Vector3<f64>, f64)], tau: f64) -> Vec<u32> {
+pub(crate) fn assign(points: &[Point], planes: &[(Vector3<f64>, f64)], tau: f64) -> Vec<u32> {
     points
         .par_iter()
         .map(|p| {
@@ -182,26 +190,6 @@ pub(super) fn assign(points: &[Point], planes: &[(Vector3<f64>, f64)], tau: f64)
         .collect()
 }
 
-/// A small deterministic generator for RANSAC's picks (splitmix64), so that a calibration or
-/// a registration gives the same answer every time.
-pub(crate) struct SplitMix(u64);
-
-impl SplitMix {
-    pub(crate) fn new(seed: u64) -> SplitMix {
-        SplitMix(seed)
-    }
-
-    /// A number below `n` (not zero).
-    pub(crate) fn below(&mut self, n: usize) -> usize {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z % n as u64) as usize
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,7 +198,7 @@ mod tests {
     fn on_plane(n: Vector3<f64>, c: f64, side: f64, count: usize) -> Vec<Point> {
         let (u, v) = tangent_basis(&n);
         let origin = -c * n;
-        let mut s = SplitMix(7);
+        let mut s = SplitMix::new(7);
         (0..count)
             .map(|_| {
                 let a = (s.below(10_000) as f64 / 10_000.0 - 0.5) * side;
