@@ -535,3 +535,41 @@ fn station(k: usize, s: StationToml, folder: &Path) -> std::result::Result<SiteS
         crc32: crc,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scans_fingerprint_is_its_size_and_crc32_and_a_device_has_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let scan = dir.path().join("s.csv");
+        // CRC-32's check value: the IEEE polynomial's CRC of "123456789".
+        std::fs::write(&scan, b"123456789").unwrap();
+        assert_eq!(fingerprint(&scan).unwrap(), (9, 0xCBF4_3926));
+        std::fs::write(&scan, b"").unwrap();
+        assert_eq!(fingerprint(&scan).unwrap(), (0, 0));
+        let e = fingerprint(Path::new("/dev/zero")).unwrap_err();
+        assert!(e.to_string().contains("not a regular file"), "{e}");
+        assert!(fingerprint(dir.path()).is_err(), "a folder");
+    }
+
+    #[test]
+    fn strings_are_written_as_toml_reads_them_back() {
+        for s in [
+            "s0.csv",
+            "a \"quoted\" name",
+            "back\\slash",
+            "tab\there",
+            "ünïcode",
+        ] {
+            let text = format!("v = {}", toml_string(s));
+            let back: toml::Table = text.parse().unwrap();
+            assert_eq!(back["v"].as_str(), Some(s), "{text}");
+        }
+        assert_eq!(
+            [char_name('\t'), char_name(' '), char_name(';')],
+            ["tab", "space", ";"]
+        );
+    }
+}

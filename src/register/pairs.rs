@@ -328,3 +328,84 @@ fn share(ta: &Rigid, b: &Cloud, tb: &Rigid, test: impl Fn(DVec3, DVec3) -> bool)
     }
     hits as f64 / all.max(1) as f64
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::Pose;
+
+    fn fit(i: usize, j: usize) -> PairFit {
+        PairFit {
+            i,
+            j,
+            relative: Rigid {
+                r: DMat3::IDENTITY,
+                t: DVec3::ZERO,
+            },
+            overlap: 0.5,
+        }
+    }
+
+    fn candidate(position: [f64; 3], yaw: f64) -> CandidatePose {
+        CandidatePose {
+            pose: Pose {
+                position,
+                yaw,
+                ..Pose::default()
+            },
+            rms: 0.005,
+            overlap: 0.4,
+        }
+    }
+
+    #[test]
+    fn the_pairs_join_stations_into_groups_in_order() {
+        assert_eq!(
+            groups(5, &[fit(3, 4), fit(0, 1)]),
+            [vec![0, 1], vec![2], vec![3, 4]]
+        );
+        // A chain through a later station joins its ends.
+        assert_eq!(
+            groups(4, &[fit(0, 3), fit(1, 3), fit(2, 1)]),
+            [vec![0, 1, 2, 3]]
+        );
+        assert_eq!(groups(2, &[]), [vec![0], vec![1]]);
+    }
+
+    #[test]
+    fn two_fits_of_one_yaw_apart_slide_along_the_line_between_them() {
+        // Along a corridor: the direction, its largest component positive either way round.
+        let along = slide(&[
+            candidate([1.0, 2.0, 0.0], 10.0),
+            candidate([-2.0, 2.0, 0.0], 11.5),
+        ]);
+        assert_eq!(along, Some([1.0, 0.0, 0.0]));
+        let back = slide(&[
+            candidate([-2.0, 2.0, 0.0], 11.5),
+            candidate([1.0, 2.0, 0.0], 10.0),
+        ]);
+        assert_eq!(back, along);
+        // Yaws across the ±180° seam are one yaw.
+        let seam = slide(&[
+            candidate([0.0, 0.0, 0.0], 179.5),
+            candidate([0.0, -1.0, 0.0], -179.5),
+        ]);
+        assert_eq!(seam, Some([0.0, 1.0, 0.0]));
+        // A half turn is a symmetric room, not a slide; nor are two settlings of one pose.
+        assert_eq!(
+            slide(&[candidate([0.0; 3], 0.0), candidate([3.0, 0.0, 0.0], 180.0)]),
+            None
+        );
+        assert_eq!(
+            slide(&[candidate([0.0; 3], 0.0), candidate([0.01, 0.0, 0.0], 0.5)]),
+            None
+        );
+        // The first such pair, wherever it is in the list.
+        let later = slide(&[
+            candidate([0.0; 3], 0.0),
+            candidate([0.0; 3], 90.0),
+            candidate([0.0, 0.0, 2.0], 90.0),
+        ]);
+        assert_eq!(later, Some([0.0, 0.0, 1.0]));
+    }
+}
