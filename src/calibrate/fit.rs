@@ -1232,7 +1232,7 @@ impl<'a> Fit<'a> {
         let shifts = self.shifts(&self.theta);
         let dist_shift = self.change(&self.theta, Term::DistanceOffset);
         let pivot = self.start.p();
-        let pivot = Vector3::new(pivot.x, pivot.y, pivot.z);
+        let pivot = Vector3::from(pivot);
         // A backlash's angle change per unit of it: −s / 2, s the commanded angle's sign.
         let per_backlash = |code: u8, scale: f64| -Sweep::sign(code) * scale.signum() / 2.0;
         let acc = self

@@ -143,13 +143,13 @@ pub(crate) fn find_planes(
             .collect();
         let (mut w, mut sum, mut outer) = (0.0, Vector3::zeros(), Matrix3::zeros());
         for &q in &inliers {
-            let x = Vector3::new(pts[q].x, pts[q].y, pts[q].z);
+            let x = Vector3::from(pts[q]);
             w += 1.0;
             sum += x;
             outer += x * x.transpose();
         }
         let (n, c) = plane_from_moments(w, sum, outer);
-        let n3 = DVec3::new(n.x, n.y, n.z);
+        let n3 = DVec3::from(n);
         for &q in &idx {
             if (n3.dot(pts[q]) + c).abs() < tau {
                 active[q] = false;

@@ -317,7 +317,7 @@ pub(crate) fn scatter(
 ) -> (f64, Vector3<f64>, SymmetricEigen<f64, nalgebra::U3>) {
     let (mut n, mut sum, mut outer) = (0.0f64, Vector3::zeros(), Matrix3::zeros());
     for p in points {
-        let x = Vector3::new(p.x, p.y, p.z);
+        let x = Vector3::from(p);
         n += 1.0;
         sum += x;
         outer += x * x.transpose();
@@ -343,9 +343,9 @@ fn local_plane(near: &[DVec3]) -> Option<Patch> {
     }
     let v = |c: usize| {
         let e = eig.eigenvectors.column(c);
-        DVec3::new(e.x, e.y, e.z).normalize()
+        DVec3::from(e.into_owned()).normalize()
     };
-    let mean = DVec3::new(mean.x, mean.y, mean.z);
+    let mean = DVec3::from(mean);
     let (normal, e1) = (v(k), v((k + 1) % 3));
     let e2 = normal.cross(e1);
     let (centre, normal, curvature) = match quadric(near, mean, normal, e1, e2) {
@@ -439,7 +439,7 @@ fn features(points: &[Point]) -> Vec<Feature> {
         .into_iter()
         .map(|(n, c)| {
             let (n, c) = if c < 0.0 { (-n, -c) } else { (n, c) };
-            let normal = DVec3::new(n.x, n.y, n.z);
+            let normal = DVec3::from(n);
             let support = sample
                 .iter()
                 .filter(|p| (normal.dot(**p) + c).abs() < TAU)

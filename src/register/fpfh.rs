@@ -218,7 +218,7 @@ fn fit(a: &[DVec3], b: &[DVec3], dof: Dof) -> Option<(DMat3, DVec3)> {
             let mut h = Matrix3::<f64>::zeros();
             for (p, q) in a.iter().zip(b) {
                 let (p, q) = (*p - ca, *q - cb);
-                h += Vector3::new(q.x, q.y, q.z) * Vector3::new(p.x, p.y, p.z).transpose();
+                h += Vector3::from(q) * Vector3::from(p).transpose();
             }
             let svd = h.svd(true, true);
             let (u, vt) = (svd.u?, svd.v_t?);
@@ -227,17 +227,7 @@ fn fit(a: &[DVec3], b: &[DVec3], dof: Dof) -> Option<(DMat3, DVec3)> {
                 v.column_mut(2).neg_mut();
             }
             let m = v * u.transpose();
-            DMat3::from_cols_array(&[
-                m[(0, 0)],
-                m[(1, 0)],
-                m[(2, 0)],
-                m[(0, 1)],
-                m[(1, 1)],
-                m[(2, 1)],
-                m[(0, 2)],
-                m[(1, 2)],
-                m[(2, 2)],
-            ])
+            DMat3::from(m)
         }
     };
     Some((r, ca - r * cb))
@@ -313,7 +303,7 @@ fn normal(near: impl Iterator<Item = DVec3>) -> Option<DVec3> {
         return None;
     }
     let v = eig.eigenvectors.column(order[0]);
-    Some(DVec3::new(v.x, v.y, v.z).normalize())
+    Some(DVec3::from(v.into_owned()).normalize())
 }
 
 /// The fast point feature histogram of every point (with its unit normal) over its neighbours
