@@ -19,12 +19,40 @@ pub(crate) fn plane_from_moments(
     if w <= 0.0 {
         return (Vector3::z(), 0.0);
     }
-    let mean = sum / w;
-    let cov = outer / w - mean * mean.transpose();
-    let eig = SymmetricEigen::new(cov);
+    let (mean, eig) = covariance(w, sum, outer);
     let k = eig.eigenvalues.imin();
     let n: Vector3<f64> = eig.eigenvectors.column(k).into();
     (n, -n.dot(&mean))
+}
+
+/// The mean and the eigen-decomposed covariance of points of weight sum `w` (positive),
+/// weighted sum `sum` and weighted outer products `outer`: the one fit of a plane to a scatter
+/// (its normal is the least eigenvalue's vector), for calibration's planes and registration's
+/// local surfaces alike.
+fn covariance(
+    w: f64,
+    sum: Vector3<f64>,
+    outer: Matrix3<f64>,
+) -> (Vector3<f64>, SymmetricEigen<f64, nalgebra::U3>) {
+    let mean = sum / w;
+    let cov = outer / w - mean * mean.transpose();
+    (mean, SymmetricEigen::new(cov))
+}
+
+/// The count, mean and eigen-decomposed covariance of `points` (an empty one's: zeros): the
+/// plane through them is the mean and the least eigenvalue's vector.
+pub(crate) fn scatter(
+    points: impl Iterator<Item = DVec3>,
+) -> (f64, Vector3<f64>, SymmetricEigen<f64, nalgebra::U3>) {
+    let (mut n, mut sum, mut outer) = (0.0f64, Vector3::zeros(), Matrix3::zeros());
+    for p in points {
+        let x = Vector3::from(p);
+        n += 1.0;
+        sum += x;
+        outer += x * x.transpose();
+    }
+    let (mean, eig) = covariance(n.max(1.0), sum, outer);
+    (n, mean, eig)
 }
 
 /// Two unit vectors that complete `n` to an orthonormal basis.

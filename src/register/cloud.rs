@@ -9,12 +9,11 @@
 
 use glam::{DMat3, DVec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
-use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use rayon::prelude::*;
 use std::num::NonZero;
 
 use super::rigid::Rigid;
-use crate::geom::planes::find_planes;
+use crate::geom::planes::{find_planes, scatter};
 use crate::sample::Point;
 
 /// Sources a station contributes to the fit, at most: every k-th of its targets. With 30 k
@@ -308,23 +307,6 @@ impl Cloud {
 
 fn to_d(p: &Point) -> DVec3 {
     DVec3::new(p.x as f64, p.y as f64, p.z as f64)
-}
-
-/// The count, mean and eigen-decomposed covariance of `points`: the plane through them is
-/// the mean and the least eigenvalue's vector.
-pub(crate) fn scatter(
-    points: impl Iterator<Item = DVec3>,
-) -> (f64, Vector3<f64>, SymmetricEigen<f64, nalgebra::U3>) {
-    let (mut n, mut sum, mut outer) = (0.0f64, Vector3::zeros(), Matrix3::zeros());
-    for p in points {
-        let x = Vector3::from(p);
-        n += 1.0;
-        sum += x;
-        outer += x * x.transpose();
-    }
-    let mean = sum / n.max(1.0);
-    let cov = outer / n.max(1.0) - mean * mean.transpose();
-    (n, mean, SymmetricEigen::new(cov))
 }
 
 /// The surface of a point's neighbours (nearest first), if they lie on one: the plane of the

@@ -15,9 +15,10 @@ use rayon::prelude::*;
 use std::collections::HashMap;
 use std::num::NonZero;
 
-use super::cloud::{scatter, Cloud};
+use super::cloud::Cloud;
 use super::rigid::Rigid;
 use super::Dof;
+use crate::geom::planes::scatter;
 use crate::geom::random::SplitMix;
 
 /// The keypoints a station's voxel grid leaves, about.
