@@ -107,10 +107,14 @@ impl TextSource {
     /// a comment, or a bad line (overlong, or bytes that are not text: a wrong baud, a glitch
     /// on the link), counted as a line with a reading.
     fn text_of<'a>(&mut self, buf: &'a [u8]) -> Step<Option<&'a str>> {
-        let bad = match lines::content(buf, self.lines.line) {
-            _ if self.lines.overlong => TextError::LineTooLong { limit: MAX_LINE },
-            Err(e @ TextError::NotText { .. }) => e,
-            other => return Ok(other?),
+        // An overlong line is bad as it stands: its megabyte is not checked for text first.
+        let bad = if self.lines.overlong {
+            TextError::LineTooLong { limit: MAX_LINE }
+        } else {
+            match lines::content(buf, self.lines.line) {
+                Err(e @ TextError::NotText { .. }) => e,
+                other => return Ok(other?),
+            }
         };
         self.position += 1;
         let start = String::from_utf8_lossy(&buf[..buf.len().min(QUOTED)]).into_owned();
